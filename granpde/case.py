@@ -1,0 +1,246 @@
+"""Case files: loading, validation, overrides and derived quantities.
+
+A case is one scene in TOML, SI units, with the sections and keys of
+:data:`granpde.parameters.PARAMETERS`.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from .parameters import PARAMETERS, CaseError, coerce, parse_override, split_key
+
+__all__ = ["Case", "load_case", "CaseError"]
+
+
+class _Section:
+    """Attribute view of one section (``case.physics.grain_diameter``)."""
+
+    def __init__(self, name: str, values: Mapping[str, Any]):
+        object.__setattr__(self, "_name", name)
+        object.__setattr__(self, "_values", MappingProxyType(dict(values)))
+
+    def __getattr__(self, key):
+        try:
+            return self._values[key]
+        except KeyError:
+            raise AttributeError(f"{self._name}.{key}") from None
+
+    def __setattr__(self, key, value):
+        raise AttributeError("cases are immutable: use Case.with_overrides")
+
+    def as_dict(self) -> dict:
+        return dict(self._values)
+
+
+class Case:
+    """A validated scene with its derived quantities.
+
+    Parameters
+    ----------
+    values : dict
+        ``{section: {key: value}}``; missing keys take the table's defaults.
+    text : str
+        The case file's text (stored in the output's attributes).
+    name : str
+        Short name (the file stem), used for default output names.
+
+    Notes
+    -----
+    Derived quantities (the paper's notation):
+
+    - v_0 = 4W / (c rho_s pi D^2)                       basic grain speed, m/s
+    - B_1 = gamma P_0 (1-c)^2 d^2 / (180 mu_a c^2)      Darcy pressure diffusivity, m^2/s
+    - c_s = (gamma P_0 / ((1-c) rho_s c))^(1/2)          air-grain acoustic speed, m/s
+    - t_d = 18 mu_a / (g d rho_s)                        Stokes fall time of one grain, s
+    """
+
+    def __init__(self, values: Mapping[str, Mapping[str, Any]], text: str = "", name: str = "case"):
+        full: dict[str, dict[str, Any]] = {}
+        for section, entries in PARAMETERS.items():
+            given = dict(values.get(section, {}))
+            full[section] = {}
+            for key, par in entries.items():
+                raw = given.pop(key, par.default)
+                full[section][key] = coerce(section, key, raw)
+            if given:
+                key = sorted(given)[0]
+                raise CaseError(f"{section}.{key}: unknown key")
+        unknown = set(values) - set(PARAMETERS)
+        if unknown:
+            raise CaseError(f"{sorted(unknown)[0]}: unknown section (sections: {', '.join(PARAMETERS)})")
+        self._values = full
+        self.text = text
+        self.name = name
+        for section, entries in full.items():
+            object.__setattr__(self, section, _Section(section, entries))
+        self._check_consistency()
+
+    # ------------------------------------------------------------------ access
+    def get(self, dotted: str) -> Any:
+        section, key = split_key(dotted)
+        return self._values[section][key]
+
+    def as_dict(self) -> dict[str, dict[str, Any]]:
+        return {s: dict(v) for s, v in self._values.items()}
+
+    def with_overrides(self, overrides: Mapping[str, Any] | None) -> "Case":
+        """A new case with ``{"section.key": value}`` replaced."""
+        if not overrides:
+            return self
+        values = self.as_dict()
+        for dotted, value in overrides.items():
+            section, key = split_key(dotted)
+            values[section][key] = value
+        text = self.text
+        lines = "\n".join(f"#   {k} = {v!r}" for k, v in overrides.items())
+        text = f"{text.rstrip()}\n\n# overrides applied by granpde:\n{lines}\n"
+        return Case(values, text=text, name=self.name)
+
+    def _check_consistency(self):
+        if self.domain.length is not None and "length_over_D" in self._explicit_keys():
+            raise CaseError("domain.length: give either length or length_over_D, not both")
+        cmax = self.physics.max_compactness
+        if self.closure.model == "plug_train" and not self.physics.compactness < cmax:
+            raise CaseError(
+                f"physics.compactness: must be below physics.max_compactness = {cmax} "
+                f"for the plug-train closure, got {self.physics.compactness}"
+            )
+        if self.output.interval > self.output.t_end:
+            raise CaseError(
+                f"output.interval: must not exceed output.t_end = {self.output.t_end}, got {self.output.interval}"
+            )
+
+    def _explicit_keys(self) -> set[str]:
+        try:
+            data = tomllib.loads(self.text) if self.text else {}
+        except tomllib.TOMLDecodeError:
+            return set()
+        return set(data.get("domain", {}))
+
+    # ------------------------------------------------------- derived quantities
+    @property
+    def D(self) -> float:
+        """Tube diameter, m."""
+        return self.physics.tube_diameter
+
+    @property
+    def R(self) -> float:
+        """Tube radius, m."""
+        return 0.5 * self.physics.tube_diameter
+
+    @property
+    def mu_s(self) -> float:
+        """Friction coefficient tan(friction angle)."""
+        return math.tan(math.radians(self.physics.friction_angle_deg))
+
+    @property
+    def b(self) -> float:
+        """Capillary factor b of the closures (b = Gamma/D unless given)."""
+        if self.physics.capillary_b is not None:
+            return self.physics.capillary_b
+        return self.physics.surface_tension / self.D
+
+    @property
+    def v0(self) -> float:
+        """Basic-state grain speed v_0 = 4W/(c rho_s pi D^2), m/s."""
+        p = self.physics
+        return 4.0 * p.mass_flow_rate / (p.compactness * p.grain_density * math.pi * self.D**2)
+
+    @property
+    def P0(self) -> float:
+        """Basic-state pressure, Pa."""
+        return self.physics.p_atm
+
+    @property
+    def B1(self) -> float:
+        """Darcy pressure diffusivity at P_0, m^2/s."""
+        p = self.physics
+        c = p.compactness
+        return p.gamma * p.p_atm * (1 - c) ** 2 * p.grain_diameter**2 / (180.0 * p.air_viscosity * c**2)
+
+    @property
+    def c_s(self) -> float:
+        """Acoustic speed of the air-grain mixture (gamma P_0/((1-c) rho_s c))^(1/2), m/s."""
+        p = self.physics
+        c = p.compactness
+        return math.sqrt(p.gamma * p.p_atm / ((1 - c) * p.grain_density * c))
+
+    @property
+    def t_d(self) -> float:
+        """Stokes fall time 18 mu_a/(g d rho_s), s (the paper's time scale)."""
+        p = self.physics
+        if p.gravity == 0:
+            return math.inf
+        return 18.0 * p.air_viscosity / (p.gravity * p.grain_diameter * p.grain_density)
+
+    @property
+    def length(self) -> float:
+        """Domain length, m."""
+        if self.domain.length is not None:
+            return self.domain.length
+        return self.domain.length_over_D * self.D
+
+    @property
+    def dz(self) -> float:
+        """Grid spacing, m."""
+        return self.length / self.domain.points
+
+    @property
+    def plug_wavelength(self) -> float:
+        """Plug wavelength of the ``fixed`` plug-length factor, m."""
+        lam = self.closure.plug_wavelength
+        return self.length if lam is None else lam
+
+    @property
+    def output_file(self) -> str:
+        return self.output.file or f"{self.name}.nc"
+
+    def __repr__(self):
+        return f"Case({self.name!r})"
+
+
+def load_case(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Case:
+    """Read and validate a case file.
+
+    Parameters
+    ----------
+    path : str or Path
+        TOML case file.
+    overrides : dict, optional
+        ``{"section.key": value}``, e.g. ``{"physics.mass_flow_rate": 2e-3}``.
+        String values of the form accepted by ``--set`` are typed from the
+        parameter table.
+
+    Raises
+    ------
+    CaseError
+        One line naming the key and the reason.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise CaseError(f"{path}: cannot read case file ({err.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise CaseError(f"{path}: not valid TOML ({err})") from None
+    for section, entries in data.items():
+        if section in PARAMETERS and not isinstance(entries, dict):
+            raise CaseError(f"{section}: expected a table [{section}], got {entries!r}")
+    case = Case(data, text=text, name=path.stem)
+    return case.with_overrides(overrides)
+
+
+def parse_overrides(items: list[str] | None) -> dict[str, Any]:
+    """``["physics.gravity=9.8", ...]`` -> ``{"physics.gravity": 9.8}``."""
+    out = {}
+    for item in items or []:
+        section, key, value = parse_override(item)
+        out[f"{section}.{key}"] = value
+    return out

@@ -1,0 +1,283 @@
+"""The physics: every term of the model, stated once.
+
+Each term is a :class:`Term`: a numba kernel giving its pointwise contribution
+to the time derivative of one field, from the state ``u`` (rows ``p, v[, c]``),
+its centred first derivatives ``d1``, its advective (upwinded) first
+derivatives ``du`` and its second derivatives ``d2``, all of shape
+``(n_fields, N)``, and the constants ``prm`` (:data:`CONSTANTS`).  The
+simulator (:mod:`granpde.model`) sums the kernels on the grid; the linear
+module (:mod:`granpde.linear`) differentiates the very same kernels (complex
+step on their Python source) and replaces the derivative arrays by their
+Fourier symbols.  Nothing of the physics is written twice.
+
+State variables
+---------------
+p = P/P_0 - 1   relative air-pressure perturbation (1); working with p rather
+                than P keeps the 1-1000 Pa perturbations above round-off.
+v               grain speed, m/s, z pointing down (grains fall with v > 0).
+c               compactness (1), a field only in the plug-train family.
+
+Paper model (Franklin & Zambrano 2015, eqs. 1, 3, 6, 7), frozen c = c_0::
+
+    P_t = -v P_z - gamma P/(1-c) v_z + B(P) P_zz,
+          B(P) = gamma P (1-c)^2 d^2 / (180 mu_a c^2)
+    rho_s c (v_t + v v_z) = F - P_z - d(sigma_zz)/dz - (2/R) sigma_zr
+    d(sigma_zz)/dz = (rho_s/kappa) b E[v v_z]
+    sigma_zr = s chi (1/2) rho_s mu_s b E[v^2]
+
+``s = +1`` (``resistive``) or ``-1`` (``published``); ``chi = 1`` (``exact``)
+or ``1/2`` (``published``: its linearisation is the printed B_5 v_0 v~);
+``E`` is the plug-length factor exp(-a k), a constant (``fixed``) or the
+Fourier multiplier exp(-a|k|) (``spectral``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from numba import njit
+
+# ------------------------------------------------------------- state layout
+P, V, C = 0, 1, 2  # row of p, v, c in the state array
+
+# --------------------------------------------------------------- constants
+#: Names of the entries of the constants vector ``prm`` handed to kernels.
+CONSTANTS = (
+    "P0",  # basic pressure, Pa
+    "rho_s",  # grain density, kg/m^3
+    "c0",  # basic compactness
+    "gamma",  # ratio of specific heats
+    "B1",  # Darcy diffusivity at P0, c0, m^2/s
+    "kappa",  # redirection coefficient
+    "b",  # capillary factor
+    "mu_s",  # friction coefficient
+    "R",  # tube radius, m
+    "g",  # gravity, m/s^2
+    "v0",  # basic grain speed, m/s
+    "wall",  # s * chi: sign and coefficient convention of the wall stress
+    "E_gs",  # constant plug-length factor on the grain stress (1 when spectral)
+    "E_ws",  # constant plug-length factor on the wall stress (1 when spectral)
+    "force",  # body force per unit grain mass, m/s^2 (balanced mode)
+    "n_wall",  # plug-train wall exponent
+    "Pi0",  # plug-train granular-pressure scale, Pa
+    "c_max",  # random close packing
+    "eta",  # grain viscosity, Pa s
+    "K0",  # Darcy permeability scale d^2/(180 mu_a), m^2/(Pa s)
+)
+(
+    K_P0, K_RHO, K_C0, K_GAMMA, K_B1, K_KAPPA, K_B, K_MU, K_R, K_G, K_V0,
+    K_WALL, K_EGS, K_EWS, K_FORCE, K_NWALL, K_PI0, K_CMAX, K_ETA, K_K0,
+) = range(len(CONSTANTS))
+
+
+def constants(case) -> np.ndarray:
+    """The constants vector ``prm`` of a case (``force`` is set by the model)."""
+    ph, cl = case.physics, case.closure
+    sign = 1.0 if cl.wall_stress_sign == "resistive" else -1.0
+    chi = 1.0 if cl.coefficients == "exact" else 0.5
+    e_fixed = math.exp(-ph.plug_length_a * 2.0 * math.pi / case.plug_wavelength)
+    fixed = cl.plug_length == "fixed"
+    values = {
+        "P0": ph.p_atm,
+        "rho_s": ph.grain_density,
+        "c0": ph.compactness,
+        "gamma": ph.gamma,
+        "B1": case.B1,
+        "kappa": ph.redirection,
+        "b": case.b,
+        "mu_s": case.mu_s,
+        "R": case.R,
+        "g": ph.gravity,
+        "v0": case.v0,
+        "wall": sign * chi,
+        "E_gs": e_fixed if (fixed and cl.filter_grain_stress) else 1.0,
+        "E_ws": e_fixed if (fixed and cl.filter_wall_stress) else 1.0,
+        "force": 0.0,
+        "n_wall": ph.wall_exponent,
+        "Pi0": ph.granular_pressure,
+        "c_max": ph.max_compactness,
+        "eta": ph.grain_viscosity,
+        "K0": ph.grain_diameter**2 / (180.0 * ph.air_viscosity),
+    }
+    return np.array([values[name] for name in CONSTANTS], dtype=float)
+
+
+# ------------------------------------------------------------------- terms
+@dataclass(frozen=True)
+class Term:
+    """One additive term of one field's time derivative.
+
+    Parameters
+    ----------
+    name : str
+        The ``[terms]`` switch that turns it on.
+    field : int
+        Row of the field whose time derivative it contributes to.
+    kernel : numba dispatcher
+        ``kernel(u, d1, du, d2, prm) -> (N,)``; written with array
+        arithmetic only, so that its ``py_func`` also runs on complex input
+        (the linear module's complex-step derivative).
+    needs : tuple of (str, int)
+        Derivative arrays read by the kernel: ``("d1" | "du" | "d2", row)``.
+    filtered : bool
+        Whether the plug-length factor E[.] applies to the kernel's output.
+    weight : numba dispatcher, optional
+        ``weight(u, prm) -> (N,)`` multiplying E[kernel] after filtering
+        (a local factor outside the filter, e.g. 1/(rho_s c)).
+    """
+
+    name: str
+    field: int
+    kernel: Callable
+    needs: tuple[tuple[str, int], ...] = ()
+    filtered: bool = False
+    weight: Callable | None = None
+    doc: str = ""
+
+
+# --- air pressure -----------------------------------------------------------
+@njit(cache=True)
+def pressure_advection(u, d1, du, d2, prm):
+    """-v p_z (upwinded)."""
+    return -u[V] * du[P]
+
+
+@njit(cache=True)
+def compression_frozen(u, d1, du, d2, prm):
+    """-gamma (1+p)/(1-c_0) v_z."""
+    return -prm[K_GAMMA] * (1.0 + u[P]) / (1.0 - prm[K_C0]) * d1[V]
+
+
+@njit(cache=True)
+def diffusion_nonlinear(u, d1, du, d2, prm):
+    """B(P) p_zz with B(P) = B_1 P/P_0 = B_1 (1+p)."""
+    return prm[K_B1] * (1.0 + u[P]) * d2[P]
+
+
+@njit(cache=True)
+def diffusion_linear(u, d1, du, d2, prm):
+    """B_1 p_zz (B frozen at P_0)."""
+    return prm[K_B1] * d2[P]
+
+
+# --- grain momentum (frozen c) ----------------------------------------------
+@njit(cache=True)
+def pressure_gradient_frozen(u, d1, du, d2, prm):
+    """-P_z/(rho_s c_0) = -P_0 p_z/(rho_s c_0)."""
+    return -prm[K_P0] / (prm[K_RHO] * prm[K_C0]) * d1[P]
+
+
+@njit(cache=True)
+def grain_advection(u, d1, du, d2, prm):
+    """-v v_z (upwinded)."""
+    return -u[V] * du[V]
+
+
+@njit(cache=True)
+def grain_stress_frozen(u, d1, du, d2, prm):
+    """-(1/(rho_s c_0)) (rho_s/kappa) b E[v v_z]: advective, so upwinded."""
+    return -prm[K_B] * prm[K_EGS] / (prm[K_KAPPA] * prm[K_C0]) * (u[V] * du[V])
+
+
+@njit(cache=True)
+def wall_stress_frozen(u, d1, du, d2, prm):
+    """-(1/(rho_s c_0)) (2/R) s chi (1/2) rho_s mu_s b E[v^2]."""
+    return -prm[K_WALL] * prm[K_MU] * prm[K_B] * prm[K_EWS] / (prm[K_R] * prm[K_C0]) * (u[V] * u[V])
+
+
+# ----------------------------------------------------------------- forcing
+@njit(cache=True)
+def force_constant(u, out, prm):
+    """Balanced: F/(rho_s c_0) = constant (the basic state's negative term sum)."""
+    out[V] += prm[K_FORCE]
+
+
+@njit(cache=True)
+def force_gravity(u, out, prm):
+    """Gravity: F/(rho_s c_0) = g."""
+    out[V] += prm[K_G]
+
+
+@njit(cache=True)
+def force_flow_rate(u, out, prm):
+    """Constant flow rate: F(t) chosen so that d<v>/dt = 0 (frozen c: <v> = v_0)."""
+    out[V] -= np.mean(out[V])
+
+
+# ---------------------------------------------------------------- families
+@dataclass
+class Family:
+    """A closure family: its fields, basic state, terms and forcings.
+
+    A family lists the terms a case switches on; :mod:`granpde.model` and
+    :mod:`granpde.linear` work from this list alone, so a new closure is a
+    new family and touches neither the solvers nor the linear module.
+    """
+
+    name: str
+    fields: tuple[str, ...]
+    terms: list[Term] = field(default_factory=list)
+    forcing: Callable | None = None
+    #: forcing that removes the mean of the v tendency (acts on k = 0 only)
+    holds_mean: bool = False
+
+    def basic_state(self, case) -> np.ndarray:
+        """Uniform basic state, one value per field (p = 0, v = v_0, c = c_0)."""
+        values = {"p": 0.0, "v": case.v0, "c": case.physics.compactness}
+        return np.array([values[f] for f in self.fields])
+
+
+FORCINGS = {"balanced": force_constant, "gravity": force_gravity, "flow_rate": force_flow_rate}
+
+
+def paper_family(case) -> Family:
+    """The frozen-compactness model of the paper, with the case's switches."""
+    t, cl = case.terms, case.closure
+    spectral = cl.plug_length == "spectral"
+    catalogue = [
+        Term("pressure_advection", P, pressure_advection, (("du", P),), doc="-v p_z"),
+        Term("compression", P, compression_frozen, (("d1", V),), doc="-gamma (1+p)/(1-c) v_z"),
+        Term(
+            "pressure_diffusion",
+            P,
+            diffusion_nonlinear if t.nonlinear_diffusion else diffusion_linear,
+            (("d2", P),),
+            doc="B(P) p_zz",
+        ),
+        Term("pressure_gradient", V, pressure_gradient_frozen, (("d1", P),), doc="-P_z/(rho_s c)"),
+        Term("grain_advection", V, grain_advection, (("du", V),), doc="-v v_z"),
+        Term(
+            "grain_stress",
+            V,
+            grain_stress_frozen,
+            (("du", V),),
+            filtered=spectral and cl.filter_grain_stress,
+            doc="-(b/(kappa c)) E[v v_z]",
+        ),
+        Term(
+            "wall_stress",
+            V,
+            wall_stress_frozen,
+            (),
+            filtered=spectral and cl.filter_wall_stress,
+            doc="-(2/R) sigma_zr/(rho_s c)",
+        ),
+    ]
+    terms = [term for term in catalogue if getattr(t, term.name)]
+    mode = case.forcing.mode
+    return Family("paper", ("p", "v"), terms, FORCINGS[mode], holds_mean=mode == "flow_rate")
+
+
+FAMILIES: dict[str, Callable] = {"paper": paper_family}
+
+
+def family(case) -> Family:
+    """The closure family selected by ``closure.model``."""
+    try:
+        make = FAMILIES[case.closure.model]
+    except KeyError:
+        raise NotImplementedError(f"closure.model = {case.closure.model!r} is not implemented yet") from None
+    return make(case)

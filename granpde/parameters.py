@@ -1,0 +1,275 @@
+"""The parameter table: every case-file key with its default, unit and meaning.
+
+This table is the single source of truth for the case schema (in the spirit of
+veros' ``SETTINGS``): the loader rejects keys that are not listed here, checks
+each value against its entry, and types ``--set section.key=value`` overrides
+from it.  ``granpde info --keys`` prints it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+__all__ = ["Param", "PARAMETERS", "SECTIONS", "CaseError"]
+
+
+class CaseError(ValueError):
+    """An invalid case: the message names the key and the reason, on one line."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One case-file key.
+
+    Parameters
+    ----------
+    default
+        Value used when the key is absent (``None``: optional, no value).
+    unit : str
+        SI unit of the value ("1" for dimensionless, "" for non-numeric).
+    description : str
+        One line for users.
+    kind : str
+        ``float``, ``int``, ``bool``, ``str``, ``choice`` or ``modes``.
+    choices : tuple of str
+        Allowed values for ``kind == "choice"``.
+    check : callable, optional
+        ``check(value) -> str | None``; returns the reason when the value is
+        physically impossible.
+    """
+
+    default: Any
+    unit: str
+    description: str
+    kind: str = "float"
+    choices: tuple[str, ...] = ()
+    check: Callable[[Any], str | None] | None = field(default=None, compare=False)
+
+
+def _positive(x):
+    return None if x > 0 else "must be > 0"
+
+
+def _nonneg(x):
+    return None if x >= 0 else "must be >= 0"
+
+
+def _open_unit(x):
+    return None if 0 < x < 1 else "must lie in (0, 1)"
+
+
+def _angle(x):
+    return None if 0 < x < 90 else "must lie in (0, 90) degrees"
+
+
+def _gamma(x):
+    return None if x >= 1 else "must be >= 1"
+
+
+def _points(n):
+    return None if n >= 8 else "must be >= 8"
+
+
+def _cmax(x):
+    return None if 0 < x < 1 else "must lie in (0, 1)"
+
+
+_F, _I, _B, _S, _C = "float", "int", "bool", "str", "choice"
+
+#: Every key of a case file, by section.
+PARAMETERS: dict[str, dict[str, Param]] = {
+    "physics": {
+        "grain_diameter": Param(1.25e-4, "m", "grain diameter d", check=_positive),
+        "tube_diameter": Param(1.0e-2, "m", "tube diameter D = 2R", check=_positive),
+        "mass_flow_rate": Param(5.0e-3, "kg/s", "grain mass flow rate W", check=_positive),
+        "grain_density": Param(2500.0, "kg/m^3", "grain material density rho_s", check=_positive),
+        "compactness": Param(0.6, "1", "basic-state compactness c_0", check=_open_unit),
+        "redirection": Param(0.5, "1", "Janssen redirection coefficient kappa", check=_positive),
+        "friction_angle_deg": Param(32.0, "degree", "grain friction angle; mu_s = tan(angle)", check=_angle),
+        "surface_tension": Param(0.072, "N/m", "air-water surface tension Gamma; b = Gamma/D", check=_nonneg),
+        "capillary_b": Param(None, "N/m^2", "capillary factor b of the closures (overrides Gamma/D)", check=_nonneg),
+        "plug_length_a": Param(0.0, "m", "plug-length constant a of the factor exp(-a k)", check=_nonneg),
+        "p_atm": Param(1.0e5, "Pa", "basic-state (atmospheric) pressure P_0", check=_positive),
+        "gamma": Param(1.4, "1", "ratio of specific heats of the air (isentropic)", check=_gamma),
+        "air_viscosity": Param(1.8e-5, "Pa s", "dynamic viscosity of the air mu_a", check=_positive),
+        "gravity": Param(9.81, "m/s^2", "gravitational acceleration g (z points down)", check=_nonneg),
+        # plug-train closure (closure.model = "plug_train")
+        "wall_exponent": Param(20.0, "1", "plug-train wall stress exponent n in (c/c_0)^n", check=_nonneg),
+        "granular_pressure": Param(0.2, "Pa", "plug-train granular pressure scale Pi_0", check=_nonneg),
+        "max_compactness": Param(0.64, "1", "random close packing c_max of the plug-train closure", check=_cmax),
+        "grain_viscosity": Param(100.0, "Pa s", "plug-train grain viscosity eta", check=_nonneg),
+    },
+    "closure": {
+        "model": Param("paper", "", "closure family: frozen-c paper model or variable-c plug train", _C, ("paper", "plug_train")),
+        "wall_stress_sign": Param("resistive", "", "wall stress resists motion, or the published (anti-damping) sign", _C, ("resistive", "published")),
+        "coefficients": Param("exact", "", "wall term as written, or scaled to the printed B_5", _C, ("exact", "published")),
+        "plug_length": Param("fixed", "", "exp(-a k): constant with k = 2 pi/plug_wavelength, or Fourier multiplier exp(-a|k|)", _C, ("fixed", "spectral")),
+        "plug_wavelength": Param(None, "m", "plug wavelength for plug_length = fixed (default: domain length)", check=_positive),
+        "filter_grain_stress": Param(True, "", "apply the plug-length factor to the grain-stress closure", _B),
+        "filter_wall_stress": Param(True, "", "apply the plug-length factor to the wall-stress closure", _B),
+    },
+    "terms": {
+        "pressure_advection": Param(True, "", "-v dP/dz in the air-pressure equation", _B),
+        "compression": Param(True, "", "-gamma P/(1-c) dv/dz in the air-pressure equation", _B),
+        "pressure_diffusion": Param(True, "", "Darcy diffusion B(P) d2P/dz2 in the air-pressure equation", _B),
+        "nonlinear_diffusion": Param(True, "", "B follows the local P (false: B = B_1 frozen at P_0)", _B),
+        "pressure_gradient": Param(True, "", "-dP/dz force on the grains", _B),
+        "grain_advection": Param(True, "", "-v dv/dz grain inertia", _B),
+        "grain_stress": Param(True, "", "-d(sigma_zz)/dz grain-stress closure", _B),
+        "wall_stress": Param(True, "", "-(2/R) sigma_zr wall-stress closure", _B),
+    },
+    "forcing": {
+        "mode": Param("balanced", "", "body force: balance the basic state, real gravity, or hold the mean grain speed at v_0", _C, ("balanced", "gravity", "flow_rate")),
+    },
+    "domain": {
+        "length": Param(None, "m", "length of the periodic domain (overrides length_over_D)", check=_positive),
+        "length_over_D": Param(64.0, "1", "length of the periodic domain in tube diameters", check=_positive),
+        "points": Param(256, "1", "number of grid points", _I, check=_points),
+    },
+    "numerics": {
+        "scheme": Param("upwind2", "", "spatial scheme: centred 2nd order with 1st/2nd-order upwind advection, all centred, or pseudo-spectral", _C, ("upwind1", "upwind2", "centred", "spectral")),
+    },
+    "initial": {
+        "modes": Param([], "", "Fourier modes [{field, n, amplitude, phase}] added to the basic state (amplitude relative: p to P_0, v to v_0, c to c_0)", "modes"),
+        "noise_amplitude": Param(0.0, "1", "white-noise amplitude relative to the basic state", check=_nonneg),
+        "noise_seed": Param(0, "1", "seed of the white noise", _I),
+    },
+    "solver": {
+        "name": Param("explicit", "", "solver name from granpde.solvers.SOLVERS", _S),
+        "dt": Param(None, "s", "time step (fixed-step solvers) or initial step (adaptive)", check=_positive),
+        "dt_safety": Param(0.5, "1", "fraction of the explicit stability limit used when dt is not given", check=_positive),
+        "rtol": Param(1e-6, "1", "relative tolerance of adaptive solvers", check=_positive),
+        "atol": Param(1e-9, "1", "absolute tolerance of adaptive solvers (state units: p, m/s, 1)", check=_positive),
+    },
+    "output": {
+        "t_end": Param(0.05, "s", "end time of the run", check=_positive),
+        "interval": Param(1e-3, "s", "time between stored states", check=_positive),
+        "file": Param("", "", "netCDF output path (empty: <case name>.nc)", _S),
+    },
+}
+
+SECTIONS = tuple(PARAMETERS)
+
+MODE_KEYS = {"field": "", "n": 1, "amplitude": 0.0, "phase": 0.0}
+
+
+def is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def coerce(section: str, key: str, value: Any) -> Any:
+    """Check one value against the table; return it in its canonical type.
+
+    Raises
+    ------
+    CaseError
+        Naming ``section.key`` and the reason.
+    """
+    name = f"{section}.{key}"
+    par = PARAMETERS[section][key]
+    if value is None:
+        return None
+    kind = par.kind
+    if kind == "float":
+        if not is_number(value):
+            raise CaseError(f"{name}: expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise CaseError(f"{name}: must be finite, got {value!r}")
+    elif kind == "int":
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise CaseError(f"{name}: expected an integer, got {value!r}")
+    elif kind == "bool":
+        if not isinstance(value, bool):
+            raise CaseError(f"{name}: expected true or false, got {value!r}")
+    elif kind == "str":
+        if not isinstance(value, str):
+            raise CaseError(f"{name}: expected a string, got {value!r}")
+    elif kind == "choice":
+        if value not in par.choices:
+            raise CaseError(f"{name}: must be one of {', '.join(par.choices)}; got {value!r}")
+    elif kind == "modes":
+        value = _coerce_modes(name, value)
+    if par.check is not None:
+        reason = par.check(value)
+        if reason:
+            raise CaseError(f"{name}: {reason}, got {value!r}")
+    return value
+
+
+def _coerce_modes(name: str, value: Any) -> list[dict]:
+    if not isinstance(value, list):
+        raise CaseError(f"{name}: expected a list of tables, got {value!r}")
+    out = []
+    for i, mode in enumerate(value):
+        where = f"{name}[{i}]"
+        if not isinstance(mode, dict):
+            raise CaseError(f"{where}: expected a table {{field, n, amplitude, phase}}, got {mode!r}")
+        unknown = set(mode) - set(MODE_KEYS)
+        if unknown:
+            raise CaseError(f"{where}.{sorted(unknown)[0]}: unknown key (allowed: {', '.join(MODE_KEYS)})")
+        m = dict(MODE_KEYS) | mode
+        if m["field"] not in ("p", "v", "c"):
+            raise CaseError(f"{where}.field: must be one of p, v, c; got {m['field']!r}")
+        if not isinstance(m["n"], int) or isinstance(m["n"], bool) or m["n"] < 0:
+            raise CaseError(f"{where}.n: expected a non-negative integer mode number, got {m['n']!r}")
+        for key in ("amplitude", "phase"):
+            if not is_number(m[key]) or not math.isfinite(m[key]):
+                raise CaseError(f"{where}.{key}: expected a finite number, got {m[key]!r}")
+            m[key] = float(m[key])
+        out.append(m)
+    return out
+
+
+def parse_override(text: str) -> tuple[str, str, Any]:
+    """Parse ``section.key=value`` typed from the table.
+
+    The value is read as TOML (so ``1e-3``, ``true``, ``"name"`` and
+    ``[{field="p", n=3, amplitude=1e-6}]`` all work); for string keys a bare
+    word is accepted too.
+    """
+    import tomllib
+
+    if "=" not in text:
+        raise CaseError(f"--set {text}: expected section.key=value")
+    dotted, raw = text.split("=", 1)
+    section, key = split_key(dotted.strip())
+    par = PARAMETERS[section][key]
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"x = {raw}")["x"]
+    except tomllib.TOMLDecodeError:
+        if par.kind in ("str", "choice"):
+            value = raw
+        else:
+            raise CaseError(f"{section}.{key}: cannot read {raw!r} as a {par.kind}") from None
+    if par.kind == "float" and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    return section, key, value
+
+
+def split_key(dotted: str) -> tuple[str, str]:
+    """``"physics.gravity"`` -> ``("physics", "gravity")``, checked against the table."""
+    if dotted.count(".") != 1:
+        raise CaseError(f"{dotted}: expected section.key")
+    section, key = dotted.split(".")
+    if section not in PARAMETERS:
+        raise CaseError(f"{dotted}: unknown section {section!r} (sections: {', '.join(SECTIONS)})")
+    if key not in PARAMETERS[section]:
+        raise CaseError(f"{dotted}: unknown key")
+    return section, key
+
+
+def table_text() -> str:
+    """The parameter table as aligned text (for ``granpde info --keys`` and docs)."""
+    lines = []
+    for section, entries in PARAMETERS.items():
+        lines.append(f"[{section}]")
+        for key, p in entries.items():
+            default = p.default if p.kind != "choice" else f"{p.default} ({'|'.join(p.choices)})"
+            lines.append(f"  {key:22s} {str(default):28s} {p.unit:8s} {p.description}")
+    return "\n".join(lines)
