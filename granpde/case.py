@@ -110,6 +110,10 @@ class Case:
                 f"physics.compactness: must be below physics.max_compactness = {cmax} "
                 f"for the plug-train closure, got {self.physics.compactness}"
             )
+        from .solvers import SOLVERS
+
+        if self.solver.name not in SOLVERS:
+            raise CaseError(f"solver.name: unknown solver {self.solver.name!r} (known: {', '.join(SOLVERS)})")
         if self.output.interval > self.output.t_end:
             raise CaseError(
                 f"output.interval: must not exceed output.t_end = {self.output.t_end}, got {self.output.interval}"

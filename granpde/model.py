@@ -82,7 +82,7 @@ def _rhs_source(family: closures.Family, scheme: str) -> str:
 
 def _source_hash() -> str:
     h = hashlib.sha1()
-    for mod in ("closures.py", "stencils.py", "model.py"):
+    for mod in ("closures.py", "stencils.py", "model.py", "integrators.py"):
         h.update((_HERE / mod).read_bytes())
     return h.hexdigest()[:12]
 
@@ -90,9 +90,12 @@ def _source_hash() -> str:
 _LOADED: dict[str, object] = {}
 
 
-def compile_rhs(family: closures.Family, scheme: str):
-    """The compiled ``rhs(u, prm, mult, dz)`` of a family (cached on disk)."""
-    src = _rhs_source(family, scheme)
+def compile_kernels(family: closures.Family, scheme: str):
+    """The generated kernel module of a family: ``rhs(u, prm, mult, dz)`` and
+    the steppers of :mod:`granpde.integrators`, compiled once and cached on disk."""
+    from .integrators import STEPPER_SOURCE
+
+    src = _rhs_source(family, scheme) + STEPPER_SOURCE
     key = hashlib.sha1((src + _source_hash()).encode()).hexdigest()[:16]
     if key in _LOADED:
         return _LOADED[key]
@@ -106,8 +109,8 @@ def compile_rhs(family: closures.Family, scheme: str):
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
-    _LOADED[key] = module.rhs
-    return module.rhs
+    _LOADED[key] = module
+    return module
 
 
 class GranularFlowPDE(PDEBase):
@@ -141,7 +144,8 @@ class GranularFlowPDE(PDEBase):
         self.dz = case.dz
         k = stencils.grid_wavenumbers(case.domain.points, self.dz)
         self.mult = np.exp(-case.physics.plug_length_a * k)
-        self.rhs_kernel = compile_rhs(self.family, self.scheme)
+        self.kernels = compile_kernels(self.family, self.scheme)
+        self.rhs_kernel = self.kernels.rhs
         self.prm = closures.constants(case)
         if case.forcing.mode == "balanced":
             u0 = self.uniform_state()

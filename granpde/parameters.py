@@ -137,7 +137,7 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "noise_seed": Param(0, "1", "seed of the white noise", _I),
     },
     "solver": {
-        "name": Param("explicit", "", "solver name from granpde.solvers.SOLVERS", _S),
+        "name": Param("rk4", "", "solver name from granpde.solvers.SOLVERS (granpde info --solvers)", _S),
         "dt": Param(None, "s", "time step (fixed-step solvers) or initial step (adaptive)", check=_positive),
         "dt_safety": Param(0.5, "1", "fraction of the explicit stability limit used when dt is not given", check=_positive),
         "rtol": Param(1e-6, "1", "relative tolerance of adaptive solvers", check=_positive),

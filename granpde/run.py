@@ -1,0 +1,174 @@
+"""Running a case: model + solver + output, returning an xarray Dataset."""
+
+from __future__ import annotations
+
+import math
+import signal
+import time as _time
+
+import numpy as np
+import pde
+from pde.trackers.base import TrackerBase
+from pde.trackers.interrupts import FixedInterrupts
+
+from .closures import K_FORCE
+from .integrators import NonPhysicalState
+from .io import NetCDFWriter, dataset_from_arrays, global_attributes
+from .model import GranularFlowPDE
+from .solvers import make_solver
+
+__all__ = ["simulate", "RunStopped", "StateRecorder"]
+
+
+class RunStopped(RuntimeError):
+    """The run stopped before t_end; ``dataset`` holds every state reached."""
+
+    def __init__(self, message, dataset=None, path=None):
+        super().__init__(message)
+        self.dataset = dataset
+        self.path = path
+
+
+class StateRecorder(TrackerBase):
+    """Stores the state at every output time and checks that it is physical.
+
+    A non-finite value, P <= 0 or a compactness outside [0, 1) stops the run
+    (py-pde ``StopIteration``) with a message naming the time, the place and
+    the quantity; the offending state is not stored, so the last stored state
+    is the last good one.
+    """
+
+    def __init__(self, interrupts, model: GranularFlowPDE, writer: NetCDFWriter | None = None):
+        super().__init__(interrupts=interrupts)
+        self.model = model
+        self.writer = writer
+        self.times: list[float] = []
+        self.states: list[np.ndarray] = []
+        self.problem: str | None = None
+
+    def check(self, data: np.ndarray, t: float) -> str | None:
+        z = self.model.grid.axes_coords[0]
+        for row, name in enumerate(self.model.fields):
+            bad = ~np.isfinite(data[row])
+            if bad.any():
+                i = int(np.argmax(bad))
+                return f"non-finite {name} at t = {t:.6g} s, z = {z[i]:.6g} m"
+        fields = self.model.fields
+        if "p" in fields:
+            p = data[fields.index("p")]
+            if (p <= -1).any():
+                i = int(np.argmin(p))
+                return f"pressure P = {self.model.case.P0 * (1 + p[i]):.6g} Pa <= 0 at t = {t:.6g} s, z = {z[i]:.6g} m"
+        if "c" in fields:
+            c = data[fields.index("c")]
+            if (c < 0).any() or (c >= 1).any():
+                i = int(np.argmin(c)) if (c < 0).any() else int(np.argmax(c))
+                return f"compactness c = {c[i]:.6g} outside [0, 1) at t = {t:.6g} s, z = {z[i]:.6g} m"
+        return None
+
+    def handle(self, field, t: float) -> None:
+        data = field.data
+        problem = self.check(data, t)
+        if problem is not None:
+            self.problem = problem
+            raise StopIteration(problem)
+        self.store(t, data)
+
+    def store(self, t: float, data: np.ndarray) -> None:
+        self.times.append(float(t))
+        self.states.append(np.array(data, copy=True))
+        if self.writer is not None:
+            self.writer.append(t, data)
+
+
+def _solver_info(case, dt) -> dict:
+    s = case.solver
+    info = {"name": s.name, "dt": dt if dt is not None else "adaptive", "rtol": s.rtol, "atol": s.atol}
+    return info
+
+
+def simulate(case, output=None, overwrite: bool = False, progress: bool = False, initial=None, t_start: float = 0.0):
+    """Integrate a case and return its stored states.
+
+    Parameters
+    ----------
+    case : granpde.Case
+    output : str or Path, optional
+        netCDF file written incrementally while the run goes on.
+    overwrite : bool
+        Replace an existing output file.
+    progress : bool
+        Show py-pde's progress bar.
+    initial : ndarray, optional
+        Initial state (n_fields, N) instead of the case's ``[initial]``.
+    t_start : float
+        Start time, s.
+
+    Returns
+    -------
+    xarray.Dataset
+        Variables ``P`` (Pa), ``p``, ``v`` (m/s) [, ``c``] on (time, z).
+
+    Raises
+    ------
+    RunStopped
+        The run stopped early (non-physical state, solver failure, signal);
+        its ``dataset`` holds what was computed and the file is closed with
+        the reason in its ``stop_reason`` attribute.
+    """
+    model = GranularFlowPDE(case)
+    solver, dt = make_solver(model, case)
+    data = model.initial_data() if initial is None else np.asarray(initial, dtype=float)
+    state = model.state_from_data(data)
+    info = _solver_info(case, dt)
+    attrs = global_attributes(case, info)
+    attrs["force"] = float(model.prm[K_FORCE])
+    attrs["force_units"] = "m s-2"
+    z = model.grid.axes_coords[0]
+    writer = NetCDFWriter(output, z, model.fields, attrs, case.P0, overwrite=overwrite) if output else None
+    t_end = case.output.t_end
+    # output times on a fixed lattice from t_start, so resumed runs land on the same times
+    times = t_start + case.output.interval * np.arange(0, math.floor((t_end - t_start) / case.output.interval * (1 + 1e-12)) + 1)
+    if times[-1] < t_end - 1e-12 * t_end:
+        times = np.append(times, t_end)
+    recorder = StateRecorder(FixedInterrupts(times), model, writer)
+    trackers = [recorder]
+    if progress:
+        trackers.append("progress")
+    controller = pde.Controller(solver, t_range=(t_start, t_end), tracker=trackers)
+
+    previous = signal.getsignal(signal.SIGTERM)
+
+    def _sigterm(signum, frame):
+        raise KeyboardInterrupt("SIGTERM")
+
+    try:
+        signal.signal(signal.SIGTERM, _sigterm)
+    except ValueError:  # not in the main thread
+        previous = None
+    wall = _time.perf_counter()
+    status, reason = "complete", "reached t_end"
+    try:
+        controller.run(state, dt=dt)
+        if recorder.problem is not None:
+            status, reason = "stopped", recorder.problem
+        elif not controller.info.get("successful", False):
+            status, reason = "interrupted", controller.info.get("stop_reason", "interrupted")
+    except NonPhysicalState as err:
+        status, reason = "stopped", str(err)
+        # the last good state (one step before the problem) joins the record
+        if not recorder.times or err.t_good > recorder.times[-1]:
+            recorder.store(err.t_good, err.u_good)
+    except Exception as err:  # solver failure: keep what was computed
+        status, reason = "stopped", f"{type(err).__name__}: {err}"
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    wall = _time.perf_counter() - wall
+    extra = {"wall_time_s": wall, "t_final": recorder.times[-1] if recorder.times else t_start}
+    path = writer.close(status, reason, **extra) if writer is not None else None
+    attrs.update(status=status, stop_reason=reason, **extra)
+    ds = dataset_from_arrays(recorder.times, recorder.states, z, model.fields, attrs, case.P0) if recorder.times else None
+    if status != "complete":
+        raise RunStopped(f"run {status}: {reason}", dataset=ds, path=path)
+    return ds

@@ -1,0 +1,238 @@
+"""Time integrators, chosen by name from :data:`SOLVERS`.
+
+Every entry builds a py-pde solver object for a :class:`GranularFlowPDE`, so
+all of them run under the same :class:`pde.Controller`, trackers and output.
+Explicit fixed-step solvers take their default step from the linear stability
+of the discretised model (the eigenvalues of its Jacobian at the basic state,
+:func:`granpde.linear.grid_eigenvalues`) and refuse a step beyond it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import pde
+
+from . import linear
+
+__all__ = ["SOLVERS", "SolverSpec", "SolverError", "make_solver", "explicit_dt_limit", "simple_limits"]
+
+
+class SolverError(RuntimeError):
+    """A solver cannot run the case as asked (message states why)."""
+
+
+def _poly(*coef):
+    def R(z):
+        return sum(c * z**i for i, c in enumerate(coef))
+
+    return R
+
+
+@dataclass(frozen=True)
+class SolverSpec:
+    """A registered integrator.
+
+    Parameters
+    ----------
+    build : callable
+        ``build(model, case) -> pde.solvers.SolverBase``.
+    fixed_step : bool
+        Takes ``solver.dt`` as its step (else adaptive / tolerance driven).
+    stability : callable, optional
+        Stability function R(z) of an explicit fixed-step scheme; the default
+        step is ``dt_safety`` times the largest stable step.
+    description : str
+    """
+
+    build: Callable
+    fixed_step: bool
+    stability: Callable | None = None
+    description: str = ""
+    options: dict = field(default_factory=dict)
+
+
+def _explicit(cls, adaptive=False):
+    def build(model, case):
+        return cls(model, adaptive=adaptive, tolerance=case.solver.rtol)
+
+    return build
+
+
+def _implicit(cls):
+    def build(model, case):
+        return cls(model, maxerror=case.solver.rtol)
+
+    return build
+
+
+def jacobian_sparsity(model):
+    """Structural sparsity of the discrete Jacobian, a scipy sparse matrix.
+
+    From the kernels' partial derivatives (which fields a term reads, through
+    which stencil); spectral derivatives, spectral filters and the held flow
+    rate (a mean) couple a whole row.
+    """
+    import scipy.sparse as sp
+
+    fam = model.family
+    n = model.case.domain.points
+    nf = len(fam.fields)
+    u0 = fam.basic_state(model.case)
+    blocks = [[None] * nf for _ in range(nf)]
+    dense = np.ones((n, n))
+    for term in fam.terms:
+        lin = linear.term_linearisation(term, u0, model.prm)
+        i = term.field
+        for j in range(nf):
+            offsets = set()
+            if lin["u"][j] != 0 or lin["w"][j] != 0:
+                offsets.add(0)
+            for name in ("d1", "du", "d2"):
+                if lin[name][j] != 0:
+                    offsets |= {-2, -1, 0, 1, 2}
+            if not offsets:
+                continue
+            if term.filtered or model.scheme == "spectral":
+                blocks[i][j] = dense
+                continue
+            band = np.zeros((n, n))
+            for off in offsets:
+                band[np.arange(n), (np.arange(n) + off) % n] = 1
+            blocks[i][j] = band if blocks[i][j] is None else np.maximum(blocks[i][j], band)
+    for i in range(nf):
+        for j in range(nf):
+            if blocks[i][j] is None:
+                blocks[i][j] = np.zeros((n, n))
+    if fam.holds_mean:
+        from .closures import V
+
+        for j in range(nf):
+            if blocks[V][j].any():
+                blocks[V][j] = dense
+    return sp.csr_matrix(np.block(blocks))
+
+
+def _scipy(method, sparse=True):
+    def build(model, case):
+        kw = dict(method=method, rtol=case.solver.rtol, atol=case.solver.atol)
+        if sparse:
+            kw["jac_sparsity"] = jacobian_sparsity(model)
+        return pde.ScipySolver(model, **kw)
+
+    return build
+
+
+def _compiled(method):
+    def build(model, case):
+        from .integrators import CompiledFixedStepSolver
+
+        return CompiledFixedStepSolver(model, method=method)
+
+    return build
+
+
+EULER = _poly(1, 1)
+RK4 = _poly(1, 1, 1 / 2, 1 / 6, 1 / 24)
+
+#: The registry: name -> :class:`SolverSpec`.
+SOLVERS: dict[str, SolverSpec] = {
+    "euler": SolverSpec(_compiled("euler"), True, EULER, "explicit Euler, fixed step, cached compiled stepper"),
+    "rk4": SolverSpec(_compiled("rk4"), True, RK4, "classical Runge-Kutta, fixed step, cached compiled stepper"),
+    "pypde-euler": SolverSpec(_explicit(pde.EulerSolver), True, EULER, "py-pde explicit Euler, fixed step"),
+    "pypde-rk4": SolverSpec(_explicit(pde.RungeKuttaSolver), True, RK4, "py-pde classical Runge-Kutta, fixed step"),
+    "pypde-euler-adaptive": SolverSpec(_explicit(pde.EulerSolver, adaptive=True), False, None, "py-pde Euler with adaptive step (tolerance rtol)"),
+    "pypde-rk45": SolverSpec(_explicit(pde.RungeKuttaSolver, adaptive=True), False, None, "py-pde adaptive Runge-Kutta-Fehlberg (tolerance rtol)"),
+    "pypde-implicit": SolverSpec(_implicit(pde.ImplicitSolver), True, None, "py-pde backward Euler, fixed-point iteration (no Newton)"),
+    "pypde-crank-nicolson": SolverSpec(_implicit(pde.CrankNicolsonSolver), True, None, "py-pde Crank-Nicolson, fixed-point iteration (no Newton)"),
+    "scipy-bdf": SolverSpec(_scipy("BDF"), False, None, "scipy solve_ivp BDF with the structural jac_sparsity"),
+    "scipy-lsoda": SolverSpec(_scipy("LSODA", sparse=False), False, None, "scipy solve_ivp LSODA"),
+    "scipy-rk45": SolverSpec(_scipy("RK45", sparse=False), False, None, "scipy solve_ivp Dormand-Prince RK45"),
+}
+
+
+def register(name: str, spec: SolverSpec) -> None:
+    """Add a solver to the registry (e.g. from :mod:`granpde.etd`)."""
+    SOLVERS[name] = spec
+
+
+def explicit_dt_limit(model, stability: Callable) -> float:
+    """Largest step for which every discrete eigenvalue stays stable, s.
+
+    A mode with Re(lambda) > 0 (a physical instability) only needs
+    |R(h lambda)| <= |exp(h lambda)|.
+    """
+    lam = linear.grid_eigenvalues(model)
+    lam = lam[np.abs(lam) > 0]
+    if lam.size == 0:
+        return math.inf
+
+    def ok(h):
+        z = h * lam
+        bound = np.maximum(1.0, np.exp(z.real))
+        return bool(np.all(np.abs(stability(z)) <= bound * (1 + 1e-9)))
+
+    lo, hi = 0.0, 10.0 / np.abs(lam).max()
+    while ok(hi):
+        lo, hi = hi, 2 * hi
+        if hi > 1e6:
+            return math.inf
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
+
+
+def simple_limits(case) -> dict[str, float]:
+    """Textbook explicit-step limits, s: diffusion dz^2/(2 B_1), acoustic dz/(v_0 + c_s)."""
+    dz = case.dz
+    out = {"diffusion": dz**2 / (2 * case.B1) if case.terms.pressure_diffusion else math.inf}
+    out["acoustic"] = dz / (abs(case.v0) + case.c_s)
+    return out
+
+
+def resolve_dt(model, case, spec: SolverSpec) -> float | None:
+    """The step a solver will use: the case's, or the safe default; checked."""
+    dt = case.solver.dt
+    if spec.stability is None:
+        if dt is None and spec.fixed_step:
+            # implicit fixed-step solvers: default to the explicit Euler limit
+            # (their fixed-point iteration does not converge much beyond it)
+            dt = case.solver.dt_safety * explicit_dt_limit(model, EULER)
+        return dt
+    limit = explicit_dt_limit(model, spec.stability)
+    if dt is None:
+        return case.solver.dt_safety * limit
+    if dt > limit:
+        lim = simple_limits(case)
+        raise SolverError(
+            f"solver.dt: {dt:.3g} s exceeds the stability limit {limit:.3g} s of {case.solver.name!r} on this grid "
+            f"(diffusion dz^2/(2 B_1) = {lim['diffusion']:.3g} s, acoustic dz/(v_0 + c_s) = {lim['acoustic']:.3g} s); "
+            f"reduce solver.dt or choose an implicit or exponential solver"
+        )
+    return dt
+
+
+def fit_dt_to_interval(dt: float, interval: float) -> float:
+    """The largest step <= dt that divides the output interval an integer number of times."""
+    return interval / math.ceil(interval / dt * (1 - 1e-12))
+
+
+def make_solver(model, case):
+    """(py-pde solver object, dt) for the case's ``solver.name``.
+
+    Fixed steps are shortened so that every output time is hit exactly.
+    """
+    name = case.solver.name
+    if name not in SOLVERS:
+        from .parameters import CaseError
+
+        raise CaseError(f"solver.name: unknown solver {name!r} (known: {', '.join(SOLVERS)})")
+    spec = SOLVERS[name]
+    dt = resolve_dt(model, case, spec)
+    if spec.fixed_step and dt is not None:
+        dt = fit_dt_to_interval(dt, case.output.interval)
+    return spec.build(model, case), dt
