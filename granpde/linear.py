@@ -18,7 +18,21 @@ import numpy as np
 
 from . import closures, stencils
 
-__all__ = ["term_linearisation", "matrix", "dispersion", "semidiscrete_dispersion", "grid_eigenvalues"]
+__all__ = [
+    "term_linearisation",
+    "matrix",
+    "dispersion",
+    "semidiscrete_dispersion",
+    "grid_eigenvalues",
+    "grid_jacobian",
+    "numerical_jacobian",
+    "top_growth",
+    "unstable_band",
+    "fastest_mode",
+    "analyse",
+    "dispersion_dataset",
+    "semidiscrete_convergence",
+]
 
 _H = 1e-30  # complex step
 
@@ -62,6 +76,52 @@ def term_linearisation(term: closures.Term, u0: np.ndarray, prm: np.ndarray) -> 
     return out
 
 
+def flux_linearisation(term: closures.FluxTerm, u0: np.ndarray, prm: np.ndarray) -> dict:
+    """Partial derivatives of a flux-form term at the uniform state ``u0``.
+
+    Returns
+    -------
+    dict
+        ``{"uf": (nf,), "gf": (nf,)}``: partials of the face flux with respect
+        to the face values and face gradients, times the weight at ``u0``.
+        (The weight's own partials multiply div F = 0 at a uniform state.)
+    """
+    nf = u0.size
+    u = u0[:, None].astype(float)
+    zero = np.zeros_like(u)
+    scale = np.maximum(np.abs(u0), 1.0)
+    f = term.flux.py_func
+    w0 = 1.0 if term.weight is None else float(term.weight.py_func(u, prm)[0])
+    args = [u, zero, prm]
+    return {
+        name: np.array([w0 * _complex_step(f, args, which, j, scale[j])[0] for j in range(nf)])
+        for which, name in enumerate(("uf", "gf"))
+    }
+
+
+def _flux_matrix(model, k, dz, A) -> None:
+    """Add the flux-form terms' symbols to A (in place).
+
+    The symbol of ``-w div F(uf, gf)`` is ``-(divergence) * sum_j
+    (dF/duf_j face_j + dF/dgf_j gradient) w``, with the face-value symbol of
+    each row (upwind-reconstructed or averaged) from
+    :func:`granpde.stencils.face_symbol`; continuous when ``dz`` is None.
+    """
+    fam = model.family
+    u0 = fam.basic_state(model.case)
+    nf = u0.size
+    sign = np.sign(u0[closures.V]) or 1.0
+    div = stencils.face_symbol("divergence", k, dz)
+    grad = stencils.face_symbol("gradient", k, dz)
+    face = [
+        stencils.face_symbol("upwind3" if j in fam.upwind_faces else "average", k, dz, sign) for j in range(nf)
+    ]
+    for term in fam.flux_terms:
+        lin = flux_linearisation(term, u0, model.prm)
+        for j in range(nf):
+            A[:, term.field, j] -= div * (lin["uf"][j] * face[j] + lin["gf"][j] * grad)
+
+
 def matrix(model, k, discrete: bool = False) -> np.ndarray:
     """The linear operator A(k), shape (len(k), nf, nf), with du^/dt = A u^.
 
@@ -90,6 +150,8 @@ def matrix(model, k, discrete: bool = False) -> np.ndarray:
         for j in range(nf):
             local = lin["u"][j] + lin["d1"][j] * sym["d1"] + lin["du"][j] * sym["du"] + lin["d2"][j] * sym["d2"]
             A[:, term.field, j] += e * local + lin["w"][j]
+    if getattr(fam, "flux_terms", None):
+        _flux_matrix(model, k, dz, A)
     if fam.holds_mean:
         A[k == 0, closures.V, :] = 0.0
     return A
@@ -102,6 +164,12 @@ def _sorted_eig(A):
     omega = np.take_along_axis(omega, order, axis=1)
     vec = np.take_along_axis(vec, order[:, None, :], axis=2)
     return omega.T, np.transpose(vec, (2, 1, 0))
+
+
+def _as_model(case_or_model):
+    from .model import GranularFlowPDE
+
+    return case_or_model if isinstance(case_or_model, GranularFlowPDE) else GranularFlowPDE(case_or_model)
 
 
 def dispersion(case_or_model, k, discrete: bool = False):
@@ -156,3 +224,322 @@ def grid_eigenvalues(model) -> np.ndarray:
     # A(-k) = conj(A(k)) for a real operator
     lam = np.where((k < 0)[:, None], np.conj(lam), lam)
     return lam.ravel()
+
+
+# ------------------------------------------------------- discrete Jacobians
+def grid_jacobian(model) -> np.ndarray:
+    """The Jacobian of the discretised right-hand side at the basic state, from A(k).
+
+    The Jacobian is block-circulant: block (f', f) is the circulant matrix
+    whose first column is the inverse DFT of A(k_m)[f', f] over the grid
+    wavenumbers k_m (A(-k) = conj A(k)).  Rows and columns are ordered as
+    ``model.rhs(u).ravel()`` and ``u.ravel()``: field-major.
+
+    Returns
+    -------
+    ndarray, shape (n_fields * N, n_fields * N), 1/s (in the state's units)
+    """
+    n = model.case.domain.points
+    k = 2.0 * np.pi * np.fft.fftfreq(n, d=model.dz)
+    A = matrix(model, np.abs(k), discrete=True)
+    A = np.where((k < 0)[:, None, None], np.conj(A), A)
+    col = np.fft.ifft(A, axis=0).real  # (N, nf, nf): first columns of the circulant blocks
+    nf = A.shape[1]
+    idx = (np.arange(n)[:, None] - np.arange(n)[None, :]) % n
+    J = np.empty((nf * n, nf * n))
+    for a in range(nf):
+        for b in range(nf):
+            J[a * n : (a + 1) * n, b * n : (b + 1) * n] = col[idx, a, b]
+    return J
+
+
+def numerical_jacobian(model, rel_step: float = 1e-6) -> np.ndarray:
+    """Central finite-difference Jacobian of the compiled ``model.rhs`` at the basic state.
+
+    Independent of :func:`matrix`: it perturbs the state the simulator
+    integrates, one grid value at a time.
+
+    Parameters
+    ----------
+    rel_step : float
+        Step relative to the field's scale (1 for p, v_0 for v, c_0 for c).
+
+    Returns
+    -------
+    ndarray, shape (n_fields * N, n_fields * N)
+    """
+    u0 = model.uniform_state()
+    nf, n = u0.shape
+    scale = model.basic_state_scale()
+    J = np.empty((nf * n, nf * n))
+    for a in range(nf):
+        h = rel_step * scale[a]
+        for i in range(n):
+            up, um = u0.copy(), u0.copy()
+            up[a, i] += h
+            um[a, i] -= h
+            J[:, a * n + i] = ((model.rhs(up) - model.rhs(um)) / (2.0 * h)).ravel()
+    return J
+
+
+# ------------------------------------------------------ band, fastest mode
+def top_growth(case_or_model, k, discrete: bool = False) -> np.ndarray:
+    """Largest growth rate max_branch omega_i(k), 1/s, shape (len(k),)."""
+    lam = np.linalg.eigvals(matrix(_as_model(case_or_model), k, discrete=discrete))
+    return lam.real.max(axis=1)
+
+
+def unstable_band(case_or_model, k, discrete: bool = False) -> list[tuple[float, float]]:
+    """Intervals of k (1/m) where some branch grows, edges refined by root finding.
+
+    Parameters
+    ----------
+    k : array_like
+        Increasing sample wavenumbers, 1/m; k = 0 is skipped (its growth is
+        the mean-flow mode, set by the forcing).  A band open at the first
+        sample starts at ``k[0]`` (reported as 0 when the grid begins at 0);
+        one open at the last sample ends at ``k[-1]``.
+
+    Returns
+    -------
+    list of (k_low, k_high), 1/m
+    """
+    from scipy.optimize import brentq
+
+    model = _as_model(case_or_model)
+    k = np.asarray(k, dtype=float)
+    starts_at_zero = k.size > 0 and k[0] == 0.0
+    k = k[k > 0]
+    if k.size == 0:
+        return []
+    g = top_growth(model, k, discrete)
+    f = lambda x: float(top_growth(model, [x], discrete)[0])  # noqa: E731
+    pos = g > 0
+    bands, lo = [], None
+    if pos[0]:
+        lo = 0.0 if starts_at_zero else float(k[0])
+    for i in range(1, k.size):
+        if pos[i] and not pos[i - 1]:
+            lo = brentq(f, k[i - 1], k[i], xtol=1e-12 * k[i], rtol=1e-12)
+        elif pos[i - 1] and not pos[i]:
+            bands.append((lo, brentq(f, k[i - 1], k[i], xtol=1e-12 * k[i], rtol=1e-12)))
+            lo = None
+    if lo is not None:
+        bands.append((lo, float(k[-1])))
+    return bands
+
+
+def fastest_mode(case_or_model, k, discrete: bool = False) -> dict:
+    """The fastest-growing mode over the sample wavenumbers k > 0.
+
+    Returns
+    -------
+    dict
+        ``k`` (1/m), ``omega`` (complex, rad/s), ``growth`` (omega_i, 1/s),
+        ``celerity`` (omega_r/k, m/s), ``wavelength`` (2 pi/k, m),
+        ``at_long_wave_end`` (the maximum is at the smallest k sampled: the
+        growth rate increases towards k -> 0, no interior maximum) and then
+        ``long_wave_limit``: the top growth rate at k = 1e-6 k_min, 1/s.
+    """
+    from scipy.optimize import minimize_scalar
+
+    model = _as_model(case_or_model)
+    k = np.asarray(k, dtype=float)
+    k = k[k > 0]
+    g = top_growth(model, k, discrete)
+    i = int(np.argmax(g))
+    edge = i == 0 or i == k.size - 1
+    kbest = float(k[i])
+    if not edge:
+        res = minimize_scalar(
+            lambda x: -float(top_growth(model, [x], discrete)[0]),
+            bounds=(k[i - 1], k[i + 1]),
+            method="bounded",
+            options={"xatol": 1e-10 * k[i]},
+        )
+        if -res.fun >= g[i]:
+            kbest = float(res.x)
+    omega, _ = dispersion(model, [kbest], discrete)
+    w = complex(omega[0, 0])
+    out = {
+        "k": kbest,
+        "omega": w,
+        "growth": w.imag,
+        "celerity": w.real / kbest,
+        "wavelength": 2.0 * np.pi / kbest,
+        "at_long_wave_end": i == 0,
+    }
+    if i == 0:
+        out["long_wave_limit"] = float(top_growth(model, [1e-6 * k[0]], discrete)[0])
+    return out
+
+
+def analyse(case_or_model, k, discrete: bool = False) -> dict:
+    """Branches, unstable band and fastest mode, in SI and in the paper's units.
+
+    Returns
+    -------
+    dict
+        ``k`` (1/m), ``kD``, ``omega`` (n_branches, nk), ``eigenvectors``,
+        ``bands`` [(k_lo, k_hi)], ``bands_kD``, ``fastest`` (see
+        :func:`fastest_mode`, plus ``kD``, ``wavelength_over_D``,
+        ``growth_td`` = omega_i t_d), ``t_d`` (s), ``D`` (m).
+    """
+    model = _as_model(case_or_model)
+    case = model.case
+    k = np.asarray(k, dtype=float)
+    omega, vec = dispersion(model, k, discrete)
+    D, td = case.D, case.t_d
+    bands = unstable_band(model, k, discrete)
+    fast = fastest_mode(model, k, discrete)
+    fast.update(kD=fast["k"] * D, wavelength_over_D=fast["wavelength"] / D, growth_td=fast["growth"] * td)
+    if "long_wave_limit" in fast:
+        fast["long_wave_limit_td"] = fast["long_wave_limit"] * td
+    return {
+        "k": k,
+        "kD": k * D,
+        "omega": omega,
+        "eigenvectors": vec,
+        "bands": bands,
+        "bands_kD": [(lo * D, hi * D) for lo, hi in bands],
+        "fastest": fast,
+        "t_d": td,
+        "D": D,
+        "discrete": discrete,
+    }
+
+
+_PAPER_TERMS = (
+    "pressure_advection",
+    "compression",
+    "pressure_diffusion",
+    "pressure_gradient",
+    "grain_advection",
+    "grain_stress",
+    "wall_stress",
+)
+
+
+def dispersion_dataset(case_or_model, k, discrete: bool = False):
+    """:func:`analyse` as an :class:`xarray.Dataset` (what ``granpde dispersion -o`` writes).
+
+    Variables (dimensions ``branch``, ``field``, ``kD``; ``root`` for the
+    quartics): ``k`` (1/m), ``omega_r``, ``omega_i`` (rad/s, 1/s),
+    ``omega_i_td`` (1), ``celerity`` (m/s), ``eigenvector_re/_im``; for the
+    paper family with every term on, ``quartic_printed`` and
+    ``quartic_correct``: the real roots omega_i (1/s) of the paper's printed
+    quartic and of the correct one (:mod:`granpde.paper`).  Attributes hold
+    the case text, the band edges and the fastest mode.
+    """
+    import xarray as xr
+
+    from . import io, paper
+
+    model = _as_model(case_or_model)
+    case = model.case
+    res = analyse(model, k, discrete)
+    kD = res["kD"]
+    td = res["t_d"]
+    omega = res["omega"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        celerity = np.where(res["k"] > 0, omega.real / res["k"], np.nan)
+    nb = omega.shape[0]
+    data = {
+        "k": (("kD",), res["k"], {"units": "m-1", "long_name": "wavenumber"}),
+        "omega_r": (("branch", "kD"), omega.real, {"units": "rad s-1", "long_name": "angular frequency omega_r"}),
+        "omega_i": (("branch", "kD"), omega.imag, {"units": "s-1", "long_name": "growth rate omega_i"}),
+        "omega_i_td": (("branch", "kD"), omega.imag * td, {"units": "1", "long_name": "growth rate times t_d"}),
+        "celerity": (("branch", "kD"), celerity, {"units": "m s-1", "long_name": "phase speed omega_r/k, positive downwards"}),
+        "eigenvector_re": (("branch", "field", "kD"), res["eigenvectors"].real, {"units": "1", "long_name": "eigenvector, real part"}),
+        "eigenvector_im": (("branch", "field", "kD"), res["eigenvectors"].imag, {"units": "1", "long_name": "eigenvector, imaginary part"}),
+    }
+    if case.closure.model == "paper" and all(getattr(case.terms, t) for t in _PAPER_TERMS):
+        for name, quartic in (("printed", paper.printed_quartic), ("correct", paper.correct_quartic)):
+            data[f"quartic_{name}"] = (
+                ("root", "kD"),
+                paper.quartic_real_roots(quartic(case, res["k"])),
+                {"units": "s-1", "long_name": f"real roots omega_i of the paper's {name} quartic (NaN: fewer real roots)"},
+            )
+    fast = res["fastest"]
+    attrs = {
+        "Conventions": "CF-1.10",
+        "title": f"granpde linear dispersion of case {case.name}",
+        "references": "E. M. Franklin and C. A. Zambrano, J. Braz. Soc. Mech. Sci. Eng. 37, 1507-1513 (2015)",
+        "case_name": case.name,
+        "case_text": case.text or "",
+        "closure_model": case.closure.model,
+        "wall_stress_sign": case.closure.wall_stress_sign,
+        "coefficients": case.closure.coefficients,
+        "plug_length": case.closure.plug_length,
+        "forcing_mode": case.forcing.mode,
+        "terms": " ".join(t.name for t in model.family.terms),
+        "discrete": int(discrete),
+        "numerics_scheme": case.numerics.scheme,
+        "points": case.domain.points,
+        "dz": case.dz,
+        "t_d": td,
+        "D": case.D,
+        "v0": case.v0,
+        "B1": case.B1,
+        "c_s": case.c_s,
+        "band_kD_low": np.array([b[0] for b in res["bands_kD"]], dtype=float),
+        "band_kD_high": np.array([b[1] for b in res["bands_kD"]], dtype=float),
+        "fastest_kD": fast["kD"],
+        "fastest_wavelength_over_D": fast["wavelength_over_D"],
+        "fastest_growth": fast["growth"],
+        "fastest_growth_td": fast["growth_td"],
+        "fastest_celerity": fast["celerity"],
+        "fastest_at_long_wave_end": int(fast["at_long_wave_end"]),
+    }
+    if "long_wave_limit" in fast:
+        attrs["long_wave_limit_growth_td"] = fast["long_wave_limit_td"]
+    attrs.update(io.versions())
+    ds = xr.Dataset(
+        {name: xr.Variable(*spec) for name, spec in data.items()},
+        coords={
+            "kD": ("kD", kD, {"units": "1", "long_name": "wavenumber times tube diameter"}),
+            "branch": ("branch", np.arange(nb), {"long_name": "branch, by growth rate, descending"}),
+            "field": ("field", list(model.fields)),
+        },
+        attrs=attrs,
+    )
+    return ds
+
+
+# ------------------------------------------------------------- convergence
+def semidiscrete_convergence(case, k, points=(64, 128, 256, 512), branch: int | None = None) -> dict:
+    """Error of the semi-discrete dispersion against the continuous one as N doubles.
+
+    Parameters
+    ----------
+    case : granpde.Case
+        Its domain length is kept; ``domain.points`` takes each value.
+    k : array_like
+        Wavenumbers, 1/m: multiples of 2 pi/length so that they are grid modes.
+    points : sequence of int
+    branch : int, optional
+        Compare only this branch (0: the fastest-growing one); default all.
+
+    Returns
+    -------
+    dict
+        ``points``, ``dz`` (m), ``error`` (max over k and branches of
+        |omega_discrete - omega|, rad/s), ``growth_error`` (same for omega_i),
+        ``order`` (log2 of successive error ratios, len(points) - 1).
+    """
+    k = np.atleast_1d(np.asarray(k, dtype=float))
+    sel = slice(None) if branch is None else slice(branch, branch + 1)
+    exact = dispersion(case, k)[0][sel]
+    err, gerr, dzs = [], [], []
+    for n in points:
+        c = case.with_overrides({"domain.points": int(n)})
+        om = dispersion(c, k, discrete=True)[0][sel]
+        err.append(float(np.max(np.abs(om - exact))))
+        gerr.append(float(np.max(np.abs(om.imag - exact.imag))))
+        dzs.append(c.dz)
+    err, gerr = np.array(err), np.array(gerr)
+    ratio = np.array(dzs[:-1]) / np.array(dzs[1:])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        order = np.log(err[:-1] / err[1:]) / np.log(ratio)
+        gorder = np.log(gerr[:-1] / gerr[1:]) / np.log(ratio)
+    return {"points": list(points), "dz": dzs, "error": err, "growth_error": gerr, "order": order, "growth_order": gorder}
