@@ -1,0 +1,169 @@
+"""``granpde dispersion``: the linear dispersion relation of a case.
+
+Prints (or writes as netCDF / JSON) omega_r and omega_i of every branch on a
+kD grid, the unstable band (cut-off wavenumbers, refined by root finding) and
+the fastest-growing mode, in SI units and in the paper's normalisation
+(omega_i t_d against kD).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .parameters import CaseError
+
+__all__ = ["CLI", "parse_kD", "cmd_dispersion", "summary_dict"]
+
+
+def parse_kD(specs: list[str] | None) -> np.ndarray:
+    """``["MIN:MAX:N", ...]`` -> sorted union of the linspaces (kD, 1).
+
+    Raises
+    ------
+    CaseError
+        On a malformed range (the message names ``--kD``).
+    """
+    specs = specs or ["0:5:1001"]
+    grids = []
+    for spec in specs:
+        parts = spec.split(":")
+        try:
+            if len(parts) != 3:
+                raise ValueError
+            lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
+        except ValueError:
+            raise CaseError(f"--kD: expected MIN:MAX:N (e.g. 0:5:1001), got {spec!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo < 0 or hi <= lo:
+            raise CaseError(f"--kD: need 0 <= MIN < MAX, got {spec!r}")
+        if n < 2:
+            raise CaseError(f"--kD: need N >= 2 points, got {spec!r}")
+        grids.append(np.linspace(lo, hi, n))
+    return np.unique(np.concatenate(grids))
+
+
+def summary_dict(ds) -> dict:
+    """The JSON form of a dispersion Dataset (:func:`granpde.linear.dispersion_dataset`)."""
+    a = ds.attrs
+    out = {
+        "case": a["case_name"],
+        "wall_stress_sign": a["wall_stress_sign"],
+        "coefficients": a["coefficients"],
+        "discrete": bool(a["discrete"]),
+        "t_d": a["t_d"],
+        "D": a["D"],
+        "unstable_band_kD": [[float(lo), float(hi)] for lo, hi in zip(np.atleast_1d(a["band_kD_low"]), np.atleast_1d(a["band_kD_high"]))],
+        "fastest": {
+            "kD": a["fastest_kD"],
+            "wavelength_over_D": a["fastest_wavelength_over_D"],
+            "growth": a["fastest_growth"],
+            "growth_td": a["fastest_growth_td"],
+            "celerity": a["fastest_celerity"],
+            "at_long_wave_end": bool(a["fastest_at_long_wave_end"]),
+        },
+        "kD": ds["kD"].values.tolist(),
+        "omega_r": ds["omega_r"].values.tolist(),
+        "omega_i": ds["omega_i"].values.tolist(),
+        "omega_i_td": ds["omega_i_td"].values.tolist(),
+    }
+    if "long_wave_limit_growth_td" in a:
+        out["fastest"]["long_wave_limit_growth_td"] = a["long_wave_limit_growth_td"]
+    for name in ("quartic_printed", "quartic_correct"):
+        if name in ds:
+            vals = ds[name].values
+            out[name] = [[None if np.isnan(x) else float(x) for x in row] for row in vals]
+    return out
+
+
+def _print_text(ds, rows: int) -> None:
+    a = ds.attrs
+    td, D = a["t_d"], a["D"]
+    kind = f"semi-discrete ({a['numerics_scheme']}, N = {a['points']})" if a["discrete"] else "continuous"
+    print(f"case {a['case_name']}: {kind} dispersion, wall stress {a['wall_stress_sign']}, coefficients {a['coefficients']}")
+    print(f"t_d = {td:.6g} s, D = {D:.6g} m, terms: {a['terms']}")
+    kD = ds["kD"].values
+    nb = ds.sizes["branch"]
+    step = max(1, len(kD) // rows) if rows > 0 else 0
+    if step:
+        head = f"{'kD':>10s}" + "".join(f"  {'omega_r' + str(b):>13s}  {'omega_i' + str(b):>13s}  {'w_i t_d' + str(b):>11s}" for b in range(nb))
+        print(head + "     (rad/s, 1/s, 1)")
+        wr, wi = ds["omega_r"].values, ds["omega_i"].values
+        for j in range(0, len(kD), step):
+            line = f"{kD[j]:10.5g}" + "".join(f"  {wr[b, j]:13.6g}  {wi[b, j]:13.6g}  {wi[b, j] * td:11.4g}" for b in range(nb))
+            print(line)
+    lows, highs = np.atleast_1d(a["band_kD_low"]), np.atleast_1d(a["band_kD_high"])
+    if lows.size == 0:
+        print(f"unstable band: none (max omega_i < 0 at every kD > 0 of the {kD[kD > 0].size} sampled in [{kD[0]:g}, {kD[-1]:g}])")
+    for lo, hi in zip(lows, highs):
+        lam = "inf" if lo == 0 else f"{2 * np.pi / lo:.4g}"
+        print(f"unstable band: {lo:.6g} < kD < {hi:.6g}   (2 pi/{hi:.6g} = {2 * np.pi / hi:.4g} < lambda/D < {lam})")
+    where = " (at the long-wave end of the grid: growth increases as k -> 0)" if a["fastest_at_long_wave_end"] else ""
+    label = "fastest growing" if a["fastest_growth"] > 0 else "least damped (nothing grows)"
+    print(
+        f"{label}: kD = {a['fastest_kD']:.6g}, lambda/D = {a['fastest_wavelength_over_D']:.6g}, "
+        f"omega_i = {a['fastest_growth']:.6g} 1/s, omega_i t_d = {a['fastest_growth_td']:.6g}, "
+        f"celerity omega_r/k = {a['fastest_celerity']:.6g} m/s{where}"
+    )
+    if "long_wave_limit_growth_td" in a:
+        print(f"long-wave limit (k -> 0+): omega_i t_d = {a['long_wave_limit_growth_td']:.6g}")
+
+
+def _plot(ds, path: str) -> None:
+    """Hand the Dataset to postprocess/plot_dispersion.py (imported lazily: matplotlib lives there)."""
+    import importlib.util
+
+    script = Path(__file__).resolve().parent.parent / "postprocess" / "plot_dispersion.py"
+    if not script.exists():
+        raise CaseError(f"--plot: {script} not found (needs a source checkout of granpde)")
+    spec = importlib.util.spec_from_file_location("granpde_plot_dispersion", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    module.plot([ds], path)
+
+
+def cmd_dispersion(args) -> int:
+    from .case import load_case, parse_overrides
+    from .linear import dispersion_dataset
+
+    kD = parse_kD(args.kD)
+    case = load_case(args.case, parse_overrides(args.set))
+    ds = dispersion_dataset(case, kD / case.D, discrete=args.discrete)
+    if args.output:
+        out = Path(args.output)
+        tmp = out.with_name(out.name + ".part")
+        try:
+            ds.to_netcdf(tmp)
+        except OSError as err:
+            raise CaseError(f"-o: cannot write {out} ({err})") from None
+        tmp.replace(out)
+    if args.plot:
+        _plot(ds, args.plot)
+    if args.json:
+        json.dump(summary_dict(ds), sys.stdout, indent=1)
+        print()
+    else:
+        _print_text(ds, args.rows)
+        for path in (args.output, args.plot):
+            if path:
+                print(f"wrote {path}")
+    return 0
+
+
+def _p_dispersion(sub):
+    p = sub.add_parser("dispersion", help="linear dispersion relation: branches, unstable band, fastest mode")
+    p.add_argument("case", help="TOML case file")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a case key (repeatable)")
+    p.add_argument("--kD", action="append", metavar="MIN:MAX:N", help="kD grid (repeatable, merged; default 0:5:1001)")
+    p.add_argument("--discrete", action="store_true", help="semi-discrete: the symbols of the case's stencils on its grid spacing")
+    p.add_argument("-o", "--output", metavar="FILE.nc", help="write the branches, band and fastest mode as netCDF")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.add_argument("--plot", metavar="FIG.png", help="plot omega_i t_d against kD (postprocess/plot_dispersion.py)")
+    p.add_argument("--rows", type=int, default=20, help="about this many table rows in the text output (0: none)")
+    p.set_defaults(func=cmd_dispersion)
+
+
+CLI = {"dispersion": _p_dispersion}
