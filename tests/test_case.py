@@ -1,0 +1,103 @@
+"""Case files: table-driven validation, overrides, derived quantities."""
+
+import math
+
+import pytest
+
+from granpde import Case, CaseError, load_case
+from granpde.case import parse_overrides
+from granpde.parameters import PARAMETERS
+
+from .conftest import CASES
+
+
+def test_defaults_are_the_papers_scene():
+    c = Case({})
+    assert c.v0 == pytest.approx(0.0424, abs=1e-4)
+    assert c.B1 == pytest.approx(0.300, abs=1e-3)
+    assert c.c_s == pytest.approx(15.3, abs=0.05)
+    assert c.t_d == pytest.approx(1.06e-4, rel=5e-3)
+    assert c.mu_s == pytest.approx(math.tan(math.radians(32)))
+    assert c.b == pytest.approx(0.072 / 0.01)
+
+
+def test_every_table_entry_has_unit_and_description():
+    for section, entries in PARAMETERS.items():
+        for key, par in entries.items():
+            assert par.description, f"{section}.{key}"
+            assert par.unit is not None
+            if par.kind == "choice":
+                assert par.default in par.choices
+
+
+@pytest.mark.parametrize(
+    "values,key",
+    [
+        ({"physics": {"grain_diamter": 1e-4}}, "physics.grain_diamter"),
+        ({"phsyics": {}}, "phsyics"),
+        ({"physics": {"compactness": 1.2}}, "physics.compactness"),
+        ({"physics": {"compactness": 0.0}}, "physics.compactness"),
+        ({"physics": {"tube_diameter": -1.0}}, "physics.tube_diameter"),
+        ({"physics": {"grain_diameter": 0}}, "physics.grain_diameter"),
+        ({"physics": {"mass_flow_rate": "fast"}}, "physics.mass_flow_rate"),
+        ({"physics": {"gravity": float("nan")}}, "physics.gravity"),
+        ({"physics": {"p_atm": float("inf")}}, "physics.p_atm"),
+        ({"domain": {"points": 4}}, "domain.points"),
+        ({"domain": {"points": 64.5}}, "domain.points"),
+        ({"terms": {"wall_stress": "yes"}}, "terms.wall_stress"),
+        ({"closure": {"wall_stress_sign": "negative"}}, "closure.wall_stress_sign"),
+        ({"solver": {"name": "magic"}}, "solver.name"),
+        ({"initial": {"modes": [{"field": "q", "n": 1}]}}, "initial.modes[0].field"),
+        ({"initial": {"modes": [{"field": "p", "n": 1, "amp": 1}]}}, "initial.modes[0].amp"),
+        ({"output": {"t_end": 1.0, "interval": 2.0}}, "output.interval"),
+    ],
+)
+def test_invalid_values_name_their_key(values, key):
+    with pytest.raises(CaseError) as err:
+        Case(values)
+    msg = str(err.value)
+    assert msg.startswith(key), msg
+    assert "\n" not in msg
+
+
+def test_broken_toml_is_a_case_error(tmp_path):
+    f = tmp_path / "bad.toml"
+    f.write_text("[physics\ngrain_diameter = ")
+    with pytest.raises(CaseError, match="not valid TOML"):
+        load_case(f)
+
+
+def test_length_and_length_over_D_conflict(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text("[domain]\nlength = 0.5\nlength_over_D = 10\n")
+    with pytest.raises(CaseError, match="domain.length"):
+        load_case(f)
+
+
+def test_overrides_are_typed_from_the_table(tmp_path):
+    ov = parse_overrides(["physics.mass_flow_rate=2e-3", "domain.points=128", "terms.wall_stress=false",
+                          "closure.wall_stress_sign=published", "solver.name=\"euler\""])
+    assert ov == {"physics.mass_flow_rate": 2e-3, "domain.points": 128, "terms.wall_stress": False,
+                  "closure.wall_stress_sign": "published", "solver.name": "euler"}
+    case = load_case(CASES / "default.toml", ov)
+    assert case.v0 == pytest.approx(Case({}).v0 * 2e-3 / 5e-3)
+    assert case.domain.points == 128
+    assert "overrides applied" in case.text
+    assert parse_overrides(["physics.gravity=10"])["physics.gravity"] == 10.0
+    with pytest.raises(CaseError, match="physics.nothing"):
+        parse_overrides(["physics.nothing=1"])
+    with pytest.raises(CaseError, match="domain.points"):
+        load_case(CASES / "default.toml", parse_overrides(["domain.points=abc"]))
+
+
+def test_python_api_overrides():
+    case = load_case(CASES / "default.toml", {"physics.mass_flow_rate": 2e-3})
+    assert case.physics.mass_flow_rate == 2e-3
+    with pytest.raises(CaseError, match="physics.mass_flow_rate"):
+        load_case(CASES / "default.toml", {"physics.mass_flow_rate": -1.0})
+
+
+def test_cases_are_immutable():
+    case = Case({})
+    with pytest.raises(AttributeError):
+        case.physics.gravity = 3.0

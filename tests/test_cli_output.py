@@ -1,0 +1,90 @@
+"""The command line and the netCDF it writes."""
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import granpde
+from granpde import load_case
+
+from .conftest import CASES
+
+TINY = ["--set", "domain.points=32", "--set", "output.t_end=0.004", "--set", "output.interval=0.002"]
+
+
+def test_run_writes_cf_netcdf_that_reopens(granpde_cli, tmp_path):
+    out = tmp_path / "run.nc"
+    r = granpde_cli("run", CASES / "default.toml", "-o", out, "-q", *TINY)
+    assert r.returncode == 0, r.stderr
+    ds = xr.open_dataset(out)
+    assert ds.attrs["Conventions"] == "CF-1.10"
+    assert "[physics]" in ds.attrs["case_text"] and "domain.points" in ds.attrs["case_text"]
+    for key in ("granpde_version", "py-pde_version", "numpy_version", "solver_name", "solver_dt", "history"):
+        assert key in ds.attrs, key
+    assert ds.attrs["status"] == "complete"
+    assert ds.attrs["solver_name"] == "rk4"
+    assert ds["P"].attrs["units"] == "Pa" and ds["v"].attrs["units"] == "m s-1"
+    assert ds["z"].attrs["units"] == "m" and ds["time"].attrs["units"] == "s"
+    assert ds.sizes == {"time": 3, "z": 32}
+    np.testing.assert_allclose(ds.time.values, [0, 0.002, 0.004], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(ds.P.values, ds.attrs["P0"] * (1 + ds.p.values), rtol=1e-15)
+    # the same run through the Python API gives the same numbers
+    case = load_case(CASES / "default.toml", {"domain.points": 32, "output.t_end": 0.004, "output.interval": 0.002})
+    mem = granpde.simulate(case)
+    np.testing.assert_array_equal(mem.v.values, ds.v.values)
+    np.testing.assert_array_equal(mem.p.values, ds.p.values)
+    assert not (tmp_path / "run.nc.part").exists()
+
+
+def test_existing_output_is_not_overwritten(granpde_cli, tmp_path):
+    out = tmp_path / "run.nc"
+    out.write_text("precious")
+    r = granpde_cli("run", CASES / "default.toml", "-o", out, "-q", *TINY)
+    assert r.returncode == 2
+    assert "--overwrite" in r.stderr
+    assert out.read_text() == "precious"
+    r = granpde_cli("run", CASES / "default.toml", "-o", out, "-q", "--overwrite", *TINY)
+    assert r.returncode == 0, r.stderr
+    assert xr.open_dataset(out).sizes["time"] == 3
+
+
+@pytest.mark.parametrize("args,key", [
+    (["--set", "physics.compactness=1.5"], "physics.compactness"),
+    (["--set", "physics.nonsense=1"], "physics.nonsense"),
+    (["--set", "domain.points=3"], "domain.points"),
+    (["--set", "physics.tube_diameter=0"], "physics.tube_diameter"),
+])
+def test_bad_input_exits_2_without_traceback(granpde_cli, tmp_path, args, key):
+    r = granpde_cli("run", CASES / "default.toml", "-o", tmp_path / "x.nc", *args)
+    assert r.returncode == 2
+    assert key in r.stderr
+    assert "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x.nc").exists() and not (tmp_path / "x.nc.part").exists()
+
+
+def test_unknown_key_in_file(granpde_cli, tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text("[physics]\ngrain_diameter = 1e-4\ntube_diametre = 0.01\n")
+    r = granpde_cli("run", f)
+    assert r.returncode == 2 and "physics.tube_diametre: unknown key" in r.stderr
+
+
+def test_info_prints_derived_quantities(granpde_cli):
+    r = granpde_cli("info", CASES / "default.toml", "--json")
+    assert r.returncode == 0, r.stderr
+    import json
+
+    d = json.loads(r.stdout)
+    assert d["v0"] == pytest.approx(0.04244, rel=1e-3)
+    assert d["dt_limit_diffusion"] == pytest.approx(d["dz"] ** 2 / (2 * d["B1"]))
+    # the eigenvalue-based Euler limit is the diffusion limit up to the (weak) coupling
+    assert d["dt_limit_euler"] == pytest.approx(d["dt_limit_diffusion"], rel=0.02)
+    assert d["body_force"] == pytest.approx(d["wall_stress_at_v0"], rel=1e-12)
+    r = granpde_cli("info", "--keys")
+    assert "grain_diameter" in r.stdout and r.returncode == 0
+
+
+def test_python_m_granpde_version(granpde_cli):
+    r = granpde_cli("--version")
+    assert r.returncode == 0 and r.stdout.strip()

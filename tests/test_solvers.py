@@ -1,0 +1,88 @@
+"""Every registered solver runs the same short case and agrees with a fine reference."""
+
+import numpy as np
+import pytest
+
+from granpde import Case
+from granpde.run import simulate
+from granpde.solvers import SOLVERS, SolverError, explicit_dt_limit, jacobian_sparsity
+from granpde.model import GranularFlowPDE
+
+BASE = {
+    "domain": {"points": 32, "length_over_D": 32.0},
+    "initial": {"modes": [{"field": "v", "n": 2, "amplitude": 1e-2}, {"field": "p", "n": 1, "amplitude": 1e-4}]},
+    "output": {"t_end": 2e-3, "interval": 1e-3},
+    "solver": {"rtol": 1e-9, "atol": 1e-12},
+}
+
+# first-order methods at their default step are only ~1e-2 accurate on this case
+TOLERANCE = {"euler": 3e-2, "pypde-euler": 3e-2, "pypde-euler-adaptive": 3e-2,
+             "pypde-implicit": 3e-2, "pypde-crank-nicolson": 1e-3}
+
+
+def case_for(name, **solver):
+    values = {k: dict(v) for k, v in BASE.items()}
+    values["solver"] = {**values["solver"], "name": name, **solver}
+    return Case(values, name="solver-test")
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return simulate(case_for("rk4", dt=2e-7))
+
+
+def rel_err(ds, ref):
+    v0 = ref.attrs["v0"]
+    num = np.linalg.norm(ds.v.values[-1] - ref.v.values[-1]) / v0 + np.linalg.norm(ds.p.values[-1] - ref.p.values[-1])
+    den = np.linalg.norm(ref.v.values[-1] - v0) / v0 + np.linalg.norm(ref.p.values[-1])
+    return num / den
+
+
+@pytest.mark.parametrize("name", sorted(SOLVERS))
+def test_solver_agrees_with_reference(name, reference):
+    ds = simulate(case_for(name))
+    np.testing.assert_allclose(ds.time.values, reference.time.values, rtol=0, atol=1e-12)
+    err = rel_err(ds, reference)
+    assert err < TOLERANCE.get(name, 1e-4), err
+    assert ds.attrs["solver_name"] == name
+
+
+def test_rk4_converges_at_fourth_order(reference):
+    errs = [rel_err(simulate(case_for("rk4", dt=dt)), reference) for dt in (1e-4, 5e-5)]
+    assert 3.6 < np.log2(errs[0] / errs[1]) < 4.4, errs
+
+
+def test_explicit_solver_refuses_an_unstable_step():
+    case = case_for("rk4")
+    limit = explicit_dt_limit(GranularFlowPDE(case), SOLVERS["rk4"].stability)
+    with pytest.raises(SolverError, match="exceeds the stability limit"):
+        simulate(case_for("rk4", dt=1.5 * limit))
+
+
+def test_stability_limit_is_sharp():
+    """Just below the computed limit the run is stable, just above it blows up."""
+    case = case_for("euler")
+    model = GranularFlowPDE(case)
+    limit = explicit_dt_limit(model, SOLVERS["euler"].stability)
+    u0 = model.uniform_state() + 1e-6 * np.random.default_rng(0).standard_normal(model.uniform_state().shape)
+    for factor, grows in ((0.98, False), (1.05, True)):
+        u = u0.copy()
+        for _ in range(4000):
+            u = model.kernels.step_euler(u, factor * limit, model.prm, model.mult, model.dz)
+        growth = np.abs(u - model.uniform_state()).max() / 1e-6
+        assert (growth > 1e3) == grows, (factor, growth)
+
+
+def test_jacobian_sparsity_covers_the_numerical_jacobian():
+    case = case_for("scipy-bdf")
+    model = GranularFlowPDE(case)
+    u0 = model.uniform_state() + np.array([1e-3, 1e-3])[:, None] * np.random.default_rng(2).standard_normal((2, 32))
+    n = u0.size
+    J = np.zeros((n, n))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = 1e-7 * (1 if j < 32 else case.v0)
+        J[:, j] = (model.rhs(u0 + e.reshape(u0.shape)) - model.rhs(u0 - e.reshape(u0.shape))).ravel() / (2 * e[j])
+    pattern = jacobian_sparsity(model).toarray() != 0
+    assert not np.any((np.abs(J) > 1e-6 * np.abs(J).max()) & ~pattern)
+    assert pattern.sum() < 0.5 * n * n  # and it is sparse
