@@ -138,6 +138,36 @@ class Term:
     doc: str = ""
 
 
+@dataclass(frozen=True)
+class FluxTerm:
+    """A conservative (flux-form) term: ``-weight(u) * div F``.
+
+    The model evaluates the face state (``uf``: face values, face-averaged, or
+    upwind-reconstructed for the family's ``upwind_faces`` rows; ``gf``: face
+    gradients) on every face j + 1/2, the flux ``F = flux(uf, gf, prm)`` there,
+    and adds ``-weight(u, prm) * (F_{j+1/2} - F_{j-1/2})/dz`` to the field.
+    With no weight the field's sum over the cells changes only by round-off.
+
+    Parameters
+    ----------
+    name : str
+        Name of the term (the ``[terms]`` switch, where one exists).
+    field : int
+        Row of the field whose time derivative it contributes to.
+    flux : numba dispatcher
+        ``flux(uf, gf, prm) -> (N,)``, array arithmetic only (its ``py_func``
+        is differentiated by complex step).
+    weight : numba dispatcher, optional
+        ``weight(u, prm) -> (N,)`` local factor on the cell.
+    """
+
+    name: str
+    field: int
+    flux: Callable
+    weight: Callable | None = None
+    doc: str = ""
+
+
 # --- air pressure -----------------------------------------------------------
 @njit(cache=True)
 def pressure_advection(u, d1, du, d2, prm):
@@ -223,6 +253,10 @@ class Family:
     forcing: Callable | None = None
     #: forcing that removes the mean of the v tendency (acts on k = 0 only)
     holds_mean: bool = False
+    #: conservative terms (:class:`FluxTerm`), after the pointwise ones
+    flux_terms: list = field(default_factory=list)
+    #: rows whose face values are upwind-reconstructed (others face-averaged)
+    upwind_faces: tuple[int, ...] = ()
 
     def basic_state(self, case) -> np.ndarray:
         """Uniform basic state, one value per field (p = 0, v = v_0, c = c_0)."""
@@ -281,3 +315,165 @@ def family(case) -> Family:
     except KeyError:
         raise NotImplementedError(f"closure.model = {case.closure.model!r} is not implemented yet") from None
     return make(case)
+
+
+# =========================================================== plug-train family
+# Variable compactness: c is a field.  Grains: c_t + (c v)_z = 0 in flux form.
+# Air: the air mass per unit tube volume m = (1-c) rho_a, rho_a/rho_a0 =
+# (1+p)^(1/gamma) (isentropic), is conserved with the flux
+#     F_a = rho_a [(1-c) v - (K(c)/mu_a) P_z],   K(c) = (1-c)^3 d^2/(180 c^2),
+# so that p_t = -gamma (1+p)/(1-c) [div F_a / rho_a + div F_c]; for constant c
+# this is the paper's eq. (1) with B = gamma P K(c)/((1-c) mu_a).
+# Grain momentum (divided by rho_s c):
+#     v_t = -v v_z + F - P_z/(rho_s c) - Pi'(c) c_z/(rho_s c)
+#           - (b/(kappa c)) E[v v_z] - E[tau_w]/(rho_s c) + eta v_zz/(rho_s c),
+#     tau_w = rho_s c_0 g (v|v|/v_0^2)(c/c_0)^n,   Pi = Pi_0 c/(c_max - c).
+@njit(cache=True)
+def flux_grain(uf, gf, prm):
+    """Grain volume flux c v on the faces, m/s."""
+    return uf[C] * uf[V]
+
+
+@njit(cache=True)
+def flux_air_advective(uf, gf, prm):
+    """Air mass flux carried with the grain velocity, (rho_a/rho_a0)(1-c) v."""
+    return (1.0 + uf[P]) ** (1.0 / prm[K_GAMMA]) * (1.0 - uf[C]) * uf[V]
+
+
+@njit(cache=True)
+def flux_air_darcy(uf, gf, prm):
+    """Darcy air flux relative to the grains, -(rho_a/rho_a0) (K(c)/mu_a) P_0 p_z."""
+    phi = 1.0 - uf[C]
+    return -((1.0 + uf[P]) ** (1.0 / prm[K_GAMMA])) * prm[K_K0] * prm[K_P0] * phi * phi * phi / (uf[C] * uf[C]) * gf[P]
+
+
+@njit(cache=True)
+def weight_air_mass(u, prm):
+    """gamma (1+p)/((1-c) rho_a/rho_a0) = gamma (1+p)^(1-1/gamma)/(1-c)."""
+    return prm[K_GAMMA] * (1.0 + u[P]) ** (1.0 - 1.0 / prm[K_GAMMA]) / (1.0 - u[C])
+
+
+@njit(cache=True)
+def weight_air_compression(u, prm):
+    """gamma (1+p)/(1-c): the grain-volume change compresses the air."""
+    return prm[K_GAMMA] * (1.0 + u[P]) / (1.0 - u[C])
+
+
+@njit(cache=True)
+def weight_inverse_c(u, prm):
+    """c_0/c: a stress on the grain column per unit grain mass, outside E[.]."""
+    return prm[K_C0] / u[C]
+
+
+@njit(cache=True)
+def pressure_gradient_variable(u, d1, du, d2, prm):
+    """-P_z/(rho_s c) = -P_0 p_z/(rho_s c)."""
+    return -prm[K_P0] / (prm[K_RHO] * u[C]) * d1[P]
+
+
+@njit(cache=True)
+def granular_pressure(u, d1, du, d2, prm):
+    """-Pi'(c) c_z/(rho_s c), Pi = Pi_0 c/(c_max - c), Pi' = Pi_0 c_max/(c_max - c)^2."""
+    gap = prm[K_CMAX] - u[C]
+    return -prm[K_PI0] * prm[K_CMAX] / (gap * gap) * d1[C] / (prm[K_RHO] * u[C])
+
+
+@njit(cache=True)
+def grain_stress_variable(u, d1, du, d2, prm):
+    """-(b/(kappa c_0)) E[v v_z] (times the weight c_0/c): advective, upwinded."""
+    return -prm[K_B] * prm[K_EGS] / (prm[K_KAPPA] * prm[K_C0]) * (u[V] * du[V])
+
+
+@njit(cache=True)
+def wall_stress_compaction(u, d1, du, d2, prm):
+    """-g E[(v|v|/v_0^2)(c/c_0)^n] (times c_0/c): tau_w/(rho_s c) resisting the motion.
+
+    ``v*sqrt(v*v)`` is v|v| for real v and has the right complex-step
+    derivative (2|v| dv) for the linear module.
+    """
+    v0 = prm[K_V0]
+    return -prm[K_G] * prm[K_EWS] * (u[V] * np.sqrt(u[V] * u[V]) / (v0 * v0)) * (u[C] / prm[K_C0]) ** prm[K_NWALL]
+
+
+@njit(cache=True)
+def grain_viscosity(u, d1, du, d2, prm):
+    """eta v_zz/(rho_s c): grain viscosity, the short-wave cut-off."""
+    return prm[K_ETA] / (prm[K_RHO] * u[C]) * d2[V]
+
+
+@njit(cache=True)
+def force_grain_flux(u, out, prm):
+    """Held grain flux: a uniform F(t) with d<c v>/dt = 0 (applied after c_t is known).
+
+    d<cv>/dt = <c_t v> + <c (v_t + F)> = 0 gives F = -(<c_t v> + <c v_t>)/<c>.
+    """
+    f = -(np.mean(out[C] * u[V]) + np.mean(u[C] * out[V])) / np.mean(u[C])
+    out[V] += f
+
+
+def plug_train_family(case) -> Family:
+    """The variable-compactness plug-train closure (fields p, v, c).
+
+    Notes
+    -----
+    Grain and air masses are conserved in flux form (finite volumes, the
+    compactness reconstructed upwind, :func:`granpde.stencils.face_upwind3`);
+    the momentum terms are pointwise.  ``forcing.mode = "flow_rate"`` holds
+    the mean grain flux <c v> = c_0 v_0 (the mass flow rate W);
+    ``"gravity"`` is F = g; ``"balanced"`` the constant force of the basic
+    state (here also g: the wall stress balances gravity at (c_0, v_0)).
+    The ``[terms]`` switches ``compression``, ``pressure_diffusion``,
+    ``pressure_gradient``, ``grain_advection``, ``grain_stress``,
+    ``wall_stress`` apply; grain continuity, the granular pressure and the
+    grain viscosity are always on (set Pi_0 or eta to zero to remove them).
+    """
+    t, cl, ph = case.terms, case.closure, case.physics
+    spectral = cl.plug_length == "spectral"
+    catalogue = [
+        Term("pressure_gradient", V, pressure_gradient_variable, (("d1", P),), doc="-P_z/(rho_s c)"),
+        Term("grain_advection", V, grain_advection, (("du", V),), doc="-v v_z"),
+        Term(
+            "grain_stress",
+            V,
+            grain_stress_variable,
+            (("du", V),),
+            filtered=spectral and cl.filter_grain_stress,
+            weight=weight_inverse_c,
+            doc="-(b/(kappa c)) E[v v_z]",
+        ),
+        Term(
+            "wall_stress",
+            V,
+            wall_stress_compaction,
+            (),
+            filtered=spectral and cl.filter_wall_stress,
+            weight=weight_inverse_c,
+            doc="-E[tau_w]/(rho_s c)",
+        ),
+    ]
+    terms = [term for term in catalogue if getattr(t, term.name)]
+    if ph.granular_pressure > 0:
+        terms.append(Term("granular_pressure", V, granular_pressure, (("d1", C),), doc="-Pi_z/(rho_s c)"))
+    if ph.grain_viscosity > 0:
+        terms.append(Term("grain_viscosity", V, grain_viscosity, (("d2", V),), doc="eta v_zz/(rho_s c)"))
+    flux = []
+    if t.compression:
+        flux.append(FluxTerm("compression", P, flux_air_advective, weight_air_mass, doc="air carried by the grains"))
+        flux.append(FluxTerm("compression", P, flux_grain, weight_air_compression, doc="grain volume displaces air"))
+    if t.pressure_diffusion:
+        flux.append(FluxTerm("pressure_diffusion", P, flux_air_darcy, weight_air_mass, doc="Darcy air flux"))
+    flux.append(FluxTerm("grain_continuity", C, flux_grain, None, doc="c_t + (c v)_z = 0"))
+    mode = case.forcing.mode
+    forcing = force_grain_flux if mode == "flow_rate" else FORCINGS[mode]
+    return Family(
+        "plug_train",
+        ("p", "v", "c"),
+        terms,
+        forcing,
+        holds_mean=mode == "flow_rate",
+        flux_terms=flux,
+        upwind_faces=(C,),
+    )
+
+
+FAMILIES["plug_train"] = plug_train_family

@@ -74,10 +74,42 @@ def _rhs_source(family: closures.Family, scheme: str) -> str:
         if term.weight is not None:
             expr = f"_c.{term.weight.__name__}(u, prm) * {expr}"
         lines.append(f"    out[{term.field}] += {expr}  # {term.name}")
+    if family.flux_terms:
+        lines.extend(_flux_source(family))
     if family.forcing is not None:
         lines.append(f"    _c.{family.forcing.__name__}(u, out, prm)")
     lines.append("    return out")
     return "\n".join(lines) + "\n"
+
+
+def _flux_source(family: closures.Family) -> list[str]:
+    """Lines of the flux-form terms: face states, fluxes, conservative differences.
+
+    Face j + 1/2: rows in ``family.upwind_faces`` are reconstructed upwind of
+    the face-averaged grain speed (:func:`granpde.stencils.face_upwind3`), the
+    others averaged; ``gf`` holds the face gradients.  Each distinct flux is
+    evaluated and differenced once.
+    """
+    nf = len(family.fields)
+    lines = [f"    uf = np.empty(({nf}, n))", f"    gf = np.empty(({nf}, n))"]
+    for row in range(nf):
+        if row not in family.upwind_faces:
+            lines.append(f"    uf[{row}] = _s.face_average(u[{row}])")
+    for row in family.upwind_faces:
+        lines.append(f"    uf[{row}] = _s.face_upwind3(u[{row}], uf[{V}])")
+    for row in range(nf):
+        lines.append(f"    gf[{row}] = _s.face_gradient(u[{row}], dz)")
+    done = set()
+    for term in family.flux_terms:
+        name = term.flux.__name__
+        if name not in done:
+            lines.append(f"    div_{name} = _s.face_divergence(_c.{name}(uf, gf, prm), dz)")
+            done.add(name)
+        expr = f"div_{name}"
+        if term.weight is not None:
+            expr = f"_c.{term.weight.__name__}(u, prm) * {expr}"
+        lines.append(f"    out[{term.field}] -= {expr}  # {term.name} (flux form)")
+    return lines
 
 
 def _source_hash() -> str:

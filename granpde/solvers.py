@@ -103,6 +103,16 @@ def jacobian_sparsity(model):
             for off in offsets:
                 band[np.arange(n), (np.arange(n) + off) % n] = 1
             blocks[i][j] = band if blocks[i][j] is None else np.maximum(blocks[i][j], band)
+    if getattr(fam, "flux_terms", None):
+        # variable-c families: every field enters every equation away from the
+        # uniform state (e.g. d(P_z/c)/dc = 0 only where P_z = 0), and the flux
+        # differences reach two cells: a band of half-width 2 in every block
+        band = np.zeros((n, n))
+        for off in range(-2, 3):
+            band[np.arange(n), (np.arange(n) + off) % n] = 1
+        for i in range(nf):
+            for j in range(nf):
+                blocks[i][j] = band if blocks[i][j] is None else np.maximum(blocks[i][j], band)
     for i in range(nf):
         for j in range(nf):
             if blocks[i][j] is None:

@@ -138,3 +138,104 @@ def symbol(op: str, scheme: str, k, dz: float | None, upwind_sign: float = 1.0):
     if scheme == "upwind2":
         return s * (3.0 - 4.0 * e + e * e) / (2.0 * dz)
     raise ValueError(f"unknown scheme {scheme!r}")
+
+
+# ------------------------------------------------ finite-volume face operators
+# Face j is the interface j + 1/2 between cells j and j + 1 (periodic).  The
+# flux-form terms of :mod:`granpde.closures` evaluate a flux on the faces from
+# these face values and :func:`face_divergence` differences it, so that the
+# sum over cells of the update vanishes to round-off (conservation).
+@njit(cache=True)
+def face_average(u):
+    """(u_j + u_{j+1})/2 on face j + 1/2."""
+    n = u.size
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = 0.5 * (u[i] + u[(i + 1) % n])
+    return out
+
+
+@njit(cache=True)
+def face_gradient(u, dz):
+    """(u_{j+1} - u_j)/dz on face j + 1/2."""
+    n = u.size
+    out = np.empty(n)
+    inv = 1.0 / dz
+    for i in range(n):
+        out[i] = (u[(i + 1) % n] - u[i]) * inv
+    return out
+
+
+@njit(cache=True)
+def face_upwind3(u, vel):
+    """Upwind-biased third-order face value with a positivity clip.
+
+    Notes
+    -----
+    For ``vel >= 0`` on face j + 1/2 the value is reconstructed from cell j,
+    (-u_{j-1} + 5 u_j + 2 u_{j+1})/6 (the kappa = 1/3 MUSCL scheme, linear, so
+    the linear theory has its exact symbol), then clipped to [0, 2 u_j]: with
+    that clip a forward-Euler step of the conservative update keeps u >= 0
+    whenever |vel| dt/dz <= 1/2 (the outflow of a cell never exceeds its
+    content).  The clip is inactive for small perturbations of a positive
+    state, so it does not alter the linear growth rates.
+    """
+    n = u.size
+    out = np.empty(n)
+    for i in range(n):
+        if vel[i] >= 0.0:
+            ui = u[i]
+            f = (-u[i - 1] + 5.0 * ui + 2.0 * u[(i + 1) % n]) / 6.0
+        else:
+            ui = u[(i + 1) % n]
+            f = (2.0 * u[i] + 5.0 * ui - u[(i + 2) % n]) / 6.0
+        hi = 2.0 * ui if ui > 0.0 else 0.0
+        if f < 0.0:
+            f = 0.0
+        elif f > hi:
+            f = hi
+        out[i] = f
+    return out
+
+
+@njit(cache=True)
+def face_divergence(flux, dz):
+    """(F_{j+1/2} - F_{j-1/2})/dz on cell j (conservative difference)."""
+    n = flux.size
+    out = np.empty(n)
+    inv = 1.0 / dz
+    for i in range(n):
+        out[i] = (flux[i] - flux[i - 1]) * inv
+    return out
+
+
+def face_symbol(op: str, k, dz: float | None, upwind_sign: float = 1.0):
+    """Fourier symbol of a face operator (face j + 1/2 relative to cell j).
+
+    Parameters
+    ----------
+    op : {"average", "upwind3", "gradient", "divergence"}
+        Face average, upwind-biased face value (unclipped), face gradient,
+        conservative difference (faces to cells).
+    k : array_like
+        Wavenumbers, 1/m.
+    dz : float or None
+        Grid spacing, m; ``None``: continuous limit (1, 1, ik, ik).
+    upwind_sign : float
+        Sign of the face velocity of the basic state.
+    """
+    k = np.asarray(k, dtype=float)
+    if dz is None:
+        return {"average": 1.0 + 0j * k, "upwind3": 1.0 + 0j * k, "gradient": 1j * k, "divergence": 1j * k}[op]
+    e = np.exp(1j * k * dz)
+    if op == "average":
+        return 0.5 * (1.0 + e)
+    if op == "upwind3":
+        if upwind_sign >= 0:
+            return (-1.0 / e + 5.0 + 2.0 * e) / 6.0
+        return (2.0 + 5.0 * e - e * e) / 6.0
+    if op == "gradient":
+        return (e - 1.0) / dz
+    if op == "divergence":
+        return (1.0 - 1.0 / e) / dz
+    raise ValueError(f"unknown face operator {op!r}")
