@@ -430,7 +430,7 @@ def measure(
                 if m >= MIN_POINTS:
                     omega, error = fit_exponential(t[:m], a[:m])
                 else:
-                    omega = error = complex("nan")
+                    omega = error = complex(math.nan, math.nan)
                 w_sd = complex(om_sd[b, n])
                 # continuous branches matched to the semi-discrete ones by nearest omega
                 ic = int(np.argmin([abs(c - w_sd) for c in cont[n]]))
@@ -598,7 +598,7 @@ def cmd_verify(args) -> int:
         raise CaseError(f"--tol: must be > 0, got {args.tol!r}")
     modes = _parse_modes(args.modes) if args.modes else None
     try:
-        meas = measure(case, modes=modes, amplitude=args.amplitude)
+        meas = measure(case, modes=modes, amplitude=args.amplitude, single_run=args.single_run)
     except RunStopped as err:
         print(f"granpde: {err}", file=sys.stderr)
         return 1
@@ -652,6 +652,11 @@ def _p_verify(sub):
     p.add_argument("--plot", metavar="FIG", help="plot measured points on the theoretical curves (postprocess/plot_verify.py)")
     p.add_argument("--tol", type=float, default=1e-3, help="tolerance on the relative error of omega_i vs semi-discrete theory (default 1e-3)")
     p.add_argument("--amplitude", type=float, default=1e-6, help="relative amplitude of each seeded wave (default 1e-6)")
+    p.add_argument(
+        "--single-run",
+        action="store_true",
+        help="seed every mode in one run (default: one run per triad-free group, so quadratic products never reach a measured mode)",
+    )
     p.add_argument("--modes", help="mode numbers to measure, e.g. 1,2,5 or 1-11 (default: the n of initial.modes)")
     p.set_defaults(func=cmd_verify)
 
