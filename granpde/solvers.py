@@ -136,6 +136,18 @@ def _scipy(method, sparse=True):
     return build
 
 
+def _etdrk4(model, case):
+    from .etd import ETDRK4Solver
+
+    return ETDRK4Solver(model)
+
+
+def _etd_default_dt(model, case):
+    from .etd import default_dt
+
+    return default_dt(model, case)
+
+
 def _compiled(method):
     def build(model, case):
         from .integrators import CompiledFixedStepSolver
@@ -161,6 +173,10 @@ SOLVERS: dict[str, SolverSpec] = {
     "scipy-bdf": SolverSpec(_scipy("BDF"), False, None, "scipy solve_ivp BDF with the structural jac_sparsity"),
     "scipy-lsoda": SolverSpec(_scipy("LSODA", sparse=False), False, None, "scipy solve_ivp LSODA"),
     "scipy-rk45": SolverSpec(_scipy("RK45", sparse=False), False, None, "scipy solve_ivp Dormand-Prince RK45"),
+    "etdrk4": SolverSpec(
+        _etdrk4, True, None, "exponential time differencing RK4 (linear part exact), fixed step, cached compiled stepper",
+        options={"default_dt": _etd_default_dt},
+    ),
 }
 
 
@@ -207,6 +223,8 @@ def simple_limits(case) -> dict[str, float]:
 def resolve_dt(model, case, spec: SolverSpec) -> float | None:
     """The step a solver will use: the case's, or the safe default; checked."""
     dt = case.solver.dt
+    if dt is None and "default_dt" in spec.options:
+        return spec.options["default_dt"](model, case)
     if spec.stability is None:
         if dt is None and spec.fixed_step:
             # implicit fixed-step solvers: default to the explicit Euler limit
