@@ -27,8 +27,22 @@ def _add_case(p):
 
 # ------------------------------------------------------------------ run
 def cmd_run(args) -> int:
-    from .run import RunStopped, simulate
+    from .run import RunStopped, resume, simulate
 
+    if args.resume:
+        if args.case or args.set or args.output:
+            raise CaseError("--resume: give only the run file (the case is read from it)")
+        out = args.resume
+        try:
+            resume(out, progress=not args.quiet)
+        except RunStopped as err:
+            print(f"granpde: {err}; states up to the last good output time are in {err.path}", file=sys.stderr)
+            return 1
+        if not args.quiet:
+            print(f"resumed and completed {out}")
+        return 0
+    if args.case is None:
+        raise CaseError("run: give a CASE file (or --resume RUN.nc)")
     case = _load(args)
     out = args.output or case.output_file
     try:
@@ -45,7 +59,9 @@ def cmd_run(args) -> int:
 
 def _p_run(sub):
     p = sub.add_parser("run", help="integrate a case and write netCDF")
-    _add_case(p)
+    p.add_argument("case", nargs="?", help="TOML case file")
+    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a case key (repeatable)")
+    p.add_argument("--resume", metavar="RUN.nc", help="continue an unfinished run from its last stored state")
     p.add_argument("-o", "--output", help="netCDF output (default: output.file or CASE.nc)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

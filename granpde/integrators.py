@@ -136,14 +136,20 @@ class CompiledFixedStepSolver(SolverBase):
         prm, mult, dz = model.prm, model.mult, model.dz
         self.info.update(dt=float(dt), steps=0, dt_adaptive=False, stochastic=False)
 
+        # Steps are counted from the first call, so that splitting an interval
+        # (e.g. by the progress tracker) never changes the number of steps.
+        origin = {}
+
         def stepper(state, t_start, t_end):
-            n = max(1, round((t_end - t_start) / dt))
+            t0 = origin.setdefault("t0", t_start)
+            done_before = self.info["steps"]
+            n = max(1, round((t_end - t0) / dt) - done_before)
             u, prev, done, code = advance(np.ascontiguousarray(state.data), dt, n, prm, mult, dz)
             self.info["steps"] += done
             if code:
-                t_bad = t_start + (done + 1) * dt
-                raise NonPhysicalState(describe_problem(model, u, code, t_bad), t_start + done * dt, prev)
+                t_bad = t0 + (done_before + done + 1) * dt
+                raise NonPhysicalState(describe_problem(model, u, code, t_bad), t0 + (done_before + done) * dt, prev)
             state.data[:] = u
-            return t_start + n * dt
+            return t0 + self.info["steps"] * dt
 
         return stepper

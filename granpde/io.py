@@ -11,6 +11,7 @@ ended ("running", "complete", "interrupted", "stopped").
 from __future__ import annotations
 
 import datetime
+import json
 import os
 import platform
 from pathlib import Path
@@ -71,6 +72,8 @@ def global_attributes(case, solver_info: dict) -> dict:
         "history": f"{now} granpde run {case.name}",
         "case_name": case.name,
         "case_text": case.text or "",
+        # every key as validated (overrides applied): what --resume rebuilds the case from
+        "case_json": json.dumps(case.as_dict()),
         "closure_model": case.closure.model,
         "wall_stress_sign": case.closure.wall_stress_sign,
         "coefficients": case.closure.coefficients,

@@ -17,7 +17,7 @@ from .io import NetCDFWriter, dataset_from_arrays, global_attributes
 from .model import GranularFlowPDE
 from .solvers import make_solver
 
-__all__ = ["simulate", "RunStopped", "StateRecorder"]
+__all__ = ["simulate", "resume", "RunStopped", "StateRecorder"]
 
 
 class RunStopped(RuntimeError):
@@ -38,13 +38,19 @@ class StateRecorder(TrackerBase):
     is the last good one.
     """
 
-    def __init__(self, interrupts, model: GranularFlowPDE, writer: NetCDFWriter | None = None):
+    def __init__(self, interrupts, model: GranularFlowPDE, writer: NetCDFWriter | None = None, stop=None):
         super().__init__(interrupts=interrupts)
         self.model = model
         self.writer = writer
         self.times: list[float] = []
         self.states: list[np.ndarray] = []
         self.problem: str | None = None
+        self.stop = {"signal": None} if stop is None else stop
+
+    @property
+    def signal(self) -> str | None:
+        """Name of the signal that asked the run to stop, if any."""
+        return self.stop["signal"]
 
     def check(self, data: np.ndarray, t: float) -> str | None:
         z = self.model.grid.axes_coords[0]
@@ -67,6 +73,9 @@ class StateRecorder(TrackerBase):
         return None
 
     def handle(self, field, t: float) -> None:
+        if self.signal is not None:
+            # a signal whose KeyboardInterrupt was swallowed (e.g. inside numba's compiler)
+            raise StopIteration(f"interrupted by {self.signal}")
         data = field.data
         problem = self.check(data, t)
         if problem is not None:
@@ -87,7 +96,17 @@ def _solver_info(case, dt) -> dict:
     return info
 
 
-def simulate(case, output=None, overwrite: bool = False, progress: bool = False, initial=None, t_start: float = 0.0):
+def output_times(t_start: float, t_end: float, interval: float, include_start: bool = True) -> np.ndarray:
+    """Output times on the lattice t_start + i*interval, plus t_end."""
+    n = math.floor((t_end - t_start) / interval * (1 + 1e-12))
+    times = t_start + interval * np.arange(0 if include_start else 1, n + 1)
+    if times.size == 0 or times[-1] < t_end - 1e-12 * t_end:
+        times = np.append(times, t_end)
+    return times
+
+
+def simulate(case, output=None, overwrite: bool = False, progress: bool = False, initial=None,
+             t_start: float = 0.0, _resume_writer=None):
     """Integrate a case and return its stored states.
 
     Parameters
@@ -125,33 +144,43 @@ def simulate(case, output=None, overwrite: bool = False, progress: bool = False,
     attrs["force"] = float(model.prm[K_FORCE])
     attrs["force_units"] = "m s-2"
     z = model.grid.axes_coords[0]
-    writer = NetCDFWriter(output, z, model.fields, attrs, case.P0, overwrite=overwrite) if output else None
-    t_end = case.output.t_end
-    # output times on a fixed lattice from t_start, so resumed runs land on the same times
-    times = t_start + case.output.interval * np.arange(0, math.floor((t_end - t_start) / case.output.interval * (1 + 1e-12)) + 1)
-    if times[-1] < t_end - 1e-12 * t_end:
-        times = np.append(times, t_end)
-    recorder = StateRecorder(FixedInterrupts(times), model, writer)
-    trackers = [recorder]
-    if progress:
-        trackers.append("progress")
-    controller = pde.Controller(solver, t_range=(t_start, t_end), tracker=trackers)
-
+    stop = {"signal": None}
     previous = signal.getsignal(signal.SIGTERM)
 
     def _sigterm(signum, frame):
+        stop["signal"] = "SIGTERM"
         raise KeyboardInterrupt("SIGTERM")
 
     try:
         signal.signal(signal.SIGTERM, _sigterm)
     except ValueError:  # not in the main thread
         previous = None
+    if _resume_writer is not None:
+        writer = _resume_writer
+    else:
+        try:
+            writer = NetCDFWriter(output, z, model.fields, attrs, case.P0, overwrite=overwrite) if output else None
+        except BaseException:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+            raise
+    t_end = case.output.t_end
+    # a resumed run already holds its start state
+    times = output_times(t_start, t_end, case.output.interval, include_start=_resume_writer is None)
+    recorder = StateRecorder(FixedInterrupts(times), model, writer, stop)
+    trackers = [recorder]
+    if progress:
+        trackers.append("progress")
+    controller = pde.Controller(solver, t_range=(t_start, t_end), tracker=trackers)
+
     wall = _time.perf_counter()
     status, reason = "complete", "reached t_end"
     try:
         controller.run(state, dt=dt)
         if recorder.problem is not None:
             status, reason = "stopped", recorder.problem
+        elif recorder.signal is not None:
+            status, reason = "interrupted", f"interrupted by {recorder.signal}"
         elif not controller.info.get("successful", False):
             status, reason = "interrupted", controller.info.get("stop_reason", "interrupted")
     except NonPhysicalState as err:
@@ -159,6 +188,8 @@ def simulate(case, output=None, overwrite: bool = False, progress: bool = False,
         # the last good state (one step before the problem) joins the record
         if not recorder.times or err.t_good > recorder.times[-1]:
             recorder.store(err.t_good, err.u_good)
+    except KeyboardInterrupt:  # raised outside py-pde's loop (e.g. while compiling)
+        status, reason = "interrupted", "User interrupted simulation"
     except Exception as err:  # solver failure: keep what was computed
         status, reason = "stopped", f"{type(err).__name__}: {err}"
     finally:
@@ -172,3 +203,46 @@ def simulate(case, output=None, overwrite: bool = False, progress: bool = False,
     if status != "complete":
         raise RunStopped(f"run {status}: {reason}", dataset=ds, path=path)
     return ds
+
+
+def resume(path, progress: bool = False):
+    """Continue an unfinished run from the last state stored in its file.
+
+    The case is rebuilt from the file's ``case_json`` attribute (every key, as
+    validated), the run goes on from the last stored time and appends to the
+    same file.  For fixed-step solvers the result is bit-identical to an
+    uninterrupted run: the state is stored in float64 and the step count per
+    output interval is the same.
+
+    Returns
+    -------
+    xarray.Dataset
+        The newly computed states (from the resume time on).
+    """
+    import json
+
+    import netCDF4
+
+    from .case import Case
+    from .parameters import CaseError
+
+    try:
+        with netCDF4.Dataset(path) as nc:
+            status = nc.getncattr("status")
+            values = json.loads(nc.getncattr("case_json"))
+            text = nc.getncattr("case_text")
+            name = nc.getncattr("case_name")
+            fields = [f for f in ("p", "v", "c") if f in nc.variables]
+            n = len(nc.dimensions["time"])
+            if n == 0:
+                raise CaseError(f"{path}: holds no stored state to resume from")
+            t_last = float(nc["time"][n - 1])
+            u_last = np.array([np.asarray(nc[f][n - 1, :], dtype=float) for f in fields])
+    except (OSError, KeyError, AttributeError) as err:
+        raise CaseError(f"{path}: not a granpde run file that can be resumed ({err})") from None
+    if status == "complete":
+        raise CaseError(f"{path}: run is already complete (status = complete)")
+    case = Case(values, text=text, name=name)
+    writer = NetCDFWriter(path, None, fields, {}, case.P0, append=True)
+    writer.ds.history = f"{writer.ds.history}\nresumed at t = {t_last!r} s"
+    return simulate(case, progress=progress, initial=u_last, t_start=t_last, _resume_writer=writer)
