@@ -1,0 +1,23 @@
+"""Every shipped case loads and runs on a tiny size (hard cases have their own tests)."""
+
+import pytest
+
+from granpde import load_case
+from granpde.run import simulate
+
+from .conftest import CASES
+
+SHIPPED = sorted(p for p in CASES.rglob("*.toml") if "hard" not in p.parts)
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[str(p.relative_to(CASES)) for p in SHIPPED])
+def test_case_runs_tiny(path):
+    case = load_case(path)
+    points = min(case.domain.points, 64)
+    t_end = min(case.output.t_end, 2e-3)
+    tiny = case.with_overrides({"domain.points": points, "output.t_end": t_end, "output.interval": t_end})
+    ds = simulate(tiny)
+    assert ds.attrs["status"] == "complete"
+    assert ds.sizes["time"] == 2 and ds.sizes["z"] == points
+    for name in ds.data_vars:
+        assert bool(ds[name].notnull().all()), name
