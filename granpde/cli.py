@@ -111,8 +111,15 @@ def cmd_info(args) -> int:
     if args.keys:
         print(table_text())
         return 0
+    if args.solvers:
+        from .solvers import SOLVERS
+
+        for name, spec in SOLVERS.items():
+            kind = "fixed step" if spec.fixed_step else "adaptive"
+            print(f"{name:22s} {kind:10s} {spec.description}")
+        return 0
     if args.case is None:
-        raise CaseError("info: give a CASE file (or --keys)")
+        raise CaseError("info: give a CASE file (or --keys, --solvers)")
     case = _load(args)
     d = info_dict(case)
     if args.json:
@@ -149,6 +156,7 @@ def _p_info(sub):
     p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
     p.add_argument("--json", action="store_true")
     p.add_argument("--keys", action="store_true", help="print the parameter table")
+    p.add_argument("--solvers", action="store_true", help="list the registered solvers")
     p.set_defaults(func=cmd_info)
 
 

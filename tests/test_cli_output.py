@@ -83,6 +83,10 @@ def test_info_prints_derived_quantities(granpde_cli):
     assert d["body_force"] == pytest.approx(d["wall_stress_at_v0"], rel=1e-12)
     r = granpde_cli("info", "--keys")
     assert "grain_diameter" in r.stdout and r.returncode == 0
+    from granpde.solvers import SOLVERS
+
+    r = granpde_cli("info", "--solvers")
+    assert r.returncode == 0 and all(name in r.stdout for name in SOLVERS)
 
 
 def test_python_m_granpde_version(granpde_cli):
