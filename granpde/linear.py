@@ -32,6 +32,7 @@ __all__ = [
     "analyse",
     "dispersion_dataset",
     "semidiscrete_convergence",
+    "LinearisedCase",
 ]
 
 _H = 1e-30  # complex step
@@ -166,10 +167,33 @@ def _sorted_eig(A):
     return omega.T, np.transpose(vec, (2, 1, 0))
 
 
-def _as_model(case_or_model):
-    from .model import GranularFlowPDE
+class LinearisedCase:
+    """What :func:`matrix` needs of a model, without compiling its right-hand side.
 
-    return case_or_model if isinstance(case_or_model, GranularFlowPDE) else GranularFlowPDE(case_or_model)
+    The linearisation reads the family's terms, the constants, the scheme and
+    the grid spacing; the kernels' Python source is differentiated, so the
+    continuous and semi-discrete dispersion of a case need no numba compile.
+    (The forcing's constant ``force`` is left 0: it does not depend on the
+    state, so it has no linearisation.)
+    """
+
+    def __init__(self, case):
+        self.case = case
+        self.family = closures.family(case)
+        self.scheme = case.numerics.scheme
+        self.dz = case.dz
+        self.prm = closures.constants(case)
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        return self.family.fields
+
+
+def _as_model(case_or_model):
+    """A model (anything with ``family``, ``prm``, ``scheme``, ``dz``, ``case``) or a Case."""
+    if hasattr(case_or_model, "family") and hasattr(case_or_model, "prm"):
+        return case_or_model
+    return LinearisedCase(case_or_model)
 
 
 def dispersion(case_or_model, k, discrete: bool = False):
@@ -190,10 +214,7 @@ def dispersion(case_or_model, k, discrete: bool = False):
     eigenvectors : complex ndarray, shape (n_branches, n_fields, len(k))
         Normalised eigenvectors (p, v[, c]) of each branch.
     """
-    from .model import GranularFlowPDE
-
-    model = case_or_model if isinstance(case_or_model, GranularFlowPDE) else GranularFlowPDE(case_or_model)
-    return _sorted_eig(matrix(model, k, discrete=discrete))
+    return _sorted_eig(matrix(_as_model(case_or_model), k, discrete=discrete))
 
 
 def semidiscrete_dispersion(case_or_model):
@@ -204,9 +225,7 @@ def semidiscrete_dispersion(case_or_model):
     k : ndarray, shape (N//2 + 1,)
     omega, eigenvectors : as :func:`dispersion`
     """
-    from .model import GranularFlowPDE
-
-    model = case_or_model if isinstance(case_or_model, GranularFlowPDE) else GranularFlowPDE(case_or_model)
+    model = _as_model(case_or_model)
     k = stencils.grid_wavenumbers(model.case.domain.points, model.dz)
     omega, vec = dispersion(model, k, discrete=True)
     return k, omega, vec
