@@ -58,13 +58,14 @@ def plot(datasets, output, zoom=(0.0, 0.2)):
                     color=colour,
                     ls="-" if b == 0 else "--",
                     lw=1.4,
+                    zorder=3,
                     label=f"{_label(ds)}, branch {b}" if ax is axes[0] else None,
                 )
             if "quartic_printed" in ds:
                 roots = ds["quartic_printed"].values * td
                 for r in range(roots.shape[0]):
                     ax.plot(
-                        kD[keep], roots[r, keep], ls="none", marker=".", ms=2.0, color=MARKER_COLOURS[n % len(MARKER_COLOURS)], alpha=0.7,
+                        kD[keep], roots[r, keep], ls="none", marker=".", ms=1.6, color=MARKER_COLOURS[n % len(MARKER_COLOURS)], alpha=0.6, zorder=2,
                         label="real roots of the paper's printed quartic" + (f" ({ds.attrs['wall_stress_sign']} sign)") if (ax is axes[0] and r == 0) else None,
                     )
             for lo, hi in zip(np.atleast_1d(ds.attrs.get("band_kD_low", [])), np.atleast_1d(ds.attrs.get("band_kD_high", []))):
