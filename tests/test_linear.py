@@ -253,6 +253,12 @@ def test_cli_dispersion_json_and_netcdf(fig3, tmp_path, capsys):
     np.testing.assert_allclose(ds["omega_i"].values, np.array(data["omega_i"]))
     assert "quartic_printed" in ds and "quartic_correct" in ds
     np.testing.assert_allclose(ds.attrs["band_kD_high"], hi)
+    # semi-discrete on the case's grid (upwind2, dz = D/2): the same edge up to the discretisation error
+    assert main(["dispersion", str(CASES / "paper_fig3.toml"), "--kD", "0:0.2:41", "--discrete", "--json"]) == 0
+    disc = json.loads(capsys.readouterr().out)
+    assert disc["discrete"]
+    (dlo, dhi), = disc["unstable_band_kD"]
+    assert dhi != hi and dhi == pytest.approx(hi, rel=2e-3)
 
 
 def test_cli_dispersion_text_resistive_and_errors(capsys):
