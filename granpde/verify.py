@@ -281,7 +281,7 @@ def matrix_pencil(t: np.ndarray, y: np.ndarray, order: int) -> np.ndarray:
     L = m // 2
     H = np.vstack([np.array([row[i : i + L + 1] for i in range(m - L)]) for row in y])
     _, _, vh = np.linalg.svd(H, full_matrices=False)
-    V = vh[:order].conj().T  # (L+1, order)
+    V = vh[:order].T  # (L+1, order): rows of H, hence the z_j^l, lie in the span of vh
     z = np.linalg.eigvals(np.linalg.pinv(V[:-1]) @ V[1:])
     omega = 1j * np.log(z) / dt
     return omega[np.argsort(-omega.imag)]
@@ -344,7 +344,7 @@ def _solver_notes(case, amplitude, scale_min) -> list[str]:
             notes.append(
                 f"note: solver {s.name!r} controls the error of the full state (rtol = {s.rtol:g}, atol = {s.atol:g}) "
                 f"while the perturbation is {amplitude:g} of it: the measured rates may be limited by the "
-                f"tolerances; lower solver.rtol and solver.atol (e.g. --set solver.rtol=1e-12 --set solver.atol={1e-6 * size:.0e})"
+                f"tolerances; lower solver.rtol and solver.atol (e.g. --set solver.rtol={1e-5 * amplitude:.0e} --set solver.atol={2.5e-8 * size:.0e})"
             )
     return notes
 
@@ -442,6 +442,13 @@ def measure(
                     window=(float(t[0]), float(t[max(m - 1, 0)])), points=m,
                 )
     ordered = [results[key] for key in sorted(results)]
+    short = [f"n={m.n} branch {m.branch}" for m in ordered if m.points < MIN_POINTS]
+    if short:
+        notes.append(
+            f"note: no linear window of >= {MIN_POINTS} samples for {', '.join(short)}: the seeded waves are too large "
+            f"for their products to stay below {nonlinear_ratio:g} of the mode (lower --amplitude), or the mode decays "
+            f"too fast for output.interval"
+        )
     return Measurement(case, ordered, amplitude, dt, wall, status, reason, notes, runs=len(groups))
 
 
