@@ -100,7 +100,10 @@ def _print_text(ds, rows: int) -> None:
         print(f"unstable band: none (max omega_i < 0 at every kD > 0 of the {kD[kD > 0].size} sampled in [{kD[0]:g}, {kD[-1]:g}])")
     for lo, hi in zip(lows, highs):
         lam = "inf" if lo == 0 else f"{2 * np.pi / lo:.4g}"
-        print(f"unstable band: {lo:.6g} < kD < {hi:.6g}   (2 pi/{hi:.6g} = {2 * np.pi / hi:.4g} < lambda/D < {lam})")
+        print(
+            f"unstable band: {lo:.6g} < kD < {hi:.6g}, i.e. {lo / D:.6g} < k < {hi / D:.6g} 1/m "
+            f"(2 pi/{hi:.6g} = {2 * np.pi / hi:.4g} < lambda/D < {lam})"
+        )
     where = " (at the long-wave end of the grid: growth increases as k -> 0)" if a["fastest_at_long_wave_end"] else ""
     label = "fastest growing" if a["fastest_growth"] > 0 else "least damped (nothing grows)"
     print(

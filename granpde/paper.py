@@ -296,7 +296,15 @@ def cutoff_k(case) -> np.ndarray:
 
     Its positive roots K give the cut-offs k = sqrt(K); none for the
     resistive sign (all terms positive).
+
+    Raises
+    ------
+    ValueError
+        For a ``spectral`` plug-length factor with a > 0 (B_3, B_5 then vary
+        with k and the cut-offs are not roots of this quadratic).
     """
+    if case.closure.plug_length == "spectral" and case.physics.plug_length_a > 0:
+        raise ValueError("cutoff_k: B_3, B_5 depend on k (spectral plug length, a > 0); use granpde.linear.unstable_band")
     B1, B3, B5 = effective_B(case, 0.0)
     rc, v0, gp = _basic(case)
     nu, beta, delta, cs2 = B1, float(B3) * v0 / rc, float(B5) * v0 / rc, gp / rc
