@@ -261,13 +261,15 @@ def test_cli_dispersion_json_and_netcdf(fig3, tmp_path, capsys):
     assert dhi != hi and dhi == pytest.approx(hi, rel=2e-3)
 
 
-def test_cli_dispersion_text_resistive_and_errors(capsys):
+def test_cli_dispersion_text_resistive_and_errors(capsys, tmp_path):
     from granpde.cli import main
 
-    args = ["dispersion", str(CASES / "paper_fig3.toml"), "--set", "closure.wall_stress_sign=resistive", "--kD", "0:1:21"]
+    png = tmp_path / "one.png"
+    args = ["dispersion", str(CASES / "paper_fig3.toml"), "--set", "closure.wall_stress_sign=resistive", "--kD", "0:1:21", "--plot", str(png)]
     assert main(args) == 0
     text = capsys.readouterr().out
     assert "unstable band: none" in text and "least damped" in text
+    assert png.stat().st_size > 10_000
     assert main(["dispersion", str(CASES / "paper_fig3.toml"), "--kD", "0.2:0.1:5"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--kD" in err
