@@ -287,3 +287,17 @@ def test_plot_dispersion(fig3, tmp_path):
     png = tmp_path / "fig.png"
     mod.plot(ds, png)
     assert png.stat().st_size > 10_000
+
+
+def test_every_term_combination_continuous(fig3):
+    """All 2^8 [terms] settings: A(k) of the linearised kernels == the hand-written one (no compile needed)."""
+    import itertools
+
+    names = (*ALL_TERMS, "nonlinear_diffusion")
+    k = np.linspace(0.5, 300, 7)
+    base = fig3.with_overrides({"physics.plug_length_a": 1e-3, "closure.coefficients": "exact"})
+    for flags in itertools.product((True, False), repeat=len(names)):
+        case = base.with_overrides({f"terms.{n}": f for n, f in zip(names, flags)})
+        on = dict(zip(names, flags))
+        A = linear.matrix(linear.LinearisedCase(case), k)
+        np.testing.assert_allclose(A, _hand_matrix(case, k, on), rtol=1e-10, atol=1e-12, err_msg=str(on))
