@@ -491,7 +491,7 @@ def dispersion_dataset(case_or_model, k, discrete: bool = False):
         "coefficients": case.closure.coefficients,
         "plug_length": case.closure.plug_length,
         "forcing_mode": case.forcing.mode,
-        "terms": " ".join(t.name for t in model.family.terms),
+        "terms": " ".join(dict.fromkeys(t.name for t in [*model.family.terms, *getattr(model.family, "flux_terms", [])])),
         "discrete": int(discrete),
         "numerics_scheme": case.numerics.scheme,
         "points": case.domain.points,
