@@ -453,6 +453,13 @@ def measure(
 
 
 # -------------------------------------------------------------------- reports
+def time_discretisation_error(meas: Measurement) -> float:
+    """Largest relative difference of omega_i between the fixed-step map and the semi-discrete theory (nan if adaptive)."""
+    vals = [_rel(m.omega_fully_discrete.imag, m.omega_semidiscrete.imag) for m in meas.modes]
+    vals = [v for v in vals if math.isfinite(v)]
+    return max(vals) if vals else math.nan
+
+
 def report_json(meas: Measurement) -> dict:
     """The ``--json`` object (omega in rad/s)."""
     D = meas.case.D
@@ -541,6 +548,7 @@ def report_dataset(meas: Measurement, curve_points: int = 400):
         "stop_reason": meas.stop_reason,
         "max_rel_error_semidiscrete": meas.max_rel_error_semidiscrete,
         "max_rel_error_continuous": meas.max_rel_error_continuous,
+        "max_rel_time_discretisation_error": time_discretisation_error(meas),
         "notes": "\n".join(meas.notes),
     }
     attrs.update(versions())
@@ -569,6 +577,12 @@ def report_table(meas: Measurement, tol: float | None = None) -> str:
             f"{m.n:3d} {m.k * D:7.4f} {2 * np.pi / (m.k * D):7.2f} {m.branch:2d} | {m.omega.imag:13.6f} {m.error.imag:8.1e} "
             f"{m.omega_semidiscrete.imag:11.6f} {m.omega_continuous.imag:11.6f} {m.rel_error_semidiscrete:10.2e} "
             f"{m.rel_error_continuous:10.2e} | {m.omega.real:12.5f} {m.omega_semidiscrete.real:11.5f} {m.omega_continuous.real:11.5f}{flag}"
+        )
+    td = time_discretisation_error(meas)
+    if math.isfinite(td):
+        lines.append(
+            f"time step: the {case.solver.name} map's own growth rates ln R(h lambda)/h differ from the "
+            f"semi-discrete ones by at most {td:.2e} (relative)"
         )
     lines.append(
         f"max rel. error of omega_i: {meas.max_rel_error_semidiscrete:.2e} vs semi-discrete, "
