@@ -57,10 +57,21 @@ def _rhs_source(family: closures.Family, scheme: str) -> str:
             lines.append(f"    {arr} = np.zeros(({nf}, n))")
         else:
             lines.append(f"    {arr} = out  # unused by the enabled terms")
+    if scheme == "spectral":
+        # one forward transform per field read, one inverse per distinct
+        # derivative (spectrally the advective and centred d1 coincide)
+        for row in sorted({row for _, row in needs}):
+            lines.append(f"    uh{row} = np.fft.rfft(u[{row}])")
+    done = {}
     for arr, row in needs:
         if scheme == "spectral":
-            op = "_s.spectral_d2" if arr == "d2" else "_s.spectral_d1"
-            lines.append(f"    {arr}[{row}] = {op}(u[{row}], dz)")
+            kind = "d2" if arr == "d2" else "d1"
+            if (kind, row) in done:
+                lines.append(f"    {arr}[{row}] = {done[kind, row]}[{row}]")
+                continue
+            done[kind, row] = arr
+            op = "_s.spectral_d2_hat" if kind == "d2" else "_s.spectral_d1_hat"
+            lines.append(f"    {arr}[{row}] = {op}(uh{row}, n, dz)")
         elif arr == "d1" or (arr == "du" and scheme == "centred"):
             lines.append(f"    {arr}[{row}] = _s.d1_centred(u[{row}], dz)")
         elif arr == "du":

@@ -90,6 +90,22 @@ def spectral_d2(u, dz):
 
 
 @njit(cache=True)
+def spectral_d1_hat(uh, n, dz):
+    """spectral_d1 of the signal whose rfft is uh (n points)."""
+    k = 2.0 * np.pi * np.arange(uh.size) / (n * dz)
+    if n % 2 == 0:
+        k[-1] = 0.0
+    return np.fft.irfft(1j * k * uh, n)
+
+
+@njit(cache=True)
+def spectral_d2_hat(uh, n, dz):
+    """spectral_d2 of the signal whose rfft is uh (n points)."""
+    k = 2.0 * np.pi * np.arange(uh.size) / (n * dz)
+    return np.fft.irfft(-(k * k) * uh, n)
+
+
+@njit(cache=True)
 def apply_multiplier(u, mult):
     """Apply a real Fourier multiplier given on the rfft wavenumbers."""
     return np.fft.irfft(np.fft.rfft(u) * mult, u.size)
