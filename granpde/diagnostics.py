@@ -1,0 +1,447 @@
+"""Plug-train diagnostics: pure functions of a run's output Dataset.
+
+Every function takes the :class:`xarray.Dataset` of a run (:func:`granpde.io.open_run`
+or :func:`granpde.run.simulate`: variables ``p``, ``v`` [, ``c``] on
+``(time, z)``, attribute ``D``) and returns numbers or arrays; nothing here
+changes the Dataset or needs the model.  ``granpde plugs RUN.nc [--json]``
+prints :func:`summary`.
+
+Conventions
+-----------
+z points down (the grains fall with v > 0), so a positive celerity is a
+pattern travelling down the tube with the grains and a negative one a pattern
+travelling up, both in the laboratory (tube) frame.  The plug indicator is the
+compactness c when it is a field; for the frozen-c paper model it is the
+slowness -v (grains slow down where they are packed).  A plug is a connected
+(periodic) run of cells where the indicator exceeds a threshold, by default
+half-way between its minimum and maximum at that time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import numpy as np
+
+__all__ = [
+    "indicator",
+    "amplitude",
+    "spectrum_wavelength",
+    "detect_plugs",
+    "plug_statistics",
+    "celerity_xcorr",
+    "celerity_phase",
+    "growth_rate",
+    "saturation",
+    "conservation",
+    "summary",
+    "CLI",
+]
+
+
+# ------------------------------------------------------------------ helpers
+def _D(ds) -> float:
+    return float(ds.attrs["D"])
+
+
+def _length(ds) -> float:
+    z = np.asarray(ds["z"].values, dtype=float)
+    return float(z.size * (z[1] - z[0]))
+
+
+def _last(ds, fraction: float):
+    """Indices of the times in the last ``fraction`` of the run (at least 2)."""
+    t = np.asarray(ds["time"].values, dtype=float)
+    t0 = t[-1] - fraction * (t[-1] - t[0])
+    idx = np.nonzero(t >= t0 - 1e-12 * max(abs(t0), 1.0))[0]
+    if idx.size < 2:
+        idx = np.arange(max(0, t.size - 2), t.size)
+    return idx
+
+
+def indicator(ds, field: str | None = None) -> tuple[np.ndarray, str]:
+    """The plug indicator on (time, z) and its name: high values are plugs.
+
+    Parameters
+    ----------
+    field : {"c", "v", "p"} or None
+        ``"c"``: the compactness; ``"v"``: -v (slow grains); ``"p"``: p.
+        Default: ``"c"`` if the run has it, else ``"v"``.
+    """
+    if field is None:
+        field = "c" if "c" in ds else "v"
+    if field not in ds:
+        raise KeyError(f"the run has no field {field!r}")
+    data = np.asarray(ds[field].values, dtype=float)
+    return (-data if field == "v" else data), field
+
+
+def amplitude(ds, field: str | None = None) -> dict[str, np.ndarray]:
+    """Amplitude of the pattern at every stored time.
+
+    Returns
+    -------
+    dict
+        ``rms``: standard deviation over z; ``half_range``: (max - min)/2,
+        both in the indicator's units (1 for c), shape (n_times,).
+    """
+    x, _ = indicator(ds, field)
+    return {"rms": x.std(axis=1), "half_range": 0.5 * (x.max(axis=1) - x.min(axis=1))}
+
+
+def spectrum_wavelength(ds, field: str | None = None, last: float = 1 / 3) -> dict:
+    """Wavelength from the time-averaged spatial power spectrum of the last part.
+
+    Returns
+    -------
+    dict
+        ``mode``: the dominant mode number m (>= 1); ``wavelength``: L/m, m;
+        ``wavelength_over_D``; ``centroid_over_D``: L/m_c with m_c the
+        power-weighted mean mode number over the modes holding half the peak
+        power or more (a spread-aware estimate).
+    """
+    x, _ = indicator(ds, field)
+    idx = _last(ds, last)
+    xs = x[idx] - x[idx].mean(axis=1, keepdims=True)
+    power = (np.abs(np.fft.rfft(xs, axis=1)) ** 2).mean(axis=0)
+    power[0] = 0.0
+    m = int(np.argmax(power))
+    L, D = _length(ds), _D(ds)
+    modes = np.arange(power.size)
+    sel = power >= 0.5 * power[m]
+    mc = float((modes[sel] * power[sel]).sum() / power[sel].sum())
+    return {
+        "mode": m,
+        "wavelength": L / m if m > 0 else math.inf,
+        "wavelength_over_D": L / m / D if m > 0 else math.inf,
+        "centroid_over_D": L / mc / D if mc > 0 else math.inf,
+    }
+
+
+def detect_plugs(profile: np.ndarray, dz: float, threshold: float | None = None) -> list[dict]:
+    """The plugs of one profile (periodic): connected runs above a threshold.
+
+    Parameters
+    ----------
+    profile : ndarray, shape (N,)
+        Plug indicator (e.g. c) on the cell centres.
+    dz : float
+        Cell size, m.
+    threshold : float, optional
+        Default: (min + max)/2 of the profile.
+
+    Returns
+    -------
+    list of dict
+        Per plug, in order along z: ``start``, ``stop`` (cell indices, stop
+        exclusive, may exceed N for a plug wrapping around), ``length`` (m),
+        ``centre`` (m, indicator-weighted, in [0, N dz)), ``peak`` (max value).
+        An empty list when the profile is uniform or everywhere above it.
+    """
+    x = np.asarray(profile, dtype=float)
+    n = x.size
+    if threshold is None:
+        threshold = 0.5 * (x.min() + x.max())
+    above = x > threshold
+    if above.all() or not above.any():
+        return []
+    # rotate so that index 0 is below the threshold: no plug wraps the start
+    shift = int(np.argmin(above))
+    a = np.roll(above, -shift)
+    xr = np.roll(x, -shift)
+    edges = np.diff(a.astype(int))
+    starts = np.nonzero(edges == 1)[0] + 1
+    stops = np.nonzero(edges == -1)[0] + 1
+    if a[-1]:
+        stops = np.append(stops, n)
+    plugs = []
+    for s, e in zip(starts, stops):
+        w = xr[s:e] - threshold
+        pos = np.arange(s, e) + 0.5  # cell centres in units of dz (z_j = (j + 1/2) dz)
+        centre = ((pos * w).sum() / w.sum() - 0.5 + shift) % n
+        plugs.append(
+            {
+                "start": int(s + shift),
+                "stop": int(e + shift),
+                "length": float((e - s) * dz),
+                "centre": float((centre + 0.5) * dz) % (n * dz),
+                "peak": float(xr[s:e].max()),
+            }
+        )
+    plugs.sort(key=lambda p: p["centre"])
+    return plugs
+
+
+def plug_statistics(ds, field: str | None = None, last: float = 1 / 3, threshold: float | None = None) -> dict:
+    """Plug counts, plug and bubble lengths, plug-to-plug spacing over the last part.
+
+    Returns
+    -------
+    dict
+        ``n_plugs`` (mean number per profile, rounded), ``n_plugs_mean``,
+        ``plug_length_over_D``, ``bubble_length_over_D`` (means),
+        ``spacing_over_D`` (mean centre-to-centre distance),
+        ``spacing_std_over_D``; NaN when no plug is found.
+    """
+    x, _ = indicator(ds, field)
+    z = np.asarray(ds["z"].values, dtype=float)
+    dz = float(z[1] - z[0])
+    L, D = _length(ds), _D(ds)
+    counts, plugs_len, bubbles, spacing = [], [], [], []
+    for i in _last(ds, last):
+        plugs = detect_plugs(x[i], dz, threshold)
+        counts.append(len(plugs))
+        if not plugs:
+            continue
+        centres = np.array([p["centre"] for p in plugs])
+        lengths = np.array([p["length"] for p in plugs])
+        plugs_len.extend(lengths)
+        gaps = np.diff(np.append(centres, centres[0] + L))
+        spacing.extend(gaps)
+        starts = np.array([p["start"] for p in plugs]) * dz
+        stops = np.array([p["stop"] for p in plugs]) * dz
+        bubbles.extend((np.append(starts[1:], starts[0] + L) - stops) % L if len(plugs) > 1 else [L - lengths[0]])
+    nan = float("nan")
+    mean = lambda a: float(np.mean(a)) / D if len(a) else nan  # noqa: E731
+    return {
+        "n_plugs": int(round(float(np.mean(counts)))) if counts else 0,
+        "n_plugs_mean": float(np.mean(counts)) if counts else 0.0,
+        "plug_length_over_D": mean(plugs_len),
+        "bubble_length_over_D": mean(bubbles),
+        "spacing_over_D": mean(spacing),
+        "spacing_std_over_D": float(np.std(spacing)) / D if spacing else nan,
+    }
+
+
+def _best_shift(a: np.ndarray, b: np.ndarray, max_shift: float) -> float:
+    """Shift s (cells, sub-cell by a parabola) with b(z) ~ a(z - s dz), |s| <= max_shift."""
+    n = a.size
+    fa, fb = np.fft.rfft(a - a.mean()), np.fft.rfft(b - b.mean())
+    corr = np.fft.irfft(np.conj(fa) * fb, n)  # corr[s] = sum_j a_j b_{j+s}
+    lags = np.arange(n)
+    lags = np.where(lags > n / 2, lags - n, lags)
+    # a periodic train correlates equally well at every multiple of its
+    # wavelength: search only within half a wavelength of zero
+    j = int(np.argmax(np.where(np.abs(lags) <= max_shift, corr, -np.inf)))
+    y0, y1, y2 = corr[j - 1], corr[j], corr[(j + 1) % n]
+    den = y0 - 2 * y1 + y2
+    frac = 0.5 * (y0 - y2) / den if den != 0 else 0.0
+    s = j + frac
+    return s - n if s > n / 2 else s
+
+
+def celerity_xcorr(ds, field: str | None = None, last: float = 1 / 3) -> float:
+    """Pattern speed from the cross-correlation of consecutive profiles, m/s (+ down).
+
+    Notes
+    -----
+    The shift between two stored profiles is searched within half the
+    dominant wavelength (a periodic train looks the same one wavelength on),
+    so the answer is right only while the pattern moves less than half a
+    wavelength between outputs (choose ``output.interval`` accordingly).
+    """
+    x, _ = indicator(ds, field)
+    t = np.asarray(ds["time"].values, dtype=float)
+    dz = float(ds["z"].values[1] - ds["z"].values[0])
+    idx = _last(ds, last)
+    half = 0.5 * spectrum_wavelength(ds, field, last)["wavelength"] / dz
+    shifts = [_best_shift(x[i], x[j], half) * dz for i, j in zip(idx[:-1], idx[1:])]
+    return float(np.sum(shifts) / (t[idx[-1]] - t[idx[0]]))
+
+
+def celerity_phase(ds, field: str | None = None, last: float = 1 / 3, mode: int | None = None) -> float:
+    """Phase speed of the dominant Fourier mode over the last part, m/s (+ down).
+
+    A profile f(z - c t) has rfft coefficients ~ exp(-i k c t): c = -(d phase/dt)/k,
+    from a least-squares line through the unwrapped phase.
+    """
+    x, _ = indicator(ds, field)
+    if mode is None:
+        mode = spectrum_wavelength(ds, field, last)["mode"]
+    idx = _last(ds, last)
+    t = np.asarray(ds["time"].values, dtype=float)[idx]
+    phase = np.unwrap(np.angle(np.fft.rfft(x[idx], axis=1)[:, mode]))
+    k = 2.0 * np.pi * mode / _length(ds)
+    slope = np.polyfit(t, phase, 1)[0]
+    return float(-slope / k)
+
+
+def growth_rate(ds, field: str | None = None, window: tuple[float, float] | None = None) -> float:
+    """Exponential growth rate of the rms amplitude, 1/s (least squares on log rms).
+
+    window : (t0, t1), optional
+        Fit interval, s; default: the first half of the run.
+    """
+    t = np.asarray(ds["time"].values, dtype=float)
+    rms = amplitude(ds, field)["rms"]
+    if window is None:
+        window = (t[0], t[0] + 0.5 * (t[-1] - t[0]))
+    sel = (t >= window[0]) & (t <= window[1]) & (rms > 0)
+    return float(np.polyfit(t[sel], np.log(rms[sel]), 1)[0])
+
+
+def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 0.05) -> dict:
+    """Is the amplitude statistically stationary over the last part of the run?
+
+    The last part is cut into three equal windows; the run is saturated when
+    the window means of the rms amplitude agree within ``rtol`` (relative to
+    their mean) and the amplitude changes by less than ``rtol`` over the
+    last part according to a straight-line fit.
+
+    Returns
+    -------
+    dict
+        ``saturated`` (bool), ``amplitude`` (mean rms over the last part),
+        ``window_means`` (3,), ``window_spread`` (max - min of the window
+        means over their mean), ``trend`` (fitted relative change of the rms
+        over the last part).
+    """
+    t = np.asarray(ds["time"].values, dtype=float)
+    rms = amplitude(ds, field)["rms"]
+    idx = _last(ds, last)
+    parts = np.array_split(idx, 3) if idx.size >= 3 else [idx]
+    means = np.array([rms[p].mean() for p in parts])
+    level = float(rms[idx].mean())
+    spread = float((means.max() - means.min()) / level) if level > 0 else math.inf
+    slope = np.polyfit(t[idx], rms[idx], 1)[0] if idx.size >= 2 else 0.0
+    trend = float(slope * (t[idx[-1]] - t[idx[0]]) / level) if level > 0 else math.inf
+    return {
+        "saturated": bool(level > 0 and spread < rtol and abs(trend) < rtol),
+        "amplitude": level,
+        "window_means": means.tolist(),
+        "window_spread": spread,
+        "trend": trend,
+    }
+
+
+def _gamma(ds) -> float:
+    import tomllib
+
+    from .parameters import PARAMETERS
+
+    try:
+        case = tomllib.loads(ds.attrs.get("case_text", "") or "")
+    except tomllib.TOMLDecodeError:
+        case = {}
+    return float(case.get("physics", {}).get("gamma", PARAMETERS["physics"]["gamma"].default))
+
+
+def conservation(ds) -> dict:
+    """Drifts of the conserved or held quantities over the run (relative to t = 0).
+
+    Returns
+    -------
+    dict
+        ``flux_drift``: max |<c v>(t) - <c v>(0)|/<c v>(0) (the mean grain
+        flux; <v> for the frozen-c model); ``flux``: <c v> at the last time,
+        m/s; ``grain_mass_drift``: max |<c>(t) - <c>(0)|/<c>(0) (variable c
+        only); ``air_mass_drift``: the same for <(1-c)(1+p)^(1/gamma)>.
+    """
+    v = np.asarray(ds["v"].values, dtype=float)
+    out = {}
+    if "c" in ds:
+        c = np.asarray(ds["c"].values, dtype=float)
+        flux = (c * v).mean(axis=1)
+        mass = c.mean(axis=1)
+        out["grain_mass_drift"] = float(np.abs(mass - mass[0]).max() / mass[0])
+        if "p" in ds:
+            p = np.asarray(ds["p"].values, dtype=float)
+            air = ((1.0 - c) * (1.0 + p) ** (1.0 / _gamma(ds))).mean(axis=1)
+            out["air_mass_drift"] = float(np.abs(air - air[0]).max() / air[0])
+    else:
+        flux = v.mean(axis=1)
+    out["flux"] = float(flux[-1])
+    out["flux_drift"] = float(np.abs(flux - flux[0]).max() / abs(flux[0]))
+    return out
+
+
+def summary(ds, field: str | None = None, last: float = 1 / 3, threshold: float | None = None) -> dict:
+    """Every plug-train statistic of a run (the JSON of ``granpde plugs``).
+
+    Keys
+    ----
+    ``wavelength_over_D`` (spectrum), ``wavelength_spacing_over_D`` (mean
+    plug spacing), ``celerity`` (m/s, + down, cross-correlation),
+    ``celerity_phase``, ``celerity_over_v0``, ``saturated``, ``amplitude``
+    (mean rms of the indicator over the last part), ``n_plugs``, plug and
+    bubble lengths, indicator range, conservation drifts, ``t_final``.
+    """
+    x, name = indicator(ds, field)
+    spec = spectrum_wavelength(ds, name, last)
+    plugs = plug_statistics(ds, name, last, threshold)
+    sat = saturation(ds, name, last)
+    idx = _last(ds, last)
+    out = {
+        "field": name,
+        "t_final": float(ds["time"].values[-1]),
+        "last_fraction": last,
+        "wavelength_over_D": spec["wavelength_over_D"],
+        "wavelength_centroid_over_D": spec["centroid_over_D"],
+        "wavelength_spacing_over_D": plugs["spacing_over_D"],
+        "mode": spec["mode"],
+        "celerity": celerity_xcorr(ds, name, last),
+        "celerity_phase": celerity_phase(ds, name, last, spec["mode"]),
+        "saturated": sat["saturated"],
+        "amplitude": sat["amplitude"],
+        "amplitude_window_spread": sat["window_spread"],
+        "amplitude_trend": sat["trend"],
+        "n_plugs": plugs["n_plugs"],
+        "plug_length_over_D": plugs["plug_length_over_D"],
+        "bubble_length_over_D": plugs["bubble_length_over_D"],
+        "spacing_std_over_D": plugs["spacing_std_over_D"],
+        "indicator_min": float(x[idx].min()),
+        "indicator_max": float(x[idx].max()),
+    }
+    if "v0" in ds.attrs:
+        out["celerity_over_v0"] = out["celerity"] / float(ds.attrs["v0"])
+    out.update(conservation(ds))
+    return out
+
+
+# ---------------------------------------------------------------------- CLI
+def cmd_plugs(args) -> int:
+    from .io import open_run
+    from .parameters import CaseError
+
+    try:
+        ds = open_run(args.run)
+    except (OSError, ValueError) as err:
+        raise CaseError(f"{args.run}: cannot open run ({err})") from None
+    if ds.sizes.get("time", 0) < 3:
+        raise CaseError(f"{args.run}: needs at least 3 stored times, has {ds.sizes.get('time', 0)}")
+    if not 0 < args.last <= 1:
+        raise CaseError(f"--last: must lie in (0, 1], got {args.last}")
+    try:
+        result = summary(ds, args.field, args.last, args.threshold)
+    except KeyError as err:
+        raise CaseError(f"--field: {err.args[0]}") from None
+    if args.json:
+        print(json.dumps(result, indent=1))
+        return 0
+    for key, value in result.items():
+        if isinstance(value, float):
+            print(f"{key:28s} {value:.6g}")
+        else:
+            print(f"{key:28s} {value}")
+    return 0
+
+
+def _p_plugs(sub):
+    p = sub.add_parser("plugs", help="plug-train statistics of a run (wavelength, celerity, saturation)")
+    p.add_argument("run", help="netCDF output of granpde run")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--field", choices=("c", "v", "p"), help="plug indicator (default: c if present, else -v)")
+    p.add_argument("--last", type=float, default=1 / 3, help="fraction of the run analysed (default 1/3)")
+    p.add_argument("--threshold", type=float, help="plug threshold (default: (min + max)/2 of each profile)")
+    p.set_defaults(func=cmd_plugs)
+
+
+CLI = {"plugs": _p_plugs}
+
+
+if __name__ == "__main__":  # pragma: no cover
+    from .cli import main
+
+    sys.exit(main(["plugs", *sys.argv[1:]]))
