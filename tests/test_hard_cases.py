@@ -1,0 +1,305 @@
+"""Every case in cases/hard/ completes and passes its stated check, or stops
+with its documented diagnosis (short versions; the header comment of each
+case file states the check, benchmarks/hard_cases.py runs the full ones).
+
+The reference for the small-amplitude cases is the semi-discrete linear
+theory: each rfft coefficient of the initial perturbation evolved exactly by
+exp(A(k) t), with A(k) of :func:`granpde.linear.matrix` on the case's grid
+(``discrete=True``).  It shares the closure terms with the model but none of
+the time stepping, so it checks the integrator on stiff, marginal and long
+runs; tolerances are stated per case (the nonlinear terms alone contribute
+about the relative amplitude of the waves).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from granpde import linear, load_case, stencils
+from granpde.run import RunStopped, simulate
+
+HARD = Path(__file__).resolve().parents[1] / "cases" / "hard"
+
+#: the diagnosis line of a run stopped by a non-physical state
+DIAGNOSIS = {
+    "pressure": r"pressure P = -?[0-9.e+-]+ Pa <= 0 at t = [0-9.e+-]+ s, z = [0-9.e+-]+ m",
+    "compactness": r"compactness c = -?[0-9.e+-]+ outside \[0, 1\) at t = [0-9.e+-]+ s, z = [0-9.e+-]+ m",
+}
+
+
+# ------------------------------------------------------------------ helpers
+def states(ds) -> np.ndarray:
+    """Stored states, shape (n_times, n_fields, N), fields in model order."""
+    return np.stack([ds[f].values for f in ("p", "v", "c") if f in ds], axis=1)
+
+
+def basic_state(case) -> np.ndarray:
+    model = linear.LinearisedCase(case)
+    return model.family.basic_state(case)
+
+
+def linear_solution(case, u_start: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Semi-discrete linear evolution of u_start (n_fields, N) to each time (from times[0]).
+
+    Returns
+    -------
+    ndarray, shape (len(times), n_fields, N)
+    """
+    model = linear.LinearisedCase(case)
+    u0 = model.family.basic_state(case)[:, None]
+    n = case.domain.points
+    k = stencils.grid_wavenumbers(n, case.dz)
+    A = linear.matrix(model, k, discrete=True)
+    uh = np.fft.rfft(u_start - u0, axis=-1)
+    out = []
+    for t in np.asarray(times) - times[0]:
+        vh = np.stack([sla.expm(A[j] * t) @ uh[:, j] for j in range(k.size)], axis=-1)
+        out.append(u0 + np.fft.irfft(vh, n=n, axis=-1))
+    return np.array(out)
+
+
+def linear_error(case, ds) -> np.ndarray:
+    """Largest deviation from linear theory over (t, z), per field, relative to
+    the largest perturbation of that field in the linear solution."""
+    U = states(ds)
+    L = linear_solution(case, U[0], ds.time.values)
+    u0 = basic_state(case)[None, :, None]
+    scale = np.abs(L - u0).max(axis=(0, 2))
+    return np.abs(U - L).max(axis=(0, 2)) / scale
+
+
+def assert_physical(case, ds):
+    """Every stored value finite, P > 0, 0 <= c < 1 (c < c_max for the plug train)."""
+    U = states(ds)
+    assert np.isfinite(U).all()
+    assert (U[:, 0] > -1).all(), "P <= 0 in a stored state"
+    if U.shape[1] > 2:
+        assert (U[:, 2] > 0).all() and (U[:, 2] < case.physics.max_compactness).all()
+
+
+def mode_amplitudes(case, ds, n: int) -> np.ndarray:
+    """Branch amplitudes of grid mode n: rfft coefficient on the eigenvectors of A(k_n).
+
+    Returns
+    -------
+    complex ndarray, shape (n_branches, n_times), branches by growth rate (descending)
+    """
+    k = stencils.grid_wavenumbers(case.domain.points, case.dz)[n]
+    _, vec = linear.dispersion(case, [k], discrete=True)
+    V = vec[:, :, 0].T  # columns: eigenvectors
+    uh = np.fft.rfft(states(ds), axis=-1)[:, :, n]  # (time, field)
+    return np.linalg.solve(V, uh.T)
+
+
+def ranges(ds, name: str) -> np.ndarray:
+    x = ds[name].values
+    return x.max(axis=1) - x.min(axis=1)
+
+
+# --------------------------------------------------------------- the checks
+# Each takes (case, ds, full) and asserts the case's stated check; ``full`` is
+# False for the short versions, where a statement about t_end is checked at
+# the short t_end with the bound stated there.
+def check_fine_grid(case, ds, full):
+    assert linear_error(case, ds).max() < 1e-3
+
+
+def check_high_flow_rate(case, ds, full):
+    assert linear_error(case, ds).max() < 1e-2
+    v = ds.v.values
+    decay = np.abs(v[-1] - case.v0).max() / np.abs(v[0] - case.v0).max()
+    assert decay < 1e-2
+    # the balanced force holds v_0 only to second order in the waves (1e-6)
+    np.testing.assert_allclose(v.mean(axis=1), case.v0, rtol=1e-6)
+
+
+def check_cutoff_mode(case, ds, full):
+    a = mode_amplitudes(case, ds, 4)[0]  # the upper branch
+    ratio = np.abs(a) / np.abs(a[0])
+    assert np.abs(ratio - 1).max() < 1e-3
+    # the neutral branch does not rotate into the other one: its share stays
+    assert linear_error(case, ds).max() < 1e-2
+
+
+def check_large_amplitude(case, ds, full):
+    assert_physical(case, ds)
+    assert (ds.v.values > 0).all()
+    assert ranges(ds, "p")[-1] < 1e-3 * ranges(ds, "p")[0]
+    assert ranges(ds, "v")[-1] < 1e-3 * ranges(ds, "v")[0]
+    assert abs(ds.v.values[-1].mean() / case.v0 - 1) < 1e-3
+
+
+def check_long_run(case, ds, full):
+    U = states(ds)
+    u0 = basic_state(case)
+    scale = np.array([1.0, case.v0])
+    pert = (np.abs(U - u0[None, :, None]).max(axis=2) / scale).max(axis=1)
+    # linear theory while the waves stand above round-off (1e-9 of the basic state)
+    live = pert > 1e-9
+    sub = ds.isel(time=np.flatnonzero(live))
+    assert sub.sizes["time"] >= 5
+    assert linear_error(case, sub).max() < 1e-3
+    if full:
+        spread = (U.max(axis=2) - U.min(axis=2)) / scale
+        assert spread[-1].max() < 1e-13
+        assert (np.abs(U[-1] - U[-2]).max(axis=1) / scale).max() < 1e-13
+
+
+def check_hyperbolic(case, ds, full):
+    assert ds.attrs["solver_dt"] > 10 * case.dz**2 / (2 * case.B1)
+    assert linear_error(case, ds).max() < 1e-2
+    assert_physical(case, ds)
+
+
+def _plug_invariants(case, ds, flux_rtol):
+    """Grain mass (linear invariant: kept to round-off by the flux form and by
+    BDF) and the held grain flux (quadratic: kept to the solver tolerance)."""
+    c, v = ds.c.values, ds.v.values
+    np.testing.assert_allclose(c.mean(axis=1), case.physics.compactness, rtol=1e-10)
+    np.testing.assert_allclose((c * v).mean(axis=1), case.physics.compactness * case.v0, rtol=flux_rtol)
+
+
+def check_plug_train_dilute(case, ds, full):
+    _plug_invariants(case, ds, 1e-8)
+    assert_physical(case, ds)
+    early = ds.sel(time=slice(0, 0.3 + 1e-9))
+    assert early.sizes["time"] >= 5
+    assert linear_error(case, early).max() < 1e-2
+
+
+def check_plug_train_dense(case, ds, full):
+    _plug_invariants(case, ds, 1e-6)
+    assert_physical(case, ds)
+    c = ds.c.values
+    assert c[-1].max() <= c[0].max()
+
+
+@dataclass(frozen=True)
+class HardCase:
+    """A hard case: its short overrides and its check or expected diagnosis.
+
+    ``stop``: key of :data:`DIAGNOSIS` when the case must stop (then ``check``
+    is not used), with ``full_stop`` the diagnosis of the full-size run when
+    it differs (None: completes).
+    """
+
+    short: dict
+    check: Callable | None = None
+    stop: str | None = None
+    full_stop: str | None = "same"
+    notes: str = ""
+
+
+HARD_CASES: dict[str, HardCase] = {
+    "fine_grid": HardCase({"output.t_end": 1e-4, "output.interval": 1e-5}, check_fine_grid),
+    "high_flow_rate": HardCase({"output.t_end": 0.01, "output.interval": 1e-3}, check_high_flow_rate),
+    "cutoff_mode": HardCase({"output.t_end": 0.1, "output.interval": 5e-3}, check_cutoff_mode),
+    "large_amplitude": HardCase({}, check_large_amplitude),
+    "large_pressure": HardCase({}, stop="pressure"),
+    "long_run": HardCase({"output.t_end": 0.072, "output.interval": 0.0072}, check_long_run),
+    "hyperbolic": HardCase({}, check_hyperbolic),
+    "hyperbolic_blowup": HardCase({}, stop="pressure"),
+    "plug_train_dilute": HardCase(
+        {"domain.points": 32, "output.t_end": 0.3, "output.interval": 0.03}, check_plug_train_dilute,
+        full_stop="compactness",
+    ),
+    "plug_train_dense": HardCase({"domain.points": 32, "output.t_end": 0.5, "output.interval": 0.05}, check_plug_train_dense),
+}
+
+
+def run_hard(name: str, full: bool = False, overrides: dict | None = None, output=None):
+    """Run a hard case; returns (case, dataset, stop message or None)."""
+    spec = HARD_CASES[name]
+    ovr = {} if full else dict(spec.short)
+    ovr.update(overrides or {})
+    case = load_case(HARD / f"{name}.toml", ovr)
+    try:
+        return case, simulate(case, output=output), None
+    except RunStopped as err:
+        return case, err.dataset, str(err)
+
+
+def expected_stop(name: str, full: bool) -> str | None:
+    spec = HARD_CASES[name]
+    if full and spec.full_stop != "same":
+        return spec.full_stop
+    return spec.stop
+
+
+def verify(name: str, case, ds, message, full: bool = False) -> None:
+    """Assert the case's stated outcome (its check, or its diagnosis)."""
+    stop = expected_stop(name, full)
+    if stop is None:
+        assert message is None, message
+        HARD_CASES[name].check(case, ds, full)
+        return
+    assert message is not None, "the run should have stopped"
+    assert re.search("^run stopped: " + DIAGNOSIS[stop] + "$", message), message
+    assert ds is not None and ds.sizes["time"] >= 1
+    assert ds.attrs["status"] == "stopped"
+    assert_physical(case, ds)
+    t_bad = float(message.split("t = ")[1].split(" s")[0])
+    assert t_bad > float(ds.time[-1])
+
+
+def test_every_hard_case_has_a_test():
+    files = {p.stem for p in HARD.glob("*.toml")}
+    assert files == set(HARD_CASES)
+    for name in files:
+        text = (HARD / f"{name}.toml").read_text()
+        assert "A correct run" in text, name  # the header states the check
+        load_case(HARD / f"{name}.toml")  # and the full case is valid
+
+
+@pytest.mark.parametrize("name", [n for n, s in HARD_CASES.items() if s.stop is None])
+def test_hard_case_passes_its_check(name):
+    case, ds, message = run_hard(name)
+    verify(name, case, ds, message)
+
+
+@pytest.mark.parametrize("name", [n for n, s in HARD_CASES.items() if s.stop is not None])
+def test_hard_case_stops_with_its_diagnosis(name, tmp_path):
+    import xarray as xr
+
+    out = tmp_path / f"{name}.nc"
+    case, ds, message = run_hard(name, output=out)
+    verify(name, case, ds, message)
+    with xr.open_dataset(out) as f:
+        assert f.attrs["status"] == "stopped"
+        assert f.attrs["stop_reason"] == message.removeprefix("run stopped: ")
+        np.testing.assert_array_equal(f.p.values, ds.p.values)
+        assert np.isfinite(f.v.values).all() and (f.P.values > 0).all()
+
+
+def test_hard_blowup_from_the_command_line(granpde_cli, tmp_path):
+    out = tmp_path / "b.nc"
+    r = granpde_cli("run", HARD / "hyperbolic_blowup.toml", "-o", out, "-q")
+    assert r.returncode == 1
+    assert "Traceback" not in r.stderr
+    assert re.search(DIAGNOSIS["pressure"], r.stderr), r.stderr
+
+
+def test_linear_reference_is_exact_for_a_decoupled_mode():
+    """The reference itself: a pure diffusion mode (all coupling switched off) decays
+    at the semi-discrete rate B_1 (2 - 2 cos(k dz))/dz^2, independently computed."""
+    over = {f"terms.{t}": False for t in ("pressure_advection", "compression", "pressure_gradient",
+                                          "grain_advection", "grain_stress", "wall_stress",
+                                          "nonlinear_diffusion")}
+    case = load_case(HARD / "fine_grid.toml", {**over, "domain.points": 32})
+    u0 = basic_state(case)
+    z = (np.arange(32) + 0.5) * case.dz
+    start = u0[:, None] + np.array([1e-3 * np.cos(2 * np.pi * 3 * z / case.length), 0 * z])
+    t = np.array([0.0, 1e-5, 3e-5])
+    L = linear_solution(case, start, t)
+    kdz = 2 * np.pi * 3 / 32
+    rate = case.B1 * (2 - 2 * math.cos(kdz)) / case.dz**2
+    np.testing.assert_allclose(L[:, 0], u0[0] + (start[0] - u0[0])[None, :] * np.exp(-rate * t)[:, None],
+                               rtol=0, atol=1e-15)
