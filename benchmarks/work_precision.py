@@ -1,0 +1,580 @@
+"""Work-precision benchmark: error at t_end against wall time, for every solver.
+
+Usage::
+
+    python benchmarks/work_precision.py --quick --json     # a few minutes; one JSON object on stdout
+    python benchmarks/work_precision.py --out benchmarks/results   # everything (JSON + plots)
+
+How the numbers are taken
+-------------------------
+Every solve runs in this process through the same path as ``granpde run``
+(model, ``solvers.make_solver``, :class:`pde.Controller`, no trackers), timed
+with ``time.perf_counter`` from building the solver to the end of the run, so
+that work a user pays on every solve (py-pde compiling its stepper, the ETD
+coefficients) is included; py-pde's own split (its ``profiler``) is recorded
+too.  Every (solver, setting) is run once as a warm-up, then ``--repeats``
+times; the median is reported.  Errors are relative L2 norms of the final
+perturbation (p, v/v_0 - 1) against a reference: ETDRK4 at a much smaller
+step, whose own convergence (halving its step) and agreement with RK4 at half
+its stable step are recorded.  The wall time "at the target error" is read
+off each solver's curve: the cheapest run reaching the target, log-log
+interpolated with the next cheaper run that misses it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import pde  # noqa: E402
+
+import granpde  # noqa: E402
+from granpde import load_case  # noqa: E402
+from granpde.model import GranularFlowPDE  # noqa: E402
+from granpde.solvers import SOLVERS, explicit_dt_limit, make_solver  # noqa: E402
+
+TARGET = 1e-6
+#: the plug-train scene is run to its onset only: the saturated state (t ~ 60 s)
+#: takes RK4 ~10^7 steps and BDF tens of minutes per setting on this machine
+PLUG_T_END = 0.5
+GRANPDE_SOLVERS = ("etdrk4", "rk4", "euler")
+
+
+def log(*args):
+    print(*args, file=sys.stderr, flush=True)
+
+
+# ------------------------------------------------------------------ scenes
+def growth_scene(scheme: str | None = None, points: int | None = None):
+    """The growth check: cases/paper_fig3.toml (anti-damped long waves from 1e-6)."""
+    # one output interval: fixed steps are fitted to the interval (make_solver), and
+    # the benchmark keeps no intermediate states
+    over = {"output.interval": 0.2}
+    if scheme:
+        over["numerics.scheme"] = scheme
+    if points:
+        over["domain.points"] = points
+    return load_case(ROOT / "cases" / "paper_fig3.toml").with_overrides(over or None)
+
+
+def plug_train_scene():
+    """The saturated plug-train scene, if its closure and case file exist (else None)."""
+    from granpde import closures
+
+    path = ROOT / "cases" / "plug_train.toml"
+    if "plug_train" not in closures.FAMILIES or not path.exists():
+        return None
+    return load_case(path).with_overrides({"output.t_end": PLUG_T_END, "output.interval": PLUG_T_END})
+
+
+# ------------------------------------------------------------------ errors
+def perturbation(case, u):
+    """(p, v/v_0 - 1[, c/c_0 - 1]) flattened: the quantity the error is measured on."""
+    model = GranularFlowPDE(case)
+    u0 = model.uniform_state()
+    return ((u - u0) / model.basic_state_scale()[:, None]).ravel()
+
+
+def rel_error(case, u, ref):
+    w, wr = perturbation(case, u), perturbation(case, ref)
+    return float(np.linalg.norm(w - wr) / np.linalg.norm(wr))
+
+
+# --------------------------------------------------------------- one solve
+def solve(case, name, **solver):
+    """Run ``case`` with solver ``name`` (overrides ``solver.*``); returns a record."""
+    over = {"solver.name": name, **{f"solver.{k}": v for k, v in solver.items()}}
+    case = case.with_overrides(over)
+    model = GranularFlowPDE(case)
+    state = model.initial_state()
+    t0 = time.perf_counter()
+    rec = {"solver": name, **solver}
+    try:
+        sol, dt = make_solver(model, case)
+        ctrl = pde.Controller(sol, t_range=(0.0, case.output.t_end), tracker=None)
+        out = ctrl.run(state, dt=dt)
+        wall = time.perf_counter() - t0
+        ok = bool(ctrl.info.get("successful", False))
+        prof = ctrl.info.get("profiler", {})
+        rec.update(
+            wall=wall,
+            ok=ok and bool(np.all(np.isfinite(out.data))),
+            dt=dt,
+            steps=int(sol.info.get("steps", 0)),
+            compile_s=float(prof.get("compilation", math.nan)),
+            solver_s=float(prof.get("solver", math.nan)),
+            u=np.array(out.data),
+        )
+        if not ok:
+            rec["failure"] = str(ctrl.info.get("stop_reason"))
+    except Exception as err:  # a solver that fails is a result, not a crash
+        rec.update(wall=time.perf_counter() - t0, ok=False, failure=f"{type(err).__name__}: {err}"[:300])
+    return rec
+
+
+def timed(case, name, repeats=1, warmup=True, **solver):
+    """Median wall time over ``repeats`` after one warm-up solve."""
+    runs = []
+    if warmup:
+        first = solve(case, name, **solver)
+        if not first["ok"]:
+            return first
+    for _ in range(repeats):
+        runs.append(solve(case, name, **solver))
+    runs.sort(key=lambda r: r["wall"])
+    rec = runs[len(runs) // 2]
+    rec["walls"] = [r["wall"] for r in runs]
+    return rec
+
+
+# --------------------------------------------------------------- reference
+def reference(case, n_steps: int, kind: str = "growth"):
+    """The reference final state and how well it is converged.
+
+    ETDRK4 with t_end/n_steps and half of it, plus RK4 at half its default
+    step as an independent check.  On the plug-train scene ETDRK4 converges
+    only at first order (the compactness-dependent diffusion is in its
+    explicit part), so there the reference is RK4 at a quarter of its stable
+    step, checked against half of it.
+    """
+    t_end = case.output.t_end
+    model = GranularFlowPDE(case.with_overrides({"solver.name": "rk4"}))
+    lim = explicit_dt_limit(model, SOLVERS["rk4"].stability)
+    if kind == "plug":
+        a = solve(case, "rk4", dt=0.5 * lim)
+        b = solve(case, "rk4", dt=0.25 * lim)
+        return b["u"], {"method": "rk4", "dt": 0.25 * lim, "self_convergence": rel_error(case, a["u"], b["u"])}
+    a = solve(case, "etdrk4", dt=t_end / n_steps)
+    b = solve(case, "etdrk4", dt=t_end / (2 * n_steps))
+    dt_rk4 = 0.5 * case.solver.dt_safety * explicit_dt_limit(model, SOLVERS["rk4"].stability)
+    c = solve(case, "rk4", dt=dt_rk4)
+    info = {
+        "method": "etdrk4",
+        "dt": t_end / (2 * n_steps),
+        "self_convergence": rel_error(case, a["u"], b["u"]),
+        "rk4_dt": dt_rk4,
+        "rk4_difference": rel_error(case, c["u"], b["u"]),
+    }
+    return b["u"], info
+
+
+# --------------------------------------------------------------- sweeps
+def sweeps(case, quick: bool, kind: str = "growth"):
+    """(solver, settings) lists for the work-precision curves of one scene.
+
+    ``growth``: every solver on the case's own scheme (upwind2, banded BDF
+    Jacobian); ``spectral``: the same scene pseudo-spectrally (BDF's Jacobian
+    is then dense: fewer settings); ``plug``: the plug-train onset, where
+    py-pde's explicit solvers would need ~10^5 steps of tens of ms each.
+    """
+    t_end = case.output.t_end
+    model = GranularFlowPDE(case.with_overrides({"solver.name": "rk4"}))
+    lim_rk4 = explicit_dt_limit(model, SOLVERS["rk4"].stability)
+    lim_euler = explicit_dt_limit(model, SOLVERS["euler"].stability)
+    out = []
+    if kind == "plug":
+        out += [("etdrk4", {"dt": t_end / n}) for n in (100, 200, 400, 800, 1600)]
+        out += [("rk4", {"dt": 0.9 * lim_rk4})]
+        out += [("scipy-bdf", {"rtol": r, "atol": r * 1e-3}) for r in (1e-5, 1e-7, 1e-9)]
+        return out
+    etd_n = (5, 10, 20, 40) if quick else (2, 5, 10, 20, 40, 80, 160)
+    out += [("etdrk4", {"dt": t_end / n}) for n in etd_n]
+    rk_f = (0.9,) if quick else (0.9, 0.45)
+    out += [("rk4", {"dt": f * lim_rk4}) for f in rk_f]
+    if kind == "spectral":
+        out += [("pypde-rk45", {"rtol": r}) for r in (1e-9, 1e-10)]
+        out += [("scipy-bdf", {"rtol": r, "atol": r * 1e-3}) for r in (1e-10, 1e-12)]
+        return out
+    if not quick:
+        out += [("euler", {"dt": f * lim_euler}) for f in (0.9, 0.09)]
+    rk45 = (1e-10,) if quick else (1e-6, 1e-8, 1e-9, 1e-10, 1e-11)
+    out += [("pypde-rk45", {"rtol": r}) for r in rk45]
+    bdf = (1e-10, 1e-12) if quick else (1e-8, 1e-10, 1e-11, 1e-12, 1e-13)
+    out += [("scipy-bdf", {"rtol": r, "atol": r * 1e-3}) for r in bdf]
+    if not quick:
+        out += [("scipy-lsoda", {"rtol": r, "atol": r * 1e-3}) for r in (1e-10, 1e-12)]
+        out += [("pypde-rk4", {"dt": 0.9 * lim_rk4})]
+    return out
+
+
+def time_at_target(runs, target=TARGET, key="wall"):
+    """Time (``key``) at which a solver's curve reaches ``target`` (log-log interpolation)."""
+    pts = sorted((r[key], r["error"]) for r in runs if r.get("ok") and np.isfinite(r.get("error", np.nan)))
+    passing = [p for p in pts if p[1] <= target]
+    if not passing:
+        return None
+    tp, ep = passing[0]
+    cheaper = [p for p in pts if p[0] < tp and p[1] > target]
+    if not cheaper:
+        return tp
+    tf, ef = cheaper[-1]
+    s = (math.log(target) - math.log(ef)) / (math.log(ep) - math.log(ef))
+    return float(math.exp(math.log(tf) + s * (math.log(tp) - math.log(tf))))
+
+
+def work_precision(case, quick: bool, repeats: int, ref_steps: int, kind: str = "growth"):
+    log(f"reference: etdrk4 with {ref_steps} and {2 * ref_steps} steps")
+    ref, ref_info = reference(case, ref_steps, kind)
+    log(f"  self-convergence {ref_info['self_convergence']:.2e}, rk4 difference {ref_info['rk4_difference']:.2e}")
+    runs = []
+    for name, settings in sweeps(case, quick, kind):
+        # granpde solvers: warm-up + median of repeats.  py-pde compiles its stepper
+        # on every solve (tens of seconds here), so a warm-up buys nothing there:
+        # one solve each; scipy solvers take seconds, one solve each too.
+        mine = name in GRANPDE_SOLVERS
+        rec = timed(case, name, repeats=repeats if mine else 1, warmup=mine, **settings)
+        if rec.get("ok"):
+            rec["error"] = rel_error(case, rec.pop("u"), ref)
+        rec.pop("u", None)
+        log(f"  {name:22s} {json.dumps({k: v for k, v in settings.items()})}: wall {rec['wall']:.3g} s, "
+            f"error {rec.get('error', float('nan')):.2e}" + ("" if rec.get("ok") else f"  FAILED {rec.get('failure')}"))
+        runs.append(rec)
+    by = {}
+    for r in runs:
+        by.setdefault(r["solver"], []).append(r)
+    at = {name: time_at_target(rs) for name, rs in by.items()}
+    # the Controller's "solver" profile: stepping only, without py-pde's compilation
+    at_run = {name: time_at_target(rs, key="solver_s") for name, rs in by.items()}
+    return {"reference": ref_info, "runs": runs, "time_at_target": at, "stepping_time_at_target": at_run}
+
+
+def speedups(at):
+    best = [at[n] for n in GRANPDE_SOLVERS if at.get(n)]
+    fastest = min(best) if best else None
+
+    def ratio(name):
+        return None if (fastest is None or not at.get(name)) else at[name] / fastest
+
+    return fastest, {"speedup_vs_pypde_rk": ratio("pypde-rk45"), "speedup_vs_scipy_bdf": ratio("scipy-bdf"),
+                     "speedup_vs_dedalus": ratio("dedalus-rk443")}
+
+
+# ------------------------------------------------------- cost per step vs N
+FLOOR_SOURCE = '''
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def floor_step(wh, E2, Q, n_inverse, n_forward):
+    """The transforms and block arithmetic one ETDRK4 step cannot avoid:
+    per stage, n_inverse irffts (stage state and the derivatives the terms
+    read), n_forward rffts (the nonlinear tendency) and one block update
+    E2 w + Q N.  (The inputs are not fed back, so no values drift.)"""
+    nf, nk = wh.shape
+    n = 2 * (nk - 1)
+    out = np.empty_like(wh)
+    acc = 0.0
+    for stage in range(4):
+        for i in range(n_inverse):
+            x = np.fft.irfft(wh[i % nf], n)
+            acc += x[0]
+        for i in range(n_forward):
+            y = np.fft.rfft(x)
+            acc += y[1].real
+        for k in range(nk):
+            for i in range(nf):
+                s = 0j
+                for j in range(nf):
+                    s += E2[k, i, j] * wh[j, k] + Q[k, i, j] * y[k]
+                out[i, k] = s
+        acc += out[0, 1].real
+    return acc
+'''
+
+
+def _floor_module():
+    import importlib.util
+
+    from granpde.model import cache_dir
+
+    path = cache_dir() / "granpde_bench_floor.py"
+    if not path.exists() or path.read_text() != FLOOR_SOURCE:
+        path.write_text(FLOOR_SOURCE)
+    spec = importlib.util.spec_from_file_location("granpde_bench_floor", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["granpde_bench_floor"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _best_of(fn, repeats=5, min_time=0.2):
+    """Seconds per call: best of ``repeats`` batches of at least ``min_time`` s."""
+    fn()
+    n = 1
+    while True:
+        t = time.perf_counter()
+        for _ in range(n):
+            fn()
+        dt = time.perf_counter() - t
+        if dt > min_time:
+            break
+        n *= 2
+    best = dt / n
+    for _ in range(repeats - 1):
+        t = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - t) / n)
+    return best
+
+
+def cost_per_step(points=(128, 256, 512, 1024, 2048, 4096, 8192), steps=20):
+    """Seconds per step of ETDRK4 and RK4 on the spectral growth scene, and the floor."""
+    from granpde import etd
+
+    floor = _floor_module()
+    rows = []
+    for n in points:
+        case = growth_scene("spectral", n)
+        model = GranularFlowPDE(case)
+        mod = etd.compile_etd(model)
+        solver = etd.ETDRK4Solver(model)
+        A, cf = solver.coefficients(1e-3)
+        u = model.initial_data()
+        u0 = model.family.basic_state(case)
+        wh = mod.to_fourier(u, u0)
+        args = (cf["E"], cf["E2"], cf["Q"], cf["f1"], cf["f2"], cf["f3"], A, u0, model.prm, model.mult, model.dz)
+        rk = model.kernels.advance_rk4
+        nf = len(model.fields)
+        # derivatives the enabled terms read, spectrally distinct: d1 and du coincide
+        derivs = {(("d2" if a == "d2" else "d1"), row) for t in model.family.terms for a, row in t.needs}
+        n_inv, n_fwd = nf + len(derivs), nf
+        whc = wh.copy()
+        fns = {
+            "etd": lambda: mod.advance_etdrk4(wh, u, steps, *args),
+            "rk4": lambda: rk(u, 1e-9, steps, model.prm, model.mult, model.dz),
+            "rhs": lambda: model.kernels.rhs(u, model.prm, model.mult, model.dz),
+            "floor": lambda: [floor.floor_step(whc, cf["E2"], cf["Q"], n_inv, n_fwd) for _ in range(steps)],
+        }
+        # interleaved rounds, best of each: the machine is shared, so the
+        # minimum over rounds is the least disturbed estimate of each
+        best = {k: math.inf for k in fns}
+        for _ in range(5):
+            for k, fn in fns.items():
+                best[k] = min(best[k], _best_of(fn, repeats=1, min_time=0.05))
+        t_etd, t_rk4, t_rhs, t_floor = best["etd"] / steps, best["rk4"] / steps, best["rhs"], best["floor"] / steps
+        rows.append({"N": n, "etdrk4_s": t_etd, "rk4_s": t_rk4, "rhs_s": t_rhs, "floor_s": t_floor,
+                     "floor_ffts": 4 * (n_inv + n_fwd), "etdrk4_over_floor": t_etd / t_floor})
+        log(f"  N = {n:5d}: etdrk4 {t_etd * 1e6:8.1f} us/step, rk4 {t_rk4 * 1e6:8.1f} us/step, "
+            f"floor {t_floor * 1e6:8.1f} us ({4 * (n_inv + n_fwd)} FFTs), ratio {t_etd / t_floor:.2f}")
+    return rows
+
+
+# --------------------------------------------------------------- start-up
+STARTUP_SNIPPET = r'''
+import json, sys, time
+t0 = time.perf_counter()
+from granpde import load_case
+from granpde.model import GranularFlowPDE
+from granpde.solvers import make_solver
+case = load_case(sys.argv[1]).with_overrides({"solver.name": sys.argv[2]})
+t1 = time.perf_counter()
+model = GranularFlowPDE(case)
+t2 = time.perf_counter()
+solver, dt = make_solver(model, case)
+state = model.initial_state()
+stepper = solver.make_stepper(state, dt)
+stepper(state, 0.0, dt)
+t3 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "model_s": t2 - t1, "first_step_s": t3 - t2, "before_first_step_s": t3 - t0}))
+'''
+
+
+def startup(case_path, solvers=("etdrk4", "rk4"), cold=True):
+    """Seconds from interpreter start to the end of the first step, cold and warm caches."""
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ)
+        for name in solvers:
+            if cold:  # empty caches of their own for each solver
+                env["GRANPDE_CACHE_DIR"] = os.path.join(tmp, name, "granpde")
+                env["NUMBA_CACHE_DIR"] = os.path.join(tmp, name, "numba")
+            res = {}
+            for label in (("cold", "warm") if cold else ("warm",)):
+                t = time.perf_counter()
+                p = subprocess.run([sys.executable, "-c", STARTUP_SNIPPET, str(case_path), name],
+                                   capture_output=True, text=True, env=env)
+                wall = time.perf_counter() - t
+                if p.returncode:
+                    res[label] = {"error": p.stderr[-500:]}
+                    continue
+                res[label] = json.loads(p.stdout.strip().splitlines()[-1]) | {"process_s": wall}
+            out[name] = res
+            log(f"  start-up {name}: " + ", ".join(f"{k} {v.get('before_first_step_s', math.nan):.2f} s" for k, v in res.items()))
+        # the whole CLI, warm: `granpde run` of the case for one output interval
+        cli = {}
+        for name in solvers:
+            with tempfile.TemporaryDirectory() as run_dir:
+                case = load_case(case_path)
+                args = [sys.executable, "-m", "granpde", "run", str(case_path), "-q", "-o", os.path.join(run_dir, "x.nc"),
+                        "--set", f"solver.name={name}", "--set", f"output.t_end={case.output.interval}"]
+                subprocess.run(args, capture_output=True, env=env)  # warm the caches
+                t = time.perf_counter()
+                p = subprocess.run(args + ["--overwrite"], capture_output=True, text=True, env=env)
+                cli[name] = {"wall_s": time.perf_counter() - t, "returncode": p.returncode}
+        out["cli_one_interval_warm"] = cli
+    return out
+
+
+def pypde_compile_per_solve(case, repeats=2):
+    """py-pde's stepper compilation on repeated solves in one process (its profiler)."""
+    rows = []
+    for _ in range(repeats):
+        rec = solve(case, "pypde-rk4", dt=1e-5)
+        rows.append(rec.get("compile_s"))
+    return rows
+
+
+# --------------------------------------------------- py-pde implicit solvers
+def implicit_limits(case, factors=(0.5, 1.0, 2.0, 5.0)):
+    """py-pde implicit / Crank-Nicolson at multiples of the explicit Euler limit."""
+    model = GranularFlowPDE(case.with_overrides({"solver.name": "rk4"}))
+    lim = explicit_dt_limit(model, SOLVERS["euler"].stability)
+    rows = []
+    for name in ("pypde-implicit", "pypde-crank-nicolson"):
+        for f in factors:
+            # dt must divide t_end for a fixed step: shorten the run to 20 steps
+            c = case.with_overrides({"output.t_end": 20 * f * lim, "output.interval": 20 * f * lim})
+            rec = solve(c, name, dt=f * lim)
+            rows.append({"solver": name, "dt_over_euler_limit": f, "dt": f * lim, "ok": rec["ok"],
+                         "failure": rec.get("failure"), "wall": rec["wall"]})
+            log(f"  {name} at {f} x euler limit: {'ok' if rec['ok'] else 'FAILED ' + str(rec.get('failure'))[:120]}")
+    return {"euler_limit": lim, "runs": rows}
+
+
+# ------------------------------------------------------------------ output
+def machine():
+    import numba
+    import scipy
+
+    info = {"python": sys.version.split()[0], "platform": platform.platform(), "processor": platform.processor(),
+            "cpus": os.cpu_count(), "granpde": granpde.__version__, "py-pde": pde.__version__,
+            "numpy": np.__version__, "scipy": scipy.__version__, "numba": numba.__version__}
+    try:
+        info["load_average"] = os.getloadavg()
+    except OSError:
+        pass
+    try:
+        import dedalus
+
+        info["dedalus"] = dedalus.__version__
+    except ImportError:
+        info["dedalus"] = None
+    return info
+
+
+def plot(result, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    by = {}
+    for r in result["runs"]:
+        if r.get("ok") and r.get("error") is not None:
+            by.setdefault(r["solver"], []).append((r["wall"], max(r["error"], 1e-16)))
+    for name, pts in sorted(by.items()):
+        pts.sort()
+        ax.loglog(*zip(*pts), "o-", label=name)
+    ax.axhline(TARGET, color="k", lw=0.8, ls=":")
+    ax.set_xlabel("wall time per solve (s)")
+    ax.set_ylabel("relative L2 error at t_end")
+    ax.set_title(result.get("title", ""))
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer settings, one scene (a few minutes)")
+    ap.add_argument("--json", action="store_true", help="print one JSON summary object on stdout")
+    ap.add_argument("--out", type=Path, default=None, help="directory for the full JSON and plots")
+    ap.add_argument("--repeats", type=int, default=None, help="timed repeats per granpde setting (median)")
+    args = ap.parse_args(argv)
+    quick = args.quick
+    repeats = args.repeats or (3 if quick else 5)
+    t_start = time.perf_counter()
+    result = {"machine": machine(), "target_error": TARGET, "quick": quick, "repeats": repeats}
+
+    log("growth scene (cases/paper_fig3.toml, numerics.scheme = upwind2)")
+    growth = growth_scene()
+    wp = work_precision(growth, quick, repeats, ref_steps=640)
+    wp["title"] = "growth check (paper_fig3), upwind2, N = %d" % growth.domain.points
+    result["growth"] = wp
+    fastest, ratios = speedups(wp["time_at_target"])
+    result.update(ratios)
+    result["fastest_granpde_s"] = fastest
+    run_only = speedups(wp["stepping_time_at_target"])[1]
+    result["stepping_only"] = {k + "_stepping_only": v for k, v in run_only.items()}
+
+    if not quick:
+        log("growth scene, spectral")
+        spec = growth_scene("spectral")
+        wp2 = work_precision(spec, False, repeats, ref_steps=640, kind="spectral")
+        wp2["title"] = "growth check (paper_fig3), spectral, N = %d" % spec.domain.points
+        wp2["speedups"] = speedups(wp2["time_at_target"])[1]
+        result["growth_spectral"] = wp2
+        plug = plug_train_scene()
+        if plug is not None:
+            log("plug-train onset (cases/plug_train.toml to t = %g s)" % PLUG_T_END)
+            wp3 = work_precision(plug, False, repeats, ref_steps=0, kind="plug")
+            wp3["title"] = "plug-train onset (plug_train.toml, t_end = %g s), upwind2, N = %d" % (PLUG_T_END, plug.domain.points)
+            wp3["speedups"] = speedups(wp3["time_at_target"])[1]
+            result["plug_train"] = wp3
+        else:
+            result["plug_train"] = None
+
+    log("cost per step (spectral growth scene)")
+    pts = (128, 1024, 8192) if quick else (128, 256, 512, 1024, 2048, 4096, 8192)
+    rows = cost_per_step(pts)
+    result["cost_per_step"] = rows
+    result["cost_per_step_over_floor"] = max(r["etdrk4_over_floor"] for r in rows)
+
+    log("start-up")
+    result["startup"] = startup(ROOT / "cases" / "default.toml", cold=not quick)
+    if not quick:
+        log("py-pde per-solve compilation")
+        result["pypde_rk4_compile_s"] = pypde_compile_per_solve(growth)
+        log("py-pde implicit solvers near the explicit limit")
+        result["pypde_implicit"] = implicit_limits(growth)
+    result["benchmark_wall_s"] = time.perf_counter() - t_start
+
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / ("work_precision_quick.json" if quick else "work_precision.json")).write_text(
+            json.dumps(result, indent=1, default=float))
+        for key in ("growth", "growth_spectral", "plug_train"):
+            if result.get(key):
+                plot(result[key], args.out / f"work_precision_{key}{'_quick' if quick else ''}.png")
+    summary = {k: result[k] for k in ("speedup_vs_pypde_rk", "speedup_vs_scipy_bdf", "speedup_vs_dedalus",
+                                      "cost_per_step_over_floor", "fastest_granpde_s", "target_error")}
+    summary["time_at_target_s"] = wp["time_at_target"]
+    summary.update(result["stepping_only"])
+    summary["benchmark_wall_s"] = result["benchmark_wall_s"]
+    if args.json:
+        print(json.dumps(summary, default=float))
+    else:
+        log(json.dumps(summary, indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
