@@ -22,15 +22,21 @@ Method
    separation uses the theory's eigenvectors but not its eigenvalues: a wrong
    eigenvector leaves the other branch in a_b, which beats and shows up in the
    error estimate.
-3. Fit.  ``ln|a_b|`` and the unwrapped phase of ``a_b`` are fitted by straight
+3. Runs.  The modes are split into :func:`triad_free_groups` (no n equals a
+   sum or difference of two others), one run each: quadratic products of the
+   seeded waves then never reach a measured wavenumber, and the first
+   contamination is cubic (relative size A^2, A the summed relative
+   amplitude of the run's waves).  ``single_run`` seeds all modes in one run
+   (quadratic contamination, relative size A^2/|a_b|).
+4. Fit.  ``ln|a_b|`` and the unwrapped phase of ``a_b`` are fitted by straight
    lines in t over a window where the mode is exponential: from t = 0 until
-   the quadratic products of all seeded waves (of relative size
-   ``A(t)^2``, with ``A(t) = sum |a|``) exceed ``nonlinear_ratio`` times
-   ``|a_b|``, or the mode has decayed below ``decay_floor`` of its start.
-   Error estimate: the standard error of the slope combined with half the
-   difference of the slopes fitted on the two halves of the window (a
-   non-exponential signal makes them differ).
-4. Comparison.  Relative error ``|omega_i - omega_i^theory| / |omega_i^theory|``
+   the products that can reach it (A^3, or A^2 for a single run) exceed
+   ``nonlinear_ratio`` times ``|a_b|``, or the mode has decayed below
+   ``decay_floor`` of its start (:func:`fit_window`).  Error estimate: the
+   standard error of the slope combined with half the difference of the
+   slopes fitted on the two halves of the window (a non-exponential signal
+   makes them differ).
+5. Comparison.  Relative error ``|omega_i - omega_i^theory| / |omega_i^theory|``
    against the semi-discrete and the continuous theory.
 
 Time discretisation: a fixed step h with stability function R gives the
