@@ -134,6 +134,7 @@ class Measurement:
 # --------------------------------------------------------------------- seeding
 def mode_numbers(case, modes=None) -> list[int]:
     """Mode numbers to measure: ``modes`` or the n of the case's ``initial.modes``."""
+    key = "initial.modes" if modes is None else "--modes"
     if modes is None:
         modes = sorted({int(m["n"]) for m in case.initial.modes})
     modes = sorted(set(int(n) for n in modes))
@@ -142,7 +143,7 @@ def mode_numbers(case, modes=None) -> list[int]:
         raise CaseError("initial.modes: verify needs mode numbers: list them in [initial] modes or pass --modes")
     bad = [n for n in modes if not 1 <= n <= nmax]
     if bad:
-        raise CaseError(f"initial.modes: mode number n = {bad[0]} outside 1..{nmax} (N/2 - 1 for domain.points = {case.domain.points})")
+        raise CaseError(f"{key}: mode number n = {bad[0]} outside 1..{nmax} (N/2 - 1 for domain.points = {case.domain.points})")
     return modes
 
 
