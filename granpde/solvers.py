@@ -186,20 +186,20 @@ def register(name: str, spec: SolverSpec) -> None:
 
 
 def explicit_dt_limit(model, stability: Callable) -> float:
-    """Largest step for which every discrete eigenvalue stays stable, s.
+    """Largest step for which every decaying discrete eigenvalue stays stable, s.
 
-    A mode with Re(lambda) > 0 (a physical instability) only needs
-    |R(h lambda)| <= |exp(h lambda)|.
+    Modes with Re(lambda) > 0 (a physical instability) are left out: their
+    amplification is the physics, and how well a step resolves it is a
+    question of accuracy, not stability.  Returns 0 when no positive step is
+    stable (e.g. forward Euler with eigenvalues on the imaginary axis).
     """
     lam = linear.grid_eigenvalues(model)
-    lam = lam[np.abs(lam) > 0]
+    lam = lam[(np.abs(lam) > 0) & (lam.real <= 0)]
     if lam.size == 0:
         return math.inf
 
     def ok(h):
-        z = h * lam
-        bound = np.maximum(1.0, np.exp(z.real))
-        return bool(np.all(np.abs(stability(z)) <= bound * (1 + 1e-9)))
+        return bool(np.all(np.abs(stability(h * lam)) <= 1 + 1e-9))
 
     lo, hi = 0.0, 10.0 / np.abs(lam).max()
     while ok(hi):
@@ -232,6 +232,11 @@ def resolve_dt(model, case, spec: SolverSpec) -> float | None:
             dt = case.solver.dt_safety * explicit_dt_limit(model, EULER)
         return dt
     limit = explicit_dt_limit(model, spec.stability)
+    if not limit > 0:
+        raise SolverError(
+            f"solver.name: {case.solver.name!r} has no stable step on this scene (undamped oscillatory modes); "
+            f"choose rk4, etdrk4 or an implicit solver"
+        )
     if dt is None:
         return case.solver.dt_safety * limit
     if dt > limit:

@@ -18,11 +18,15 @@ BASE = {
 # first-order methods at their default step are only ~1e-2 accurate on this case
 TOLERANCE = {"euler": 3e-2, "pypde-euler": 3e-2, "pypde-euler-adaptive": 3e-2,
              "pypde-implicit": 3e-2, "pypde-crank-nicolson": 1e-3}
+# looser settings where the strict ones only cost time (first-order adaptive
+# stepping, fixed-point iterations)
+SETTINGS = {"pypde-euler-adaptive": {"rtol": 1e-7}, "pypde-implicit": {"rtol": 1e-7},
+            "pypde-crank-nicolson": {"rtol": 1e-7}}
 
 
 def case_for(name, **solver):
     values = {k: dict(v) for k, v in BASE.items()}
-    values["solver"] = {**values["solver"], "name": name, **solver}
+    values["solver"] = {**values["solver"], "name": name, **SETTINGS.get(name, {}), **solver}
     return Case(values, name="solver-test")
 
 
