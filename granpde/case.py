@@ -110,6 +110,25 @@ class Case:
                 f"physics.compactness: must be below physics.max_compactness = {cmax} "
                 f"for the plug-train closure, got {self.physics.compactness}"
             )
+        if not self.physics.grain_diameter < self.physics.tube_diameter:
+            raise CaseError(
+                f"physics.grain_diameter: must be smaller than physics.tube_diameter = "
+                f"{self.physics.tube_diameter}, got {self.physics.grain_diameter}"
+            )
+        from .closures import family
+
+        fields = family(self).fields
+        for i, mode in enumerate(self.initial.modes):
+            if mode["field"] not in fields:
+                raise CaseError(
+                    f"initial.modes[{i}].field: {mode['field']!r} is not a field of "
+                    f"closure.model = {self.closure.model!r} (fields: {', '.join(fields)})"
+                )
+            if mode["n"] > self.domain.points // 2:
+                raise CaseError(
+                    f"initial.modes[{i}].n: must be at most domain.points/2 = {self.domain.points // 2} "
+                    f"(the grid's shortest wave), got {mode['n']}"
+                )
         from .solvers import SOLVERS
 
         if self.solver.name not in SOLVERS:
@@ -230,6 +249,8 @@ def load_case(path: str | Path, overrides: Mapping[str, Any] | None = None) -> C
         text = path.read_text()
     except OSError as err:
         raise CaseError(f"{path}: cannot read case file ({err.strerror})") from None
+    except UnicodeDecodeError as err:
+        raise CaseError(f"{path}: not a UTF-8 text file (byte {err.start})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:

@@ -28,6 +28,7 @@ def _add_case(p):
 # ------------------------------------------------------------------ run
 def cmd_run(args) -> int:
     from .run import RunStopped, resume, simulate
+    from .solvers import SolverError
 
     if args.resume:
         if args.case or args.set or args.output:
@@ -47,7 +48,7 @@ def cmd_run(args) -> int:
     out = args.output or case.output_file
     try:
         simulate(case, output=out, overwrite=args.overwrite, progress=not args.quiet)
-    except FileExistsError as err:
+    except (FileExistsError, SolverError) as err:  # e.g. solver.dt above the stability limit
         raise CaseError(str(err)) from None
     except RunStopped as err:
         print(f"granpde: {err}; states up to the last good output time are in {err.path}", file=sys.stderr)

@@ -134,7 +134,7 @@ PARAMETERS: dict[str, dict[str, Param]] = {
     "initial": {
         "modes": Param([], "", "Fourier modes [{field, n, amplitude, phase}] added to the basic state (amplitude relative: p to P_0, v to v_0, c to c_0)", "modes"),
         "noise_amplitude": Param(0.0, "1", "white-noise amplitude relative to the basic state", check=_nonneg),
-        "noise_seed": Param(0, "1", "seed of the white noise", _I),
+        "noise_seed": Param(0, "1", "seed of the white noise", _I, check=_nonneg),
     },
     "solver": {
         "name": Param("rk4", "", "solver name from granpde.solvers.SOLVERS (granpde info --solvers)", _S),

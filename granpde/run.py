@@ -191,7 +191,13 @@ def simulate(case, output=None, overwrite: bool = False, progress: bool = False,
     except KeyboardInterrupt:  # raised outside py-pde's loop (e.g. while compiling)
         status, reason = "interrupted", "User interrupted simulation"
     except Exception as err:  # solver failure: keep what was computed
-        status, reason = "stopped", f"{type(err).__name__}: {err}"
+        if stop["signal"] is not None:
+            # SIGTERM's KeyboardInterrupt raised inside a compiled call surfaces as a SystemError
+            status, reason = "interrupted", f"interrupted by {stop['signal']}"
+        else:
+            # the solver's message rarely says when: name the last good output time
+            t_last = recorder.times[-1] if recorder.times else t_start
+            status, reason = "stopped", f"{type(err).__name__}: {str(err).rstrip('.')} (after t = {t_last:.6g} s, the last stored state)"
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

@@ -32,6 +32,8 @@ HARD = Path(__file__).resolve().parents[1] / "cases" / "hard"
 DIAGNOSIS = {
     "pressure": r"pressure P = -?[0-9.e+-]+ Pa <= 0 at t = [0-9.e+-]+ s, z = [0-9.e+-]+ m",
     "compactness": r"compactness c = -?[0-9.e+-]+ outside \[0, 1\) at t = [0-9.e+-]+ s, z = [0-9.e+-]+ m",
+    # an adaptive solver giving up (the time named is that of the last stored state)
+    "solver": r"[A-Za-z]+Error: .+ \(after t = [0-9.e+-]+ s, the last stored state\)",
 }
 
 
@@ -209,7 +211,7 @@ HARD_CASES: dict[str, HardCase] = {
     "hyperbolic_blowup": HardCase({}, stop="pressure"),
     "plug_train_dilute": HardCase(
         {"domain.points": 32, "output.t_end": 0.3, "output.interval": 0.03}, check_plug_train_dilute,
-        full_stop="compactness",
+        full_stop="solver",
     ),
     "plug_train_dense": HardCase({"domain.points": 32, "output.t_end": 0.5, "output.interval": 0.05}, check_plug_train_dense),
 }
@@ -246,8 +248,11 @@ def verify(name: str, case, ds, message, full: bool = False) -> None:
     assert ds is not None and ds.sizes["time"] >= 1
     assert ds.attrs["status"] == "stopped"
     assert_physical(case, ds)
-    t_bad = float(message.split("t = ")[1].split(" s")[0])
-    assert t_bad > float(ds.time[-1])
+    t_named = float(message.split("t = ")[1].split(" s")[0])
+    if stop == "solver":
+        assert t_named == pytest.approx(float(ds.time[-1]), rel=1e-5)
+    else:
+        assert t_named > float(ds.time[-1])
 
 
 def test_every_hard_case_has_a_test():
@@ -293,7 +298,7 @@ def test_linear_reference_is_exact_for_a_decoupled_mode():
     over = {f"terms.{t}": False for t in ("pressure_advection", "compression", "pressure_gradient",
                                           "grain_advection", "grain_stress", "wall_stress",
                                           "nonlinear_diffusion")}
-    case = load_case(HARD / "fine_grid.toml", {**over, "domain.points": 32})
+    case = load_case(HARD / "fine_grid.toml", {**over, "domain.points": 32, "initial.modes": []})
     u0 = basic_state(case)
     z = (np.arange(32) + 0.5) * case.dz
     start = u0[:, None] + np.array([1e-3 * np.cos(2 * np.pi * 3 * z / case.length), 0 * z])
