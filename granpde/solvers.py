@@ -199,7 +199,7 @@ def explicit_dt_limit(model, stability: Callable) -> float:
         return math.inf
 
     def ok(h):
-        return bool(np.all(np.abs(stability(h * lam)) <= 1 + 1e-9))
+        return bool(np.all(np.abs(stability(h * lam)) <= 1.0))
 
     lo, hi = 0.0, 10.0 / np.abs(lam).max()
     while ok(hi):
@@ -232,9 +232,13 @@ def resolve_dt(model, case, spec: SolverSpec) -> float | None:
             dt = case.solver.dt_safety * explicit_dt_limit(model, EULER)
         return dt
     limit = explicit_dt_limit(model, spec.stability)
-    if not limit > 0:
+    textbook = min(simple_limits(case).values())
+    if not limit > 1e-6 * textbook:
+        # e.g. forward Euler with eigenvalues on the imaginary axis: stable only
+        # for steps that round-off in the eigenvalues allows
         raise SolverError(
-            f"solver.name: {case.solver.name!r} has no stable step on this scene (undamped oscillatory modes); "
+            f"solver.name: {case.solver.name!r} has no stable step on this scene (undamped oscillatory modes: "
+            f"eigenvalue limit {limit:.3g} s against the textbook limit {textbook:.3g} s); "
             f"choose rk4, etdrk4 or an implicit solver"
         )
     if dt is None:

@@ -90,3 +90,13 @@ def test_jacobian_sparsity_covers_the_numerical_jacobian():
     pattern = jacobian_sparsity(model).toarray() != 0
     assert not np.any((np.abs(J) > 1e-6 * np.abs(J).max()) & ~pattern)
     assert pattern.sum() < 0.5 * n * n  # and it is sparse
+
+
+def test_euler_is_refused_when_no_step_is_stable():
+    """Centred differences without diffusion: eigenvalues on the imaginary axis, forward Euler never stable."""
+    case = case_for("euler").with_overrides({"terms.pressure_diffusion": False, "numerics.scheme": "centred",
+                                             "terms.wall_stress": False, "terms.grain_stress": False})
+    with pytest.raises(SolverError, match="no stable step"):
+        simulate(case)
+    # RK4's stability region contains part of the imaginary axis: it runs
+    simulate(case.with_overrides({"solver.name": "rk4"}))
