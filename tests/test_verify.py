@@ -20,6 +20,7 @@ from granpde.verify import (
     matrix_pencil,
     measure,
     report_dataset,
+    time_discretisation_error,
     triad_free_groups,
 )
 
@@ -146,17 +147,15 @@ def test_cli_rejects_unresolved_sampling(capsys):
 
 
 # ----------------------------------------------------------------- solvers
-#: solvers too slow for the suite here (measured in docs/verification.md):
-#: py-pde's build and numba-compile a new stepper per run (tens of seconds for two
-#: runs); explicit Euler's stable step on this grid is ~1e-7 s
+#: solvers too slow for the suite here (measured in docs/verification.md): py-pde
+#: builds and numba-compiles a new stepper per run (tens of seconds for two runs)
 EXPENSIVE = {
-    "euler": "stable Euler step ~1e-7 s: ~10^5 steps",
-    "pypde-euler": "stable Euler step ~1e-7 s and a py-pde stepper compile per run",
+    "pypde-euler": "py-pde compiles a new stepper per run",
     "pypde-rk4": "py-pde compiles a new stepper per run (~20 s each)",
-    "pypde-euler-adaptive": "py-pde compile per run; tolerance-limited",
+    "pypde-euler-adaptive": "py-pde compiles a new stepper per run; tolerance-limited",
     "pypde-rk45": "py-pde compiles a new stepper per run (~25 s each)",
-    "pypde-implicit": "py-pde compile per run and Euler-limited step",
-    "pypde-crank-nicolson": "py-pde compile per run and Euler-limited step",
+    "pypde-implicit": "py-pde compiles a new stepper per run",
+    "pypde-crank-nicolson": "py-pde compiles a new stepper per run",
 }
 
 
@@ -173,4 +172,11 @@ def test_every_solver(name, growth_case):
     meas = measure(growth_case.with_overrides(over), modes=[1, 8], amplitude=1e-6)
     assert meas.status == "complete"
     assert all(math.isfinite(m.omega.imag) for m in meas.modes)
+    if spec.fixed_step and spec.stability is not None:
+        # the measurement reproduces the stepper's own map ln R(h lambda)/h ...
+        for m in meas.modes:
+            assert abs(m.omega - m.omega_fully_discrete) < 1e-6 * abs(m.omega_semidiscrete.imag)
+        # ... which is within the tolerance of the theory only for an accurate enough step
+        if time_discretisation_error(meas) > 1e-4:
+            return
     assert meas.max_rel_error_semidiscrete < 1e-3
