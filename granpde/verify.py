@@ -334,7 +334,7 @@ def triad_free_groups(ns) -> list[list[int]]:
 def _fully_discrete(spec, dt, omega):
     """Eigenvalue of the fixed-step map: i ln R(h lambda)/h, lambda = -i omega."""
     if spec is None or spec.stability is None or dt is None:
-        return complex("nan")
+        return complex(math.nan, math.nan)
     lam = -1j * omega
     return complex(1j * np.log(spec.stability(dt * lam)) / dt)
 
@@ -624,6 +624,7 @@ def cmd_verify(args) -> int:
 
     from .case import load_case, parse_overrides
     from .run import RunStopped
+    from .solvers import SolverError
 
     case = load_case(args.case, parse_overrides(args.set))
     if args.tol <= 0:
@@ -634,6 +635,9 @@ def cmd_verify(args) -> int:
     except RunStopped as err:
         print(f"granpde: {err}", file=sys.stderr)
         return 1
+    except SolverError as err:
+        print(f"granpde: error: {err}", file=sys.stderr)
+        return 2
     for note in meas.notes:
         print(note, file=sys.stderr)
     if meas.status != "complete":
