@@ -60,11 +60,19 @@ def linear_solution(case, u_start: np.ndarray, times: np.ndarray) -> np.ndarray:
     n = case.domain.points
     k = stencils.grid_wavenumbers(n, case.dz)
     A = linear.matrix(model, k, discrete=True)
-    uh = np.fft.rfft(u_start - u0, axis=-1)
+    uh = np.fft.rfft(u_start - u0, axis=-1).T  # (nk, nf)
+    # exp(A t) by eigen-decomposition (A(k) has distinct eigenvalues except at
+    # a few k); scipy's expm where the eigenvectors are ill-conditioned
+    lam, V = np.linalg.eig(A)
+    good = np.linalg.cond(V) < 1e6
+    coef = np.zeros_like(uh)
+    coef[good] = np.linalg.solve(V[good], uh[good][..., None])[..., 0]
     out = []
     for t in np.asarray(times) - times[0]:
-        vh = np.stack([sla.expm(A[j] * t) @ uh[:, j] for j in range(k.size)], axis=-1)
-        out.append(u0 + np.fft.irfft(vh, n=n, axis=-1))
+        vh = np.einsum("kij,kj->ki", V, np.exp(lam * t) * coef)
+        for j in np.flatnonzero(~good):
+            vh[j] = sla.expm(A[j] * t) @ uh[j]
+        out.append(u0 + np.fft.irfft(vh.T, n=n, axis=-1))
     return np.array(out)
 
 
