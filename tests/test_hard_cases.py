@@ -336,3 +336,13 @@ def test_linear_reference_is_exact_for_a_decoupled_mode():
     rate = case.B1 * (2 - 2 * math.cos(kdz)) / case.dz**2
     np.testing.assert_allclose(L[:, 0], u0[0] + (start[0] - u0[0])[None, :] * np.exp(-rate * t)[:, None],
                                rtol=0, atol=1e-15)
+
+
+def test_cutoff_mode_sits_on_the_semidiscrete_cutoff():
+    """The case's length puts grid mode n = 4 on the upper edge of the band (to 1e-9)."""
+    case = load_case(HARD / "cutoff_mode.toml")
+    k4 = 2 * np.pi * 4 / case.length
+    band = linear.unstable_band(case, np.linspace(0.05, 0.3, 200) / case.D, discrete=True)
+    assert band[-1][1] == pytest.approx(k4, rel=1e-9)
+    growth = linear.top_growth(case, [3 * k4 / 4, k4, 5 * k4 / 4], discrete=True)
+    assert growth[0] > 10 and abs(growth[1]) < 1e-9 and growth[2] < -10
