@@ -32,9 +32,15 @@ HARD = Path(__file__).resolve().parents[1] / "cases" / "hard"
 DIAGNOSIS = {
     "pressure": r"pressure P = -?[0-9.e+-]+ Pa <= 0 at t = [0-9.e+-]+ s, z = [0-9.e+-]+ m",
     "compactness": r"compactness c = -?[0-9.e+-]+ outside \[0, 1\) at t = [0-9.e+-]+ s, z = [0-9.e+-]+ m",
-    # an adaptive solver giving up (the time named is that of the last stored state)
+    # seen at an output time by a solver that does not check every step
+    "nonfinite": r"non-finite [pvc] at t = [0-9.e+-]+ s, z = [0-9.e+-]+ m",
+    # a solver giving up (the time named is that of the last stored state)
     "solver": r"[A-Za-z]+Error: .+ \(after t = [0-9.e+-]+ s, the last stored state\)",
 }
+
+#: solvers whose compiled steppers check every step (granpde.integrators, granpde.etd);
+#: the others are checked by the recorder at output times only
+PER_STEP_CHECK = {"euler", "rk4", "etdrk4"}
 
 
 # ------------------------------------------------------------------ helpers
@@ -258,19 +264,18 @@ def expected_stop(name: str, full: bool) -> str | None:
 def verify(name: str, case, ds, message, full: bool = False) -> None:
     """Assert the case's stated outcome (its check, or its diagnosis).
 
-    A case documented to stop on a non-physical state may instead stop with
-    the solver giving up when the solver is adaptive (it checks the state
-    only at output times, and its step collapses as the blow-up starts).
+    A case documented to stop on a non-physical state may, with a solver
+    that is only checked at output times, instead stop on a non-finite value
+    (the blow-up went past P <= 0 between two output times) or with the
+    solver giving up (its step collapses as the blow-up starts).
     """
-    from granpde.solvers import SOLVERS
-
     stop = expected_stop(name, full)
     if stop is None:
         assert message is None, message
         HARD_CASES[name].check(case, ds, full)
         return
     assert message is not None, "the run should have stopped"
-    allowed = [stop] if SOLVERS[case.solver.name].fixed_step else [stop, "solver"]
+    allowed = [stop] if case.solver.name in PER_STEP_CHECK else [stop, "nonfinite", "solver"]
     stop = next((s for s in allowed if re.search("^run stopped: " + DIAGNOSIS[s] + "$", message)), None)
     assert stop is not None, message
     assert ds is not None and ds.sizes["time"] >= 1
