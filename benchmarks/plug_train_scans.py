@@ -23,24 +23,30 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "cases" / "plug_train.toml"
-ETD = {"solver.name": "etdrk4"}
+# ETDRK4 at twice its default step on 256 points (the linear part is exact; at 4x
+# the default the state after 10 s differed by 0.7 % of the amplitude)
+ETD = {"solver.name": "etdrk4", "solver.dt": 2.5e-4}
+#: the step of the refinement runs: the 256-point default, kept on the finer grids
+ETD_REF = {"solver.name": "etdrk4", "solver.dt": 1.2748e-4}
 
 JOBS: dict[str, tuple[Path, dict]] = {
     # grid refinement of the shipped case (50 D)
     "N256": (BASE, {}),
-    "N512": (BASE, {"domain.points": 512, **ETD}),
-    "N1024": (BASE, {"domain.points": 1024, **ETD}),
+    "N256_etd": (BASE, {**ETD_REF}),
+    "N512": (BASE, {"domain.points": 512, **ETD_REF}),
+    "N1024": (BASE, {"domain.points": 1024, **ETD_REF}),
     # lambda/D against the grain viscosity (50 D, 256 points)
     "eta50": (BASE, {"physics.grain_viscosity": 50.0, **ETD}),
     "eta200": (BASE, {"physics.grain_viscosity": 200.0, **ETD}),
-    "eta400": (BASE, {"physics.grain_viscosity": 400.0, "domain.length_over_D": 100.0, "domain.points": 512, **ETD}),
+    "eta400": (BASE, {"physics.grain_viscosity": 400.0, **ETD}),
     # lambda/D against the plug-length constant a: exp(-a|k|) on the wall stress only, eta = 0
     "a0.5D": (BASE, {"physics.grain_viscosity": 0.0, "closure.plug_length": "spectral", "closure.filter_grain_stress": False,
                      "physics.plug_length_a": 5e-3, **ETD}),
     "a1D": (BASE, {"physics.grain_viscosity": 0.0, "closure.plug_length": "spectral", "closure.filter_grain_stress": False,
                    "physics.plug_length_a": 1e-2, **ETD}),
     # dilute scene: real plugs and bubbles
-    "c0.35": (BASE, {"physics.compactness": 0.35, "domain.length_over_D": 50.0, **ETD}),
+    # (scipy BDF: the Darcy diffusivity varies ~10x between plugs and bubbles)
+    "c0.35": (BASE, {"physics.compactness": 0.35}),
 }
 for run in (1, 3, 4, 5, 6, 8, 10):  # runs 2, 7, 9 repeat the conditions of 1, 6, 8
     JOBS[f"table1_run{run:02d}"] = (ROOT / "cases" / "table1" / f"run{run:02d}.toml", {})
