@@ -49,7 +49,7 @@ from granpde.solvers import SOLVERS, explicit_dt_limit, make_solver  # noqa: E40
 TARGET = 1e-6
 #: the plug-train scene is run to its onset only: the saturated state (t ~ 60 s)
 #: takes RK4 ~10^7 steps and BDF tens of minutes per setting on this machine
-PLUG_T_END = 0.5
+PLUG_T_END = 0.1
 GRANPDE_SOLVERS = ("etdrk4", "rk4", "euler")
 
 
@@ -132,6 +132,8 @@ def timed(case, name, repeats=1, warmup=True, **solver):
         first = solve(case, name, **solver)
         if not first["ok"]:
             return first
+        if first["wall"] > 5.0:  # slow settings: the warm-up plus one timed solve
+            repeats = 1
     for _ in range(repeats):
         runs.append(solve(case, name, **solver))
     runs.sort(key=lambda r: r["wall"])
@@ -147,16 +149,16 @@ def reference(case, n_steps: int, kind: str = "growth"):
     ETDRK4 with t_end/n_steps and half of it, plus RK4 at half its default
     step as an independent check.  On the plug-train scene ETDRK4 converges
     only at first order (the compactness-dependent diffusion is in its
-    explicit part), so there the reference is RK4 at a quarter of its stable
-    step, checked against half of it.
+    explicit part), so there the reference is RK4 at 1/8 of its stable
+    step, checked against twice that step.
     """
     t_end = case.output.t_end
     model = GranularFlowPDE(case.with_overrides({"solver.name": "rk4"}))
     lim = explicit_dt_limit(model, SOLVERS["rk4"].stability)
     if kind == "plug":
-        a = solve(case, "rk4", dt=0.5 * lim)
-        b = solve(case, "rk4", dt=0.25 * lim)
-        return b["u"], {"method": "rk4", "dt": 0.25 * lim, "self_convergence": rel_error(case, a["u"], b["u"])}
+        a = solve(case, "rk4", dt=0.25 * lim)
+        b = solve(case, "rk4", dt=0.125 * lim)
+        return b["u"], {"method": "rk4", "dt": 0.125 * lim, "self_convergence": rel_error(case, a["u"], b["u"])}
     a = solve(case, "etdrk4", dt=t_end / n_steps)
     b = solve(case, "etdrk4", dt=t_end / (2 * n_steps))
     dt_rk4 = 0.5 * case.solver.dt_safety * explicit_dt_limit(model, SOLVERS["rk4"].stability)
@@ -199,7 +201,9 @@ def sweeps(case, quick: bool, kind: str = "growth"):
         out += [("scipy-bdf", {"rtol": r, "atol": r * 1e-3}) for r in (1e-10, 1e-12)]
         return out
     if not quick:
-        out += [("euler", {"dt": f * lim_euler}) for f in (0.9, 0.09)]
+        # explicit Euler's stability region misses the imaginary axis: its limit is
+        # set by the acoustic/advective modes and is tiny (one setting only)
+        out += [("euler", {"dt": 0.9 * lim_euler})]
     rk45 = (1e-10,) if quick else (1e-6, 1e-8, 1e-9, 1e-10, 1e-11)
     out += [("pypde-rk45", {"rtol": r}) for r in rk45]
     bdf = (1e-10, 1e-12) if quick else (1e-8, 1e-10, 1e-11, 1e-12, 1e-13)
@@ -228,7 +232,7 @@ def time_at_target(runs, target=TARGET, key="wall"):
 def work_precision(case, quick: bool, repeats: int, ref_steps: int, kind: str = "growth"):
     log(f"reference: etdrk4 with {ref_steps} and {2 * ref_steps} steps")
     ref, ref_info = reference(case, ref_steps, kind)
-    log(f"  self-convergence {ref_info['self_convergence']:.2e}, rk4 difference {ref_info['rk4_difference']:.2e}")
+    log(f"  self-convergence {ref_info['self_convergence']:.2e}, rk4 difference {ref_info.get('rk4_difference', math.nan):.2e}")
     runs = []
     for name, settings in sweeps(case, quick, kind):
         # granpde solvers: warm-up + median of repeats.  py-pde compiles its stepper
@@ -440,20 +444,27 @@ def pypde_compile_per_solve(case, repeats=2):
 
 
 # --------------------------------------------------- py-pde implicit solvers
-def implicit_limits(case, factors=(0.5, 1.0, 2.0, 5.0)):
-    """py-pde implicit / Crank-Nicolson at multiples of the explicit Euler limit."""
+def implicit_limits(case, factors=(0.5, 1.0, 2.0, 10.0)):
+    """py-pde implicit / Crank-Nicolson at multiples of the diffusive limit dz^2/(2 B_1).
+
+    20 steps each; py-pde iterates each step to a fixed point (``maxiter``
+    100, ``maxerror`` = solver.rtol), no Newton.
+    """
+    from granpde.solvers import simple_limits
+
     model = GranularFlowPDE(case.with_overrides({"solver.name": "rk4"}))
-    lim = explicit_dt_limit(model, SOLVERS["euler"].stability)
+    lim = simple_limits(case)["diffusion"]
     rows = []
     for name in ("pypde-implicit", "pypde-crank-nicolson"):
         for f in factors:
-            # dt must divide t_end for a fixed step: shorten the run to 20 steps
+            # dt must divide t_end for a fixed step: a run of 20 steps
             c = case.with_overrides({"output.t_end": 20 * f * lim, "output.interval": 20 * f * lim})
             rec = solve(c, name, dt=f * lim)
-            rows.append({"solver": name, "dt_over_euler_limit": f, "dt": f * lim, "ok": rec["ok"],
+            rows.append({"solver": name, "dt_over_diffusion_limit": f, "dt": f * lim, "ok": rec["ok"],
                          "failure": rec.get("failure"), "wall": rec["wall"]})
-            log(f"  {name} at {f} x euler limit: {'ok' if rec['ok'] else 'FAILED ' + str(rec.get('failure'))[:120]}")
-    return {"euler_limit": lim, "runs": rows}
+            log(f"  {name} at {f} x dz^2/(2 B_1): {'ok' if rec['ok'] else 'FAILED ' + str(rec.get('failure'))[:120]}")
+    return {"diffusion_limit": lim, "euler_limit": explicit_dt_limit(model, SOLVERS["euler"].stability),
+            "rk4_limit": explicit_dt_limit(model, SOLVERS["rk4"].stability), "runs": rows}
 
 
 # ------------------------------------------------------------------ output
@@ -478,27 +489,28 @@ def machine():
 
 
 def plot(result, path):
+    """Log-log error vs time per solve (left: wall, right: stepping only), points in setting order."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), sharey=True)
     by = {}
     for r in result["runs"]:
         if r.get("ok") and r.get("error") is not None:
-            by.setdefault(r["solver"], []).append((r["wall"], max(r["error"], 1e-16)))
-    for name, pts in sorted(by.items()):
-        pts.sort()
-        ax.loglog(*zip(*pts), "o-", label=name)
-    ax.axhline(TARGET, color="k", lw=0.8, ls=":")
-    ax.set_xlabel("wall time per solve (s)")
-    ax.set_ylabel("relative L2 error at t_end")
-    ax.set_title(result.get("title", ""))
-    ax.legend(fontsize=8)
-    ax.grid(True, which="both", alpha=0.3)
+            by.setdefault(r["solver"], []).append(r)
+    for ax, key, label in zip(axes, ("wall", "solver_s"), ("wall time per solve (s)", "stepping time per solve (s), py-pde compilation excluded")):
+        for name, runs in sorted(by.items()):
+            ax.loglog([r[key] for r in runs], [max(r["error"], 1e-16) for r in runs], "o-", label=name)
+        ax.axhline(TARGET, color="k", lw=0.8, ls=":")
+        ax.set_xlabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("relative L2 error of the perturbation at t_end")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(result.get("title", ""))
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
@@ -508,7 +520,14 @@ def main(argv=None):
     ap.add_argument("--json", action="store_true", help="print one JSON summary object on stdout")
     ap.add_argument("--out", type=Path, default=None, help="directory for the full JSON and plots")
     ap.add_argument("--repeats", type=int, default=None, help="timed repeats per granpde setting (median)")
+    ap.add_argument("--plot-only", type=Path, default=None, metavar="JSON", help="redraw the plots of a result file into its directory")
     args = ap.parse_args(argv)
+    if args.plot_only:
+        result = json.loads(args.plot_only.read_text())
+        for key in ("growth", "growth_spectral", "plug_train"):
+            if result.get(key):
+                plot(result[key], args.plot_only.parent / f"work_precision_{key}.png")
+        return 0
     quick = args.quick
     repeats = args.repeats or (3 if quick else 5)
     t_start = time.perf_counter()
