@@ -181,9 +181,9 @@ def etd_coefficients(A: np.ndarray, h: float) -> dict[str, np.ndarray]:
 ETD_SOURCE = '''
 
 @njit(cache=True)
-def _physical(wh, u0, n):
-    nf = wh.shape[0]
-    u = np.empty((nf, n))
+def _physical(wh, u0, u):
+    """u = u_0 + irfft(w^), in place."""
+    nf, n = u.shape
     for i in range(nf):
         u[i] = np.fft.irfft(wh[i], n)
         u[i] += u0[i]
@@ -191,11 +191,10 @@ def _physical(wh, u0, n):
 
 
 @njit(cache=True)
-def _nonlinear(u, wh, A, prm, mult, dz):
-    """N^ = rfft(rhs(u)) - A w^."""
+def _nonlinear(u, wh, A, prm, mult, dz, out):
+    """out = N^ = rfft(rhs(u)) - A w^, in place."""
     r = rhs(u, prm, mult, dz)
     nf, nk = wh.shape
-    out = np.empty((nf, nk), dtype=np.complex128)
     for i in range(nf):
         out[i] = np.fft.rfft(r[i])
     for k in range(nk):
@@ -211,45 +210,50 @@ def _nonlinear(u, wh, A, prm, mult, dz):
 def advance_etdrk4(wh, u, n_steps, E, E2, Q, F1, F2, F3, A, u0, prm, mult, dz):
     """n_steps ETDRK4 steps of (w^, u); returns (w^, u, u_prev, done, code)."""
     nf, nk = wh.shape
-    n = u.shape[1]
+    wh = wh.copy()
+    u = u.copy()
     prev = u.copy()
+    us = np.empty_like(u)
     a = np.empty_like(wh)
     b = np.empty_like(wh)
     c = np.empty_like(wh)
+    Nu = np.empty_like(wh)
+    Na = np.empty_like(wh)
+    Nb = np.empty_like(wh)
+    Nc = np.empty_like(wh)
     for step in range(n_steps):
         prev[:] = u
-        Nu = _nonlinear(u, wh, A, prm, mult, dz)
+        _nonlinear(u, wh, A, prm, mult, dz, Nu)
         for k in range(nk):
             for i in range(nf):
                 s = 0j
                 for j in range(nf):
                     s += E2[k, i, j] * wh[j, k] + Q[k, i, j] * Nu[j, k]
                 a[i, k] = s
-        Na = _nonlinear(_physical(a, u0, n), a, A, prm, mult, dz)
+        _nonlinear(_physical(a, u0, us), a, A, prm, mult, dz, Na)
         for k in range(nk):
             for i in range(nf):
                 s = 0j
                 for j in range(nf):
                     s += E2[k, i, j] * wh[j, k] + Q[k, i, j] * Na[j, k]
                 b[i, k] = s
-        Nb = _nonlinear(_physical(b, u0, n), b, A, prm, mult, dz)
+        _nonlinear(_physical(b, u0, us), b, A, prm, mult, dz, Nb)
         for k in range(nk):
             for i in range(nf):
                 s = 0j
                 for j in range(nf):
                     s += E2[k, i, j] * a[j, k] + Q[k, i, j] * (2.0 * Nb[j, k] - Nu[j, k])
                 c[i, k] = s
-        Nc = _nonlinear(_physical(c, u0, n), c, A, prm, mult, dz)
-        new = np.empty_like(wh)
+        _nonlinear(_physical(c, u0, us), c, A, prm, mult, dz, Nc)
         for k in range(nk):
             for i in range(nf):
                 s = 0j
                 for j in range(nf):
                     s += (E[k, i, j] * wh[j, k] + F1[k, i, j] * Nu[j, k]
                           + 2.0 * F2[k, i, j] * (Na[j, k] + Nb[j, k]) + F3[k, i, j] * Nc[j, k])
-                new[i, k] = s
-        wh = new
-        u = _physical(wh, u0, n)
+                a[i, k] = s  # a is free again: the new w^
+        wh[:] = a
+        _physical(wh, u0, u)
         code = problem_code(u)
         if code:
             return wh, u, prev, step, code
