@@ -408,6 +408,8 @@ def startup(case_path, solvers=("etdrk4", "rk4"), cold=True):
                 env["GRANPDE_CACHE_DIR"] = os.path.join(tmp, name, "granpde")
                 env["NUMBA_CACHE_DIR"] = os.path.join(tmp, name, "numba")
             res = {}
+            if not cold:  # prime the caches (a source change since the last run recompiles)
+                subprocess.run([sys.executable, "-c", STARTUP_SNIPPET, str(case_path), name], capture_output=True, env=env)
             for label in (("cold", "warm") if cold else ("warm",)):
                 t = time.perf_counter()
                 p = subprocess.run([sys.executable, "-c", STARTUP_SNIPPET, str(case_path), name],

@@ -85,16 +85,16 @@ def test_block_coefficients_match_expm_route():
 def test_linear_problem_step_is_exp_A_dt(scheme):
     """With every nonlinear term off, one step of any length is exp(A dt) to round-off.
 
-    dt = 1 ms is ~600 times the explicit diffusion limit of this grid; the
-    reference applies scipy's expm of each block of A(k) to the rfft of the
-    perturbation.
+    dt = 10 ms is 60 times the explicit diffusion limit dz^2/(2 B_1) = 0.17 ms of
+    this grid; the reference applies scipy's expm of each block of A(k) to the
+    rfft of the perturbation.
     """
     case = make_case(terms=LINEAR_TERMS, numerics={"scheme": scheme})
     model = GranularFlowPDE(case)
     state = model.initial_state()
     u0 = model.uniform_state()
     w_hat = np.fft.rfft(state.data - u0, axis=1)
-    dt = 1e-3
+    dt = 1e-2
     solver = etd.ETDRK4Solver(model)
     stepper = solver.make_stepper(state, dt)
     stepper(state, 0.0, dt)
