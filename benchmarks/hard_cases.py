@@ -19,6 +19,7 @@ Usage::
 
     python benchmarks/hard_cases.py [--solvers a,b] [--cases x,y] [--full]
         [--timeout 300] [--json results.json]
+    python benchmarks/hard_cases.py --report results.json [more.json ...]
 
 Prints a Markdown table (wall time of ``simulate`` in s, the step used, the
 outcome and how a failure was reported).
@@ -143,10 +144,17 @@ def main(argv=None) -> int:
     p.add_argument("--full", action="store_true", help="the case files as they are (default: short versions)")
     p.add_argument("--timeout", type=float, default=300.0, help="seconds per run")
     p.add_argument("--json", help="write the records here")
+    p.add_argument("--report", nargs="+", metavar="JSON", help="print the tables of earlier --json files (merged)")
     p.add_argument("--one", nargs=2, metavar=("SOLVER", "CASE"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.one:
         print(json.dumps(run_one(args.one[0], args.one[1], args.full)), flush=True)
+        return 0
+    if args.report:
+        results = [r for f in args.report for r in json.loads(Path(f).read_text())["results"]]
+        print(summary(results))
+        print()
+        print(table(results))
         return 0
     from granpde.solvers import SOLVERS
     from tests.test_hard_cases import HARD_CASES
