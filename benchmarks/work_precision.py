@@ -469,6 +469,63 @@ def implicit_limits(case, factors=(0.5, 1.0, 2.0, 10.0)):
             "rk4_limit": explicit_dt_limit(model, SOLVERS["rk4"].stability), "runs": rows}
 
 
+# ------------------------------------------------------------ Dedalus peer
+def dedalus_python():
+    """The Dedalus virtualenv's interpreter ($DEDALUS_PYTHON or the setup script's default), or None."""
+    path = os.environ.get("DEDALUS_PYTHON") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "granpde", "dedalus-venv", "bin", "python")
+    return path if os.path.exists(path) else None
+
+
+def dedalus_solve(case, timestepper: str, n_steps: int, python: str):
+    """One Dedalus solve of the scene (benchmarks/dedalus_growth.py in a subprocess)."""
+    from granpde import closures as C
+
+    model = GranularFlowPDE(case)
+    u = model.initial_data()
+    prm = model.prm
+    names = ("P0", "rho_s", "c0", "gamma", "B1", "kappa", "b", "mu_s", "R", "v0", "wall", "E_gs", "E_ws")
+    spec = {"constants": {k: float(prm[C.CONSTANTS.index(k)]) for k in names}, "N": case.domain.points,
+            "L": case.length, "p0": u[0].tolist(), "w0": (u[1] - case.v0).tolist(), "timestepper": timestepper,
+            "dt": case.output.t_end / n_steps, "steps": n_steps}
+    with tempfile.TemporaryDirectory() as tmp:
+        sp, op = os.path.join(tmp, "spec.json"), os.path.join(tmp, "out.npz")
+        Path(sp).write_text(json.dumps(spec))
+        t = time.perf_counter()
+        proc = subprocess.run([python, str(ROOT / "benchmarks" / "dedalus_growth.py"), sp, op],
+                              capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+        process_s = time.perf_counter() - t
+        rec = {"solver": f"dedalus-{timestepper.lower()}", "dt": spec["dt"], "steps": n_steps, "process_s": process_s}
+        if proc.returncode or not os.path.exists(op):
+            rec.update(ok=False, wall=process_s, failure=proc.stderr[-300:])
+            return rec
+        d = np.load(op)
+        # wall: problem set-up (matrices) + stepping, without importing dedalus
+        rec.update(ok=bool(d["ok"]), wall=float(d["setup_s"] - d["import_s"] + d["run_s"]),
+                   solver_s=float(d["run_s"]), import_s=float(d["import_s"]),
+                   u=np.vstack([d["p"], d["w"] + case.v0]))
+    return rec
+
+
+def dedalus_runs(case, ref, python, quick):
+    """Dedalus RK443 and SBDF2 at several steps on the spectral growth scene."""
+    runs = []
+    # RK443 is third order, SBDF2 second (measured: RK443 errors fall 60-64x per
+    # 4x steps towards granpde's reference, 3.6e-9 at 5120 steps)
+    counts = {"RK443": (80, 320, 1280) if quick else (20, 80, 320, 1280, 2560),
+              "SBDF2": () if quick else (160, 640, 2560, 10240)}
+    for ts, ns in counts.items():
+        for n in ns:
+            rec = dedalus_solve(case, ts, n, python)
+            if rec["ok"]:
+                rec["error"] = rel_error(case, rec.pop("u"), ref)
+            rec.pop("u", None)
+            log(f"  {rec['solver']:22s} dt {rec['dt']:.3g}: wall {rec['wall']:.3g} s (process {rec['process_s']:.3g} s), "
+                f"error {rec.get('error', float('nan')):.2e}" + ("" if rec["ok"] else f" FAILED {rec.get('failure')}"))
+            runs.append(rec)
+    return runs
+
+
 # ------------------------------------------------------------------ output
 def machine():
     import numba
@@ -546,10 +603,41 @@ def main(argv=None):
     run_only = speedups(wp["stepping_time_at_target"])[1]
     result["stepping_only"] = {k + "_stepping_only": v for k, v in run_only.items()}
 
+    ded = dedalus_python()
+    if quick and ded:
+        # Dedalus is spectral: it is compared on the spectral growth scene
+        log("growth scene, spectral (Dedalus peer)")
+        spec = growth_scene("spectral")
+        ref, ref_info = reference(spec, 640)
+        runs = []
+        for n in (5, 10, 20, 40):
+            rec = timed(spec, "etdrk4", repeats=repeats, dt=spec.output.t_end / n)
+            rec["error"] = rel_error(spec, rec.pop("u"), ref)
+            runs.append(rec)
+        runs += dedalus_runs(spec, ref, ded, quick=True)
+        by = {}
+        for r in runs:
+            by.setdefault(r["solver"], []).append(r)
+        at = {name: time_at_target(rs) for name, rs in by.items()}
+        result["growth_spectral_dedalus"] = {"reference": ref_info, "runs": runs, "time_at_target": at}
+        if at.get("dedalus-rk443") and at.get("etdrk4"):
+            result["speedup_vs_dedalus"] = at["dedalus-rk443"] / at["etdrk4"]
     if not quick:
         log("growth scene, spectral")
         spec = growth_scene("spectral")
         wp2 = work_precision(spec, False, repeats, ref_steps=640, kind="spectral")
+        if ded:
+            ref, _ = reference(spec, 640)
+            wp2["runs"] += dedalus_runs(spec, ref, ded, quick=False)
+            by = {}
+            for r in wp2["runs"]:
+                by.setdefault(r["solver"], []).append(r)
+            wp2["time_at_target"] = {name: time_at_target(rs) for name, rs in by.items()}
+            wp2["stepping_time_at_target"] = {name: time_at_target([r for r in rs if "solver_s" in r], key="solver_s")
+                                              for name, rs in by.items()}
+            at = wp2["time_at_target"]
+            if at.get("dedalus-rk443") and at.get("etdrk4"):
+                result["speedup_vs_dedalus"] = at["dedalus-rk443"] / min(t for n, t in at.items() if n in GRANPDE_SOLVERS and t)
         wp2["title"] = "growth check (paper_fig3), spectral, N = %d" % spec.domain.points
         wp2["speedups"] = speedups(wp2["time_at_target"])[1]
         result["growth_spectral"] = wp2
