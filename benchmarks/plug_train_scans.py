@@ -29,7 +29,24 @@ ETD = {"solver.name": "etdrk4", "solver.dt": 2.5e-4}
 #: the step of the refinement runs: the 256-point default, kept on the finer grids
 ETD_REF = {"solver.name": "etdrk4", "solver.dt": 1.2748e-4}
 
+def _modes(n_max: int = 24, amplitude: float = 3e-4, seed: int = 7) -> list[dict]:
+    """The same initial perturbation on every grid: modes n = 1..n_max of c with fixed
+    pseudo-random phases (grid noise would be a different field on each grid)."""
+    rng = np.random.default_rng(seed)
+    return [{"field": "c", "n": n, "amplitude": amplitude, "phase": float(rng.uniform(0, 2 * np.pi))}
+            for n in range(1, n_max + 1)]
+
+
+#: refinement runs: identical initial data, same step, 45 s
+REF = {"initial.noise_amplitude": 0.0, "initial.modes": _modes(), "output.t_end": 45.0}
+
 JOBS: dict[str, tuple[Path, dict]] = {
+    "ref256": (BASE, {**REF, **ETD_REF}),
+    "ref512": (BASE, {"domain.points": 512, **REF, **ETD_REF}),
+    "ref1024": (BASE, {"domain.points": 1024, **REF, **ETD_REF}),
+    # BDF for a = 0.5 D: with eta = 0 nothing damps the grid scale and ETDRK4 at 2.5e-4 s blew up
+    "a0.5D_bdf": (BASE, {"physics.grain_viscosity": 0.0, "closure.plug_length": "spectral", "closure.filter_grain_stress": False,
+                         "physics.plug_length_a": 5e-3}),
     # grid refinement of the shipped case (50 D)
     "N256": (BASE, {}),
     "N256_etd": (BASE, {**ETD_REF}),
