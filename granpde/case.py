@@ -110,11 +110,6 @@ class Case:
                 f"physics.compactness: must be below physics.max_compactness = {cmax} "
                 f"for the plug-train closure, got {self.physics.compactness}"
             )
-        if not self.physics.grain_diameter < self.physics.tube_diameter:
-            raise CaseError(
-                f"physics.grain_diameter: must be smaller than physics.tube_diameter = "
-                f"{self.physics.tube_diameter}, got {self.physics.grain_diameter}"
-            )
         from .closures import family
 
         fields = family(self).fields

@@ -276,7 +276,6 @@ INCONSISTENT = [
     ({"domain.length": 0.5}, "domain.length"),  # length_over_D is in the base file too
     ({"closure.model": "plug_train", "physics.compactness": 0.64, "physics.max_compactness": 0.64}, "physics.compactness"),
     ({"closure.model": "plug_train", "physics.compactness": 0.63, "physics.max_compactness": 0.5}, "physics.compactness"),
-    ({"physics.grain_diameter": 0.02}, "physics.grain_diameter"),
     ({"initial.modes": [{"field": "c", "n": 1, "amplitude": 0.1}]}, "initial.modes[0].field"),
     ({"initial.modes": [{"field": "p", "n": 129, "amplitude": 0.1}]}, "initial.modes[0].n"),
     ({"solver.name": "leapfrog"}, "solver.name"),

@@ -222,7 +222,6 @@ class HardCase:
     check: Callable | None = None
     stop: str | None = None
     full_stop: str | None = "same"
-    notes: str = ""
 
 
 HARD_CASES: dict[str, HardCase] = {
