@@ -75,7 +75,6 @@ _POS = dict(allow_nan=False, allow_infinity=False)
 def resistive_cases(draw):
     logu = lambda lo, hi: 10 ** draw(st.floats(lo, hi, **_POS))  # noqa: E731
     physics = {
-        "grain_diameter": logu(-5, -3),
         "tube_diameter": logu(-3, -1),
         "mass_flow_rate": logu(-5, -1),
         "grain_density": logu(2.5, 4),
@@ -88,6 +87,8 @@ def resistive_cases(draw):
         "air_viscosity": logu(-6, -4),
         "plug_length_a": draw(st.sampled_from([0.0, 1e-3, 1e-2])),
     }
+    # grains smaller than the tube (the loader rejects d >= D): d/D in [1e-4, 0.5]
+    physics["grain_diameter"] = physics["tube_diameter"] * logu(-4, np.log10(0.5))
     closure = {
         "wall_stress_sign": "resistive",
         "coefficients": draw(st.sampled_from(["exact", "published"])),
