@@ -42,8 +42,10 @@ def main(path):
     out.append("Headline (growth scene): " + ", ".join(
         f"{k} = {fmt(r.get(k))}" for k in ("speedup_vs_pypde_rk", "speedup_vs_scipy_bdf", "speedup_vs_dedalus", "cost_per_step_over_floor")))
     out.append("Stepping only: " + ", ".join(f"{k} = {fmt(v)}" for k, v in r.get("stepping_only", {}).items()))
-    for key in ("growth", "growth_spectral", "plug_train"):
+    for key in ("growth", "growth_spectral", "growth_spectral_dedalus", "plug_train"):
         if r.get(key):
+            r[key].setdefault("title", key)
+            r[key].setdefault("stepping_time_at_target", {})
             out += ["", scene_table(r[key])]
             if "speedups" in r[key]:
                 out.append("")

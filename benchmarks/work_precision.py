@@ -538,12 +538,11 @@ def machine():
         info["load_average"] = os.getloadavg()
     except OSError:
         pass
-    try:
-        import dedalus
-
-        info["dedalus"] = dedalus.__version__
-    except ImportError:
-        info["dedalus"] = None
+    ded = dedalus_python()
+    info["dedalus"] = None
+    if ded:  # Dedalus lives in its own virtualenv (benchmarks/setup_dedalus.sh)
+        p = subprocess.run([ded, "-c", "import dedalus; print(dedalus.__version__)"], capture_output=True, text=True)
+        info["dedalus"] = p.stdout.strip().splitlines()[-1] if p.returncode == 0 and p.stdout.strip() else None
     return info
 
 
