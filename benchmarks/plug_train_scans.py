@@ -52,6 +52,8 @@ JOBS: dict[str, tuple[Path, dict]] = {
     "N256_etd": (BASE, {**ETD_REF}),
     "N512": (BASE, {"domain.points": 512, **ETD_REF}),
     "N1024": (BASE, {"domain.points": 1024, **ETD_REF}),
+    # the prototype's long domain: 512 points on 100 D, from noise
+    "L100": (BASE, {"domain.points": 512, "domain.length_over_D": 100.0, **ETD_REF}),
     # lambda/D against the grain viscosity (50 D, 256 points)
     "eta50": (BASE, {"physics.grain_viscosity": 50.0, **ETD}),
     "eta200": (BASE, {"physics.grain_viscosity": 200.0, **ETD}),
