@@ -80,6 +80,8 @@ def info_dict(case) -> dict:
     rho_c = case.physics.grain_density * case.physics.compactness
     prm = model.prm
     wall = prm[closures.K_WALL] * prm[closures.K_MU] * prm[closures.K_B] * prm[closures.K_EWS] / prm[closures.K_R] * case.physics.grain_density * case.v0**2
+    if case.closure.model == "plug_train":  # tau_w = rho_s c_0 g (v/v_0)^2 (c/c_0)^n: gravity at the basic state
+        wall = rho_c * case.physics.gravity * prm[closures.K_EWS]
     limits = simple_limits(case)
     return {
         "case": case.name,
@@ -100,7 +102,7 @@ def info_dict(case) -> dict:
         "dt_limit_acoustic": limits["acoustic"],
         "dt_limit_euler": explicit_dt_limit(model, EULER),
         "dt_limit_rk4": explicit_dt_limit(model, RK4),
-        "terms": [t.name for t in model.family.terms],
+        "terms": list(dict.fromkeys([t.name for t in model.family.terms] + [t.name for t in model.family.flux_terms])),
     }
 
 
@@ -143,7 +145,8 @@ def cmd_info(args) -> int:
         if isinstance(value, float):
             print(f"{label:38s} {value:.6g} {units.get(key, '')}")
         elif value is None:
-            print(f"{label:38s} adjusted every step (holds <v> = v_0)")
+            held = "<c v> = c_0 v_0" if case.closure.model == "plug_train" else "<v> = v_0"
+            print(f"{label:38s} adjusted every step (holds {held})")
         else:
             print(f"{label:38s} {value}")
     if case.forcing.mode == "gravity":

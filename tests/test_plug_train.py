@@ -248,3 +248,12 @@ def test_short_plug_train_saturates():
     assert s["grain_mass_drift"] < 1e-13
     assert s["flux_drift"] < 1e-3
     assert math.isclose(s["celerity"], s["celerity_phase"], rel_tol=0.02)
+
+
+def test_info_reports_plug_train_balance(small):
+    """granpde info: the wall stress balances gravity at the basic state; flux terms listed."""
+    from granpde.cli import info_dict
+
+    d = info_dict(small.case)
+    assert d["wall_stress_at_v0"] == pytest.approx(d["gravity_force"], rel=1e-12)
+    assert {"grain_continuity", "compression", "pressure_diffusion"} <= set(d["terms"])
