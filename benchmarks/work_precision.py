@@ -436,6 +436,37 @@ def startup(case_path, solvers=("etdrk4", "rk4"), cold=True):
     return out
 
 
+MEMORY_SNIPPET = r'''
+import json, resource, sys
+sys.path.insert(0, sys.argv[1])
+import work_precision as wp
+base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+case = wp.growth_scene(sys.argv[3] if len(sys.argv) > 3 else None)
+settings = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
+rec = wp.solve(case, sys.argv[2], **settings)
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"ok": rec["ok"], "peak_rss_MiB": peak / 1024, "rss_before_solve_MiB": base / 1024}))
+'''
+
+
+def peak_memory(settings=None):
+    """Peak resident memory of one growth-scene solve per solver, each in a fresh process (MiB)."""
+    settings = settings or {"etdrk4": ("upwind2", {"dt": 0.01}), "rk4": ("upwind2", {}),
+                            "scipy-bdf": ("upwind2", {"rtol": 1e-11, "atol": 1e-14}),
+                            "pypde-rk45": ("upwind2", {"rtol": 1e-9})}
+    out = {}
+    for name, (scheme, kw) in settings.items():
+        p = subprocess.run([sys.executable, "-c", MEMORY_SNIPPET, str(ROOT / "benchmarks"), name, scheme, json.dumps(kw)],
+                           capture_output=True, text=True)
+        try:
+            out[name] = json.loads(p.stdout.strip().splitlines()[-1]) | {"settings": kw}
+        except (IndexError, ValueError):
+            out[name] = {"error": p.stderr[-300:]}
+        log(f"  peak memory {name}: {out[name].get('peak_rss_MiB', math.nan):.0f} MiB "
+            f"(before the solve {out[name].get('rss_before_solve_MiB', math.nan):.0f} MiB)")
+    return out
+
+
 def pypde_compile_per_solve(case, repeats=2):
     """py-pde's stepper compilation on repeated solves in one process (its profiler)."""
     rows = []
@@ -579,7 +610,11 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=None, help="directory for the full JSON and plots")
     ap.add_argument("--repeats", type=int, default=None, help="timed repeats per granpde setting (median)")
     ap.add_argument("--plot-only", type=Path, default=None, metavar="JSON", help="redraw the plots of a result file into its directory")
+    ap.add_argument("--memory", action="store_true", help="only the peak-memory measurement (JSON on stdout)")
     args = ap.parse_args(argv)
+    if args.memory:
+        print(json.dumps(peak_memory()))
+        return 0
     if args.plot_only:
         result = json.loads(args.plot_only.read_text())
         for key in ("growth", "growth_spectral", "plug_train"):
@@ -659,6 +694,8 @@ def main(argv=None):
     log("start-up")
     result["startup"] = startup(ROOT / "cases" / "default.toml", cold=not quick)
     if not quick:
+        log("peak memory")
+        result["peak_memory"] = peak_memory()
         log("py-pde per-solve compilation")
         result["pypde_rk4_compile_s"] = pypde_compile_per_solve(growth)
         log("py-pde implicit solvers near the explicit limit")
