@@ -7,6 +7,8 @@ small (N = 24-32) and term sets are shared, so that few kernels compile.
 
 import json
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -110,11 +112,18 @@ def test_resistive_sign_never_grows(case):
     # the same parameters with the published sign grow at long waves (so the test can fail):
     # omega_i -> |delta| = |B_5| v_0/(rho_s c) for k << |delta|/c_s, sqrt(|delta|/B_1)
     flipped = case.with_overrides({"closure.wall_stress_sign": "published"})
-    rho_c = case.physics.grain_density * case.physics.compactness
-    B1, _, B5 = paper.effective_B(flipped, 0.0)
-    delta = abs(float(B5)) * case.v0 / rho_c
+    B1, _, _ = paper.effective_B(flipped, 0.0)
+    # |d/dv| of the wall term chi mu_s b E v^2/(R c_0), written out here
+    chi = 1.0 if case.closure.coefficients == "exact" else 0.5
+    a = case.physics.plug_length_a
+
+    def wall_rate(k):
+        E = math.exp(-a * k) if case.closure.plug_length == "spectral" else math.exp(-a * 2 * math.pi / case.plug_wavelength)
+        return 2 * chi * case.mu_s * case.b * E * case.v0 / (case.R * case.physics.compactness)
+
+    delta = wall_rate(0.0)
     k_long = 1e-3 * min(delta / case.c_s, np.sqrt(delta / B1))
-    delta = abs(float(paper.effective_B(flipped, k_long)[2])) * case.v0 / rho_c  # spectral factor exp(-a k)
+    delta = wall_rate(k_long)
     assert linear.top_growth(flipped, [k_long])[0] == pytest.approx(delta, rel=1e-3)
 
 
