@@ -254,7 +254,7 @@ def advance_etdrk4(wh, u, n_steps, E, E2, Q, F1, F2, F3, A, u0, prm, mult, dz):
                 a[i, k] = s  # a is free again: the new w^
         wh[:] = a
         _physical(wh, u0, u)
-        code = problem_code(u)
+        code = problem_code(u, prm)
         if code:
             return wh, u, prev, step, code
     return wh, u, prev, n_steps, 0

@@ -19,14 +19,15 @@ __all__ = ["STEPPER_SOURCE", "CompiledFixedStepSolver", "NonPhysicalState", "des
 STEPPER_SOURCE = '''
 
 @njit(cache=True)
-def problem_code(u):
-    """0: fine; 1: non-finite; 2: P <= 0; 3: compactness outside [0, 1)."""
+def problem_code(u, prm):
+    """0: fine; 1: non-finite; 2: P <= 0; 3: compactness outside [0, c_max)."""
     if not np.all(np.isfinite(u)):
         return 1
     if np.min(u[0]) <= -1.0:
         return 2
     if u.shape[0] > 2:
-        if np.min(u[2]) < 0.0 or np.max(u[2]) >= 1.0:
+        # the granular pressure Pi0 c/(c_max - c) changes sign past c_max
+        if np.min(u[2]) < 0.0 or np.max(u[2]) >= prm[_c.K_CMAX]:
             return 3
     return 0
 
@@ -51,7 +52,7 @@ def advance_euler(u, dt, n, prm, mult, dz):
     for i in range(n):
         prev[:] = u
         u = step_euler(u, dt, prm, mult, dz)
-        code = problem_code(u)
+        code = problem_code(u, prm)
         if code:
             return u, prev, i, code
     return u, prev, n, 0
@@ -63,7 +64,7 @@ def advance_rk4(u, dt, n, prm, mult, dz):
     for i in range(n):
         prev[:] = u
         u = step_rk4(u, dt, prm, mult, dz)
-        code = problem_code(u)
+        code = problem_code(u, prm)
         if code:
             return u, prev, i, code
     return u, prev, n, 0
@@ -90,7 +91,7 @@ class NonPhysicalState(RuntimeError):
         self.u_good = u_good
 
 
-_QUANTITY = {1: "non-finite value", 2: "pressure P <= 0", 3: "compactness outside [0, 1)"}
+_QUANTITY = {1: "non-finite value", 2: "pressure P <= 0", 3: "compactness outside [0, c_max)"}
 
 
 def describe_problem(model, u, code, t) -> str:
@@ -107,7 +108,7 @@ def describe_problem(model, u, code, t) -> str:
     else:
         c = u[2]
         i = int(np.argmin(c)) if c.min() < 0 else int(np.argmax(c))
-        what = f"compactness c = {c[i]:.6g} outside [0, 1)"
+        what = f"compactness c = {c[i]:.6g} outside [0, c_max = {model.case.physics.max_compactness:g})"
     return f"{what} at t = {t:.6g} s, z = {z[i]:.6g} m"
 
 

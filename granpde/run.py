@@ -32,7 +32,7 @@ class RunStopped(RuntimeError):
 class StateRecorder(TrackerBase):
     """Stores the state at every output time and checks that it is physical.
 
-    A non-finite value, P <= 0 or a compactness outside [0, 1) stops the run
+    A non-finite value, P <= 0 or a compactness outside [0, c_max) stops the run
     (py-pde ``StopIteration``) with a message naming the time, the place and
     the quantity; the offending state is not stored, so the last stored state
     is the last good one.
@@ -67,9 +67,10 @@ class StateRecorder(TrackerBase):
                 return f"pressure P = {self.model.case.P0 * (1 + p[i]):.6g} Pa <= 0 at t = {t:.6g} s, z = {z[i]:.6g} m"
         if "c" in fields:
             c = data[fields.index("c")]
-            if (c < 0).any() or (c >= 1).any():
+            cmax = self.model.case.physics.max_compactness
+            if (c < 0).any() or (c >= cmax).any():
                 i = int(np.argmin(c)) if (c < 0).any() else int(np.argmax(c))
-                return f"compactness c = {c[i]:.6g} outside [0, 1) at t = {t:.6g} s, z = {z[i]:.6g} m"
+                return f"compactness c = {c[i]:.6g} outside [0, c_max = {cmax:g}) at t = {t:.6g} s, z = {z[i]:.6g} m"
         return None
 
     def handle(self, field, t: float) -> None:

@@ -95,3 +95,20 @@ def test_blow_up_stops_with_diagnosis_and_keeps_the_last_good_state(tmp_path, gr
     assert np.isfinite(last.p).all() and (last.P > 0).all()
     t_bad = float(ds.attrs["stop_reason"].split("t = ")[1].split(" s")[0])
     assert 0 < t_bad - float(last.time) < 2 * ds.attrs["solver_dt"]  # one step before the problem
+
+
+@pytest.mark.parametrize("solver", ["rk4", "etdrk4"])
+def test_compactness_past_c_max_stops_the_run(solver):
+    """No granular pressure to hold the packing, c_max just above c_0: the first overshoot stops the run."""
+    case = load_case(CASES / "plug_train.toml", {
+        "domain.points": 64, "physics.max_compactness": 0.60003, "physics.granular_pressure": 0.0, "solver.name": solver,
+        "initial.noise_amplitude": 0.0, "initial.modes": [{"field": "v", "n": 2, "amplitude": 0.1}],
+        "output.t_end": 0.05, "output.interval": 0.01})
+    with pytest.raises(RunStopped) as err:
+        simulate(case)
+    msg = str(err.value)
+    assert "outside [0, c_max = 0.60003)" in msg and "t =" in msg and "z =" in msg
+    ds = err.value.dataset
+    assert ds.sizes["time"] >= 2  # it ran for a while: the overshoot happened during the run
+    last = ds.c.values[-1]
+    assert last.max() < 0.60003 and last.min() >= 0
