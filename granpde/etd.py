@@ -63,9 +63,6 @@ the matrix exponential", SIAM J. Matrix Anal. Appl. 31, 970-989 (2009).
 from __future__ import annotations
 
 import hashlib
-import importlib.util
-import os
-import sys
 
 import numpy as np
 from pde.solvers.base import SolverBase
@@ -269,31 +266,15 @@ def to_fourier(u, u0):
     return wh
 '''
 
-_LOADED: dict[str, object] = {}
-
-
 def compile_etd(model):
     """The cached ETD module of a model's kernel module (generated, numba ``cache=True``)."""
-    from .model import cache_dir
+    from .model import load_generated
 
     kernel = model.kernels.__name__
     header = "import numpy as np\nfrom numba import njit\nfrom " + kernel + " import rhs, problem_code\n"
     src = header + ETD_SOURCE
     key = hashlib.sha1(src.encode()).hexdigest()[:12]
-    name = f"granpde_etd_{kernel.rsplit('_', 1)[-1]}_{key}"
-    if name in _LOADED:
-        return _LOADED[name]
-    path = cache_dir() / f"{name}.py"
-    if not path.exists() or path.read_text() != src:
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(src)
-        os.replace(tmp, path)
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    _LOADED[name] = module
-    return module
+    return load_generated(f"granpde_etd_{kernel.rsplit('_', 1)[-1]}_{key}", src)
 
 
 def linear_operator(model) -> np.ndarray:

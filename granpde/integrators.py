@@ -46,6 +46,8 @@ def step_rk4(u, dt, prm, mult, dz):
     return u + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
+# One loop per method, not a loop taking the step function as an argument:
+# numba cannot cache a function that receives a dispatcher.
 @njit(cache=True)
 def advance_euler(u, dt, n, prm, mult, dz):
     prev = u.copy()

@@ -133,6 +133,28 @@ def _source_hash() -> str:
 _LOADED: dict[str, object] = {}
 
 
+def load_generated(name: str, src: str):
+    """Import generated source as module ``name`` from the kernel cache directory.
+
+    The file is (re)written atomically when missing or different, so that
+    numba's ``cache=True`` finds its machine code next to it on the next run;
+    modules are kept per process.
+    """
+    if name in _LOADED:
+        return _LOADED[name]
+    path = cache_dir() / f"{name}.py"
+    if not path.exists() or path.read_text() != src:
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(src)
+        os.replace(tmp, path)
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    _LOADED[name] = module
+    return module
+
+
 def compile_kernels(family: closures.Family, scheme: str):
     """The generated kernel module of a family: ``rhs(u, prm, mult, dz)`` and
     the steppers of :mod:`granpde.integrators`, compiled once and cached on disk."""
@@ -140,20 +162,7 @@ def compile_kernels(family: closures.Family, scheme: str):
 
     src = _rhs_source(family, scheme) + STEPPER_SOURCE
     key = hashlib.sha1((src + _source_hash()).encode()).hexdigest()[:16]
-    if key in _LOADED:
-        return _LOADED[key]
-    path = cache_dir() / f"granpde_rhs_{key}.py"
-    if not path.exists() or path.read_text() != src:
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(src)
-        os.replace(tmp, path)
-    name = f"granpde_rhs_{key}"
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    _LOADED[key] = module
-    return module
+    return load_generated(f"granpde_rhs_{key}", src)
 
 
 class GranularFlowPDE(PDEBase):
