@@ -33,28 +33,29 @@ def cmd_run(args) -> int:
     if args.resume:
         if args.case or args.set or args.output:
             raise CaseError("--resume: give only the run file (the case is read from it)")
-        out = args.resume
-        try:
+        out, done = args.resume, f"resumed and completed {args.resume}"
+
+        def go():
             resume(out, progress=not args.quiet)
-        except RunStopped as err:
-            print(f"granpde: {err}; states up to the last good output time are in {err.path}", file=sys.stderr)
-            return 1
-        if not args.quiet:
-            print(f"resumed and completed {out}")
-        return 0
-    if args.case is None:
-        raise CaseError("run: give a CASE file (or --resume RUN.nc)")
-    case = _load(args)
-    out = args.output or case.output_file
+
+    else:
+        if args.case is None:
+            raise CaseError("run: give a CASE file (or --resume RUN.nc)")
+        case = _load(args)
+        out, done = args.output or case.output_file, f"wrote {args.output or case.output_file}"
+
+        def go():
+            simulate(case, output=out, overwrite=args.overwrite, progress=not args.quiet)
+
     try:
-        simulate(case, output=out, overwrite=args.overwrite, progress=not args.quiet)
+        go()
     except (FileExistsError, SolverError) as err:  # e.g. solver.dt above the stability limit
         raise CaseError(str(err)) from None
     except RunStopped as err:
         print(f"granpde: {err}; states up to the last good output time are in {err.path}", file=sys.stderr)
         return 1
     if not args.quiet:
-        print(f"wrote {out}")
+        print(done)
     return 0
 
 
