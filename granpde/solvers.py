@@ -180,11 +180,6 @@ SOLVERS: dict[str, SolverSpec] = {
 }
 
 
-def register(name: str, spec: SolverSpec) -> None:
-    """Add a solver to the registry (e.g. from :mod:`granpde.etd`)."""
-    SOLVERS[name] = spec
-
-
 def explicit_dt_limit(model, stability: Callable) -> float:
     """Largest step for which every decaying discrete eigenvalue stays stable, s.
 
