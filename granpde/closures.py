@@ -237,6 +237,20 @@ def force_flow_rate(u, out, prm):
     out[V] -= np.mean(out[V])
 
 
+@njit(cache=True)
+def force_flow_rate_gradient(u, f, prm):
+    """Gradient of F = -<f_v> with respect to the tendency f and the state u.
+
+    Returns ``(a, b)``, each shape (n_fields, N): ``dF/df`` and ``dF/du`` at
+    fixed f, so that the Jacobian row of F is ``a . J_f + b`` (J_f the
+    Jacobian of the unforced right-hand side).
+    """
+    nf, n = u.shape
+    a = np.zeros((nf, n))
+    a[V] = -1.0 / n
+    return a, np.zeros((nf, n))
+
+
 # ---------------------------------------------------------------- families
 @dataclass
 class Family:
@@ -253,6 +267,10 @@ class Family:
     forcing: Callable | None = None
     #: forcing that removes the mean of the v tendency (acts on k = 0 only)
     holds_mean: bool = False
+    #: ``(a, b) = gradient(u, f, prm)`` of a state-dependent forcing F(u, f)
+    #: (f: the unforced tendency): dF/df and dF/du, for Jacobians; None when
+    #: F is constant
+    forcing_gradient: Callable | None = None
     #: conservative terms (:class:`FluxTerm`), after the pointwise ones
     flux_terms: list = field(default_factory=list)
     #: rows whose face values are upwind-reconstructed (others face-averaged)
@@ -302,7 +320,11 @@ def paper_family(case) -> Family:
     ]
     terms = [term for term in catalogue if getattr(t, term.name)]
     mode = case.forcing.mode
-    return Family("paper", ("p", "v"), terms, FORCINGS[mode], holds_mean=mode == "flow_rate")
+    held = mode == "flow_rate"
+    return Family(
+        "paper", ("p", "v"), terms, FORCINGS[mode], holds_mean=held,
+        forcing_gradient=force_flow_rate_gradient if held else None,
+    )
 
 
 FAMILIES: dict[str, Callable] = {"paper": paper_family}
@@ -411,6 +433,27 @@ def force_grain_flux(u, out, prm):
     out[V] += f
 
 
+@njit(cache=True)
+def force_grain_flux_gradient(u, f, prm):
+    """Gradient of F = -(<f_c v> + <c f_v>)/<c> (``force_grain_flux``).
+
+    Returns ``(a, b)`` = (dF/df, dF/du at fixed f), each (n_fields, N)::
+
+        dF/df_c = -v/(N <c>),  dF/df_v = -c/(N <c>),
+        dF/dv = -f_c/(N <c>),  dF/dc = -(f_v + F)/(N <c>).
+    """
+    nf, n = u.shape
+    m = np.mean(u[C])
+    force = -(np.mean(f[C] * u[V]) + np.mean(u[C] * f[V])) / m
+    a = np.zeros((nf, n))
+    b = np.zeros((nf, n))
+    a[C] = -u[V] / (n * m)
+    a[V] = -u[C] / (n * m)
+    b[V] = -f[C] / (n * m)
+    b[C] = -(f[V] + force) / (n * m)
+    return a, b
+
+
 def plug_train_family(case) -> Family:
     """The variable-compactness plug-train closure (fields p, v, c).
 
@@ -471,6 +514,7 @@ def plug_train_family(case) -> Family:
         terms,
         forcing,
         holds_mean=mode == "flow_rate",
+        forcing_gradient=force_grain_flux_gradient if mode == "flow_rate" else None,
         flux_terms=flux,
         upwind_faces=(C,),
     )

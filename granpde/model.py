@@ -48,7 +48,8 @@ def _rhs_source(family: closures.Family, scheme: str) -> str:
         "",
         "",
         "@njit(cache=True)",
-        "def rhs(u, prm, mult, dz):",
+        "def rhs_local(u, prm, mult, dz):",
+        '    """du/dt without the forcing (the forcing may couple the whole domain)."""',
         f"    n = u.shape[1]",
         f"    out = np.zeros(({nf}, n))",
     ]
@@ -87,6 +88,8 @@ def _rhs_source(family: closures.Family, scheme: str) -> str:
         lines.append(f"    out[{term.field}] += {expr}  # {term.name}")
     if family.flux_terms:
         lines.extend(_flux_source(family))
+    lines.append("    return out")
+    lines += ["", "", "@njit(cache=True)", "def rhs(u, prm, mult, dz):", "    out = rhs_local(u, prm, mult, dz)"]
     if family.forcing is not None:
         lines.append(f"    _c.{family.forcing.__name__}(u, out, prm)")
     lines.append("    return out")

@@ -69,12 +69,13 @@ def _implicit(cls):
     return build
 
 
-def jacobian_sparsity(model):
+def jacobian_sparsity(model, forcing: bool = True):
     """Structural sparsity of the discrete Jacobian, a scipy sparse matrix.
 
     From the kernels' partial derivatives (which fields a term reads, through
     which stencil); spectral derivatives, spectral filters and the held flow
-    rate (a mean) couple a whole row.
+    rate (a mean) couple a whole row.  ``forcing=False``: without the held
+    flow rate's dense rows (the pattern of ``rhs_local``).
     """
     import scipy.sparse as sp
 
@@ -117,7 +118,7 @@ def jacobian_sparsity(model):
         for j in range(nf):
             if blocks[i][j] is None:
                 blocks[i][j] = np.zeros((n, n))
-    if fam.holds_mean:
+    if fam.holds_mean and forcing:
         from .closures import V
 
         for j in range(nf):
@@ -140,6 +141,12 @@ def _etdrk4(model, case):
     from .etd import ETDRK4Solver
 
     return ETDRK4Solver(model)
+
+
+def _rodas4(model, case):
+    from .rosenbrock import RosenbrockSolver
+
+    return RosenbrockSolver(model, rtol=case.solver.rtol, atol=case.solver.atol)
 
 
 def _etd_default_dt(model, case):
@@ -173,6 +180,9 @@ SOLVERS: dict[str, SolverSpec] = {
     "scipy-bdf": SolverSpec(_scipy("BDF"), False, None, "scipy solve_ivp BDF with the structural jac_sparsity"),
     "scipy-lsoda": SolverSpec(_scipy("LSODA", sparse=False), False, None, "scipy solve_ivp LSODA"),
     "scipy-rk45": SolverSpec(_scipy("RK45", sparse=False), False, None, "scipy solve_ivp Dormand-Prince RK45"),
+    "rodas4": SolverSpec(
+        _rodas4, False, None, "Rosenbrock RODAS4, adaptive (rtol, atol), sparse Jacobian of the current state",
+    ),
     "etdrk4": SolverSpec(
         _etdrk4, True, None, "exponential time differencing RK4 (linear part exact), fixed step, cached compiled stepper",
         options={"default_dt": _etd_default_dt},

@@ -1,0 +1,349 @@
+"""Linearly implicit Rosenbrock integration (RODAS4) with a sparse Jacobian.
+
+For the periodic problem ``du/dt = f(u)`` every stage solves one linear
+system with the Jacobian of the *current* state,
+
+    (I/(h gamma) - J) K_i = f(u + sum_j a_ij K_j) + sum_j (c_ij/h) K_j,
+    u_new = u + sum_j m_j K_j,      error estimate K_6,
+
+so everything the state makes stiff (the Darcy diffusion with the local
+permeability K(c), the grain viscosity eta/(rho_s c), the compactness
+fronts of a saturated plug train) is treated implicitly, not only what is
+stiff at the uniform basic state (compare :mod:`granpde.etd`, whose linear
+part is frozen at the basic state).  The step is chosen from the embedded
+third-order estimate (rtol, atol as in scipy's ``solve_ivp``).
+
+The Jacobian
+------------
+``f = f_loc + e_v F(u, f_loc)``: the local terms (a band of half-width two
+cells per field pair for the finite-difference and finite-volume schemes)
+plus, when the flow rate is held, a uniform force F in the momentum
+equation that depends on means over the whole domain.  ``J_loc`` is
+computed by central differences of the compiled ``rhs_local`` with
+coloured columns (one evaluation pair per colour, ~15 for a band, however
+large N is); the forcing contributes the rank-one term ``e_v g^T`` with
+``g = J_loc^T a + b`` from the closure's ``forcing_gradient`` (a = dF/df,
+b = dF/du).  The systems ``(M0 - e_v g^T) x = r``, ``M0 = I/(h gamma) -
+J_loc``, are solved by one sparse LU of M0 per step (SuperLU) and the
+Sherman-Morrison formula, so the held flow rate costs one extra solve per
+step, not a dense matrix.
+
+Notes
+-----
+RODAS4 (Hairer & Wanner): 6 stages, order 4, embedded order 3, L-stable and
+stiffly accurate (u_new is the last stage value), coefficients in the
+transformed form of ``rodas.f``.  Step control: ``err = ||K_6 / (atol + rtol
+max(|u|, |u_new|))||_rms``, ``h_new = h min(6, max(0.2, 0.9 err^(-1/4)))``,
+no growth right after a rejection.  A stage or a step that leaves the
+physical states (non-finite, P <= 0, c outside [0, c_max)) is rejected and
+the step cut by 4; below ``1e-14 (1 + |t|)`` the run stops with the last good
+state (:class:`granpde.integrators.NonPhysicalState`).
+
+References
+----------
+E. Hairer and G. Wanner, "Solving Ordinary Differential Equations II",
+2nd ed., Springer (1996), section IV.7 (RODAS4).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+import scipy.sparse as sp
+from pde.solvers.base import SolverBase
+from scipy.sparse.linalg import splu
+
+from .integrators import NonPhysicalState, describe_problem
+
+__all__ = ["RODAS4", "RosenbrockSolver", "SparseJacobian", "colour_columns", "compile_jacobian"]
+
+#: RODAS4 in the transformed form (Hairer & Wanner, ``rodas.f``): stage
+#: matrices A and C (strictly lower), weights M, error weights E, gamma.
+RODAS4 = {
+    "gamma": 0.25,
+    "A": np.array(
+        [
+            [0, 0, 0, 0, 0, 0],
+            [1.544, 0, 0, 0, 0, 0],
+            [0.9466785280815826, 0.2557011698983284, 0, 0, 0, 0],
+            [3.314825187068521, 2.896124015972201, 0.9986419139977817, 0, 0, 0],
+            [1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 0, 0],
+            [1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0, 0],
+        ]
+    ),
+    "C": np.array(
+        [
+            [0, 0, 0, 0, 0, 0],
+            [-5.6688, 0, 0, 0, 0, 0],
+            [-2.430093356833875, -0.2063599157091915, 0, 0, 0, 0],
+            [-0.1073529058151375, -9.594562251023355, -20.47028614809616, 0, 0, 0],
+            [7.496443313967647, -10.24680431464352, -33.99990352819905, 11.70890893206160, 0, 0],
+            [8.083246795921522, -7.981132988064893, -31.52159432874371, 16.31930543123136, -6.058818238834054, 0],
+        ]
+    ),
+    "M": np.array([1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0, 1.0]),
+    "E": np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0]),
+    "order": 4,
+    "error_order": 3,
+}
+
+SAFETY, FAC_MIN, FAC_MAX, FAC_BAD = 0.9, 0.2, 6.0, 0.25
+
+
+# ------------------------------------------------------------ Jacobian
+def colour_columns(pattern) -> np.ndarray:
+    """Greedy colouring of the columns of a sparsity pattern.
+
+    Two columns get different colours when they have a non-zero in a common
+    row, so all columns of one colour can be perturbed together.
+
+    Parameters
+    ----------
+    pattern : scipy sparse matrix, shape (m, m)
+
+    Returns
+    -------
+    ndarray of int, shape (m,)
+        Colour of each column (0 ... n_colours - 1).
+    """
+    csc = sp.csc_matrix(pattern)
+    csr = sp.csr_matrix(pattern)
+    m = csc.shape[1]
+    colour = np.full(m, -1)
+    for j in range(m):
+        rows = csc.indices[csc.indptr[j] : csc.indptr[j + 1]]
+        taken = set()
+        for i in rows:
+            taken.update(colour[csr.indices[csr.indptr[i] : csr.indptr[i + 1]]].tolist())
+        c = 0
+        while c in taken:
+            c += 1
+        colour[j] = c
+    return colour
+
+
+JACOBIAN_SOURCE = '''
+
+@njit(cache=True)
+def jacobian_data(u, prm, mult, dz, colour, n_colours, rows, colptr, typical, data):
+    """CSC values of the Jacobian of rhs_local by coloured central differences."""
+    nf, n = u.shape
+    m = nf * n
+    x = u.copy().reshape(m)
+    h = np.empty(m)
+    for j in range(m):
+        # eps^(1/3): the step that balances truncation and round-off
+        h[j] = 6e-6 * max(abs(x[j]), typical[j])
+    xp = x.copy()
+    xm = x.copy()
+    for g in range(n_colours):
+        for j in range(m):
+            if colour[j] == g:
+                xp[j] = x[j] + h[j]
+                xm[j] = x[j] - h[j]
+        fp = rhs_local(xp.reshape(nf, n), prm, mult, dz).reshape(m)
+        fm = rhs_local(xm.reshape(nf, n), prm, mult, dz).reshape(m)
+        for j in range(m):
+            if colour[j] == g:
+                xp[j] = x[j]
+                xm[j] = x[j]
+                inv = 0.5 / h[j]
+                for p in range(colptr[j], colptr[j + 1]):
+                    data[p] = (fp[rows[p]] - fm[rows[p]]) * inv
+    return data
+'''
+
+
+def compile_jacobian(model):
+    """The cached Jacobian module of a model's kernel module (generated, numba ``cache=True``)."""
+    from .model import load_generated
+
+    kernel = model.kernels.__name__
+    header = "import numpy as np\nfrom numba import njit\nfrom " + kernel + " import rhs_local\n"
+    src = header + JACOBIAN_SOURCE
+    key = hashlib.sha1(src.encode()).hexdigest()[:12]
+    return load_generated(f"granpde_jac_{kernel.rsplit('_', 1)[-1]}_{key}", src)
+
+
+class SparseJacobian:
+    """The Jacobian of a model's right-hand side: sparse local part plus the forcing's rank one.
+
+    ``J = J_loc + e_v g^T`` (see the module notes).
+
+    Parameters
+    ----------
+    model : GranularFlowPDE
+    """
+
+    def __init__(self, model):
+        from .solvers import jacobian_sparsity
+
+        self.model = model
+        nf, n = len(model.fields), model.case.domain.points
+        self.shape = (nf, n)
+        pattern = sp.csc_matrix(jacobian_sparsity(model, forcing=False) + sp.identity(nf * n))
+        pattern.sort_indices()
+        self.pattern = pattern
+        self.colour = colour_columns(pattern)
+        self.n_colours = int(self.colour.max()) + 1
+        self.diag = np.array([pattern.indptr[j] + np.searchsorted(pattern.indices[pattern.indptr[j] : pattern.indptr[j + 1]], j) for j in range(nf * n)])
+        self.typical = np.repeat(np.abs(model.basic_state_scale()), n).astype(float)
+        self.module = compile_jacobian(model)
+        self.gradient = model.family.forcing_gradient
+        from .closures import V
+
+        self.e_v = np.zeros(nf * n)
+        self.e_v[V * n : (V + 1) * n] = 1.0
+        self.data = np.zeros(pattern.nnz)
+
+    def local(self, u: np.ndarray) -> sp.csc_matrix:
+        """J_loc at state u (n_fields, N), CSC with the pattern's structure."""
+        m = self.model
+        self.module.jacobian_data(
+            np.ascontiguousarray(u, dtype=float), m.prm, m.mult, m.dz, self.colour, self.n_colours,
+            self.pattern.indices, self.pattern.indptr, self.typical, self.data,
+        )
+        return sp.csc_matrix((self.data.copy(), self.pattern.indices, self.pattern.indptr), shape=self.pattern.shape)
+
+    def forcing_row(self, u: np.ndarray, J_loc) -> np.ndarray | None:
+        """g, the Jacobian row of the forcing (length n_fields N), or None when F is constant."""
+        if self.gradient is None:
+            return None
+        m = self.model
+        u = np.ascontiguousarray(u, dtype=float).reshape(self.shape)
+        a, b = self.gradient(u, m.kernels.rhs_local(u, m.prm, m.mult, m.dz), m.prm)
+        return J_loc.T @ a.ravel() + b.ravel()
+
+    def dense(self, u: np.ndarray) -> np.ndarray:
+        """The full Jacobian as a dense array (for tests and small problems)."""
+        J = self.local(u).toarray()
+        g = self.forcing_row(u, sp.csc_matrix(J))
+        if g is not None:
+            J += np.outer(self.e_v, g)
+        return J
+
+
+# ------------------------------------------------------------ integrator
+class RosenbrockSolver(SolverBase):
+    """Adaptive RODAS4 with the sparse Jacobian of the current state.
+
+    Parameters
+    ----------
+    pde : GranularFlowPDE
+    rtol, atol : float
+        Tolerances of the step control (relative; absolute in state units).
+
+    Notes
+    -----
+    See the module docstring for the scheme, the Jacobian and the step
+    control.  ``info`` counts ``steps`` (accepted), ``rejected``,
+    ``jacobians`` and ``factorisations``.
+    """
+
+    name = "rodas4"
+
+    def __init__(self, pde, rtol: float = 1e-6, atol: float = 1e-9, **kwargs):
+        super().__init__(pde, backend="numba")
+        self.rtol, self.atol = float(rtol), float(atol)
+        self.tableau = RODAS4
+
+    def make_stepper(self, state, dt=None):
+        model = self.pde
+        jac = SparseJacobian(model)
+        tab = self.tableau
+        A, C, Mw, E, gam = tab["A"], tab["C"], tab["M"], tab["E"], tab["gamma"]
+        s = len(Mw)
+        expo = 1.0 / (min(tab["order"], tab["error_order"]) + 1)
+        kern = model.kernels
+        prm, mult, dz = model.prm, model.mult, model.dz
+        shape = jac.shape
+        eye = sp.identity(shape[0] * shape[1], format="csc")
+        rtol, atol = self.rtol, self.atol
+        self.info.update(steps=0, rejected=0, jacobians=0, factorisations=0, dt_adaptive=True, stochastic=False,
+                         method="rodas4", rtol=rtol, atol=atol, jacobian_colours=jac.n_colours)
+        memory = {"h": None if dt is None else float(dt)}
+
+        def f(x):
+            return kern.rhs(x.reshape(shape), prm, mult, dz).ravel()
+
+        def initial_step(u, f0, span):
+            scale = atol + rtol * np.abs(u)
+            d0 = np.sqrt(np.mean((u / scale) ** 2))
+            d1 = np.sqrt(np.mean((f0 / scale) ** 2))
+            h = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+            return min(h, span)
+
+        def stepper(state, t_start, t_end):
+            t = t_start
+            u = np.ascontiguousarray(state.data, dtype=float).ravel().copy()
+            K = np.empty((s, u.size))
+            while t < t_end * (1 - 1e-15) - 1e-300:
+                f0 = f(u)
+                J = jac.local(u.reshape(shape))
+                g = jac.forcing_row(u, J)
+                self.info["jacobians"] += 1
+                h = memory["h"] or initial_step(u, f0, t_end - t)
+                rejected, u_bad = False, None
+                while True:
+                    h_try = min(h, t_end - t)
+                    if h_try < 1e-14 * (1.0 + abs(t)):
+                        code = kern.problem_code(u_bad.reshape(shape), prm) if u_bad is not None else 1
+                        msg = describe_problem(model, u_bad.reshape(shape), code or 1, t) if u_bad is not None else "step size underflow"
+                        raise NonPhysicalState(
+                            f"rodas4: step size fell below {1e-14 * (1 + abs(t)):.3g} s (last rejected state: {msg})",
+                            t, u.reshape(shape).copy(),
+                        )
+                    lu = splu(sp.csc_matrix(eye * (1.0 / (h_try * gam)) - J), permc_spec="MMD_AT_PLUS_A")
+                    self.info["factorisations"] += 1
+                    if g is not None:
+                        y = lu.solve(jac.e_v)
+                        denom = 1.0 - g @ y
+
+                    def solve(r):
+                        x = lu.solve(r)
+                        if g is not None:
+                            x += y * ((g @ x) / denom)
+                        return x
+
+                    u_bad, ok = None, True
+                    for i in range(s):
+                        if i == 0:
+                            fi = f0
+                        else:
+                            Y = u + A[i, :i] @ K[:i]
+                            fi = f(Y)
+                            if not np.all(np.isfinite(fi)) or kern.problem_code(Y.reshape(shape), prm):
+                                u_bad, ok = Y, False
+                                break
+                        r = fi + (C[i, :i] / h_try) @ K[:i] if i else fi
+                        K[i] = solve(r)
+                    if ok:
+                        u_new = u + Mw @ K
+                        scale = atol + rtol * np.maximum(np.abs(u), np.abs(u_new))
+                        err = float(np.sqrt(np.mean(((E @ K) / scale) ** 2)))
+                        if not np.isfinite(err) or kern.problem_code(u_new.reshape(shape), prm):
+                            u_bad, ok = u_new, False
+                    if not ok:
+                        self.info["rejected"] += 1
+                        h = FAC_BAD * h_try
+                        rejected = True
+                        continue
+                    fac = SAFETY * err**-expo if err > 0 else FAC_MAX
+                    if err <= 1.0:
+                        grow = 1.0 if rejected else FAC_MAX
+                        h_next = h_try * min(grow, max(FAC_MIN, fac))
+                        # a step shortened to hit t_end does not shrink the next one
+                        memory["h"] = max(h_next, h) if h_try < h else h_next
+                        t += h_try
+                        u = u_new
+                        self.info["steps"] += 1
+                        break
+                    self.info["rejected"] += 1
+                    h = h_try * max(FAC_MIN, fac)
+                    rejected = True
+            state.data[:] = u.reshape(shape)
+            return t_end
+
+        return stepper
