@@ -234,6 +234,10 @@ class RosenbrockSolver(SolverBase):
     pde : GranularFlowPDE
     rtol, atol : float
         Tolerances of the step control (relative; absolute in state units).
+    adaptive : bool
+        Step control (default); ``False``: fixed steps of the ``dt`` given to
+        :meth:`make_stepper` (for convergence studies), the last one shortened
+        to hit each output time.
 
     Notes
     -----
@@ -244,9 +248,10 @@ class RosenbrockSolver(SolverBase):
 
     name = "rodas4"
 
-    def __init__(self, pde, rtol: float = 1e-6, atol: float = 1e-9, **kwargs):
+    def __init__(self, pde, rtol: float = 1e-6, atol: float = 1e-9, adaptive: bool = True, **kwargs):
         super().__init__(pde, backend="numba")
         self.rtol, self.atol = float(rtol), float(atol)
+        self.adaptive = bool(adaptive)
         self.tableau = RODAS4
 
     def make_stepper(self, state, dt=None):
@@ -263,6 +268,10 @@ class RosenbrockSolver(SolverBase):
         rtol, atol = self.rtol, self.atol
         self.info.update(steps=0, rejected=0, jacobians=0, factorisations=0, dt_adaptive=True, stochastic=False,
                          method="rodas4", rtol=rtol, atol=atol, jacobian_colours=jac.n_colours)
+        adaptive = self.adaptive
+        if not adaptive and dt is None:
+            raise ValueError("RosenbrockSolver(adaptive=False) needs a time step")
+        self.info["dt_adaptive"] = adaptive
         memory = {"h": None if dt is None else float(dt)}
 
         def f(x):
@@ -279,7 +288,8 @@ class RosenbrockSolver(SolverBase):
             t = t_start
             u = np.ascontiguousarray(state.data, dtype=float).ravel().copy()
             K = np.empty((s, u.size))
-            while t < t_end * (1 - 1e-15) - 1e-300:
+            # (a remainder of a few ulps left by summing steps is not a step)
+            while t_end - t > 1e-12 * abs(t_end):
                 f0 = f(u)
                 J = jac.local(u.reshape(shape))
                 g = jac.forcing_row(u, J)
@@ -325,15 +335,19 @@ class RosenbrockSolver(SolverBase):
                         err = float(np.sqrt(np.mean(((E @ K) / scale) ** 2)))
                         if not np.isfinite(err) or kern.problem_code(u_new.reshape(shape), prm):
                             u_bad, ok = u_new, False
+                    if not ok and not adaptive:
+                        code = kern.problem_code(u_bad.reshape(shape), prm) or 1
+                        raise NonPhysicalState(describe_problem(model, u_bad.reshape(shape), code, t + h_try), t,
+                                               u.reshape(shape).copy())
                     if not ok:
                         self.info["rejected"] += 1
                         h = FAC_BAD * h_try
                         rejected = True
                         continue
                     fac = SAFETY * err**-expo if err > 0 else FAC_MAX
-                    if err <= 1.0:
+                    if err <= 1.0 or not adaptive:
                         grow = 1.0 if rejected else FAC_MAX
-                        h_next = h_try * min(grow, max(FAC_MIN, fac))
+                        h_next = h_try * min(grow, max(FAC_MIN, fac)) if adaptive else h
                         # a step shortened to hit t_end does not shrink the next one
                         memory["h"] = max(h_next, h) if h_try < h else h_next
                         t += h_try

@@ -1,0 +1,142 @@
+"""The Rosenbrock solver: its Jacobian, its order, its step control, its stops."""
+
+import numpy as np
+import pde
+import pytest
+import scipy.sparse as sp
+
+from granpde import Case, load_case
+from granpde.model import GranularFlowPDE
+from granpde.rosenbrock import RODAS4, RosenbrockSolver, SparseJacobian, colour_columns
+from granpde.run import simulate
+
+from pathlib import Path
+
+CASES = Path(__file__).resolve().parents[1] / "cases"
+
+
+def plug_case(points=32, **over):
+    base = {"domain.points": points, "output.t_end": 0.02, "output.interval": 0.02, "initial.noise_amplitude": 0.0,
+            "initial.modes": [{"field": "c", "n": 3, "amplitude": 1e-2}, {"field": "v", "n": 2, "amplitude": 5e-2}]}
+    return load_case(CASES / "plug_train.toml", {**base, **over})
+
+
+def paper_case(forcing="flow_rate"):
+    return Case({
+        "domain": {"points": 24, "length_over_D": 24.0},
+        "forcing": {"mode": forcing},
+        "initial": {"modes": [{"field": "v", "n": 2, "amplitude": 0.1}, {"field": "p", "n": 1, "amplitude": 1e-3}]},
+    }, name="jacobian-test")
+
+
+def numerical_jacobian(model, u):
+    x = u.ravel()
+    typical = np.repeat(np.abs(model.basic_state_scale()), u.shape[1])
+    J = np.empty((x.size, x.size))
+    for j in range(x.size):
+        h = 1e-6 * max(abs(x[j]), typical[j])
+        xp, xm = x.copy(), x.copy()
+        xp[j] += h
+        xm[j] -= h
+        J[:, j] = (model.rhs(xp.reshape(u.shape)) - model.rhs(xm.reshape(u.shape))).ravel() / (2 * h)
+    return J
+
+
+def test_colouring_separates_columns_sharing_a_row():
+    rng = np.random.default_rng(3)
+    pattern = sp.random(60, 60, density=0.08, random_state=rng, format="csc") + sp.identity(60)
+    colour = colour_columns(pattern)
+    dense = pattern.toarray() != 0
+    for c in np.unique(colour):
+        cols = dense[:, colour == c]
+        assert np.all(cols.sum(axis=1) <= 1), c
+    # a periodic band of half-width 2 in three coupled fields needs few colours, whatever N
+    band = sp.diags([1] * 5, [-2, -1, 0, 1, 2], shape=(90, 90)).tolil()
+    assert colour_columns(sp.kron(np.ones((3, 3)), band)).max() + 1 <= 15
+
+
+@pytest.mark.parametrize("which", ["paper-flow_rate", "paper-balanced", "plug_train-flow_rate", "plug_train-gravity"])
+def test_jacobian_matches_the_numerical_jacobian(which):
+    """Coloured differences of rhs_local plus the forcing's rank one equal the full Jacobian."""
+    family, forcing = which.split("-")
+    case = paper_case(forcing) if family == "paper" else plug_case(points=24, **{"forcing.mode": forcing})
+    model = GranularFlowPDE(case)
+    u = model.initial_data()
+    got = SparseJacobian(model).dense(u)
+    want = numerical_jacobian(model, u)
+    miss = np.abs(got - want).max()
+    assert miss < 1e-6 * np.abs(want).max()
+    if forcing == "flow_rate":
+        # the held flow rate couples the domain: the local part alone is not the Jacobian
+        local = SparseJacobian(model).local(u).toarray()
+        assert np.abs(local - want).max() > 1e3 * miss
+
+
+def run_fixed(case, dt, model=None):
+    model = model or GranularFlowPDE(case)
+    solver = RosenbrockSolver(model, adaptive=False)
+    out = pde.Controller(solver, t_range=(0.0, case.output.t_end), tracker=None).run(model.initial_state(), dt=dt)
+    return np.array(out.data), solver.info
+
+
+def rel(u, ref, model):
+    w = (u - ref) / model.basic_state_scale()[:, None]
+    w0 = (ref - model.uniform_state()) / model.basic_state_scale()[:, None]
+    return np.linalg.norm(w) / np.linalg.norm(w0)
+
+
+def test_order_four_with_fixed_steps():
+    """RODAS4 at fixed steps: errors against a 1/16-step run fall by ~2^4 per halving."""
+    case = plug_case()
+    model = GranularFlowPDE(case)
+    ref, _ = run_fixed(case, 0.02 / 256, model)
+    errs = [rel(run_fixed(case, 0.02 / n, model)[0], ref, model) for n in (8, 16, 32)]
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert errs[-1] > 1e-13, errs
+    assert np.all(orders > 3.5) and np.all(orders < 5.5), (errs, orders)
+
+
+def test_agrees_with_rk4_on_the_stiff_white_noise_onset():
+    """From white noise (the scene where ETDRK4 drops to first order) the error follows rtol."""
+    case = load_case(CASES / "plug_train.toml", {"domain.points": 64, "output.t_end": 0.02, "output.interval": 0.02})
+    # RK4 itself needs 1/8 of its stable step here: at 1/4 it is off by 1e-7
+    ref = simulate(case.with_overrides({"solver.name": "rk4", "solver.dt_safety": 0.125}))
+    model = GranularFlowPDE(case)
+    errs = []
+    for rtol in (1e-5, 1e-7, 1e-9):
+        ds = simulate(case.with_overrides({"solver.name": "rodas4", "solver.rtol": rtol, "solver.atol": rtol * 1e-3}))
+        u = np.array([ds[f].values[-1] for f in model.fields])
+        r = np.array([ref[f].values[-1] for f in model.fields])
+        errs.append(rel(u, r, model))
+    assert errs[0] > errs[1] > errs[2], errs
+    assert errs[2] < 5e-8, errs
+
+
+def test_held_grain_flux_and_grain_mass():
+    """<c v> stays at c_0 v_0 to the tolerance; the grain mass is conserved to round-off."""
+    case = plug_case(points=64, **{"solver.name": "rodas4", "solver.rtol": 1e-8, "solver.atol": 1e-11,
+                                   "output.t_end": 0.2, "output.interval": 0.1})
+    ds = simulate(case)
+    c, v = ds.c.values, ds.v.values
+    flux = (c * v).mean(axis=1)
+    assert np.abs(flux / flux[0] - 1).max() < 1e-6
+    assert np.abs(c.mean(axis=1) / c[0].mean() - 1).max() < 1e-13
+
+
+def test_step_control_rejects_and_counts():
+    case = plug_case(**{"output.t_end": 0.05})
+    model = GranularFlowPDE(case)
+    solver = RosenbrockSolver(model, rtol=1e-8, atol=1e-11)
+    pde.Controller(solver, t_range=(0.0, 0.05), tracker=None).run(model.initial_state(), dt=1.0)
+    info = solver.info
+    # a first step of 1 s is far too long: it is rejected and cut until the error is met
+    assert info["rejected"] >= 1 and info["steps"] >= 2
+    assert info["factorisations"] == info["steps"] + info["rejected"]
+    assert info["jacobians"] == info["steps"]
+
+
+def test_tableau_is_stiffly_accurate():
+    """The last stage is the solution (its A row is M without the last weight), error = K_6."""
+    np.testing.assert_array_equal(RODAS4["A"][5, :5], RODAS4["M"][:5])
+    np.testing.assert_array_equal(RODAS4["A"][4, :4], RODAS4["M"][:4])
+    assert RODAS4["E"].tolist() == [0, 0, 0, 0, 0, 1]
