@@ -46,11 +46,18 @@ from granpde import load_case  # noqa: E402
 from granpde.model import GranularFlowPDE  # noqa: E402
 from granpde.solvers import SOLVERS, explicit_dt_limit, make_solver  # noqa: E402
 
+try:  # the Dedalus peer of the saturated plug train (benchmarks/dedalus_plug.py)
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from dedalus_plug import dedalus_plug_runs  # noqa: E402
+except ImportError:
+    dedalus_plug_runs = None
+
 TARGET = 1e-6
 #: the plug-train scene is run to its onset only: the saturated state (t ~ 60 s)
 #: takes RK4 ~10^7 steps and BDF tens of minutes per setting on this machine
 PLUG_T_END = 0.1
-GRANPDE_SOLVERS = ("etdrk4", "rk4", "euler")
+GRANPDE_SOLVERS = ("etdrk4", "rodas4", "rk4", "euler")
+SCENE_KEYS = ("growth", "growth_spectral", "plug_train", "plug_train_saturated")
 
 
 def log(*args):
@@ -80,6 +87,39 @@ def plug_train_scene():
     return load_case(path).with_overrides({"output.t_end": PLUG_T_END, "output.interval": PLUG_T_END})
 
 
+#: the saturated scene starts from the state of cases/plug_train.toml at t = 60 s
+SATURATED_FILE = ROOT / "benchmarks" / "results" / "plug_train_saturated.npz"
+SATURATED_T = 60.0
+#: ... and runs this long (the plugs move about one wavelength)
+SATURATED_WINDOW = 1.0
+
+
+def saturated_plug_state(regenerate: bool = False):
+    """(case, u): the saturated plug train of cases/plug_train.toml at t = 60 s.
+
+    Computed once with ``rodas4`` at rtol = 1e-9 (about a minute) and kept in
+    ``benchmarks/results/plug_train_saturated.npz`` with the case text; the
+    returned case runs from that state for ``SATURATED_WINDOW`` seconds.
+    """
+    base = plug_train_scene()
+    if base is None:
+        return None
+    base = load_case(ROOT / "cases" / "plug_train.toml")
+    if regenerate or not SATURATED_FILE.exists():
+        log(f"saturated plug train: running cases/plug_train.toml to t = {SATURATED_T:g} s with rodas4 (rtol 1e-9)")
+        gen = base.with_overrides({"solver.name": "rodas4", "solver.rtol": 1e-9, "solver.atol": 1e-12,
+                                   "output.t_end": SATURATED_T, "output.interval": SATURATED_T})
+        ds = granpde.simulate(gen)
+        last = ds.isel(time=-1)
+        SATURATED_FILE.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(SATURATED_FILE, p=last["p"].values, v=last["v"].values, c=last["c"].values,
+                 t=float(last["time"]), case=gen.text)
+    data = np.load(SATURATED_FILE)
+    u = np.array([data["p"], data["v"], data["c"]])
+    case = base.with_overrides({"output.t_end": SATURATED_WINDOW, "output.interval": SATURATED_WINDOW})
+    return case, u
+
+
 # ------------------------------------------------------------------ errors
 def perturbation(case, u):
     """(p, v/v_0 - 1[, c/c_0 - 1]) flattened: the quantity the error is measured on."""
@@ -94,12 +134,13 @@ def rel_error(case, u, ref):
 
 
 # --------------------------------------------------------------- one solve
-def solve(case, name, **solver):
-    """Run ``case`` with solver ``name`` (overrides ``solver.*``); returns a record."""
+def solve(case, name, initial=None, **solver):
+    """Run ``case`` with solver ``name`` (overrides ``solver.*``) from ``initial``
+    (n_fields, N; default: the case's own initial state); returns a record."""
     over = {"solver.name": name, **{f"solver.{k}": v for k, v in solver.items()}}
     case = case.with_overrides(over)
     model = GranularFlowPDE(case)
-    state = model.initial_state()
+    state = model.initial_state() if initial is None else model.state_from_data(np.array(initial, dtype=float))
     t0 = time.perf_counter()
     rec = {"solver": name, **solver}
     try:
@@ -125,17 +166,17 @@ def solve(case, name, **solver):
     return rec
 
 
-def timed(case, name, repeats=1, warmup=True, **solver):
+def timed(case, name, repeats=1, warmup=True, initial=None, **solver):
     """Median wall time over ``repeats`` after one warm-up solve."""
     runs = []
     if warmup:
-        first = solve(case, name, **solver)
+        first = solve(case, name, initial=initial, **solver)
         if not first["ok"]:
             return first
         if first["wall"] > 5.0:  # slow settings: the warm-up plus one timed solve
             repeats = 1
     for _ in range(repeats):
-        runs.append(solve(case, name, **solver))
+        runs.append(solve(case, name, initial=initial, **solver))
     runs.sort(key=lambda r: r["wall"])
     rec = runs[len(runs) // 2]
     rec["walls"] = [r["wall"] for r in runs]
@@ -143,16 +184,27 @@ def timed(case, name, repeats=1, warmup=True, **solver):
 
 
 # --------------------------------------------------------------- reference
-def reference(case, n_steps: int, kind: str = "growth"):
+def reference(case, n_steps: int, kind: str = "growth", initial=None):
     """The reference final state and how well it is converged.
 
     ETDRK4 with t_end/n_steps and half of it, plus RK4 at half its default
-    step as an independent check.  On the plug-train scene ETDRK4 converges
+    step as an independent check.  On the plug-train onset ETDRK4 converges
     only at first order (the compactness-dependent diffusion is in its
     explicit part), so there the reference is RK4 at 1/8 of its stable
-    step, checked against twice that step.
+    step, checked against twice that step.  On the saturated plug train
+    (``kind = "saturated"``, from ``initial``) RK4 would need ~10^6 steps:
+    the reference is RODAS4 at rtol = 1e-11, checked against rtol = 1e-10
+    and, independently, against scipy's BDF at rtol = 1e-11.
     """
     t_end = case.output.t_end
+    if kind == "saturated":
+        a = solve(case, "rodas4", initial=initial, rtol=1e-10, atol=1e-13)
+        b = solve(case, "rodas4", initial=initial, rtol=1e-11, atol=1e-14)
+        c = solve(case, "scipy-bdf", initial=initial, rtol=1e-11, atol=1e-14)
+        info = {"method": "rodas4", "rtol": 1e-11, "self_convergence": rel_error(case, a["u"], b["u"]),
+                "bdf_rtol": 1e-11, "bdf_difference": rel_error(case, c["u"], b["u"]) if c.get("ok") else None,
+                "steps": b.get("steps"), "wall": b.get("wall"), "bdf_wall": c.get("wall")}
+        return b["u"], info
     model = GranularFlowPDE(case.with_overrides({"solver.name": "rk4"}))
     lim = explicit_dt_limit(model, SOLVERS["rk4"].stability)
     if kind == "plug":
@@ -189,9 +241,20 @@ def sweeps(case, quick: bool, kind: str = "growth"):
     out = []
     if kind == "plug":
         out += [("etdrk4", {"dt": t_end / n}) for n in (100, 200, 400, 800, 1600)]
+        out += [("rodas4", {"rtol": r, "atol": r * 1e-3}) for r in (1e-5, 1e-6, 1e-7, 1e-8, 1e-9)]
         out += [("rk4", {"dt": 0.9 * lim_rk4})]
         out += [("scipy-bdf", {"rtol": r, "atol": r * 1e-3}) for r in (1e-5, 1e-7, 1e-9)]
         return out
+    if kind == "saturated":
+        # py-pde's RK45 and granpde's RK4 are held at their stability limit
+        # (~10^5 steps for this window): one setting each
+        out += [("rodas4", {"rtol": r, "atol": r * 1e-3}) for r in (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)]
+        out += [("etdrk4", {"dt": t_end / n}) for n in (1000, 2000, 4000, 8000)]
+        out += [("rk4", {"dt": 0.9 * lim_rk4})]
+        out += [("scipy-bdf", {"rtol": r, "atol": r * 1e-3}) for r in (1e-6, 1e-8, 1e-9, 1e-10)]
+        out += [("pypde-rk45", {"rtol": 1e-8})]
+        return out
+    out += [("rodas4", {"rtol": r, "atol": r * 1e-3}) for r in ((1e-8, 1e-10) if quick else (1e-7, 1e-8, 1e-9, 1e-10, 1e-11))]
     etd_n = (5, 10, 20, 40) if quick else (2, 5, 10, 20, 40, 80, 160)
     out += [("etdrk4", {"dt": t_end / n}) for n in etd_n]
     rk_f = (0.9,) if quick else (0.9, 0.45)
@@ -229,9 +292,9 @@ def time_at_target(runs, target=TARGET, key="wall"):
     return float(math.exp(math.log(tf) + s * (math.log(tp) - math.log(tf))))
 
 
-def work_precision(case, quick: bool, repeats: int, ref_steps: int, kind: str = "growth"):
-    log(f"reference: etdrk4 with {ref_steps} and {2 * ref_steps} steps")
-    ref, ref_info = reference(case, ref_steps, kind)
+def work_precision(case, quick: bool, repeats: int, ref_steps: int, kind: str = "growth", initial=None):
+    log(f"reference ({kind})")
+    ref, ref_info = reference(case, ref_steps, kind, initial=initial)
     log(f"  self-convergence {ref_info['self_convergence']:.2e}, rk4 difference {ref_info.get('rk4_difference', math.nan):.2e}")
     runs = []
     for name, settings in sweeps(case, quick, kind):
@@ -239,7 +302,7 @@ def work_precision(case, quick: bool, repeats: int, ref_steps: int, kind: str = 
         # on every solve (tens of seconds here), so a warm-up buys nothing there:
         # one solve each; scipy solvers take seconds, one solve each too.
         mine = name in GRANPDE_SOLVERS
-        rec = timed(case, name, repeats=repeats if mine else 1, warmup=mine, **settings)
+        rec = timed(case, name, repeats=repeats if mine else 1, warmup=mine, initial=initial, **settings)
         if rec.get("ok"):
             rec["error"] = rel_error(case, rec.pop("u"), ref)
         rec.pop("u", None)
@@ -375,6 +438,59 @@ def cost_per_step(points=(128, 256, 512, 1024, 2048, 4096, 8192), steps=20):
                      "floor_ffts": 4 * (n_inv + n_fwd), "etdrk4_over_floor": t_etd / t_floor})
         log(f"  N = {n:5d}: etdrk4 {t_etd * 1e6:8.1f} us/step, rk4 {t_rk4 * 1e6:8.1f} us/step, "
             f"floor {t_floor * 1e6:8.1f} us ({4 * (n_inv + n_fwd)} FFTs), ratio {t_etd / t_floor:.2f}")
+    return rows
+
+
+def rosenbrock_cost_per_step(points=(128, 256, 512, 1024, 2048), steps=10):
+    """Seconds per RODAS4 step on the plug-train scene, against the floor of its kernels.
+
+    Set-up (colouring, LU layout: once per solve) is excluded.  The floor is
+    what one step cannot avoid, each part timed alone: six
+    evaluations of the right-hand side (one per stage), the coloured
+    Jacobian (two ``rhs_local`` per colour, inside one compiled call), the
+    forcing's rank-one row, one sparse LU of ``I/(h gamma) - J`` (SuperLU)
+    and seven triangular solves (six stages and the Sherman-Morrison
+    vector).  Above the floor is the Python glue of the step.
+    """
+    from granpde.rosenbrock import RosenbrockSolver, SparseJacobian
+
+    rows = []
+    for n in points:
+        case = load_case(ROOT / "cases" / "plug_train.toml").with_overrides({"domain.points": n})
+        model = GranularFlowPDE(case)
+        u = model.initial_data()
+        jac = SparseJacobian(model)
+        J = jac.local(u)
+        lu_solve = jac.factor(4e3)
+        b = np.random.default_rng(0).standard_normal(J.shape[0])
+        kern, prm, mult, dz = model.kernels, model.prm, model.mult, model.dz
+        dt = 1e-3
+        solver = RosenbrockSolver(model, adaptive=False)
+        stepper = solver.make_stepper(model.state_from_data(u), dt)  # set-up (colouring, layout) excluded
+
+        def steps_fn():
+            stepper(model.state_from_data(u), 0.0, steps * dt)
+
+        fns = {
+            "step": steps_fn,
+            "rhs": lambda: kern.rhs(u, prm, mult, dz),
+            "jacobian": lambda: jac.local(u),
+            "forcing_row": lambda: jac.forcing_row(u, J),
+            "lu": lambda: jac.factor(4e3),
+            "solve": lambda: lu_solve(b),
+        }
+        best = {k: math.inf for k in fns}
+        for _ in range(3):
+            for k, fn in fns.items():
+                best[k] = min(best[k], _best_of(fn, repeats=1, min_time=0.05))
+        t_step = best["step"] / steps
+        floor = 6 * best["rhs"] + best["jacobian"] + best["forcing_row"] + best["lu"] + 7 * best["solve"]
+        rows.append({"N": n, "rodas4_s": t_step, "floor_s": floor, "rhs_s": best["rhs"], "jacobian_s": best["jacobian"],
+                     "forcing_row_s": best["forcing_row"], "lu_s": best["lu"], "solve_s": best["solve"],
+                     "colours": jac.n_colours, "rodas4_over_floor": t_step / floor})
+        log(f"  N = {n:5d}: rodas4 {t_step * 1e6:8.1f} us/step, floor {floor * 1e6:8.1f} us "
+            f"(rhs {best['rhs'] * 1e6:.1f}, jacobian {best['jacobian'] * 1e6:.1f}, lu {best['lu'] * 1e6:.1f}, "
+            f"solve {best['solve'] * 1e6:.1f}), ratio {t_step / floor:.2f}")
     return rows
 
 
@@ -617,7 +733,7 @@ def main(argv=None):
         return 0
     if args.plot_only:
         result = json.loads(args.plot_only.read_text())
-        for key in ("growth", "growth_spectral", "plug_train"):
+        for key in SCENE_KEYS:
             if result.get(key):
                 plot(result[key], args.plot_only.parent / f"work_precision_{key}.png")
         return 0
@@ -684,12 +800,31 @@ def main(argv=None):
             result["plug_train"] = wp3
         else:
             result["plug_train"] = None
+        sat = saturated_plug_state()
+        if sat is not None:
+            sat_case, sat_u = sat
+            log("saturated plug train (cases/plug_train.toml from its state at t = %g s, %g s window)" % (SATURATED_T, SATURATED_WINDOW))
+            wp4 = work_precision(sat_case, False, repeats, ref_steps=0, kind="saturated", initial=sat_u)
+            if ded and dedalus_plug_runs is not None:
+                extra = dedalus_plug_runs(sat_case, sat_u, ded, quick=False)
+                wp4["dedalus"] = extra
+                wp4["time_at_target"].update(extra.get("time_at_target", {}))
+            wp4["title"] = "saturated plug train (plug_train.toml from t = %g s, %g s), upwind2, N = %d" % (
+                SATURATED_T, SATURATED_WINDOW, sat_case.domain.points)
+            wp4["speedups"] = speedups(wp4["time_at_target"])[1]
+            result["plug_train_saturated"] = wp4
+        else:
+            result["plug_train_saturated"] = None
 
     log("cost per step (spectral growth scene)")
     pts = (128, 1024, 8192) if quick else (128, 256, 512, 1024, 2048, 4096, 8192)
     rows = cost_per_step(pts)
     result["cost_per_step"] = rows
     result["cost_per_step_over_floor"] = max(r["etdrk4_over_floor"] for r in rows)
+    log("cost per step of rodas4 (plug-train scene)")
+    rrows = rosenbrock_cost_per_step((128, 512, 2048) if quick else (128, 256, 512, 1024, 2048))
+    result["rodas4_cost_per_step"] = rrows
+    result["rodas4_cost_per_step_over_floor"] = max(r["rodas4_over_floor"] for r in rrows)
 
     log("start-up")
     result["startup"] = startup(ROOT / "cases" / "default.toml", cold=not quick)
@@ -706,13 +841,17 @@ def main(argv=None):
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / ("work_precision_quick.json" if quick else "work_precision.json")).write_text(
             json.dumps(result, indent=1, default=float))
-        for key in ("growth", "growth_spectral", "plug_train"):
+        for key in SCENE_KEYS:
             if result.get(key):
                 plot(result[key], args.out / f"work_precision_{key}{'_quick' if quick else ''}.png")
     summary = {k: result[k] for k in ("speedup_vs_pypde_rk", "speedup_vs_scipy_bdf", "speedup_vs_dedalus",
-                                      "cost_per_step_over_floor", "fastest_granpde_s", "target_error")}
+                                      "cost_per_step_over_floor", "rodas4_cost_per_step_over_floor",
+                                      "fastest_granpde_s", "target_error")}
     summary["time_at_target_s"] = wp["time_at_target"]
     summary.update(result["stepping_only"])
+    for key in ("plug_train", "plug_train_saturated"):
+        if result.get(key):
+            summary[key] = {"speedups": result[key]["speedups"], "time_at_target_s": result[key]["time_at_target"]}
     summary["benchmark_wall_s"] = result["benchmark_wall_s"]
     if args.json:
         print(json.dumps(summary, default=float))

@@ -197,6 +197,19 @@ class SparseJacobian:
         self.e_v = np.zeros(nf * n)
         self.e_v[V * n : (V + 1) * n] = 1.0
         self.data = np.zeros(pattern.nnz)
+        # The LU works on the cell-major ordering (all fields of cell 0, then
+        # cell 1, ...): there the periodic band is a narrow band plus corners,
+        # and SuperLU without column reordering fills least (measured against
+        # COLAMD and MMD on the field-major ordering).
+        self.perm = np.arange(nf * n).reshape(nf, n).T.ravel()
+        self.iperm = np.argsort(self.perm)
+        tagged = sp.csc_matrix((np.arange(1.0, pattern.nnz + 1), pattern.indices, pattern.indptr), shape=pattern.shape)
+        cell = sp.csc_matrix(tagged[self.perm][:, self.perm])
+        cell.sort_indices()
+        self.lu_map = cell.data.astype(np.int64) - 1
+        self.lu_indices, self.lu_indptr = cell.indices, cell.indptr
+        col = np.repeat(np.arange(nf * n), np.diff(cell.indptr))
+        self.lu_diag = np.flatnonzero(cell.indices == col)
 
     def local(self, u: np.ndarray) -> sp.csc_matrix:
         """J_loc at state u (n_fields, N), CSC with the pattern's structure."""
@@ -207,13 +220,30 @@ class SparseJacobian:
         )
         return sp.csc_matrix((self.data.copy(), self.pattern.indices, self.pattern.indptr), shape=self.pattern.shape)
 
-    def forcing_row(self, u: np.ndarray, J_loc) -> np.ndarray | None:
-        """g, the Jacobian row of the forcing (length n_fields N), or None when F is constant."""
+    def factor(self, shift: float):
+        """LU of ``shift I - J_loc`` at the last :meth:`local` state; returns ``solve(r)``."""
+        data = -self.data[self.lu_map]
+        data[self.lu_diag] += shift
+        lu = splu(sp.csc_matrix((data, self.lu_indices, self.lu_indptr), shape=self.pattern.shape), permc_spec="NATURAL")
+        perm, iperm = self.perm, self.iperm
+
+        def solve(r):
+            return lu.solve(r[perm])[iperm]
+
+        return solve
+
+    def forcing_row(self, u: np.ndarray, J_loc, f_loc: np.ndarray | None = None) -> np.ndarray | None:
+        """g, the Jacobian row of the forcing (length n_fields N), or None when F is constant.
+
+        ``f_loc``: ``rhs_local(u)`` if already at hand.
+        """
         if self.gradient is None:
             return None
         m = self.model
         u = np.ascontiguousarray(u, dtype=float).reshape(self.shape)
-        a, b = self.gradient(u, m.kernels.rhs_local(u, m.prm, m.mult, m.dz), m.prm)
+        if f_loc is None:
+            f_loc = m.kernels.rhs_local(u, m.prm, m.mult, m.dz)
+        a, b = self.gradient(u, np.asarray(f_loc).reshape(self.shape), m.prm)
         return J_loc.T @ a.ravel() + b.ravel()
 
     def dense(self, u: np.ndarray) -> np.ndarray:
@@ -264,7 +294,6 @@ class RosenbrockSolver(SolverBase):
         kern = model.kernels
         prm, mult, dz = model.prm, model.mult, model.dz
         shape = jac.shape
-        eye = sp.identity(shape[0] * shape[1], format="csc")
         rtol, atol = self.rtol, self.atol
         self.info.update(steps=0, rejected=0, jacobians=0, factorisations=0, dt_adaptive=True, stochastic=False,
                          method="rodas4", rtol=rtol, atol=atol, jacobian_colours=jac.n_colours)
@@ -274,8 +303,19 @@ class RosenbrockSolver(SolverBase):
         self.info["dt_adaptive"] = adaptive
         memory = {"h": None if dt is None else float(dt)}
 
+        forcing = model.family.forcing
+
         def f(x):
             return kern.rhs(x.reshape(shape), prm, mult, dz).ravel()
+
+        def f_and_local(x):
+            """(f(x), rhs_local(x)): the forcing applied to a copy of the local tendency."""
+            x = x.reshape(shape)
+            loc = kern.rhs_local(x, prm, mult, dz)
+            full = loc.copy()
+            if forcing is not None:
+                forcing(x, full, prm)
+            return full.ravel(), loc
 
         def initial_step(u, f0, span):
             scale = atol + rtol * np.abs(u)
@@ -290,9 +330,9 @@ class RosenbrockSolver(SolverBase):
             K = np.empty((s, u.size))
             # (a remainder of a few ulps left by summing steps is not a step)
             while t_end - t > 1e-12 * abs(t_end):
-                f0 = f(u)
+                f0, f_loc = f_and_local(u)
                 J = jac.local(u.reshape(shape))
-                g = jac.forcing_row(u, J)
+                g = jac.forcing_row(u, J, f_loc)
                 self.info["jacobians"] += 1
                 h = memory["h"] or initial_step(u, f0, t_end - t)
                 rejected, u_bad = False, None
@@ -305,14 +345,14 @@ class RosenbrockSolver(SolverBase):
                             f"rodas4: step size fell below {1e-14 * (1 + abs(t)):.3g} s (last rejected state: {msg})",
                             t, u.reshape(shape).copy(),
                         )
-                    lu = splu(sp.csc_matrix(eye * (1.0 / (h_try * gam)) - J), permc_spec="MMD_AT_PLUS_A")
+                    lu_solve = jac.factor(1.0 / (h_try * gam))
                     self.info["factorisations"] += 1
                     if g is not None:
-                        y = lu.solve(jac.e_v)
+                        y = lu_solve(jac.e_v)
                         denom = 1.0 - g @ y
 
                     def solve(r):
-                        x = lu.solve(r)
+                        x = lu_solve(r)
                         if g is not None:
                             x += y * ((g @ x) / denom)
                         return x

@@ -83,8 +83,18 @@ def jacobian_sparsity(model, forcing: bool = True):
     n = model.case.domain.points
     nf = len(fam.fields)
     u0 = fam.basic_state(model.case)
+    idx = np.arange(n)
+
+    def band(offsets):
+        cols = np.concatenate([(idx + off) % n for off in offsets])
+        rows = np.tile(idx, len(offsets))
+        return sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+
+    def merge(a, b):
+        return b if a is None else a.maximum(b)
+
+    dense = sp.csr_matrix(np.ones((n, n)))
     blocks = [[None] * nf for _ in range(nf)]
-    dense = np.ones((n, n))
     for term in fam.terms:
         lin = linear.term_linearisation(term, u0, model.prm)
         i = term.field
@@ -100,31 +110,28 @@ def jacobian_sparsity(model, forcing: bool = True):
             if term.filtered or model.scheme == "spectral":
                 blocks[i][j] = dense
                 continue
-            band = np.zeros((n, n))
-            for off in offsets:
-                band[np.arange(n), (np.arange(n) + off) % n] = 1
-            blocks[i][j] = band if blocks[i][j] is None else np.maximum(blocks[i][j], band)
+            blocks[i][j] = merge(blocks[i][j], band(sorted(offsets)))
     if getattr(fam, "flux_terms", None):
         # variable-c families: every field enters every equation away from the
         # uniform state (e.g. d(P_z/c)/dc = 0 only where P_z = 0), and the flux
         # differences reach two cells: a band of half-width 2 in every block
-        band = np.zeros((n, n))
-        for off in range(-2, 3):
-            band[np.arange(n), (np.arange(n) + off) % n] = 1
+        five = band(range(-2, 3))
         for i in range(nf):
             for j in range(nf):
-                blocks[i][j] = band if blocks[i][j] is None else np.maximum(blocks[i][j], band)
-    for i in range(nf):
-        for j in range(nf):
-            if blocks[i][j] is None:
-                blocks[i][j] = np.zeros((n, n))
+                blocks[i][j] = merge(blocks[i][j], five)
     if fam.holds_mean and forcing:
         from .closures import V
 
         for j in range(nf):
-            if blocks[V][j].any():
+            if blocks[V][j] is not None and blocks[V][j].nnz:
                 blocks[V][j] = dense
-    return sp.csr_matrix(np.block(blocks))
+    for i in range(nf):
+        for j in range(nf):
+            if blocks[i][j] is None:
+                blocks[i][j] = sp.csr_matrix((n, n))
+    out = sp.csr_matrix(sp.bmat(blocks))
+    out.data[:] = 1.0
+    return out
 
 
 def _scipy(method, sparse=True):
