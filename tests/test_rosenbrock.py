@@ -140,3 +140,49 @@ def test_tableau_is_stiffly_accurate():
     np.testing.assert_array_equal(RODAS4["A"][5, :5], RODAS4["M"][:5])
     np.testing.assert_array_equal(RODAS4["A"][4, :4], RODAS4["M"][:4])
     assert RODAS4["E"].tolist() == [0, 0, 0, 0, 0, 1]
+
+
+def stability_function(z, tab=RODAS4):
+    """R(z) of the tableau from the stage equations for y' = lambda y (h = 1, z = lambda)."""
+    A, C, M, gam = tab["A"], tab["C"], tab["M"], tab["gamma"]
+    K = np.zeros(len(M), dtype=complex)
+    for i in range(len(M)):
+        K[i] = (z * (1.0 + A[i, :i] @ K[:i]) + C[i, :i] @ K[:i]) / (1.0 / gam - z)
+    return 1.0 + M @ K
+
+
+def test_tableau_is_fourth_order_and_L_stable():
+    """R(z) - e^z = O(z^5) (the order conditions of the linear problem) and R(-inf) = 0."""
+    d = [abs(stability_function(z) - np.exp(z)) for z in (-0.02, -0.01)]
+    assert 28 < d[0] / d[1] < 36, d  # 2^5 = 32
+    assert abs(stability_function(-1e8)) < 1e-6
+    assert abs(stability_function(40j)) < 1  # A-stable on the imaginary axis
+
+
+def test_linear_problem_step_is_the_stability_function():
+    """Every nonlinear term off: one step of 10 ms (60 times the explicit limit) is R(h J) w."""
+    terms = {"pressure_advection": False, "compression": False, "nonlinear_diffusion": False,
+             "grain_advection": False, "grain_stress": False, "wall_stress": False}
+    case = Case({"domain": {"points": 32, "length_over_D": 32.0}, "terms": terms,
+                 "initial": {"modes": [{"field": "v", "n": 1, "amplitude": 0.3}, {"field": "p", "n": 2, "amplitude": 1e-3}]}},
+                name="linear")
+    model = GranularFlowPDE(case)
+    u_init = model.initial_data()
+    w = (u_init - model.uniform_state()).ravel()
+    h = 1e-2
+    # R(Z) w for Z = h J by the stage recursion on dense matrices (J is
+    # defective here, so no eigendecomposition): the solver's sparse LU, its
+    # cell-major ordering and its step loop against plain dense algebra
+    Z = h * SparseJacobian(model).dense(u_init)
+    A, C, M, gam = RODAS4["A"], RODAS4["C"], RODAS4["M"], RODAS4["gamma"]
+    G = np.eye(w.size) / gam - Z
+    K = np.zeros((len(M), w.size))
+    for i in range(len(M)):
+        K[i] = np.linalg.solve(G, Z @ (w + A[i, :i] @ K[:i]) + C[i, :i] @ K[:i])
+    expected = w + M @ K
+    state = model.state_from_data(u_init)
+    RosenbrockSolver(model, adaptive=False).make_stepper(state, h)(state, 0.0, h)
+    got = (state.data - model.uniform_state()).ravel()
+    scale = np.abs(expected).max()
+    assert np.abs(got - expected).max() < 1e-9 * scale
+    assert np.abs(expected - w).max() > 1e-2 * scale  # the step really evolved the state
