@@ -18,11 +18,19 @@ def fmt(x, spec=".3g"):
 def scene_table(res: dict) -> str:
     lines = [f"**{res['title']}**", ""]
     ref = res["reference"]
-    lines.append(
-        f"Reference: {ref['method']} at dt = {ref['dt']:.3g} s; halving its step changes the result by "
-        f"{ref['self_convergence']:.1e}" + (f"; RK4 at dt = {ref['rk4_dt']:.3g} s differs by {ref['rk4_difference']:.1e}"
-                                            if "rk4_difference" in ref else "") + "."
-    )
+    if "rtol" in ref:  # an adaptive reference (the saturated plug train)
+        bdf = ref.get("bdf_difference")
+        lines.append(
+            f"Reference: {ref['method']} at rtol = {ref['rtol']:.0e} ({ref.get('steps')} steps); at rtol ten times larger "
+            f"it differs by {ref['self_convergence']:.1e}; scipy BDF at rtol = {ref['bdf_rtol']:.0e} differs by "
+            + ("-" if bdf is None else f"{bdf:.1e}") + "."
+        )
+    else:
+        lines.append(
+            f"Reference: {ref['method']} at dt = {ref['dt']:.3g} s; halving its step changes the result by "
+            f"{ref['self_convergence']:.1e}" + (f"; RK4 at dt = {ref['rk4_dt']:.3g} s differs by {ref['rk4_difference']:.1e}"
+                                                if "rk4_difference" in ref else "") + "."
+        )
     lines += ["", "| solver | setting | wall (s) | stepping (s) | steps | error |", "|---|---|---|---|---|---|"]
     for r in res["runs"]:
         setting = ", ".join(f"{k} = {v:.3g}" for k, v in r.items() if k in ("dt", "rtol") and v is not None)
@@ -42,7 +50,7 @@ def main(path):
     out.append("Headline (growth scene): " + ", ".join(
         f"{k} = {fmt(r.get(k))}" for k in ("speedup_vs_pypde_rk", "speedup_vs_scipy_bdf", "speedup_vs_dedalus", "cost_per_step_over_floor")))
     out.append("Stepping only: " + ", ".join(f"{k} = {fmt(v)}" for k, v in r.get("stepping_only", {}).items()))
-    for key in ("growth", "growth_spectral", "growth_spectral_dedalus", "plug_train"):
+    for key in ("growth", "growth_spectral", "growth_spectral_dedalus", "plug_train", "plug_train_saturated"):
         if r.get(key):
             r[key].setdefault("title", key)
             r[key].setdefault("stepping_time_at_target", {})
@@ -54,6 +62,13 @@ def main(path):
     for row in r["cost_per_step"]:
         out.append(f"| {row['N']} | {row['etdrk4_s'] * 1e6:.1f} | {row['rk4_s'] * 1e6:.1f} | {row['rhs_s'] * 1e6:.1f} | "
                    f"{row['floor_s'] * 1e6:.1f} ({row['floor_ffts']}) | {row['etdrk4_over_floor']:.2f} |")
+    if r.get("rodas4_cost_per_step"):
+        out += ["", "| N | RODAS4 (us/step) | floor (us) | rhs (us) | Jacobian (us, colours) | LU (us) | solve (us) | RODAS4/floor |",
+                "|---|---|---|---|---|---|---|---|"]
+        for row in r["rodas4_cost_per_step"]:
+            out.append(f"| {row['N']} | {row['rodas4_s'] * 1e6:.1f} | {row['floor_s'] * 1e6:.1f} | {row['rhs_s'] * 1e6:.1f} | "
+                       f"{row['jacobian_s'] * 1e6:.1f} ({row['colours']}) | {row['lu_s'] * 1e6:.1f} | {row['solve_s'] * 1e6:.1f} | "
+                       f"{row['rodas4_over_floor']:.2f} |")
     su = r.get("startup", {})
     out += ["", "| solver | cache | import (s) | model (s) | solver + first step (s) | before first step (s) | process (s) |",
             "|---|---|---|---|---|---|---|"]

@@ -144,7 +144,7 @@ def solve(case, name, initial=None, **solver):
     t0 = time.perf_counter()
     rec = {"solver": name, **solver}
     try:
-        sol, dt = make_solver(model, case)
+        sol, dt = make_solver(model, case, state.data)
         ctrl = pde.Controller(sol, t_range=(0.0, case.output.t_end), tracker=None)
         out = ctrl.run(state, dt=dt)
         wall = time.perf_counter() - t0
@@ -193,13 +193,13 @@ def reference(case, n_steps: int, kind: str = "growth", initial=None):
     explicit part), so there the reference is RK4 at 1/8 of its stable
     step, checked against twice that step.  On the saturated plug train
     (``kind = "saturated"``, from ``initial``) RK4 would need ~10^6 steps:
-    the reference is RODAS4 at rtol = 1e-11, checked against rtol = 1e-10
+    the reference is RODAS4 at rtol = 1e-11 (central-difference Jacobian), checked against rtol = 1e-10
     and, independently, against scipy's BDF at rtol = 1e-11.
     """
     t_end = case.output.t_end
     if kind == "saturated":
-        a = solve(case, "rodas4", initial=initial, rtol=1e-10, atol=1e-13)
-        b = solve(case, "rodas4", initial=initial, rtol=1e-11, atol=1e-14)
+        a = solve(case, "rodas4", initial=initial, rtol=1e-10, atol=1e-13, jacobian="central")
+        b = solve(case, "rodas4", initial=initial, rtol=1e-11, atol=1e-14, jacobian="central")
         c = solve(case, "scipy-bdf", initial=initial, rtol=1e-11, atol=1e-14)
         info = {"method": "rodas4", "rtol": 1e-11, "self_convergence": rel_error(case, a["u"], b["u"]),
                 "bdf_rtol": 1e-11, "bdf_difference": rel_error(case, c["u"], b["u"]) if c.get("ok") else None,
@@ -226,7 +226,7 @@ def reference(case, n_steps: int, kind: str = "growth", initial=None):
 
 
 # --------------------------------------------------------------- sweeps
-def sweeps(case, quick: bool, kind: str = "growth"):
+def sweeps(case, quick: bool, kind: str = "growth", initial=None):
     """(solver, settings) lists for the work-precision curves of one scene.
 
     ``growth``: every solver on the case's own scheme (upwind2, banded BDF
@@ -236,8 +236,9 @@ def sweeps(case, quick: bool, kind: str = "growth"):
     """
     t_end = case.output.t_end
     model = GranularFlowPDE(case.with_overrides({"solver.name": "rk4"}))
-    lim_rk4 = explicit_dt_limit(model, SOLVERS["rk4"].stability)
-    lim_euler = explicit_dt_limit(model, SOLVERS["euler"].stability)
+    # explicit limits at the basic state and, for the saturated scene, at its initial state
+    lim_rk4 = explicit_dt_limit(model, SOLVERS["rk4"].stability, initial)
+    lim_euler = explicit_dt_limit(model, SOLVERS["euler"].stability, initial)
     out = []
     if kind == "plug":
         out += [("etdrk4", {"dt": t_end / n}) for n in (100, 200, 400, 800, 1600)]
@@ -297,7 +298,7 @@ def work_precision(case, quick: bool, repeats: int, ref_steps: int, kind: str = 
     ref, ref_info = reference(case, ref_steps, kind, initial=initial)
     log(f"  self-convergence {ref_info['self_convergence']:.2e}, rk4 difference {ref_info.get('rk4_difference', math.nan):.2e}")
     runs = []
-    for name, settings in sweeps(case, quick, kind):
+    for name, settings in sweeps(case, quick, kind, initial):
         # granpde solvers: warm-up + median of repeats.  py-pde compiles its stepper
         # on every solve (tens of seconds here), so a warm-up buys nothing there:
         # one solve each; scipy solvers take seconds, one solve each too.

@@ -142,6 +142,8 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "dt_safety": Param(0.5, "1", "fraction of the explicit stability limit used when dt is not given", check=_positive),
         "rtol": Param(1e-6, "1", "relative tolerance of adaptive solvers", check=_positive),
         "atol": Param(1e-9, "1", "absolute tolerance of adaptive solvers (state units: p, m/s, 1)", check=_positive),
+        "jacobian": Param("forward", "", "differences for rodas4's Jacobian: forward (1 rhs per colour, ~1e-8) or central (2, ~1e-11)",
+                          _C, ("forward", "central")),
     },
     "output": {
         "t_end": Param(0.05, "s", "end time of the run", check=_positive),

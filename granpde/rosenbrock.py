@@ -127,29 +127,32 @@ def colour_columns(pattern) -> np.ndarray:
 JACOBIAN_SOURCE = '''
 
 @njit(cache=True)
-def jacobian_data(u, prm, mult, dz, colour, n_colours, rows, colptr, typical, data):
-    """CSC values of the Jacobian of rhs_local by coloured central differences."""
+def jacobian_data(u, prm, mult, dz, colour, n_colours, rows, colptr, typical, data, central):
+    """CSC values of the Jacobian of rhs_local by coloured central (or forward) differences."""
     nf, n = u.shape
     m = nf * n
     x = u.copy().reshape(m)
     h = np.empty(m)
     for j in range(m):
-        # eps^(1/3): the step that balances truncation and round-off
-        h[j] = 6e-6 * max(abs(x[j]), typical[j])
+        # eps^(1/3) (central) or eps^(1/2) (forward): the step that balances
+        # truncation and round-off
+        h[j] = (6e-6 if central else 1.5e-8) * max(abs(x[j]), typical[j])
     xp = x.copy()
     xm = x.copy()
+    f0 = rhs_local(u, prm, mult, dz).reshape(m)
     for g in range(n_colours):
         for j in range(m):
             if colour[j] == g:
                 xp[j] = x[j] + h[j]
-                xm[j] = x[j] - h[j]
+                if central:
+                    xm[j] = x[j] - h[j]
         fp = rhs_local(xp.reshape(nf, n), prm, mult, dz).reshape(m)
-        fm = rhs_local(xm.reshape(nf, n), prm, mult, dz).reshape(m)
+        fm = rhs_local(xm.reshape(nf, n), prm, mult, dz).reshape(m) if central else f0
         for j in range(m):
             if colour[j] == g:
                 xp[j] = x[j]
                 xm[j] = x[j]
-                inv = 0.5 / h[j]
+                inv = (0.5 if central else 1.0) / h[j]
                 for p in range(colptr[j], colptr[j + 1]):
                     data[p] = (fp[rows[p]] - fm[rows[p]]) * inv
     return data
@@ -175,12 +178,16 @@ class SparseJacobian:
     Parameters
     ----------
     model : GranularFlowPDE
+    central : bool
+        Central differences (error ~1e-11 relative; two evaluations per
+        colour) or forward ones (~1e-8; one per colour).
     """
 
-    def __init__(self, model):
+    def __init__(self, model, central: bool = True):
         from .solvers import jacobian_sparsity
 
         self.model = model
+        self.central = bool(central)
         nf, n = len(model.fields), model.case.domain.points
         self.shape = (nf, n)
         pattern = sp.csc_matrix(jacobian_sparsity(model, forcing=False) + sp.identity(nf * n))
@@ -200,7 +207,8 @@ class SparseJacobian:
         # The LU works on the cell-major ordering (all fields of cell 0, then
         # cell 1, ...): there the periodic band is a narrow band plus corners,
         # and SuperLU without column reordering fills least (measured against
-        # COLAMD and MMD on the field-major ordering).
+        # COLAMD and MMD on the field-major ordering).  LAPACK's banded LU
+        # with the corners by Woodbury was tried and was no faster at N = 256.
         self.perm = np.arange(nf * n).reshape(nf, n).T.ravel()
         self.iperm = np.argsort(self.perm)
         tagged = sp.csc_matrix((np.arange(1.0, pattern.nnz + 1), pattern.indices, pattern.indptr), shape=pattern.shape)
@@ -216,7 +224,7 @@ class SparseJacobian:
         m = self.model
         self.module.jacobian_data(
             np.ascontiguousarray(u, dtype=float), m.prm, m.mult, m.dz, self.colour, self.n_colours,
-            self.pattern.indices, self.pattern.indptr, self.typical, self.data,
+            self.pattern.indices, self.pattern.indptr, self.typical, self.data, self.central,
         )
         return sp.csc_matrix((self.data.copy(), self.pattern.indices, self.pattern.indptr), shape=self.pattern.shape)
 
@@ -224,8 +232,8 @@ class SparseJacobian:
         """LU of ``shift I - J_loc`` at the last :meth:`local` state; returns ``solve(r)``."""
         data = -self.data[self.lu_map]
         data[self.lu_diag] += shift
-        lu = splu(sp.csc_matrix((data, self.lu_indices, self.lu_indptr), shape=self.pattern.shape), permc_spec="NATURAL")
         perm, iperm = self.perm, self.iperm
+        lu = splu(sp.csc_matrix((data, self.lu_indices, self.lu_indptr), shape=self.pattern.shape), permc_spec="NATURAL")
 
         def solve(r):
             return lu.solve(r[perm])[iperm]
@@ -256,6 +264,21 @@ class SparseJacobian:
 
 
 # ------------------------------------------------------------ integrator
+def state_summary(model, u: np.ndarray) -> str:
+    """Extremes of a state (n_fields, N) that tell why a solver stalls (P, v, c, where)."""
+    z = model.grid.axes_coords[0]
+    i = int(np.argmin(u[0]))
+    parts = [f"min P = {model.case.P0 * (1 + u[0, i]):.6g} Pa at z = {z[i]:.4g} m"]
+    j = int(np.argmax(np.abs(u[1])))
+    parts.append(f"max |v| = {abs(u[1, j]):.4g} m/s at z = {z[j]:.4g} m")
+    if u.shape[0] > 2:
+        k = int(np.argmax(u[2]))
+        cmax = model.case.physics.max_compactness
+        parts.append(f"max c = {u[2, k]:.7g} at z = {z[k]:.4g} m, {cmax - u[2, k]:.2g} below c_max = {cmax:g}")
+    return ", ".join(parts)
+
+
+# ------------------------------------------------------------ integrator
 class RosenbrockSolver(SolverBase):
     """Adaptive RODAS4 with the sparse Jacobian of the current state.
 
@@ -264,6 +287,10 @@ class RosenbrockSolver(SolverBase):
     pde : GranularFlowPDE
     rtol, atol : float
         Tolerances of the step control (relative; absolute in state units).
+    jacobian : {"forward", "central"}
+        Differences for the Jacobian (:class:`SparseJacobian`).  Forward
+        ones cost half and were seen to change the error of the saturated
+        plug-train benchmark by < 10 % at rtol >= 1e-7.
     adaptive : bool
         Step control (default); ``False``: fixed steps of the ``dt`` given to
         :meth:`make_stepper` (for convergence studies), the last one shortened
@@ -278,15 +305,19 @@ class RosenbrockSolver(SolverBase):
 
     name = "rodas4"
 
-    def __init__(self, pde, rtol: float = 1e-6, atol: float = 1e-9, adaptive: bool = True, **kwargs):
+    def __init__(self, pde, rtol: float = 1e-6, atol: float = 1e-9, adaptive: bool = True,
+                 jacobian: str = "forward", **kwargs):
         super().__init__(pde, backend="numba")
+        if jacobian not in ("forward", "central"):
+            raise ValueError(f"jacobian must be 'forward' or 'central', not {jacobian!r}")
         self.rtol, self.atol = float(rtol), float(atol)
+        self.jacobian = jacobian
         self.adaptive = bool(adaptive)
         self.tableau = RODAS4
 
     def make_stepper(self, state, dt=None):
         model = self.pde
-        jac = SparseJacobian(model)
+        jac = SparseJacobian(model, central=self.jacobian == "central")
         tab = self.tableau
         A, C, Mw, E, gam = tab["A"], tab["C"], tab["M"], tab["E"], tab["gamma"]
         s = len(Mw)
@@ -296,7 +327,7 @@ class RosenbrockSolver(SolverBase):
         shape = jac.shape
         rtol, atol = self.rtol, self.atol
         self.info.update(steps=0, rejected=0, jacobians=0, factorisations=0, dt_adaptive=True, stochastic=False,
-                         method="rodas4", rtol=rtol, atol=atol, jacobian_colours=jac.n_colours)
+                         method="rodas4", rtol=rtol, atol=atol, jacobian=self.jacobian, jacobian_colours=jac.n_colours)
         adaptive = self.adaptive
         if not adaptive and dt is None:
             raise ValueError("RosenbrockSolver(adaptive=False) needs a time step")
@@ -339,10 +370,14 @@ class RosenbrockSolver(SolverBase):
                 while True:
                     h_try = min(h, t_end - t)
                     if h_try < 1e-14 * (1.0 + abs(t)):
-                        code = kern.problem_code(u_bad.reshape(shape), prm) if u_bad is not None else 1
-                        msg = describe_problem(model, u_bad.reshape(shape), code or 1, t) if u_bad is not None else "step size underflow"
+                        if u_bad is not None:
+                            code = kern.problem_code(u_bad.reshape(shape), prm) or 1
+                            why = "the last step tried left the physical states: " + describe_problem(model, u_bad.reshape(shape), code, t)
+                        else:
+                            why = "the error test fails at every step size"
                         raise NonPhysicalState(
-                            f"rodas4: step size fell below {1e-14 * (1 + abs(t)):.3g} s (last rejected state: {msg})",
+                            f"rodas4: step size fell below {1e-14 * (1 + abs(t)):.3g} s at t = {t:.6g} s ({why}); "
+                            f"last good state: {state_summary(model, u.reshape(shape))}",
                             t, u.reshape(shape).copy(),
                         )
                     lu_solve = jac.factor(1.0 / (h_try * gam))

@@ -137,8 +137,8 @@ def simulate(case, output=None, overwrite: bool = False, progress: bool = False,
         the reason in its ``stop_reason`` attribute.
     """
     model = GranularFlowPDE(case)
-    solver, dt = make_solver(model, case)
     data = model.initial_data() if initial is None else np.asarray(initial, dtype=float)
+    solver, dt = make_solver(model, case, data)
     state = model.state_from_data(data)
     info = _solver_info(case, dt)
     attrs = global_attributes(case, info)
@@ -245,11 +245,17 @@ def resume(path, progress: bool = False):
                 raise CaseError(f"{path}: holds no stored state to resume from")
             t_last = float(nc["time"][n - 1])
             u_last = np.array([np.asarray(nc[f][n - 1, :], dtype=float) for f in fields])
+            dt_stored = nc.getncattr("solver_dt") if "solver_dt" in nc.ncattrs() else None
+            dt_stored = float(dt_stored) if isinstance(dt_stored, (float, np.floating)) else None
     except (OSError, KeyError, AttributeError) as err:
         raise CaseError(f"{path}: not a granpde run file that can be resumed ({err})") from None
     if status == "complete":
         raise CaseError(f"{path}: run is already complete (status = complete)")
     case = Case(values, text=text, name=name)
+    if case.solver.dt is None and isinstance(dt_stored, float):
+        # the step of the interrupted run (its default was set by the state it
+        # started from, not by the state it resumes from)
+        case = Case({**values, "solver": {**values.get("solver", {}), "dt": dt_stored}}, text=text, name=name)
     writer = NetCDFWriter(path, None, fields, {}, case.P0, append=True)
     writer.ds.history = f"{writer.ds.history}\nresumed at t = {t_last!r} s"
     return simulate(case, progress=progress, initial=u_last, t_start=t_last, _resume_writer=writer)

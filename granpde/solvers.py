@@ -153,7 +153,7 @@ def _etdrk4(model, case):
 def _rodas4(model, case):
     from .rosenbrock import RosenbrockSolver
 
-    return RosenbrockSolver(model, rtol=case.solver.rtol, atol=case.solver.atol)
+    return RosenbrockSolver(model, rtol=case.solver.rtol, atol=case.solver.atol, jacobian=case.solver.jacobian)
 
 
 def _etd_default_dt(model, case):
@@ -197,15 +197,63 @@ SOLVERS: dict[str, SolverSpec] = {
 }
 
 
-def explicit_dt_limit(model, stability: Callable) -> float:
+#: a state further than this (max relative deviation from the uniform state)
+#: gets its own Jacobian eigenvalues in the explicit step limit
+STATE_LIMIT_DEVIATION = 0.05
+#: up to this many unknowns the eigenvalues at a state are computed densely
+DENSE_EIG_MAX = 400
+
+
+def state_eigenvalues(model, u: np.ndarray) -> np.ndarray:
+    """Eigenvalues of the discrete Jacobian at state u (n_fields, N), 1/s.
+
+    All of them (dense) up to :data:`DENSE_EIG_MAX` unknowns, else the 40 of
+    largest modulus (ARPACK on the sparse Jacobian plus the forcing's rank
+    one), which are the ones an explicit step limit depends on.
+    """
+    from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs
+
+    from .rosenbrock import SparseJacobian
+
+    jac = SparseJacobian(model)
+    m = u.size
+    if m <= DENSE_EIG_MAX:
+        return np.linalg.eigvals(jac.dense(u))
+    J = jac.local(u)
+    g = jac.forcing_row(u, J)
+    ev = jac.e_v
+
+    def mv(x):
+        y = J @ x
+        return y if g is None else y + ev * (g @ x)
+
+    try:
+        return eigs(LinearOperator((m, m), matvec=mv, dtype=float), k=40, which="LM", return_eigenvectors=False, tol=1e-6)
+    except ArpackNoConvergence as err:
+        return np.asarray(err.eigenvalues)
+
+
+def explicit_dt_limit(model, stability: Callable, u: np.ndarray | None = None) -> float:
     """Largest step for which every decaying discrete eigenvalue stays stable, s.
 
-    Modes with Re(lambda) > 0 (a physical instability) are left out: their
-    amplification is the physics, and how well a step resolves it is a
-    question of accuracy, not stability.  Returns 0 when no positive step is
-    stable (e.g. forward Euler with eigenvalues on the imaginary axis).
+    The eigenvalues are those of the Jacobian at the uniform basic state and,
+    when a state ``u`` deviates from it by more than
+    :data:`STATE_LIMIT_DEVIATION` (e.g. a saturated plug train used as
+    initial data), those at ``u`` too: a plug train's loose regions diffuse
+    air faster than the uniform state does.  Modes with Re(lambda) > 0 (a
+    physical instability) are left out: their amplification is the physics,
+    and how well a step resolves it is a question of accuracy, not
+    stability.  Returns 0 when no positive step is stable (e.g. forward
+    Euler with eigenvalues on the imaginary axis).  The limit is not
+    re-evaluated as the state evolves during a run.
     """
     lam = linear.grid_eigenvalues(model)
+    if u is not None:
+        u = np.asarray(u, dtype=float)
+        u0 = model.uniform_state()
+        dev = np.max(np.abs(u - u0) / np.abs(model.basic_state_scale())[:, None])
+        if dev > STATE_LIMIT_DEVIATION:
+            lam = np.concatenate([lam, state_eigenvalues(model, u)])
     lam = lam[(np.abs(lam) > 0) & (lam.real <= 0)]
     if lam.size == 0:
         return math.inf
@@ -232,8 +280,9 @@ def simple_limits(case) -> dict[str, float]:
     return out
 
 
-def resolve_dt(model, case, spec: SolverSpec) -> float | None:
-    """The step a solver will use: the case's, or the safe default; checked."""
+def resolve_dt(model, case, spec: SolverSpec, state: np.ndarray | None = None) -> float | None:
+    """The step a solver will use: the case's, or the safe default; checked
+    against the stability limit (at the basic state and at ``state``)."""
     dt = case.solver.dt
     if dt is None and "default_dt" in spec.options:
         return spec.options["default_dt"](model, case)
@@ -241,9 +290,9 @@ def resolve_dt(model, case, spec: SolverSpec) -> float | None:
         if dt is None and spec.fixed_step:
             # implicit fixed-step solvers: default to the explicit Euler limit
             # (their fixed-point iteration does not converge much beyond it)
-            dt = case.solver.dt_safety * explicit_dt_limit(model, EULER)
+            dt = case.solver.dt_safety * explicit_dt_limit(model, EULER, state)
         return dt
-    limit = explicit_dt_limit(model, spec.stability)
+    limit = explicit_dt_limit(model, spec.stability, state)
     textbook = min(simple_limits(case).values())
     if not limit > 1e-6 * textbook:
         # e.g. forward Euler with eigenvalues on the imaginary axis: stable only
@@ -270,10 +319,12 @@ def fit_dt_to_interval(dt: float, interval: float) -> float:
     return interval / math.ceil(interval / dt * (1 - 1e-12))
 
 
-def make_solver(model, case):
+def make_solver(model, case, state: np.ndarray | None = None):
     """(py-pde solver object, dt) for the case's ``solver.name``.
 
-    Fixed steps are shortened so that every output time is hit exactly.
+    ``state`` (n_fields, N): the initial state, whose own stability limit
+    bounds an explicit step when it is far from uniform.  Fixed steps are
+    shortened so that every output time is hit exactly.
     """
     name = case.solver.name
     if name not in SOLVERS:
@@ -281,7 +332,7 @@ def make_solver(model, case):
 
         raise CaseError(f"solver.name: unknown solver {name!r} (known: {', '.join(SOLVERS)})")
     spec = SOLVERS[name]
-    dt = resolve_dt(model, case, spec)
+    dt = resolve_dt(model, case, spec, state)
     if spec.fixed_step and dt is not None:
         dt = fit_dt_to_interval(dt, case.output.interval)
     return spec.build(model, case), dt

@@ -66,6 +66,9 @@ def test_jacobian_matches_the_numerical_jacobian(which):
     want = numerical_jacobian(model, u)
     miss = np.abs(got - want).max()
     assert miss < 1e-6 * np.abs(want).max()
+    # forward differences (the solver's default): half the cost, ~sqrt(eps) accurate
+    forward = SparseJacobian(model, central=False).dense(u)
+    assert np.abs(forward - want).max() < 1e-5 * np.abs(want).max()
     if forcing == "flow_rate":
         # the held flow rate couples the domain: the local part alone is not the Jacobian
         local = SparseJacobian(model).local(u).toarray()

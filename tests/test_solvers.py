@@ -100,3 +100,29 @@ def test_euler_is_refused_when_no_step_is_stable():
         simulate(case)
     # RK4's stability region contains part of the imaginary axis: it runs
     simulate(case.with_overrides({"solver.name": "rk4"}))
+
+
+def test_explicit_limit_accounts_for_a_far_from_uniform_initial_state():
+    """A compactness wave of 8 %: its loose regions diffuse air faster, so the step limit is lower there."""
+    from pathlib import Path
+
+    from granpde import load_case
+    from granpde.solvers import make_solver
+
+    cases = Path(__file__).resolve().parents[1] / "cases"
+    case = load_case(cases / "plug_train.toml", {"domain.points": 64, "solver.name": "rk4", "initial.noise_amplitude": 0.0,
+                                                 "initial.modes": [{"field": "c", "n": 2, "amplitude": 0.08}]})
+    model = GranularFlowPDE(case)
+    rk4 = SOLVERS["rk4"].stability
+    u = model.initial_data()
+    basic, at_state = explicit_dt_limit(model, rk4), explicit_dt_limit(model, rk4, u)
+    assert at_state < 0.97 * basic
+    # close to uniform: the basic state's limit, without computing eigenvalues at the state
+    small = model.uniform_state() + 0.01 * (u - model.uniform_state())
+    assert explicit_dt_limit(model, rk4, small) == basic
+    dt = 0.5 * (basic + at_state)
+    make_solver(model, case.with_overrides({"solver.dt": dt}))  # accepted without the state
+    with pytest.raises(SolverError, match="stability limit"):
+        make_solver(model, case.with_overrides({"solver.dt": dt}), u)
+    # and the default step is set by the state
+    assert make_solver(model, case, u)[1] <= case.solver.dt_safety * at_state
