@@ -265,17 +265,23 @@ class SparseJacobian:
 
 # ------------------------------------------------------------ integrator
 def state_summary(model, u: np.ndarray) -> str:
-    """Extremes of a state (n_fields, N) that tell why a solver stalls (P, v, c, where)."""
+    """Extremes of a state (n_fields, N) that tell why a solver stalls (P, v, c, where).
+
+    Leads with the limit the state is running into, if any: P -> 0 (below
+    1e-3 P_0) or c -> c_max (within 1e-4).
+    """
     z = model.grid.axes_coords[0]
     i = int(np.argmin(u[0]))
     parts = [f"min P = {model.case.P0 * (1 + u[0, i]):.6g} Pa at z = {z[i]:.4g} m"]
+    lead = "pressure P -> 0: " if 1 + u[0, i] < 1e-3 else ""
     j = int(np.argmax(np.abs(u[1])))
     parts.append(f"max |v| = {abs(u[1, j]):.4g} m/s at z = {z[j]:.4g} m")
     if u.shape[0] > 2:
         k = int(np.argmax(u[2]))
         cmax = model.case.physics.max_compactness
         parts.append(f"max c = {u[2, k]:.7g} at z = {z[k]:.4g} m, {cmax - u[2, k]:.2g} below c_max = {cmax:g}")
-    return ", ".join(parts)
+        lead = lead or ("compactness c -> c_max: " if cmax - u[2, k] < 1e-4 else "")
+    return lead + ", ".join(parts)
 
 
 # ------------------------------------------------------------ integrator

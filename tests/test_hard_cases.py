@@ -36,6 +36,10 @@ DIAGNOSIS = {
     "nonfinite": r"non-finite [pvc] at t = [0-9.e+-]+ s, z = [0-9.e+-]+ m",
     # a solver giving up (the time named is that of the last stored state)
     "solver": r"[A-Za-z]+Error: .+ \(after t = [0-9.e+-]+ s, the last stored state\)",
+    # rodas4 rejects every non-physical step, so near a singularity its step
+    # collapses instead; it names the time and the limit being approached
+    "stall": r"rodas4: step size fell below [0-9.e+-]+ s at t = [0-9.e+-]+ s \(.+\); last good state: "
+             r"(pressure P -> 0: |compactness c -> c_max: )min P = .+",
 }
 
 #: solvers whose compiled steppers check every step (granpde.integrators, granpde.etd);
@@ -274,14 +278,14 @@ def verify(name: str, case, ds, message, full: bool = False) -> None:
         HARD_CASES[name].check(case, ds, full)
         return
     assert message is not None, "the run should have stopped"
-    allowed = [stop] if case.solver.name in PER_STEP_CHECK else [stop, "nonfinite", "solver"]
+    allowed = [stop] if case.solver.name in PER_STEP_CHECK else [stop, "nonfinite", "solver", "stall"]
     stop = next((s for s in allowed if re.search("^run stopped: " + DIAGNOSIS[s] + "$", message)), None)
     assert stop is not None, message
     assert ds is not None and ds.sizes["time"] >= 1
     assert ds.attrs["status"] == "stopped"
     assert_physical(case, ds)
     t_named = float(message.split("t = ")[1].split(" s")[0])
-    if stop == "solver":
+    if stop in ("solver", "stall"):
         assert t_named == pytest.approx(float(ds.time[-1]), rel=1e-5)
     else:
         assert t_named > float(ds.time[-1])
