@@ -728,6 +728,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=None, help="timed repeats per granpde setting (median)")
     ap.add_argument("--plot-only", type=Path, default=None, metavar="JSON", help="redraw the plots of a result file into its directory")
     ap.add_argument("--memory", action="store_true", help="only the peak-memory measurement (JSON on stdout)")
+    ap.add_argument("--no-dedalus-plug", action="store_true", help="leave out the Dedalus peer of the saturated plug train")
     args = ap.parse_args(argv)
     if args.memory:
         print(json.dumps(peak_memory()))
@@ -806,8 +807,11 @@ def main(argv=None):
             sat_case, sat_u = sat
             log("saturated plug train (cases/plug_train.toml from its state at t = %g s, %g s window)" % (SATURATED_T, SATURATED_WINDOW))
             wp4 = work_precision(sat_case, False, repeats, ref_steps=0, kind="saturated", initial=sat_u)
-            if ded and dedalus_plug_runs is not None:
-                extra = dedalus_plug_runs(sat_case, sat_u, ded, quick=False)
+            if ded and dedalus_plug_runs is not None and not args.no_dedalus_plug:
+                try:
+                    extra = dedalus_plug_runs(sat_case, sat_u, ded, quick=False)
+                except Exception as err:  # the peer failing is a result, not a crash of the benchmark
+                    extra = {"failure": f"{type(err).__name__}: {err}"[:300]}
                 wp4["dedalus"] = extra
                 wp4["time_at_target"].update(extra.get("time_at_target", {}))
             wp4["title"] = "saturated plug train (plug_train.toml from t = %g s, %g s), upwind2, N = %d" % (
