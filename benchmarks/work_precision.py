@@ -555,20 +555,35 @@ def startup(case_path, solvers=("etdrk4", "rk4"), cold=True):
 
 MEMORY_SNIPPET = r'''
 import json, resource, sys
+
+
+def hwm_kib():
+    # VmHWM of this process's own memory map: Linux carries ru_maxrss over
+    # from the parent through fork + exec, so a child spawned by a big
+    # benchmark process would report the parent's peak
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1])
+    except OSError:
+        pass
+    return float(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+
+
 sys.path.insert(0, sys.argv[1])
 import work_precision as wp
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+base = hwm_kib()
 case = wp.growth_scene(sys.argv[3] if len(sys.argv) > 3 else None)
 settings = json.loads(sys.argv[4]) if len(sys.argv) > 4 else {}
 rec = wp.solve(case, sys.argv[2], **settings)
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+peak = hwm_kib()
 print(json.dumps({"ok": rec["ok"], "peak_rss_MiB": peak / 1024, "rss_before_solve_MiB": base / 1024}))
 '''
 
 
 def peak_memory(settings=None):
     """Peak resident memory of one growth-scene solve per solver, each in a fresh process (MiB)."""
-    settings = settings or {"etdrk4": ("upwind2", {"dt": 0.01}), "rk4": ("upwind2", {}),
+    settings = settings or {"etdrk4": ("upwind2", {"dt": 0.01}), "rk4": ("upwind2", {}), "rodas4": ("upwind2", {"rtol": 1e-10}),
                             "scipy-bdf": ("upwind2", {"rtol": 1e-11, "atol": 1e-14}),
                             "pypde-rk45": ("upwind2", {"rtol": 1e-9})}
     out = {}
@@ -809,7 +824,11 @@ def main(argv=None):
             wp4 = work_precision(sat_case, False, repeats, ref_steps=0, kind="saturated", initial=sat_u)
             if ded and dedalus_plug_runs is not None and not args.no_dedalus_plug:
                 try:
-                    extra = dedalus_plug_runs(sat_case, sat_u, ded, quick=False)
+                    # RK443 and SBDF2 at four step counts each against the 64000-step
+                    # RK443 reference (the stability and N = 512 probes of
+                    # dedalus_plug.py are left to its own command)
+                    extra = dedalus_plug_runs(sat_case, sat_u, ded, quick=False, extras=False,
+                                              counts={"RK443": (1000, 4000, 8000, 16000), "SBDF2": (1000, 4000, 8000, 16000)})
                 except Exception as err:  # the peer failing is a result, not a crash of the benchmark
                     extra = {"failure": f"{type(err).__name__}: {err}"[:300]}
                 wp4["dedalus"] = extra
