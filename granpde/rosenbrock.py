@@ -19,14 +19,15 @@ The Jacobian
 cells per field pair for the finite-difference and finite-volume schemes)
 plus, when the flow rate is held, a uniform force F in the momentum
 equation that depends on means over the whole domain.  ``J_loc`` is
-computed by central differences of the compiled ``rhs_local`` with
-coloured columns (one evaluation pair per colour, ~15 for a band, however
-large N is); the forcing contributes the rank-one term ``e_v g^T`` with
+computed by forward (default) or central differences of the compiled
+``rhs_local`` with coloured columns (one evaluation, or a pair, per colour:
+18-20 colours for the plug train's band, however large N is); the forcing contributes the rank-one term ``e_v g^T`` with
 ``g = J_loc^T a + b`` from the closure's ``forcing_gradient`` (a = dF/df,
 b = dF/du).  The systems ``(M0 - e_v g^T) x = r``, ``M0 = I/(h gamma) -
 J_loc``, are solved by one sparse LU of M0 per step (SuperLU) and the
 Sherman-Morrison formula, so the held flow rate costs one extra solve per
-step, not a dense matrix.
+step, not a dense matrix.  The LU is done on the cell-major ordering (all
+fields of one cell together), where the periodic band is narrow.
 
 Notes
 -----
@@ -195,7 +196,6 @@ class SparseJacobian:
         self.pattern = pattern
         self.colour = colour_columns(pattern)
         self.n_colours = int(self.colour.max()) + 1
-        self.diag = np.array([pattern.indptr[j] + np.searchsorted(pattern.indices[pattern.indptr[j] : pattern.indptr[j + 1]], j) for j in range(nf * n)])
         self.typical = np.repeat(np.abs(model.basic_state_scale()), n).astype(float)
         self.module = compile_jacobian(model)
         self.gradient = model.family.forcing_gradient
