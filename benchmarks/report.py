@@ -55,6 +55,21 @@ def main(path):
             r[key].setdefault("title", key)
             r[key].setdefault("stepping_time_at_target", {})
             out += ["", scene_table(r[key])]
+            ded = r[key].get("dedalus")
+            if ded and ded.get("runs"):
+                ref = ded["reference"]
+                out += ["", f"Dedalus peer (against its own reference: {ref['method']}, {ref['steps']} steps, "
+                        f"self-convergence {ref['self_convergence']:.1e} against {ref['halved_from_steps']} steps; "
+                        f"its difference to granpde's rodas4 at rtol = {ref['granpde']['rtol']:.0e}: "
+                        f"{ref['difference_to_granpde']:.2e}, the window changes the state by {ref['window_change']:.2f}):", "",
+                        "| solver | setting | wall (s) | stepping (s) | steps | error |", "|---|---|---|---|---|---|"]
+                for d in ded["runs"]:
+                    if d.get("ok"):
+                        out.append(f"| {d['solver']} | dt = {d['dt']:.3g} | {d['wall']:.3g} | {fmt(d.get('solver_s'))} | {d['steps']} | {d['error']:.2e} |")
+                    else:
+                        out.append(f"| {d['solver']} | dt = {d['dt']:.3g} | - | - | {d['steps']} | failed: {str(d.get('failure'))[:80]} |")
+            elif ded and ded.get("failure"):
+                out += ["", f"Dedalus peer failed: {ded['failure']}"]
             if "speedups" in r[key]:
                 out.append("")
                 out.append("Speedups: " + ", ".join(f"{k} = {fmt(v)}" for k, v in r[key]["speedups"].items()))

@@ -718,7 +718,8 @@ def plot(result, path):
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), sharey=True)
     by = {}
-    for r in result["runs"]:
+    # (a Dedalus peer's errors are against its own reference: see docs/benchmarks.md)
+    for r in result["runs"] + (result.get("dedalus") or {}).get("runs", []):
         if r.get("ok") and r.get("error") is not None:
             by.setdefault(r["solver"], []).append(r)
     for ax, key, label in zip(axes, ("wall", "solver_s"), ("wall time per solve (s)", "stepping time per solve (s), py-pde compilation excluded")):
