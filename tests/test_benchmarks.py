@@ -1,0 +1,51 @@
+"""The benchmark's own arithmetic and its report run on small inputs (the measurements live in benchmarks/)."""
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import report  # noqa: E402
+import work_precision as wp  # noqa: E402
+
+
+def test_time_at_target_interpolates_log_log():
+    runs = [{"ok": True, "wall": 1.0, "error": 1e-4}, {"ok": True, "wall": 4.0, "error": 1e-8},
+            {"ok": False, "wall": 0.1, "error": 1e-12}]
+    # log-linear between (1, 1e-4) and (4, 1e-8): 1e-6 is half-way in log error
+    assert wp.time_at_target(runs, 1e-6) == pytest.approx(2.0)
+    assert wp.time_at_target(runs, 1e-9) is None
+    assert wp.time_at_target(runs, 1e-3) == pytest.approx(1.0)
+
+
+def test_rel_error_is_on_the_perturbation():
+    case = wp.load_case(ROOT / "cases" / "plug_train.toml", {"domain.points": 16})
+    u0 = wp.GranularFlowPDE(case).uniform_state()
+    u = u0.copy()
+    u[2] += 1e-3
+    ref = u0.copy()
+    ref[2] += 2e-3
+    assert wp.rel_error(case, u, ref) == pytest.approx(0.5)
+
+
+def test_solve_from_a_given_state_with_rodas4():
+    case = wp.load_case(ROOT / "cases" / "plug_train.toml",
+                        {"domain.points": 32, "output.t_end": 0.01, "output.interval": 0.01})
+    model = wp.GranularFlowPDE(case)
+    u = model.initial_data()
+    u[2] *= 1.01
+    rec = wp.solve(case, "rodas4", initial=u, rtol=1e-6, atol=1e-9)
+    assert rec["ok"] and rec["steps"] > 0 and math.isfinite(rec["wall"])
+    # the run started from the given state: grain mass is that state's, not the case's
+    assert np.mean(rec["u"][2]) == pytest.approx(np.mean(u[2]), rel=1e-12)
+
+
+def test_report_of_the_shipped_results(capsys):
+    report.main(ROOT / "benchmarks" / "results" / "work_precision.json")
+    out = capsys.readouterr().out
+    assert "**saturated plug train" in out and "| RODAS4/floor |" in out and "Dedalus peer" in out
