@@ -28,6 +28,9 @@ BASE = ROOT / "cases" / "plug_train.toml"
 ETD = {"solver.name": "etdrk4", "solver.dt": 2.5e-4}
 #: the step of the refinement runs: the 256-point default, kept on the finer grids
 ETD_REF = {"solver.name": "etdrk4", "solver.dt": 1.2748e-4}
+#: the solver these jobs took from the case file when their numbers in docs/plugs.md
+#: were measured (the case now ships rodas4)
+BDF = {"solver.name": "scipy-bdf", "solver.rtol": 1e-5, "solver.atol": 1e-8}
 
 def _modes(n_max: int = 24, amplitude: float = 3e-4, seed: int = 7) -> list[dict]:
     """The same initial perturbation on every grid: modes n = 1..n_max of c with fixed
@@ -46,9 +49,9 @@ JOBS: dict[str, tuple[Path, dict]] = {
     "ref1024": (BASE, {"domain.points": 1024, **REF, **ETD_REF}),
     # BDF for a = 0.5 D: with eta = 0 nothing damps the grid scale and ETDRK4 at 2.5e-4 s blew up
     "a0.5D_bdf": (BASE, {"physics.grain_viscosity": 0.0, "closure.plug_length": "spectral", "closure.filter_grain_stress": False,
-                         "physics.plug_length_a": 5e-3}),
+                         "physics.plug_length_a": 5e-3, **BDF}),
     # grid refinement of the shipped case (50 D)
-    "N256": (BASE, {}),
+    "N256": (BASE, {**BDF}),
     "N256_etd": (BASE, {**ETD_REF}),
     "N512": (BASE, {"domain.points": 512, **ETD_REF}),
     "N1024": (BASE, {"domain.points": 1024, **ETD_REF}),
@@ -65,7 +68,9 @@ JOBS: dict[str, tuple[Path, dict]] = {
                    "physics.plug_length_a": 1e-2, **ETD}),
     # dilute scene: real plugs and bubbles
     # (scipy BDF: the Darcy diffusivity varies ~10x between plugs and bubbles)
-    "c0.35": (BASE, {"physics.compactness": 0.35}),
+    "c0.35": (BASE, {"physics.compactness": 0.35, **BDF}),
+    # the same with the shipped solver: it stops at t = 3.36 s with c -> c_max
+    "c0.35_rodas4": (BASE, {"physics.compactness": 0.35}),
 }
 for run in (1, 3, 4, 5, 6, 8, 10):  # runs 2, 7, 9 repeat the conditions of 1, 6, 8
     JOBS[f"table1_run{run:02d}"] = (ROOT / "cases" / "table1" / f"run{run:02d}.toml", {})
