@@ -93,7 +93,9 @@ def jacobian_sparsity(model, forcing: bool = True):
     def merge(a, b):
         return b if a is None else a.maximum(b)
 
-    dense = sp.csr_matrix(np.ones((n, n)))
+    def dense():  # built only where needed: O(N^2)
+        return sp.csr_matrix(np.ones((n, n)))
+
     blocks = [[None] * nf for _ in range(nf)]
     for term in fam.terms:
         lin = linear.term_linearisation(term, u0, model.prm)
@@ -108,7 +110,7 @@ def jacobian_sparsity(model, forcing: bool = True):
             if not offsets:
                 continue
             if term.filtered or model.scheme == "spectral":
-                blocks[i][j] = dense
+                blocks[i][j] = dense()
                 continue
             blocks[i][j] = merge(blocks[i][j], band(sorted(offsets)))
     if getattr(fam, "flux_terms", None):
@@ -124,7 +126,7 @@ def jacobian_sparsity(model, forcing: bool = True):
 
         for j in range(nf):
             if blocks[V][j] is not None and blocks[V][j].nnz:
-                blocks[V][j] = dense
+                blocks[V][j] = dense()
     for i in range(nf):
         for j in range(nf):
             if blocks[i][j] is None:
