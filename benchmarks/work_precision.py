@@ -101,8 +101,7 @@ def saturated_plug_state(regenerate: bool = False):
     ``benchmarks/results/plug_train_saturated.npz`` with the case text; the
     returned case runs from that state for ``SATURATED_WINDOW`` seconds.
     """
-    base = plug_train_scene()
-    if base is None:
+    if plug_train_scene() is None:
         return None
     base = load_case(ROOT / "cases" / "plug_train.toml")
     if regenerate or not SATURATED_FILE.exists():

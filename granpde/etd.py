@@ -62,7 +62,6 @@ the matrix exponential", SIAM J. Matrix Anal. Appl. 31, 970-989 (2009).
 
 from __future__ import annotations
 
-import hashlib
 
 import numpy as np
 from pde.solvers.base import SolverBase
@@ -268,13 +267,9 @@ def to_fourier(u, u0):
 
 def compile_etd(model):
     """The cached ETD module of a model's kernel module (generated, numba ``cache=True``)."""
-    from .model import load_generated
+    from .model import load_companion
 
-    kernel = model.kernels.__name__
-    header = "import numpy as np\nfrom numba import njit\nfrom " + kernel + " import rhs, problem_code\n"
-    src = header + ETD_SOURCE
-    key = hashlib.sha1(src.encode()).hexdigest()[:12]
-    return load_generated(f"granpde_etd_{kernel.rsplit('_', 1)[-1]}_{key}", src)
+    return load_companion(model, "granpde_etd", "rhs, problem_code", ETD_SOURCE)
 
 
 def linear_operator(model) -> np.ndarray:

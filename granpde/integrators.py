@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from pde.solvers.base import SolverBase
 
-__all__ = ["STEPPER_SOURCE", "CompiledFixedStepSolver", "NonPhysicalState", "describe_problem"]
+__all__ = ["STEPPER_SOURCE", "CompiledFixedStepSolver", "NonPhysicalState", "describe_problem", "state_summary"]
 
 #: Source appended to each generated kernel module (after ``rhs``).
 STEPPER_SOURCE = '''
@@ -112,6 +112,26 @@ def describe_problem(model, u, code, t) -> str:
         i = int(np.argmin(c)) if c.min() < 0 else int(np.argmax(c))
         what = f"compactness c = {c[i]:.6g} outside [0, c_max = {model.case.physics.max_compactness:g})"
     return f"{what} at t = {t:.6g} s, z = {z[i]:.6g} m"
+
+
+def state_summary(model, u: np.ndarray) -> str:
+    """Extremes of a state (n_fields, N) that tell why a solver stalls (P, v, c, where).
+
+    Leads with the limit the state is running into, if any: P -> 0 (below
+    1e-3 P_0) or c -> c_max (within 1e-4).
+    """
+    z = model.grid.axes_coords[0]
+    i = int(np.argmin(u[0]))
+    parts = [f"min P = {model.case.P0 * (1 + u[0, i]):.6g} Pa at z = {z[i]:.4g} m"]
+    lead = "pressure P -> 0: " if 1 + u[0, i] < 1e-3 else ""
+    j = int(np.argmax(np.abs(u[1])))
+    parts.append(f"max |v| = {abs(u[1, j]):.4g} m/s at z = {z[j]:.4g} m")
+    if u.shape[0] > 2:
+        k = int(np.argmax(u[2]))
+        cmax = model.case.physics.max_compactness
+        parts.append(f"max c = {u[2, k]:.7g} at z = {z[k]:.4g} m, {cmax - u[2, k]:.2g} below c_max = {cmax:g}")
+        lead = lead or ("compactness c -> c_max: " if cmax - u[2, k] < 1e-4 else "")
+    return lead + ", ".join(parts)
 
 
 class CompiledFixedStepSolver(SolverBase):

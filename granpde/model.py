@@ -89,10 +89,12 @@ def _rhs_source(family: closures.Family, scheme: str) -> str:
     if family.flux_terms:
         lines.extend(_flux_source(family))
     lines.append("    return out")
-    lines += ["", "", "@njit(cache=True)", "def rhs(u, prm, mult, dz):", "    out = rhs_local(u, prm, mult, dz)"]
-    if family.forcing is not None:
-        lines.append(f"    _c.{family.forcing.__name__}(u, out, prm)")
-    lines.append("    return out")
+    force = f"    _c.{family.forcing.__name__}(u, out, prm)" if family.forcing is not None else "    pass"
+    lines += ["", "", "@njit(cache=True)", "def rhs(u, prm, mult, dz):", "    out = rhs_local(u, prm, mult, dz)",
+              force, "    return out",
+              "", "", "@njit(cache=True)", "def rhs_split(u, prm, mult, dz):",
+              '    """(du/dt, rhs_local): both, for solvers that also need the unforced tendency."""',
+              "    local = rhs_local(u, prm, mult, dz)", "    out = local.copy()", force, "    return out, local"]
     return "\n".join(lines) + "\n"
 
 
@@ -156,6 +158,20 @@ def load_generated(name: str, src: str):
     spec.loader.exec_module(module)
     _LOADED[name] = module
     return module
+
+
+def load_companion(model, prefix: str, names: str, source: str):
+    """A generated module that imports ``names`` from the model's kernel module.
+
+    For solver loops that call the compiled right-hand side (numba cannot
+    cache a function that receives it as an argument): the source is
+    prefixed with the imports and loaded by :func:`load_generated` under a
+    name made of ``prefix``, the kernel module's hash and the source's.
+    """
+    kernel = model.kernels.__name__
+    src = f"import numpy as np\nfrom numba import njit\nfrom {kernel} import {names}\n" + source
+    key = hashlib.sha1(src.encode()).hexdigest()[:12]
+    return load_generated(f"{prefix}_{kernel.rsplit('_', 1)[-1]}_{key}", src)
 
 
 def compile_kernels(family: closures.Family, scheme: str):

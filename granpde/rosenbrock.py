@@ -48,16 +48,13 @@ E. Hairer and G. Wanner, "Solving Ordinary Differential Equations II",
 
 from __future__ import annotations
 
-import hashlib
-import math
-
 import numpy as np
 import scipy.sparse as sp
 from numba import njit
 from pde.solvers.base import SolverBase
 from scipy.sparse.linalg import splu
 
-from .integrators import NonPhysicalState, describe_problem
+from .integrators import NonPhysicalState, describe_problem, state_summary
 
 __all__ = ["RODAS4", "RosenbrockSolver", "SparseJacobian", "colour_columns", "compile_jacobian"]
 
@@ -175,13 +172,9 @@ def jacobian_data(u, prm, mult, dz, colour, n_colours, rows, colptr, typical, da
 
 def compile_jacobian(model):
     """The cached Jacobian module of a model's kernel module (generated, numba ``cache=True``)."""
-    from .model import load_generated
+    from .model import load_companion
 
-    kernel = model.kernels.__name__
-    header = "import numpy as np\nfrom numba import njit\nfrom " + kernel + " import rhs_local\n"
-    src = header + JACOBIAN_SOURCE
-    key = hashlib.sha1(src.encode()).hexdigest()[:12]
-    return load_generated(f"granpde_jac_{kernel.rsplit('_', 1)[-1]}_{key}", src)
+    return load_companion(model, "granpde_jac", "rhs_local", JACOBIAN_SOURCE)
 
 
 class SparseJacobian:
@@ -277,27 +270,6 @@ class SparseJacobian:
 
 
 # ------------------------------------------------------------ integrator
-def state_summary(model, u: np.ndarray) -> str:
-    """Extremes of a state (n_fields, N) that tell why a solver stalls (P, v, c, where).
-
-    Leads with the limit the state is running into, if any: P -> 0 (below
-    1e-3 P_0) or c -> c_max (within 1e-4).
-    """
-    z = model.grid.axes_coords[0]
-    i = int(np.argmin(u[0]))
-    parts = [f"min P = {model.case.P0 * (1 + u[0, i]):.6g} Pa at z = {z[i]:.4g} m"]
-    lead = "pressure P -> 0: " if 1 + u[0, i] < 1e-3 else ""
-    j = int(np.argmax(np.abs(u[1])))
-    parts.append(f"max |v| = {abs(u[1, j]):.4g} m/s at z = {z[j]:.4g} m")
-    if u.shape[0] > 2:
-        k = int(np.argmax(u[2]))
-        cmax = model.case.physics.max_compactness
-        parts.append(f"max c = {u[2, k]:.7g} at z = {z[k]:.4g} m, {cmax - u[2, k]:.2g} below c_max = {cmax:g}")
-        lead = lead or ("compactness c -> c_max: " if cmax - u[2, k] < 1e-4 else "")
-    return lead + ", ".join(parts)
-
-
-# ------------------------------------------------------------ integrator
 class RosenbrockSolver(SolverBase):
     """Adaptive RODAS4 with the sparse Jacobian of the current state.
 
@@ -353,19 +325,8 @@ class RosenbrockSolver(SolverBase):
         self.info["dt_adaptive"] = adaptive
         memory = {"h": None if dt is None else float(dt)}
 
-        forcing = model.family.forcing
-
         def f(x):
             return kern.rhs(x.reshape(shape), prm, mult, dz).ravel()
-
-        def f_and_local(x):
-            """(f(x), rhs_local(x)): the forcing applied to a copy of the local tendency."""
-            x = x.reshape(shape)
-            loc = kern.rhs_local(x, prm, mult, dz)
-            full = loc.copy()
-            if forcing is not None:
-                forcing(x, full, prm)
-            return full.ravel(), loc
 
         def initial_step(u, f0, span):
             scale = atol + rtol * np.abs(u)
@@ -380,7 +341,8 @@ class RosenbrockSolver(SolverBase):
             K = np.empty((s, u.size))
             # (a remainder of a few ulps left by summing steps is not a step)
             while t_end - t > 1e-12 * abs(t_end):
-                f0, f_loc = f_and_local(u)
+                f0, f_loc = kern.rhs_split(u.reshape(shape), prm, mult, dz)
+                f0 = f0.ravel()
                 J = jac.local(u.reshape(shape))
                 g = jac.forcing_row(u, J, f_loc)
                 self.info["jacobians"] += 1
