@@ -67,8 +67,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from granpde import closures as C  # noqa: E402
-from granpde.model import GranularFlowPDE  # noqa: E402
+from granpde import closures as C
+from granpde.model import GranularFlowPDE
 
 SCRIPT = HERE / "dedalus_plug_train.py"
 NAMES = ("P0", "rho_s", "c0", "gamma", "kappa", "b", "g", "v0", "E_gs", "E_ws", "n_wall", "Pi0", "c_max", "eta", "K0")
@@ -327,7 +327,6 @@ def spatial_check(case, u_init, python, n_steps=16000, points=512):
     ``points`` from the same (spectrally resampled) state; the differences are
     compared on the coarse grid (the fine states restricted spectrally).
     """
-    N = u_init.shape[1]
     fine = resample(u_init, points)
     case_f = case.with_overrides({"domain.points": points})
     d_c = dedalus_plug_solve(case, u_init, "SBDF2", n_steps, python)

@@ -180,7 +180,7 @@ def main(spec_path, out_path):
         t_run = time.perf_counter() - t1
         if failure is None:
             failure = check(solver.iteration)
-    except Exception as err:  # noqa: BLE001  (a failing solve is a result)
+    except Exception as err:
         t_setup = locals().get("t_setup", time.perf_counter() - t0)
         t_run = time.perf_counter() - t1 if t1 else 0.0
         failure = f"{type(err).__name__}: {err}"[:300]

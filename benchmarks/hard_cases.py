@@ -61,7 +61,7 @@ def run_one(solver: str, name: str, full: bool) -> dict:
     except SolverError as err:
         rec.update(outcome="refused", report=str(err), wall=time.perf_counter() - start)
         return rec
-    except Exception as err:  # noqa: BLE001 -- the table records it
+    except Exception as err:
         rec.update(outcome="error", report=f"{type(err).__name__}: {err}", wall=time.perf_counter() - start)
         return rec
     rec["wall"] = time.perf_counter() - start

@@ -12,8 +12,8 @@ Usage::
 
 from pathlib import Path
 
-from granpde import diagnostics as dg
 from granpde import load_case
+from granpde.analysis import plugs as dg
 from granpde.run import simulate
 
 CASE = Path(__file__).resolve().parents[1] / "cases" / "plug_train.toml"

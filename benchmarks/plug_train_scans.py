@@ -2,7 +2,7 @@
 the dilute scene c_0 = 0.35, and the Table 1 conditions.
 
 Each job runs one case with overrides, writes its netCDF to ``--dir`` and its
-``granpde.diagnostics.summary`` (plus the fastest linear mode of the case) to
+``granpde.analysis.plugs.summary`` (plus the fastest linear mode of the case) to
 ``--dir/NAME.json``.  Jobs are independent: run several processes at once.
 
 Usage::
@@ -96,7 +96,8 @@ def fastest_linear(case) -> dict:
 
 
 def run_job(name: str, out: Path) -> dict:
-    from granpde import diagnostics, load_case
+    from granpde import load_case
+    from granpde.analysis import plugs as diagnostics
     from granpde.run import RunStopped, simulate
 
     path, over = JOBS[name]

@@ -7,7 +7,7 @@ largest relative error of omega_i against the semi-discrete theory:
   quadratic products of the seeded waves land on seeded wavenumbers, so the
   error grows like the amplitude;
 - triad-free groups (the default), fit over the whole run and over the
-  window of :func:`granpde.verify.fit_window` (the default): the first
+  window of :func:`granpde.analysis.verify.fit_window` (the default): the first
   products that reach a seeded wavenumber are cubic.
 
 Usage::
@@ -20,7 +20,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from granpde import load_case
-from granpde.verify import measure
+from granpde.analysis.verify import measure
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -19,8 +19,8 @@ import time
 from pathlib import Path
 
 from granpde import load_case
+from granpde.analysis.verify import measure
 from granpde.solvers import SOLVERS
-from granpde.verify import measure
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = {"domain.points": 70, "output.t_end": 0.05}

@@ -39,16 +39,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import pde  # noqa: E402
+import pde
 
-import granpde  # noqa: E402
-from granpde import load_case  # noqa: E402
-from granpde.model import GranularFlowPDE  # noqa: E402
-from granpde.solvers import SOLVERS, explicit_dt_limit, make_solver  # noqa: E402
+import granpde
+from granpde import load_case
+from granpde.model import GranularFlowPDE
+from granpde.solvers import SOLVERS, explicit_dt_limit, make_solver
 
 try:  # the Dedalus peer of the saturated plug train (benchmarks/dedalus_plug.py)
     sys.path.insert(0, str(ROOT / "benchmarks"))
-    from dedalus_plug import dedalus_plug_runs  # noqa: E402
+    from dedalus_plug import dedalus_plug_runs
 except ImportError:
     dedalus_plug_runs = None
 
@@ -306,7 +306,7 @@ def work_precision(case, quick: bool, repeats: int, ref_steps: int, kind: str = 
         if rec.get("ok"):
             rec["error"] = rel_error(case, rec.pop("u"), ref)
         rec.pop("u", None)
-        log(f"  {name:22s} {json.dumps({k: v for k, v in settings.items()})}: wall {rec['wall']:.3g} s, "
+        log(f"  {name:22s} {json.dumps(dict(settings))}: wall {rec['wall']:.3g} s, "
             f"error {rec.get('error', float('nan')):.2e}" + ("" if rec.get("ok") else f"  FAILED {rec.get('failure')}"))
         runs.append(rec)
     by = {}
@@ -330,52 +330,10 @@ def speedups(at):
 
 
 # ------------------------------------------------------- cost per step vs N
-FLOOR_SOURCE = '''
-import numpy as np
-from numba import njit
-
-
-@njit(cache=True)
-def floor_step(wh, E2, Q, n_inverse, n_forward):
-    """The transforms and block arithmetic one ETDRK4 step cannot avoid:
-    per stage, n_inverse irffts (stage state and the derivatives the terms
-    read), n_forward rffts (the nonlinear tendency) and one block update
-    E2 w + Q N.  (The inputs are not fed back, so no values drift.)"""
-    nf, nk = wh.shape
-    n = 2 * (nk - 1)
-    out = np.empty_like(wh)
-    acc = 0.0
-    for stage in range(4):
-        for i in range(n_inverse):
-            x = np.fft.irfft(wh[i % nf], n)
-            acc += x[0]
-        for i in range(n_forward):
-            y = np.fft.rfft(x)
-            acc += y[1].real
-        for k in range(nk):
-            for i in range(nf):
-                s = 0j
-                for j in range(nf):
-                    s += E2[k, i, j] * wh[j, k] + Q[k, i, j] * y[k]
-                out[i, k] = s
-        acc += out[0, 1].real
-    return acc
-'''
-
-
 def _floor_module():
-    import importlib.util
+    import etd_floor
 
-    from granpde.model import cache_dir
-
-    path = cache_dir() / "granpde_bench_floor.py"
-    if not path.exists() or path.read_text() != FLOOR_SOURCE:
-        path.write_text(FLOOR_SOURCE)
-    spec = importlib.util.spec_from_file_location("granpde_bench_floor", path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["granpde_bench_floor"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return etd_floor
 
 
 def _best_of(fn, repeats=5, min_time=0.2):
@@ -401,7 +359,7 @@ def _best_of(fn, repeats=5, min_time=0.2):
 
 def cost_per_step(points=(128, 256, 512, 1024, 2048, 4096, 8192), steps=20):
     """Seconds per step of ETDRK4 and RK4 on the spectral growth scene, and the floor."""
-    from granpde import etd
+    from granpde.solvers import etdrk4 as etd
 
     floor = _floor_module()
     rows = []
@@ -429,7 +387,7 @@ def cost_per_step(points=(128, 256, 512, 1024, 2048, 4096, 8192), steps=20):
         }
         # interleaved rounds, best of each: the machine is shared, so the
         # minimum over rounds is the least disturbed estimate of each
-        best = {k: math.inf for k in fns}
+        best = dict.fromkeys(fns, math.inf)
         for _ in range(5):
             for k, fn in fns.items():
                 best[k] = min(best[k], _best_of(fn, repeats=1, min_time=0.05))
@@ -452,7 +410,8 @@ def rosenbrock_cost_per_step(points=(128, 256, 512, 1024, 2048), steps=10):
     and seven triangular solves (six stages and the Sherman-Morrison
     vector).  Above the floor is the Python glue of the step.
     """
-    from granpde.rosenbrock import RosenbrockSolver, SparseJacobian
+    from granpde.solvers.rodas4 import RosenbrockSolver
+    from granpde.solvers.sparsity import SparseJacobian
 
     rows = []
     for n in points:
@@ -479,7 +438,7 @@ def rosenbrock_cost_per_step(points=(128, 256, 512, 1024, 2048), steps=10):
             "lu": lambda: jac.factor(4e3),
             "solve": lambda: lu_solve(b),
         }
-        best = {k: math.inf for k in fns}
+        best = dict.fromkeys(fns, math.inf)
         for _ in range(3):
             for k, fn in fns.items():
                 best[k] = min(best[k], _best_of(fn, repeats=1, min_time=0.05))

@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any
 
-from .parameters import PARAMETERS, CaseError, coerce, parse_override, split_key
+from .parameters import MODEL_FIELDS, PARAMETERS, CaseError, coerce, parse_override, split_key
 
-__all__ = ["Case", "load_case", "CaseError"]
+__all__ = ["Case", "CaseError", "load_case"]
 
 
 class _Section:
@@ -88,7 +89,7 @@ class Case:
     def as_dict(self) -> dict[str, dict[str, Any]]:
         return {s: dict(v) for s, v in self._values.items()}
 
-    def with_overrides(self, overrides: Mapping[str, Any] | None) -> "Case":
+    def with_overrides(self, overrides: Mapping[str, Any] | None) -> Case:
         """A new case with ``{"section.key": value}`` replaced."""
         if not overrides:
             return self
@@ -110,9 +111,7 @@ class Case:
                 f"physics.compactness: must be below physics.max_compactness = {cmax} "
                 f"for the plug-train closure, got {self.physics.compactness}"
             )
-        from .closures import family
-
-        fields = family(self).fields
+        fields = MODEL_FIELDS[self.closure.model]
         for i, mode in enumerate(self.initial.modes):
             if mode["field"] not in fields:
                 raise CaseError(
@@ -124,10 +123,6 @@ class Case:
                     f"initial.modes[{i}].n: must be at most domain.points/2 = {self.domain.points // 2} "
                     f"(the grid's shortest wave), got {mode['n']}"
                 )
-        from .solvers import SOLVERS
-
-        if self.solver.name not in SOLVERS:
-            raise CaseError(f"solver.name: unknown solver {self.solver.name!r} (known: {', '.join(SOLVERS)})")
         if self.output.interval > self.output.t_end:
             raise CaseError(
                 f"output.interval: must not exceed output.t_end = {self.output.t_end}, got {self.output.interval}"

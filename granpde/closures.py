@@ -34,14 +34,16 @@ Fourier multiplier exp(-a|k|) (``spectral``).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 from numba import njit
 
+from .parameters import MODEL_FIELDS
+
 # ------------------------------------------------------------- state layout
-P, V, C = 0, 1, 2  # row of p, v, c in the state array
+I_P, I_V, I_C = 0, 1, 2  # rows of p = P/P_0 - 1, v and c in the state array
 
 # --------------------------------------------------------------- constants
 #: Names of the entries of the constants vector ``prm`` handed to kernels.
@@ -135,7 +137,6 @@ class Term:
     needs: tuple[tuple[str, int], ...] = ()
     filtered: bool = False
     weight: Callable | None = None
-    doc: str = ""
 
 
 @dataclass(frozen=True)
@@ -165,76 +166,75 @@ class FluxTerm:
     field: int
     flux: Callable
     weight: Callable | None = None
-    doc: str = ""
 
 
 # --- air pressure -----------------------------------------------------------
 @njit(cache=True)
 def pressure_advection(u, d1, du, d2, prm):
     """-v p_z (upwinded)."""
-    return -u[V] * du[P]
+    return -u[I_V] * du[I_P]
 
 
 @njit(cache=True)
 def compression_frozen(u, d1, du, d2, prm):
     """-gamma (1+p)/(1-c_0) v_z."""
-    return -prm[K_GAMMA] * (1.0 + u[P]) / (1.0 - prm[K_C0]) * d1[V]
+    return -prm[K_GAMMA] * (1.0 + u[I_P]) / (1.0 - prm[K_C0]) * d1[I_V]
 
 
 @njit(cache=True)
 def diffusion_nonlinear(u, d1, du, d2, prm):
     """B(P) p_zz with B(P) = B_1 P/P_0 = B_1 (1+p)."""
-    return prm[K_B1] * (1.0 + u[P]) * d2[P]
+    return prm[K_B1] * (1.0 + u[I_P]) * d2[I_P]
 
 
 @njit(cache=True)
 def diffusion_linear(u, d1, du, d2, prm):
     """B_1 p_zz (B frozen at P_0)."""
-    return prm[K_B1] * d2[P]
+    return prm[K_B1] * d2[I_P]
 
 
 # --- grain momentum (frozen c) ----------------------------------------------
 @njit(cache=True)
 def pressure_gradient_frozen(u, d1, du, d2, prm):
     """-P_z/(rho_s c_0) = -P_0 p_z/(rho_s c_0)."""
-    return -prm[K_P0] / (prm[K_RHO] * prm[K_C0]) * d1[P]
+    return -prm[K_P0] / (prm[K_RHO] * prm[K_C0]) * d1[I_P]
 
 
 @njit(cache=True)
 def grain_advection(u, d1, du, d2, prm):
     """-v v_z (upwinded)."""
-    return -u[V] * du[V]
+    return -u[I_V] * du[I_V]
 
 
 @njit(cache=True)
 def grain_stress_frozen(u, d1, du, d2, prm):
     """-(1/(rho_s c_0)) (rho_s/kappa) b E[v v_z]: advective, so upwinded."""
-    return -prm[K_B] * prm[K_EGS] / (prm[K_KAPPA] * prm[K_C0]) * (u[V] * du[V])
+    return -prm[K_B] * prm[K_EGS] / (prm[K_KAPPA] * prm[K_C0]) * (u[I_V] * du[I_V])
 
 
 @njit(cache=True)
 def wall_stress_frozen(u, d1, du, d2, prm):
     """-(1/(rho_s c_0)) (2/R) s chi (1/2) rho_s mu_s b E[v^2]."""
-    return -prm[K_WALL] * prm[K_MU] * prm[K_B] * prm[K_EWS] / (prm[K_R] * prm[K_C0]) * (u[V] * u[V])
+    return -prm[K_WALL] * prm[K_MU] * prm[K_B] * prm[K_EWS] / (prm[K_R] * prm[K_C0]) * (u[I_V] * u[I_V])
 
 
 # ----------------------------------------------------------------- forcing
 @njit(cache=True)
 def force_constant(u, out, prm):
     """Balanced: F/(rho_s c_0) = constant (the basic state's negative term sum)."""
-    out[V] += prm[K_FORCE]
+    out[I_V] += prm[K_FORCE]
 
 
 @njit(cache=True)
 def force_gravity(u, out, prm):
     """Gravity: F/(rho_s c_0) = g."""
-    out[V] += prm[K_G]
+    out[I_V] += prm[K_G]
 
 
 @njit(cache=True)
 def force_flow_rate(u, out, prm):
     """Constant flow rate: F(t) chosen so that d<v>/dt = 0 (frozen c: <v> = v_0)."""
-    out[V] -= np.mean(out[V])
+    out[I_V] -= np.mean(out[I_V])
 
 
 @njit(cache=True)
@@ -247,7 +247,7 @@ def force_flow_rate_gradient(u, f, prm):
     """
     nf, n = u.shape
     a = np.zeros((nf, n))
-    a[V] = -1.0 / n
+    a[I_V] = -1.0 / n
     return a, np.zeros((nf, n))
 
 
@@ -290,39 +290,36 @@ def paper_family(case) -> Family:
     t, cl = case.terms, case.closure
     spectral = cl.plug_length == "spectral"
     catalogue = [
-        Term("pressure_advection", P, pressure_advection, (("du", P),), doc="-v p_z"),
-        Term("compression", P, compression_frozen, (("d1", V),), doc="-gamma (1+p)/(1-c) v_z"),
+        Term("pressure_advection", I_P, pressure_advection, (("du", I_P),)),
+        Term("compression", I_P, compression_frozen, (("d1", I_V),)),
         Term(
             "pressure_diffusion",
-            P,
+            I_P,
             diffusion_nonlinear if t.nonlinear_diffusion else diffusion_linear,
-            (("d2", P),),
-            doc="B(P) p_zz",
+            (("d2", I_P),),
         ),
-        Term("pressure_gradient", V, pressure_gradient_frozen, (("d1", P),), doc="-P_z/(rho_s c)"),
-        Term("grain_advection", V, grain_advection, (("du", V),), doc="-v v_z"),
+        Term("pressure_gradient", I_V, pressure_gradient_frozen, (("d1", I_P),)),
+        Term("grain_advection", I_V, grain_advection, (("du", I_V),)),
         Term(
             "grain_stress",
-            V,
+            I_V,
             grain_stress_frozen,
-            (("du", V),),
+            (("du", I_V),),
             filtered=spectral and cl.filter_grain_stress,
-            doc="-(b/(kappa c)) E[v v_z]",
         ),
         Term(
             "wall_stress",
-            V,
+            I_V,
             wall_stress_frozen,
             (),
             filtered=spectral and cl.filter_wall_stress,
-            doc="-(2/R) sigma_zr/(rho_s c)",
         ),
     ]
     terms = [term for term in catalogue if getattr(t, term.name)]
     mode = case.forcing.mode
     held = mode == "flow_rate"
     return Family(
-        "paper", ("p", "v"), terms, FORCINGS[mode], holds_mean=held,
+        "paper", MODEL_FIELDS["paper"], terms, FORCINGS[mode], holds_mean=held,
         forcing_gradient=force_flow_rate_gradient if held else None,
     )
 
@@ -353,57 +350,57 @@ def family(case) -> Family:
 @njit(cache=True)
 def flux_grain(uf, gf, prm):
     """Grain volume flux c v on the faces, m/s."""
-    return uf[C] * uf[V]
+    return uf[I_C] * uf[I_V]
 
 
 @njit(cache=True)
 def flux_air_advective(uf, gf, prm):
     """Air mass flux carried with the grain velocity, (rho_a/rho_a0)(1-c) v."""
-    return (1.0 + uf[P]) ** (1.0 / prm[K_GAMMA]) * (1.0 - uf[C]) * uf[V]
+    return (1.0 + uf[I_P]) ** (1.0 / prm[K_GAMMA]) * (1.0 - uf[I_C]) * uf[I_V]
 
 
 @njit(cache=True)
 def flux_air_darcy(uf, gf, prm):
     """Darcy air flux relative to the grains, -(rho_a/rho_a0) (K(c)/mu_a) P_0 p_z."""
-    phi = 1.0 - uf[C]
-    return -((1.0 + uf[P]) ** (1.0 / prm[K_GAMMA])) * prm[K_K0] * prm[K_P0] * phi * phi * phi / (uf[C] * uf[C]) * gf[P]
+    phi = 1.0 - uf[I_C]
+    return -((1.0 + uf[I_P]) ** (1.0 / prm[K_GAMMA])) * prm[K_K0] * prm[K_P0] * phi * phi * phi / (uf[I_C] * uf[I_C]) * gf[I_P]
 
 
 @njit(cache=True)
 def weight_air_mass(u, prm):
     """gamma (1+p)/((1-c) rho_a/rho_a0) = gamma (1+p)^(1-1/gamma)/(1-c)."""
-    return prm[K_GAMMA] * (1.0 + u[P]) ** (1.0 - 1.0 / prm[K_GAMMA]) / (1.0 - u[C])
+    return prm[K_GAMMA] * (1.0 + u[I_P]) ** (1.0 - 1.0 / prm[K_GAMMA]) / (1.0 - u[I_C])
 
 
 @njit(cache=True)
 def weight_air_compression(u, prm):
     """gamma (1+p)/(1-c): the grain-volume change compresses the air."""
-    return prm[K_GAMMA] * (1.0 + u[P]) / (1.0 - u[C])
+    return prm[K_GAMMA] * (1.0 + u[I_P]) / (1.0 - u[I_C])
 
 
 @njit(cache=True)
 def weight_inverse_c(u, prm):
     """c_0/c: a stress on the grain column per unit grain mass, outside E[.]."""
-    return prm[K_C0] / u[C]
+    return prm[K_C0] / u[I_C]
 
 
 @njit(cache=True)
 def pressure_gradient_variable(u, d1, du, d2, prm):
     """-P_z/(rho_s c) = -P_0 p_z/(rho_s c)."""
-    return -prm[K_P0] / (prm[K_RHO] * u[C]) * d1[P]
+    return -prm[K_P0] / (prm[K_RHO] * u[I_C]) * d1[I_P]
 
 
 @njit(cache=True)
 def granular_pressure(u, d1, du, d2, prm):
     """-Pi'(c) c_z/(rho_s c), Pi = Pi_0 c/(c_max - c), Pi' = Pi_0 c_max/(c_max - c)^2."""
-    gap = prm[K_CMAX] - u[C]
-    return -prm[K_PI0] * prm[K_CMAX] / (gap * gap) * d1[C] / (prm[K_RHO] * u[C])
+    gap = prm[K_CMAX] - u[I_C]
+    return -prm[K_PI0] * prm[K_CMAX] / (gap * gap) * d1[I_C] / (prm[K_RHO] * u[I_C])
 
 
 @njit(cache=True)
 def grain_stress_variable(u, d1, du, d2, prm):
     """-(b/(kappa c_0)) E[v v_z] (times the weight c_0/c): advective, upwinded."""
-    return -prm[K_B] * prm[K_EGS] / (prm[K_KAPPA] * prm[K_C0]) * (u[V] * du[V])
+    return -prm[K_B] * prm[K_EGS] / (prm[K_KAPPA] * prm[K_C0]) * (u[I_V] * du[I_V])
 
 
 @njit(cache=True)
@@ -414,13 +411,13 @@ def wall_stress_compaction(u, d1, du, d2, prm):
     derivative (2|v| dv) for the linear module.
     """
     v0 = prm[K_V0]
-    return -prm[K_G] * prm[K_EWS] * (u[V] * np.sqrt(u[V] * u[V]) / (v0 * v0)) * (u[C] / prm[K_C0]) ** prm[K_NWALL]
+    return -prm[K_G] * prm[K_EWS] * (u[I_V] * np.sqrt(u[I_V] * u[I_V]) / (v0 * v0)) * (u[I_C] / prm[K_C0]) ** prm[K_NWALL]
 
 
 @njit(cache=True)
 def grain_viscosity(u, d1, du, d2, prm):
     """eta v_zz/(rho_s c): grain viscosity, the short-wave cut-off."""
-    return prm[K_ETA] / (prm[K_RHO] * u[C]) * d2[V]
+    return prm[K_ETA] / (prm[K_RHO] * u[I_C]) * d2[I_V]
 
 
 @njit(cache=True)
@@ -429,8 +426,8 @@ def force_grain_flux(u, out, prm):
 
     d<cv>/dt = <c_t v> + <c (v_t + F)> = 0 gives F = -(<c_t v> + <c v_t>)/<c>.
     """
-    f = -(np.mean(out[C] * u[V]) + np.mean(u[C] * out[V])) / np.mean(u[C])
-    out[V] += f
+    f = -(np.mean(out[I_C] * u[I_V]) + np.mean(u[I_C] * out[I_V])) / np.mean(u[I_C])
+    out[I_V] += f
 
 
 @njit(cache=True)
@@ -443,14 +440,14 @@ def force_grain_flux_gradient(u, f, prm):
         dF/dv = -f_c/(N <c>),  dF/dc = -(f_v + F)/(N <c>).
     """
     nf, n = u.shape
-    m = np.mean(u[C])
-    force = -(np.mean(f[C] * u[V]) + np.mean(u[C] * f[V])) / m
+    m = np.mean(u[I_C])
+    force = -(np.mean(f[I_C] * u[I_V]) + np.mean(u[I_C] * f[I_V])) / m
     a = np.zeros((nf, n))
     b = np.zeros((nf, n))
-    a[C] = -u[V] / (n * m)
-    a[V] = -u[C] / (n * m)
-    b[V] = -f[C] / (n * m)
-    b[C] = -(f[V] + force) / (n * m)
+    a[I_C] = -u[I_V] / (n * m)
+    a[I_V] = -u[I_C] / (n * m)
+    b[I_V] = -f[I_C] / (n * m)
+    b[I_C] = -(f[I_V] + force) / (n * m)
     return a, b
 
 
@@ -473,50 +470,48 @@ def plug_train_family(case) -> Family:
     t, cl, ph = case.terms, case.closure, case.physics
     spectral = cl.plug_length == "spectral"
     catalogue = [
-        Term("pressure_gradient", V, pressure_gradient_variable, (("d1", P),), doc="-P_z/(rho_s c)"),
-        Term("grain_advection", V, grain_advection, (("du", V),), doc="-v v_z"),
+        Term("pressure_gradient", I_V, pressure_gradient_variable, (("d1", I_P),)),
+        Term("grain_advection", I_V, grain_advection, (("du", I_V),)),
         Term(
             "grain_stress",
-            V,
+            I_V,
             grain_stress_variable,
-            (("du", V),),
+            (("du", I_V),),
             filtered=spectral and cl.filter_grain_stress,
             weight=weight_inverse_c,
-            doc="-(b/(kappa c)) E[v v_z]",
         ),
         Term(
             "wall_stress",
-            V,
+            I_V,
             wall_stress_compaction,
             (),
             filtered=spectral and cl.filter_wall_stress,
             weight=weight_inverse_c,
-            doc="-E[tau_w]/(rho_s c)",
         ),
     ]
     terms = [term for term in catalogue if getattr(t, term.name)]
     if ph.granular_pressure > 0:
-        terms.append(Term("granular_pressure", V, granular_pressure, (("d1", C),), doc="-Pi_z/(rho_s c)"))
+        terms.append(Term("granular_pressure", I_V, granular_pressure, (("d1", I_C),)))
     if ph.grain_viscosity > 0:
-        terms.append(Term("grain_viscosity", V, grain_viscosity, (("d2", V),), doc="eta v_zz/(rho_s c)"))
+        terms.append(Term("grain_viscosity", I_V, grain_viscosity, (("d2", I_V),)))
     flux = []
     if t.compression:
-        flux.append(FluxTerm("compression", P, flux_air_advective, weight_air_mass, doc="air carried by the grains"))
-        flux.append(FluxTerm("compression", P, flux_grain, weight_air_compression, doc="grain volume displaces air"))
+        flux.append(FluxTerm("compression", I_P, flux_air_advective, weight_air_mass))
+        flux.append(FluxTerm("compression", I_P, flux_grain, weight_air_compression))
     if t.pressure_diffusion:
-        flux.append(FluxTerm("pressure_diffusion", P, flux_air_darcy, weight_air_mass, doc="Darcy air flux"))
-    flux.append(FluxTerm("grain_continuity", C, flux_grain, None, doc="c_t + (c v)_z = 0"))
+        flux.append(FluxTerm("pressure_diffusion", I_P, flux_air_darcy, weight_air_mass))
+    flux.append(FluxTerm("grain_continuity", I_C, flux_grain, None))
     mode = case.forcing.mode
     forcing = force_grain_flux if mode == "flow_rate" else FORCINGS[mode]
     return Family(
         "plug_train",
-        ("p", "v", "c"),
+        MODEL_FIELDS["plug_train"],
         terms,
         forcing,
         holds_mean=mode == "flow_rate",
         forcing_gradient=force_grain_flux_gradient if mode == "flow_rate" else None,
         flux_terms=flux,
-        upwind_faces=(C,),
+        upwind_faces=(I_C,),
     )
 
 

@@ -16,9 +16,16 @@ import os
 import platform
 from pathlib import Path
 
+import netCDF4
+import numba
 import numpy as np
+import pde
+import scipy
+import xarray as xr
 
-__all__ = ["VARIABLES", "NetCDFWriter", "open_run", "versions", "global_attributes"]
+from ._version import __version__
+
+__all__ = ["VARIABLES", "NetCDFWriter", "global_attributes", "open_run", "versions"]
 
 #: name -> (units, long_name, standard_name or None)
 VARIABLES = {
@@ -42,13 +49,6 @@ DERIVED = {
 
 
 def versions() -> dict[str, str]:
-    import netCDF4
-    import numba
-    import pde
-    import scipy
-
-    from . import __version__
-
     return {
         "granpde_version": __version__,
         "py-pde_version": pde.__version__,
@@ -62,7 +62,7 @@ def versions() -> dict[str, str]:
 
 def global_attributes(case, solver_info: dict) -> dict:
     """Attributes of a run: CF header, case text, versions, solver, derived quantities."""
-    now = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    now = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     attrs = {
         "Conventions": "CF-1.10",
         "title": f"granpde run of case {case.name}",
@@ -113,8 +113,6 @@ class NetCDFWriter:
     """
 
     def __init__(self, path, z, fields, attrs, P0, overwrite=False, append=False):
-        import netCDF4
-
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")
         self.fields = tuple(fields)
@@ -142,7 +140,7 @@ class NetCDFWriter:
             self._describe(var, name)
         for key, value in attrs.items():
             setattr(ds, key, value)
-        for key, (unit, desc) in DERIVED.items():
+        for key, (unit, _) in DERIVED.items():
             setattr(ds, f"{key}_units", unit)
         self.ds = ds
         ds.sync()
@@ -182,15 +180,11 @@ class NetCDFWriter:
 
 def open_run(path):
     """Open a run's netCDF as an :class:`xarray.Dataset` (coordinates z in m, time in s)."""
-    import xarray as xr
-
     return xr.open_dataset(path, decode_times=False)
 
 
 def dataset_from_arrays(times, states, z, fields, attrs, P0):
     """An in-memory Dataset with the same layout and metadata as the file."""
-    import xarray as xr
-
     states = np.asarray(states)
     coords = {
         "time": ("time", np.asarray(times, dtype=float)),

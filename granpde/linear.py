@@ -15,24 +15,23 @@ downwards, the direction of the grain flow).
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import brentq, minimize_scalar
 
 from . import closures, stencils
 
 __all__ = [
-    "term_linearisation",
-    "matrix",
+    "LinearisedCase",
     "dispersion",
-    "semidiscrete_dispersion",
+    "fastest_mode",
     "grid_eigenvalues",
     "grid_jacobian",
+    "matrix",
     "numerical_jacobian",
+    "semidiscrete_convergence",
+    "semidiscrete_dispersion",
+    "term_linearisation",
     "top_growth",
     "unstable_band",
-    "fastest_mode",
-    "analyse",
-    "dispersion_dataset",
-    "semidiscrete_convergence",
-    "LinearisedCase",
 ]
 
 _H = 1e-30  # complex step
@@ -111,7 +110,7 @@ def _flux_matrix(model, k, dz, A) -> None:
     fam = model.family
     u0 = fam.basic_state(model.case)
     nf = u0.size
-    sign = np.sign(u0[closures.V]) or 1.0
+    sign = np.sign(u0[closures.I_V]) or 1.0
     div = stencils.face_symbol("divergence", k, dz)
     grad = stencils.face_symbol("gradient", k, dz)
     face = [
@@ -141,7 +140,7 @@ def matrix(model, k, discrete: bool = False) -> np.ndarray:
     u0 = fam.basic_state(model.case)
     nf = u0.size
     dz = model.dz if discrete else None
-    sign = np.sign(u0[closures.V]) or 1.0
+    sign = np.sign(u0[closures.I_V]) or 1.0
     sym = {op: stencils.symbol(op, model.scheme, k, dz, sign) for op in ("d1", "du", "d2")}
     filt = np.exp(-model.case.physics.plug_length_a * np.abs(k))
     A = np.zeros((k.size, nf, nf), dtype=complex)
@@ -154,7 +153,7 @@ def matrix(model, k, discrete: bool = False) -> np.ndarray:
     if getattr(fam, "flux_terms", None):
         _flux_matrix(model, k, dz, A)
     if fam.holds_mean:
-        A[k == 0, closures.V, :] = 0.0
+        A[k == 0, closures.I_V, :] = 0.0
     return A
 
 
@@ -323,8 +322,6 @@ def unstable_band(case_or_model, k, discrete: bool = False) -> list[tuple[float,
     -------
     list of (k_low, k_high), 1/m
     """
-    from scipy.optimize import brentq
-
     model = _as_model(case_or_model)
     k = np.asarray(k, dtype=float)
     starts_at_zero = k.size > 0 and k[0] == 0.0
@@ -360,8 +357,6 @@ def fastest_mode(case_or_model, k, discrete: bool = False) -> dict:
         growth rate increases towards k -> 0, no interior maximum) and then
         ``long_wave_limit``: the top growth rate at k = 1e-6 k_min, 1/s.
     """
-    from scipy.optimize import minimize_scalar
-
     model = _as_model(case_or_model)
     k = np.asarray(k, dtype=float)
     k = k[k > 0]
@@ -391,138 +386,6 @@ def fastest_mode(case_or_model, k, discrete: bool = False) -> dict:
     if i == 0:
         out["long_wave_limit"] = float(top_growth(model, [1e-6 * k[0]], discrete)[0])
     return out
-
-
-def analyse(case_or_model, k, discrete: bool = False) -> dict:
-    """Branches, unstable band and fastest mode, in SI and in the paper's units.
-
-    Returns
-    -------
-    dict
-        ``k`` (1/m), ``kD``, ``omega`` (n_branches, nk), ``eigenvectors``,
-        ``bands`` [(k_lo, k_hi)], ``bands_kD``, ``fastest`` (see
-        :func:`fastest_mode`, plus ``kD``, ``wavelength_over_D``,
-        ``growth_td`` = omega_i t_d), ``t_d`` (s), ``D`` (m).
-    """
-    model = _as_model(case_or_model)
-    case = model.case
-    k = np.asarray(k, dtype=float)
-    omega, vec = dispersion(model, k, discrete)
-    D, td = case.D, case.t_d
-    bands = unstable_band(model, k, discrete)
-    fast = fastest_mode(model, k, discrete)
-    fast.update(kD=fast["k"] * D, wavelength_over_D=fast["wavelength"] / D, growth_td=fast["growth"] * td)
-    if "long_wave_limit" in fast:
-        fast["long_wave_limit_td"] = fast["long_wave_limit"] * td
-    return {
-        "k": k,
-        "kD": k * D,
-        "omega": omega,
-        "eigenvectors": vec,
-        "bands": bands,
-        "bands_kD": [(lo * D, hi * D) for lo, hi in bands],
-        "fastest": fast,
-        "t_d": td,
-        "D": D,
-        "discrete": discrete,
-    }
-
-
-_PAPER_TERMS = (
-    "pressure_advection",
-    "compression",
-    "pressure_diffusion",
-    "pressure_gradient",
-    "grain_advection",
-    "grain_stress",
-    "wall_stress",
-)
-
-
-def dispersion_dataset(case_or_model, k, discrete: bool = False):
-    """:func:`analyse` as an :class:`xarray.Dataset` (what ``granpde dispersion -o`` writes).
-
-    Variables (dimensions ``branch``, ``field``, ``kD``; ``root`` for the
-    quartics): ``k`` (1/m), ``omega_r``, ``omega_i`` (rad/s, 1/s),
-    ``omega_i_td`` (1), ``celerity`` (m/s), ``eigenvector_re/_im``; for the
-    paper family with every term on, ``quartic_printed`` and
-    ``quartic_correct``: the real roots omega_i (1/s) of the paper's printed
-    quartic and of the correct one (:mod:`granpde.paper`).  Attributes hold
-    the case text, the band edges and the fastest mode.
-    """
-    import xarray as xr
-
-    from . import io, paper
-
-    model = _as_model(case_or_model)
-    case = model.case
-    res = analyse(model, k, discrete)
-    kD = res["kD"]
-    td = res["t_d"]
-    omega = res["omega"]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        celerity = np.where(res["k"] > 0, omega.real / res["k"], np.nan)
-    nb = omega.shape[0]
-    data = {
-        "k": (("kD",), res["k"], {"units": "m-1", "long_name": "wavenumber"}),
-        "omega_r": (("branch", "kD"), omega.real, {"units": "rad s-1", "long_name": "angular frequency omega_r"}),
-        "omega_i": (("branch", "kD"), omega.imag, {"units": "s-1", "long_name": "growth rate omega_i"}),
-        "omega_i_td": (("branch", "kD"), omega.imag * td, {"units": "1", "long_name": "growth rate times t_d"}),
-        "celerity": (("branch", "kD"), celerity, {"units": "m s-1", "long_name": "phase speed omega_r/k, positive downwards"}),
-        "eigenvector_re": (("branch", "field", "kD"), res["eigenvectors"].real, {"units": "1", "long_name": "eigenvector, real part"}),
-        "eigenvector_im": (("branch", "field", "kD"), res["eigenvectors"].imag, {"units": "1", "long_name": "eigenvector, imaginary part"}),
-    }
-    if case.closure.model == "paper" and all(getattr(case.terms, t) for t in _PAPER_TERMS):
-        for name, quartic in (("printed", paper.printed_quartic), ("correct", paper.correct_quartic)):
-            data[f"quartic_{name}"] = (
-                ("root", "kD"),
-                paper.quartic_real_roots(quartic(case, res["k"])),
-                {"units": "s-1", "long_name": f"real roots omega_i of the paper's {name} quartic (NaN: fewer real roots)"},
-            )
-    fast = res["fastest"]
-    attrs = {
-        "Conventions": "CF-1.10",
-        "title": f"granpde linear dispersion of case {case.name}",
-        "references": "E. M. Franklin and C. A. Zambrano, J. Braz. Soc. Mech. Sci. Eng. 37, 1507-1513 (2015)",
-        "case_name": case.name,
-        "case_text": case.text or "",
-        "closure_model": case.closure.model,
-        "wall_stress_sign": case.closure.wall_stress_sign,
-        "coefficients": case.closure.coefficients,
-        "plug_length": case.closure.plug_length,
-        "forcing_mode": case.forcing.mode,
-        "terms": " ".join(dict.fromkeys(t.name for t in [*model.family.terms, *getattr(model.family, "flux_terms", [])])),
-        "discrete": int(discrete),
-        "numerics_scheme": case.numerics.scheme,
-        "points": case.domain.points,
-        "dz": case.dz,
-        "t_d": td,
-        "D": case.D,
-        "v0": case.v0,
-        "B1": case.B1,
-        "c_s": case.c_s,
-        "band_kD_low": np.array([b[0] for b in res["bands_kD"]], dtype=float),
-        "band_kD_high": np.array([b[1] for b in res["bands_kD"]], dtype=float),
-        "fastest_kD": fast["kD"],
-        "fastest_wavelength_over_D": fast["wavelength_over_D"],
-        "fastest_growth": fast["growth"],
-        "fastest_growth_td": fast["growth_td"],
-        "fastest_celerity": fast["celerity"],
-        "fastest_at_long_wave_end": int(fast["at_long_wave_end"]),
-    }
-    if "long_wave_limit" in fast:
-        attrs["long_wave_limit_growth_td"] = fast["long_wave_limit_td"]
-    attrs.update(io.versions())
-    ds = xr.Dataset(
-        {name: xr.Variable(*spec) for name, spec in data.items()},
-        coords={
-            "kD": ("kD", kD, {"units": "1", "long_name": "wavenumber times tube diameter"}),
-            "branch": ("branch", np.arange(nb), {"long_name": "branch, by growth rate, descending"}),
-            "field": ("field", list(model.fields)),
-        },
-        attrs=attrs,
-    )
-    return ds
 
 
 # ------------------------------------------------------------- convergence

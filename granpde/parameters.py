@@ -9,10 +9,23 @@ from it.  ``granpde info --keys`` prints it.
 from __future__ import annotations
 
 import math
+import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
-__all__ = ["Param", "PARAMETERS", "SECTIONS", "CaseError"]
+__all__ = ["MODEL_FIELDS", "PARAMETERS", "SCHEMES", "SECTIONS", "SOLVER_NAMES", "CaseError", "Param"]
+
+#: fields of each closure family (``closure.model``), in state-row order
+MODEL_FIELDS = {"paper": ("p", "v"), "plug_train": ("p", "v", "c")}
+#: spatial schemes (``numerics.scheme``), implemented in :mod:`granpde.stencils`
+SCHEMES = ("upwind1", "upwind2", "centred", "spectral")
+#: names of the registered solvers (``solver.name``): the keys of
+#: :data:`granpde.solvers.SOLVERS`, which checks on import that they agree
+SOLVER_NAMES = (
+    "euler", "rk4", "pypde-euler", "pypde-rk4", "pypde-euler-adaptive", "pypde-rk45", "pypde-implicit",
+    "pypde-crank-nicolson", "scipy-bdf", "scipy-lsoda", "scipy-rk45", "rodas4", "etdrk4",
+)
 
 
 class CaseError(ValueError):
@@ -102,7 +115,7 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "grain_viscosity": Param(100.0, "Pa s", "plug-train grain viscosity eta", check=_nonneg),
     },
     "closure": {
-        "model": Param("paper", "", "closure family: frozen-c paper model or variable-c plug train", _C, ("paper", "plug_train")),
+        "model": Param("paper", "", "closure family: frozen-c paper model or variable-c plug train", _C, tuple(MODEL_FIELDS)),
         "wall_stress_sign": Param("resistive", "", "wall stress resists motion, or the published (anti-damping) sign", _C, ("resistive", "published")),
         "coefficients": Param("exact", "", "wall term as written, or scaled to the printed B_5", _C, ("exact", "published")),
         "plug_length": Param("fixed", "", "exp(-a k): constant with k = 2 pi/plug_wavelength, or Fourier multiplier exp(-a|k|)", _C, ("fixed", "spectral")),
@@ -129,7 +142,7 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "points": Param(256, "1", "number of grid points", _I, check=_points),
     },
     "numerics": {
-        "scheme": Param("upwind2", "", "spatial scheme: centred 2nd order with 1st/2nd-order upwind advection, all centred, or pseudo-spectral", _C, ("upwind1", "upwind2", "centred", "spectral")),
+        "scheme": Param("upwind2", "", "spatial scheme: centred 2nd order with 1st/2nd-order upwind advection, all centred, or pseudo-spectral", _C, SCHEMES),
     },
     "initial": {
         "modes": Param([], "", "Fourier modes [{field, n, amplitude, phase}] added to the basic state (amplitude relative: p to P_0, v to v_0, c to c_0)", "modes"),
@@ -137,7 +150,7 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "noise_seed": Param(0, "1", "seed of the white noise", _I, check=_nonneg),
     },
     "solver": {
-        "name": Param("rk4", "", "solver name from granpde.solvers.SOLVERS (granpde info --solvers)", _S),
+        "name": Param("rk4", "", "solver, from the registry granpde.solvers.SOLVERS (granpde info --solvers)", _C, SOLVER_NAMES),
         "dt": Param(None, "s", "time step (fixed-step solvers) or initial step (adaptive)", check=_positive),
         "dt_safety": Param(0.5, "1", "fraction of the explicit stability limit used when dt is not given", check=_positive),
         "rtol": Param(1e-6, "1", "relative tolerance of adaptive solvers", check=_positive),
@@ -234,8 +247,6 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     ``[{field="p", n=3, amplitude=1e-6}]`` all work); for string keys a bare
     word is accepted too.
     """
-    import tomllib
-
     if "=" not in text:
         raise CaseError(f"--set {text}: expected section.key=value")
     dotted, raw = text.split("=", 1)
@@ -273,5 +284,5 @@ def table_text() -> str:
         lines.append(f"[{section}]")
         for key, p in entries.items():
             default = p.default if p.kind != "choice" else f"{p.default} ({'|'.join(p.choices)})"
-            lines.append(f"  {key:22s} {str(default):28s} {p.unit:8s} {p.description}")
+            lines.append(f"  {key:22s} {default!s:28s} {p.unit:8s} {p.description}")
     return "\n".join(lines)

@@ -2,22 +2,26 @@
 
 from __future__ import annotations
 
+import json
 import math
 import signal
 import time as _time
 
+import netCDF4
 import numpy as np
 import pde
 from pde.trackers.base import TrackerBase
 from pde.trackers.interrupts import FixedInterrupts
 
+from .case import Case
 from .closures import K_FORCE
-from .integrators import NonPhysicalState
 from .io import NetCDFWriter, dataset_from_arrays, global_attributes
 from .model import GranularFlowPDE
-from .solvers import make_solver
+from .parameters import CaseError
+from .solvers import NonPhysicalState, make_solver
+from .solvers.checks import check_state
 
-__all__ = ["simulate", "resume", "RunStopped", "StateRecorder"]
+__all__ = ["RunStopped", "StateRecorder", "resume", "simulate"]
 
 
 class RunStopped(RuntimeError):
@@ -52,33 +56,12 @@ class StateRecorder(TrackerBase):
         """Name of the signal that asked the run to stop, if any."""
         return self.stop["signal"]
 
-    def check(self, data: np.ndarray, t: float) -> str | None:
-        z = self.model.grid.axes_coords[0]
-        for row, name in enumerate(self.model.fields):
-            bad = ~np.isfinite(data[row])
-            if bad.any():
-                i = int(np.argmax(bad))
-                return f"non-finite {name} at t = {t:.6g} s, z = {z[i]:.6g} m"
-        fields = self.model.fields
-        if "p" in fields:
-            p = data[fields.index("p")]
-            if (p <= -1).any():
-                i = int(np.argmin(p))
-                return f"pressure P = {self.model.case.P0 * (1 + p[i]):.6g} Pa <= 0 at t = {t:.6g} s, z = {z[i]:.6g} m"
-        if "c" in fields:
-            c = data[fields.index("c")]
-            cmax = self.model.case.physics.max_compactness
-            if (c < 0).any() or (c >= cmax).any():
-                i = int(np.argmin(c)) if (c < 0).any() else int(np.argmax(c))
-                return f"compactness c = {c[i]:.6g} outside [0, c_max = {cmax:g}) at t = {t:.6g} s, z = {z[i]:.6g} m"
-        return None
-
     def handle(self, field, t: float) -> None:
         if self.signal is not None:
             # a signal whose KeyboardInterrupt was swallowed (e.g. inside numba's compiler)
             raise StopIteration(f"interrupted by {self.signal}")
         data = field.data
-        problem = self.check(data, t)
+        problem = check_state(self.model, data, t)
         if problem is not None:
             self.problem = problem
             raise StopIteration(problem)
@@ -226,13 +209,6 @@ def resume(path, progress: bool = False):
     xarray.Dataset
         The newly computed states (from the resume time on).
     """
-    import json
-
-    import netCDF4
-
-    from .case import Case
-    from .parameters import CaseError
-
     try:
         with netCDF4.Dataset(path) as nc:
             status = nc.getncattr("status")

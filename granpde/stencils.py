@@ -21,9 +21,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-SCHEMES = ("upwind1", "upwind2", "centred", "spectral")
-ORDER = {"upwind1": 1, "upwind2": 2, "centred": 2, "spectral": np.inf}
-
 
 @njit(cache=True)
 def d1_centred(u, dz):
@@ -72,26 +69,8 @@ def d1_upwind2(u, vel, dz):
 
 
 @njit(cache=True)
-def spectral_d1(u, dz):
-    n = u.size
-    uh = np.fft.rfft(u)
-    k = 2.0 * np.pi * np.arange(uh.size) / (n * dz)
-    if n % 2 == 0:
-        k[-1] = 0.0  # the Nyquist mode has no well-defined odd derivative
-    return np.fft.irfft(1j * k * uh, n)
-
-
-@njit(cache=True)
-def spectral_d2(u, dz):
-    n = u.size
-    uh = np.fft.rfft(u)
-    k = 2.0 * np.pi * np.arange(uh.size) / (n * dz)
-    return np.fft.irfft(-(k * k) * uh, n)
-
-
-@njit(cache=True)
 def spectral_d1_hat(uh, n, dz):
-    """spectral_d1 of the signal whose rfft is uh (n points)."""
+    """First derivative of the signal whose rfft is uh (n points); the Nyquist mode is dropped (no odd derivative)."""
     k = 2.0 * np.pi * np.arange(uh.size) / (n * dz)
     if n % 2 == 0:
         k[-1] = 0.0
@@ -100,7 +79,7 @@ def spectral_d1_hat(uh, n, dz):
 
 @njit(cache=True)
 def spectral_d2_hat(uh, n, dz):
-    """spectral_d2 of the signal whose rfft is uh (n points)."""
+    """Second derivative of the signal whose rfft is uh (n points)."""
     k = 2.0 * np.pi * np.arange(uh.size) / (n * dz)
     return np.fft.irfft(-(k * k) * uh, n)
 
@@ -126,7 +105,7 @@ def symbol(op: str, scheme: str, k, dz: float | None, upwind_sign: float = 1.0):
         Centred first derivative, advective (upwinded) first derivative,
         second derivative.
     scheme : str
-        One of :data:`SCHEMES`.
+        One of :data:`granpde.parameters.SCHEMES`.
     k : array_like
         Wavenumbers, 1/m.
     dz : float or None

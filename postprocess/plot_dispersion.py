@@ -68,7 +68,7 @@ def plot(datasets, output, zoom=(0.0, 0.2)):
                         kD[keep], roots[r, keep], ls="none", marker=".", ms=1.6, color=MARKER_COLOURS[n % len(MARKER_COLOURS)], alpha=0.6, zorder=2,
                         label="real roots of the paper's printed quartic" + (f" ({ds.attrs['wall_stress_sign']} sign)") if (ax is axes[0] and r == 0) else None,
                     )
-            for lo, hi in zip(np.atleast_1d(ds.attrs.get("band_kD_low", [])), np.atleast_1d(ds.attrs.get("band_kD_high", []))):
+            for hi in np.atleast_1d(ds.attrs.get("band_kD_high", [])):
                 ax.axvline(hi, color=colour, lw=0.8, ls=":")
         hi = np.atleast_1d(ds.attrs.get("band_kD_high", []))
         if hi.size:

@@ -93,7 +93,7 @@ def case_error(text: str) -> str:
 
 
 def assert_names(message: str, name: str, *reasons: str):
-    assert message.startswith(f"{name}: ") or message.startswith(f"{name}["), message
+    assert message.startswith((f"{name}: ", f"{name}[")), message
     assert len(message) > len(name) + 4
     if reasons:
         assert any(r in message for r in reasons), message

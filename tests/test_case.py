@@ -14,7 +14,7 @@ from .conftest import CASES
 def test_defaults_are_the_papers_scene():
     c = Case({})
     assert c.v0 == pytest.approx(0.0424, abs=1e-4)
-    assert c.B1 == pytest.approx(0.300, abs=1e-3)
+    assert pytest.approx(0.300, abs=1e-3) == c.B1
     assert c.c_s == pytest.approx(15.3, abs=0.05)
     assert c.t_d == pytest.approx(1.06e-4, rel=5e-3)
     assert c.mu_s == pytest.approx(math.tan(math.radians(32)))

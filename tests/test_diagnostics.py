@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from granpde import diagnostics as dg
+from granpde.analysis import plugs as dg
 
 D = 0.01
 

@@ -1,4 +1,4 @@
-"""ETDRK4 (granpde.etd): phi-functions, exact linear part, order 4, agreement with rk4."""
+"""ETDRK4 (granpde.solvers.etdrk4): phi-functions, exact linear part, order 4, agreement with rk4."""
 
 import mpmath as mp
 import numpy as np
@@ -6,11 +6,10 @@ import pytest
 from scipy.linalg import expm
 
 from granpde import Case
-from granpde import etd
-from granpde.integrators import NonPhysicalState
 from granpde.model import GranularFlowPDE
 from granpde.run import RunStopped, simulate
-from granpde.solvers import SOLVERS
+from granpde.solvers import SOLVERS, NonPhysicalState
+from granpde.solvers import etdrk4 as etd
 
 # a short, clearly nonlinear scene (30 % speed wave) on a small spectral grid
 BASE = {

@@ -6,7 +6,6 @@ small (N = 24-32) and term sets are shared, so that few kernels compile.
 """
 
 import json
-
 import math
 
 import numpy as np
@@ -15,7 +14,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
-from granpde import Case, linear, load_case, paper
+from granpde import Case, linear, load_case
+from granpde.analysis import dispersion as linear_results
+from granpde.analysis import paper
 from granpde.model import GranularFlowPDE
 
 from .conftest import CASES
@@ -48,7 +49,7 @@ def test_fig3_unstable_band(fig3, fig3_kD):
 
 
 def test_fig3_fastest_growth_at_long_wave_end(fig3, fig3_kD):
-    res = linear.analyse(fig3, fig3_kD / fig3.D)
+    res = linear_results.analyse(fig3, fig3_kD / fig3.D)
     fast = res["fastest"]
     assert fast["at_long_wave_end"]
     assert fast["kD"] == pytest.approx(fig3_kD[1])
@@ -293,7 +294,7 @@ def test_plot_dispersion(fig3, tmp_path):
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     kD = np.linspace(0, 0.5, 51)
-    ds = [linear.dispersion_dataset(c, kD / c.D) for c in (fig3, fig3.with_overrides({"closure.wall_stress_sign": "resistive"}))]
+    ds = [linear_results.dispersion_dataset(c, kD / c.D) for c in (fig3, fig3.with_overrides({"closure.wall_stress_sign": "resistive"}))]
     png = tmp_path / "fig.png"
     mod.plot(ds, png)
     assert png.stat().st_size > 10_000

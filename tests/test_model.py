@@ -32,7 +32,7 @@ def test_basic_state_drifts_under_gravity():
     """Gravity exceeds the wall term at v_0 (physics note fact 1): not steady."""
     case = small_case(forcing={"mode": "gravity"})
     model = GranularFlowPDE(case)
-    dvdt = model.rhs(model.uniform_state())[closures.V]
+    dvdt = model.rhs(model.uniform_state())[closures.I_V]
     rho_c = case.physics.grain_density * case.physics.compactness
     wall = case.mu_s * case.b * case.physics.grain_density * case.v0**2 / case.R
     np.testing.assert_allclose(dvdt, (rho_c * case.physics.gravity - wall) / rho_c, rtol=1e-12)
@@ -166,7 +166,7 @@ def test_switching_off_a_term_removes_exactly_that_term(switch_state, name):
 
 
 def test_switched_off_term_is_not_compiled():
-    from granpde.model import _rhs_source
+    from granpde.kernels import _rhs_source
 
     case = small_case(terms={"grain_stress": False})
     src = _rhs_source(closures.family(case), "upwind2")

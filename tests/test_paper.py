@@ -1,4 +1,4 @@
-"""The paper's printed linear theory (granpde.paper) against granpde's own.
+"""The paper's printed linear theory (granpde.analysis.paper) against granpde's own.
 
 Physics-note facts checked here: 2 (factor 2 in the wall linearisation),
 3 (Hurwitz-Bilharz stability of the resistive sign), 4 (the published band),
@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from granpde import closures, linear, load_case, paper
+from granpde import closures, linear, load_case
+from granpde.analysis import paper
 from granpde.model import GranularFlowPDE
 
 from .conftest import CASES
@@ -36,10 +37,10 @@ def test_printed_coefficients_and_normalisations(fig3):
     rho, c, d, D, W = 2500.0, 0.6, 0.125e-3, 10e-3, 5e-3
     mu_s, b, kappa = math.tan(math.radians(32.0)), 0.072 / D, 0.5
     B1, B3, B5 = paper.printed_B(fig3)
-    assert B1 == pytest.approx(1.4 * 1e5 * 0.4**2 * d**2 / (1.8e-5 * 180 * c**2), rel=1e-14)
-    assert B1 == pytest.approx(0.300, abs=5e-4)  # physics note: B_1 ~ 0.300 m^2/s
-    assert B3 == pytest.approx(rho / kappa * b, rel=1e-14)
-    assert B5 == pytest.approx(2 * rho * mu_s / D * b, rel=1e-14)
+    assert pytest.approx(1.4 * 1e5 * 0.4**2 * d**2 / (1.8e-5 * 180 * c**2), rel=1e-14) == B1
+    assert pytest.approx(0.300, abs=5e-4) == B1  # physics note: B_1 ~ 0.300 m^2/s
+    assert pytest.approx(rho / kappa * b, rel=1e-14) == B3
+    assert pytest.approx(2 * rho * mu_s / D * b, rel=1e-14) == B5
     assert fig3.v0 == pytest.approx(4 * W / (c * rho * math.pi * D**2), rel=1e-14)
     assert paper.t_d(fig3) == pytest.approx(18 * 1.8e-5 / (9.81 * d * rho), rel=1e-14)
     assert paper.t_d(fig3) == pytest.approx(1.06e-4, rel=5e-3)
@@ -61,7 +62,7 @@ def test_wall_linearisation_is_twice_the_printed_B5(fig3):
         model = GranularFlowPDE(case)
         term = next(t for t in model.family.terms if t.name == "wall_stress")
         lin = linear.term_linearisation(term, model.family.basic_state(case), model.prm)
-        slopes[coef] = lin["u"][closures.V]
+        slopes[coef] = lin["u"][closures.I_V]
     # the wall term per unit grain mass, differentiated by central differences of the formula
     sigma = lambda v: (2 / fig3.R) * 0.5 * fig3.physics.grain_density * fig3.mu_s * fig3.b * v**2  # noqa: E731
     h = 1e-6 * fig3.v0

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from granpde import closures, diagnostics, linear, load_case, stencils
+from granpde import closures, linear, load_case, stencils
+from granpde.analysis import plugs as diagnostics
 from granpde.model import GranularFlowPDE
 from granpde.run import simulate
 
@@ -115,7 +116,7 @@ def test_unstable_band_with_short_wave_cutoff(small):
 
 def test_growth_matches_semidiscrete_theory():
     """Small-amplitude nonlinear run (rk4) grows at the semi-discrete rate (< 1e-3)."""
-    from granpde.verify import measure
+    from granpde.analysis.verify import measure
 
     case = load_case(
         CASE,
@@ -215,7 +216,7 @@ def test_face_symbols_match_operators():
 
 def test_paper_family_unchanged():
     """The paper family has no flux terms and its generated rhs has no face code."""
-    from granpde.model import _rhs_source
+    from granpde.kernels import _rhs_source
 
     model = GranularFlowPDE(load_case(CASES / "default.toml", {"domain.points": 16}))
     assert model.family.flux_terms == []
@@ -239,7 +240,7 @@ def test_short_plug_train_saturates():
     ds = simulate(case)
     s = diagnostics.summary(ds)
     c = ds["c"].values
-    assert 0 < c.min() and c.max() < case.physics.max_compactness
+    assert c.min() > 0 and c.max() < case.physics.max_compactness
     assert (ds["P"].values > 0).all()
     assert s["saturated"] and s["n_plugs"] == 2
     assert s["wavelength_over_D"] == pytest.approx(6.25)
@@ -252,7 +253,7 @@ def test_short_plug_train_saturates():
 
 def test_info_reports_plug_train_balance(small):
     """granpde info: the wall stress balances gravity at the basic state; flux terms listed."""
-    from granpde.cli import info_dict
+    from granpde.cli.info import info_dict
 
     d = info_dict(small.case)
     assert d["wall_stress_at_v0"] == pytest.approx(d["gravity_force"], rel=1e-12)

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-import granpde
-from granpde import load_case, run as runmod
+from granpde import load_case
+from granpde import run as runmod
 from granpde.run import RunStopped, resume, simulate
 
 from .conftest import CASES

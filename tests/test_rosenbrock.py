@@ -1,5 +1,7 @@
 """The Rosenbrock solver: its Jacobian, its order, its step control, its stops."""
 
+from pathlib import Path
+
 import numpy as np
 import pde
 import pytest
@@ -7,10 +9,9 @@ import scipy.sparse as sp
 
 from granpde import Case, load_case
 from granpde.model import GranularFlowPDE
-from granpde.rosenbrock import RODAS4, RosenbrockSolver, SparseJacobian, colour_columns
 from granpde.run import simulate
-
-from pathlib import Path
+from granpde.solvers.rodas4 import RODAS4, RosenbrockSolver
+from granpde.solvers.sparsity import SparseJacobian, colour_columns
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
 

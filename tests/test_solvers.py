@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from granpde import Case
+from granpde.model import GranularFlowPDE
 from granpde.run import simulate
 from granpde.solvers import SOLVERS, SolverError, explicit_dt_limit, jacobian_sparsity
-from granpde.model import GranularFlowPDE
 
 BASE = {
     "domain": {"points": 32, "length_over_D": 32.0},

@@ -12,9 +12,7 @@ import numpy as np
 import pytest
 
 from granpde import load_case
-from granpde.cli import main
-from granpde.solvers import SOLVERS
-from granpde.verify import (
+from granpde.analysis.verify import (
     JSON_MODE_KEYS,
     fit_exponential,
     matrix_pencil,
@@ -23,6 +21,8 @@ from granpde.verify import (
     time_discretisation_error,
     triad_free_groups,
 )
+from granpde.cli import main
+from granpde.solvers import SOLVERS
 
 from .conftest import CASES
 

@@ -43,18 +43,18 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
-    "t_d",
+    "A_coefficients",
+    "correct_quartic",
+    "cutoff_k",
+    "effective_B",
+    "hurwitz_bilharz",
     "kD",
     "k_from_kD",
     "printed_B",
-    "effective_B",
-    "A_coefficients",
     "printed_quartic",
-    "correct_quartic",
-    "quartic_real_roots",
     "quadratic_roots",
-    "hurwitz_bilharz",
-    "cutoff_k",
+    "quartic_real_roots",
+    "t_d",
 ]
 
 

@@ -48,18 +48,21 @@ fully discrete prediction for the fixed-step explicit solvers).
 
 from __future__ import annotations
 
-import json
 import math
-import sys
 import time as _time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
+import xarray as xr
 
-from .parameters import CaseError
+from .. import linear
+from ..io import versions
+from ..model import GranularFlowPDE
+from ..parameters import CaseError
+from ..run import RunStopped, simulate
+from ..solvers import SOLVERS, fit_dt_to_interval, resolve_dt
 
-__all__ = ["measure", "seed_state", "fit_exponential", "matrix_pencil", "report_dataset", "report_json", "CLI"]
+__all__ = ["fit_exponential", "matrix_pencil", "measure", "report_dataset", "report_json", "seed_state"]
 
 #: JSON keys of one measured mode (``--json``), in order
 JSON_MODE_KEYS = (
@@ -137,7 +140,7 @@ def mode_numbers(case, modes=None) -> list[int]:
     key = "initial.modes" if modes is None else "--modes"
     if modes is None:
         modes = sorted({int(m["n"]) for m in case.initial.modes})
-    modes = sorted(set(int(n) for n in modes))
+    modes = sorted({int(n) for n in modes})
     nmax = case.domain.points // 2 - 1
     if not modes:
         raise CaseError("initial.modes: verify needs mode numbers: list them in [initial] modes or pass --modes")
@@ -176,8 +179,6 @@ def seed_state(model, ns, amplitude: float, seed: int = 0):
     bases : dict n -> (n_fields, n_branches) complex
         Relative eigenvector basis used for seeding and separation.
     """
-    from . import linear
-
     k_grid, omega, vec = linear.semidiscrete_dispersion(model)
     scale = model.basic_state_scale()
     z = model.grid.axes_coords[0]
@@ -340,8 +341,6 @@ def _fully_discrete(spec, dt, omega):
 
 
 def _solver_notes(case, amplitude, scale_min) -> list[str]:
-    from .solvers import SOLVERS
-
     spec = SOLVERS[case.solver.name]
     notes = []
     if not spec.fixed_step:
@@ -387,11 +386,6 @@ def measure(
     seed : int
         Seed of the pseudo-random phases.
     """
-    from . import linear
-    from .model import GranularFlowPDE
-    from .run import RunStopped, simulate
-    from .solvers import SOLVERS, fit_dt_to_interval, resolve_dt
-
     if not (0 < amplitude < 1):
         raise CaseError(f"--amplitude: must lie in (0, 1), got {amplitude!r}")
     ns = mode_numbers(case, modes)
@@ -496,11 +490,6 @@ def report_dataset(meas: Measurement, curve_points: int = 400):
     (the grid's rfft wavenumbers: semi-discrete curves) and ``k_curve``
     (a fine kD axis: continuous curves).
     """
-    import xarray as xr
-
-    from . import linear
-    from .io import versions
-
     case = meas.case
     D = case.D
     ms = meas.modes
@@ -596,105 +585,3 @@ def report_table(meas: Measurement, tol: float | None = None) -> str:
         f"{meas.max_rel_error_continuous:.2e} vs continuous; run {meas.wall_time:.1f} s ({meas.status})"
     )
     return "\n".join(lines)
-
-
-# ------------------------------------------------------------------------ CLI
-def _parse_modes(text: str) -> list[int]:
-    out = []
-    try:
-        for part in text.split(","):
-            if "-" in part:
-                lo, hi = part.split("-")
-                out.extend(range(int(lo), int(hi) + 1))
-            elif part.strip():
-                out.append(int(part))
-    except ValueError:
-        raise CaseError(f"--modes: expected mode numbers like 1,2,5 or 1-11, got {text!r}") from None
-    return out
-
-
-def plot_script() -> Path:
-    """``postprocess/plot_verify.py`` of the source tree."""
-    return Path(__file__).resolve().parent.parent / "postprocess" / "plot_verify.py"
-
-
-def cmd_verify(args) -> int:
-    import subprocess
-    import tempfile
-
-    from .case import load_case, parse_overrides
-    from .run import RunStopped
-    from .solvers import SolverError
-
-    case = load_case(args.case, parse_overrides(args.set))
-    if args.tol <= 0:
-        raise CaseError(f"--tol: must be > 0, got {args.tol!r}")
-    modes = _parse_modes(args.modes) if args.modes else None
-    try:
-        meas = measure(case, modes=modes, amplitude=args.amplitude, single_run=args.single_run)
-    except RunStopped as err:
-        print(f"granpde: {err}", file=sys.stderr)
-        return 1
-    except SolverError as err:
-        print(f"granpde: error: {err}", file=sys.stderr)
-        return 2
-    for note in meas.notes:
-        print(note, file=sys.stderr)
-    if meas.status != "complete":
-        print(f"granpde: the run stopped early ({meas.stop_reason}); modes were fitted on the states reached", file=sys.stderr)
-    out = args.output
-    tmp = None
-    if args.plot and not out:
-        tmp = tempfile.TemporaryDirectory()
-        out = str(Path(tmp.name) / "report.nc")
-    if out:
-        report_dataset(meas).to_netcdf(out)
-    if args.json:
-        print(json.dumps(report_json(meas)))
-    else:
-        print(report_table(meas, args.tol))
-    if args.plot:
-        script = plot_script()
-        if not script.exists():
-            raise CaseError(f"--plot: {script} not found (needs the source tree)")
-        subprocess.run([sys.executable, str(script), out, "-o", args.plot], check=True)
-        if not args.json:
-            print(f"wrote {args.plot}")
-    if tmp is not None:
-        tmp.cleanup()
-    failed = [m for m in meas.modes if not m.rel_error_semidiscrete <= args.tol]
-    if failed:
-        print(
-            f"granpde: {len(failed)} of {len(meas.modes)} modes differ from the semi-discrete growth rate by more "
-            f"than --tol {args.tol:g} (largest {meas.max_rel_error_semidiscrete:.2e})",
-            file=sys.stderr,
-        )
-        return 1
-    return 0
-
-
-def _p_verify(sub):
-    p = sub.add_parser(
-        "verify",
-        help="measure linear growth rates in small-amplitude runs and compare with linear theory",
-        description="Seed each mode's eigenvectors at small amplitude, run the full nonlinear model, fit each "
-        "mode's complex omega and compare with the semi-discrete and continuous linear theory. Exit status 1 "
-        "when a relative error of omega_i vs the semi-discrete theory exceeds --tol.",
-    )
-    p.add_argument("case", help="TOML case file (mode numbers from its initial.modes, or --modes)")
-    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a case key (repeatable)")
-    p.add_argument("-o", "--output", help="write the report (netCDF) here")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of the table")
-    p.add_argument("--plot", metavar="FIG", help="plot measured points on the theoretical curves (postprocess/plot_verify.py)")
-    p.add_argument("--tol", type=float, default=1e-3, help="tolerance on the relative error of omega_i vs semi-discrete theory (default 1e-3)")
-    p.add_argument("--amplitude", type=float, default=1e-6, help="relative amplitude of each seeded wave (default 1e-6)")
-    p.add_argument(
-        "--single-run",
-        action="store_true",
-        help="seed every mode in one run (default: one run per triad-free group, so quadratic products never reach a measured mode)",
-    )
-    p.add_argument("--modes", help="mode numbers to measure, e.g. 1,2,5 or 1-11 (default: the n of initial.modes)")
-    p.set_defaults(func=cmd_verify)
-
-
-CLI = {"verify": _p_verify}

@@ -9,7 +9,7 @@ system with the Jacobian of the *current* state,
 so everything the state makes stiff (the Darcy diffusion with the local
 permeability K(c), the grain viscosity eta/(rho_s c), the compactness
 fronts of a saturated plug train) is treated implicitly, not only what is
-stiff at the uniform basic state (compare :mod:`granpde.etd`, whose linear
+stiff at the uniform basic state (compare :mod:`granpde.solvers.etdrk4`, whose linear
 part is frozen at the basic state).  The step is chosen from the embedded
 third-order estimate (rtol, atol as in scipy's ``solve_ivp``).
 
@@ -38,7 +38,7 @@ max(|u|, |u_new|))||_rms``, ``h_new = h min(6, max(0.2, 0.9 err^(-1/4)))``,
 no growth right after a rejection.  A stage or a step that leaves the
 physical states (non-finite, P <= 0, c outside [0, c_max)) is rejected and
 the step cut by 4; below ``1e-14 (1 + |t|)`` the run stops with the last good
-state (:class:`granpde.integrators.NonPhysicalState`).
+state (:class:`granpde.solvers.checks.NonPhysicalState`).
 
 References
 ----------
@@ -49,14 +49,12 @@ E. Hairer and G. Wanner, "Solving Ordinary Differential Equations II",
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
-from numba import njit
 from pde.solvers.base import SolverBase
-from scipy.sparse.linalg import splu
 
-from .integrators import NonPhysicalState, describe_problem, state_summary
+from .checks import NonPhysicalState, describe_problem, state_summary
+from .sparsity import SparseJacobian
 
-__all__ = ["RODAS4", "RosenbrockSolver", "SparseJacobian", "colour_columns", "compile_jacobian"]
+__all__ = ["RODAS4", "RosenbrockSolver"]
 
 #: RODAS4 in the transformed form (Hairer & Wanner, ``rodas.f``): stage
 #: matrices A and C (strictly lower), weights M, error weights E, gamma.
@@ -89,184 +87,6 @@ RODAS4 = {
 }
 
 SAFETY, FAC_MIN, FAC_MAX, FAC_BAD = 0.9, 0.2, 6.0, 0.25
-
-
-# ------------------------------------------------------------ Jacobian
-def colour_columns(pattern) -> np.ndarray:
-    """Greedy colouring of the columns of a sparsity pattern.
-
-    Two columns get different colours when they have a non-zero in a common
-    row, so all columns of one colour can be perturbed together.
-
-    Parameters
-    ----------
-    pattern : scipy sparse matrix, shape (m, m)
-
-    Returns
-    -------
-    ndarray of int, shape (m,)
-        Colour of each column (0 ... n_colours - 1).
-    """
-    csc = sp.csc_matrix(pattern)
-    csr = sp.csr_matrix(pattern)
-    csc.sort_indices()
-    csr.sort_indices()
-    return _greedy_colours(csc.indptr.astype(np.int64), csc.indices.astype(np.int64),
-                           csr.indptr.astype(np.int64), csr.indices.astype(np.int64), csc.shape[1])
-
-
-@njit(cache=True)
-def _greedy_colours(col_ptr, col_rows, row_ptr, row_cols, m):
-    """Greedy colouring loop (compiled: at N = 4096 the Python version took 2 s)."""
-    colour = np.full(m, -1, dtype=np.int64)
-    # stamp[c] == j marks colour c as taken by a neighbour of column j
-    stamp = np.full(m + 1, -1, dtype=np.int64)
-    for j in range(m):
-        for p in range(col_ptr[j], col_ptr[j + 1]):
-            i = col_rows[p]
-            for q in range(row_ptr[i], row_ptr[i + 1]):
-                c = colour[row_cols[q]]
-                if c >= 0:
-                    stamp[c] = j
-        c = 0
-        while stamp[c] == j:
-            c += 1
-        colour[j] = c
-    return colour
-
-
-JACOBIAN_SOURCE = '''
-
-@njit(cache=True)
-def jacobian_data(u, prm, mult, dz, colour, n_colours, rows, colptr, typical, data, central):
-    """CSC values of the Jacobian of rhs_local by coloured central (or forward) differences."""
-    nf, n = u.shape
-    m = nf * n
-    x = u.copy().reshape(m)
-    h = np.empty(m)
-    for j in range(m):
-        # eps^(1/3) (central) or eps^(1/2) (forward): the step that balances
-        # truncation and round-off
-        h[j] = (6e-6 if central else 1.5e-8) * max(abs(x[j]), typical[j])
-    xp = x.copy()
-    xm = x.copy()
-    f0 = rhs_local(u, prm, mult, dz).reshape(m)
-    for g in range(n_colours):
-        for j in range(m):
-            if colour[j] == g:
-                xp[j] = x[j] + h[j]
-                if central:
-                    xm[j] = x[j] - h[j]
-        fp = rhs_local(xp.reshape(nf, n), prm, mult, dz).reshape(m)
-        fm = rhs_local(xm.reshape(nf, n), prm, mult, dz).reshape(m) if central else f0
-        for j in range(m):
-            if colour[j] == g:
-                xp[j] = x[j]
-                xm[j] = x[j]
-                inv = (0.5 if central else 1.0) / h[j]
-                for p in range(colptr[j], colptr[j + 1]):
-                    data[p] = (fp[rows[p]] - fm[rows[p]]) * inv
-    return data
-'''
-
-
-def compile_jacobian(model):
-    """The cached Jacobian module of a model's kernel module (generated, numba ``cache=True``)."""
-    from .model import load_companion
-
-    return load_companion(model, "granpde_jac", "rhs_local", JACOBIAN_SOURCE)
-
-
-class SparseJacobian:
-    """The Jacobian of a model's right-hand side: sparse local part plus the forcing's rank one.
-
-    ``J = J_loc + e_v g^T`` (see the module notes).
-
-    Parameters
-    ----------
-    model : GranularFlowPDE
-    central : bool
-        Central differences (error ~1e-11 relative; two evaluations per
-        colour) or forward ones (~1e-8; one per colour).
-    """
-
-    def __init__(self, model, central: bool = True):
-        from .solvers import jacobian_sparsity
-
-        self.model = model
-        self.central = bool(central)
-        nf, n = len(model.fields), model.case.domain.points
-        self.shape = (nf, n)
-        pattern = sp.csc_matrix(jacobian_sparsity(model, forcing=False) + sp.identity(nf * n))
-        pattern.sort_indices()
-        self.pattern = pattern
-        self.colour = colour_columns(pattern)
-        self.n_colours = int(self.colour.max()) + 1
-        self.typical = np.repeat(np.abs(model.basic_state_scale()), n).astype(float)
-        self.module = compile_jacobian(model)
-        self.gradient = model.family.forcing_gradient
-        from .closures import V
-
-        self.e_v = np.zeros(nf * n)
-        self.e_v[V * n : (V + 1) * n] = 1.0
-        self.data = np.zeros(pattern.nnz)
-        # The LU works on the cell-major ordering (all fields of cell 0, then
-        # cell 1, ...): there the periodic band is a narrow band plus corners,
-        # and SuperLU without column reordering fills least (measured against
-        # COLAMD and MMD on the field-major ordering).  LAPACK's banded LU
-        # with the corners by Woodbury was tried and was no faster at N = 256.
-        self.perm = np.arange(nf * n).reshape(nf, n).T.ravel()
-        self.iperm = np.argsort(self.perm)
-        tagged = sp.csc_matrix((np.arange(1.0, pattern.nnz + 1), pattern.indices, pattern.indptr), shape=pattern.shape)
-        cell = sp.csc_matrix(tagged[self.perm][:, self.perm])
-        cell.sort_indices()
-        self.lu_map = cell.data.astype(np.int64) - 1
-        self.lu_indices, self.lu_indptr = cell.indices, cell.indptr
-        col = np.repeat(np.arange(nf * n), np.diff(cell.indptr))
-        self.lu_diag = np.flatnonzero(cell.indices == col)
-
-    def local(self, u: np.ndarray) -> sp.csc_matrix:
-        """J_loc at state u (n_fields, N), CSC with the pattern's structure."""
-        m = self.model
-        self.module.jacobian_data(
-            np.ascontiguousarray(u, dtype=float), m.prm, m.mult, m.dz, self.colour, self.n_colours,
-            self.pattern.indices, self.pattern.indptr, self.typical, self.data, self.central,
-        )
-        return sp.csc_matrix((self.data.copy(), self.pattern.indices, self.pattern.indptr), shape=self.pattern.shape)
-
-    def factor(self, shift: float):
-        """LU of ``shift I - J_loc`` at the last :meth:`local` state; returns ``solve(r)``."""
-        data = -self.data[self.lu_map]
-        data[self.lu_diag] += shift
-        perm, iperm = self.perm, self.iperm
-        lu = splu(sp.csc_matrix((data, self.lu_indices, self.lu_indptr), shape=self.pattern.shape), permc_spec="NATURAL")
-
-        def solve(r):
-            return lu.solve(r[perm])[iperm]
-
-        return solve
-
-    def forcing_row(self, u: np.ndarray, J_loc, f_loc: np.ndarray | None = None) -> np.ndarray | None:
-        """g, the Jacobian row of the forcing (length n_fields N), or None when F is constant.
-
-        ``f_loc``: ``rhs_local(u)`` if already at hand.
-        """
-        if self.gradient is None:
-            return None
-        m = self.model
-        u = np.ascontiguousarray(u, dtype=float).reshape(self.shape)
-        if f_loc is None:
-            f_loc = m.kernels.rhs_local(u, m.prm, m.mult, m.dz)
-        a, b = self.gradient(u, np.asarray(f_loc).reshape(self.shape), m.prm)
-        return J_loc.T @ a.ravel() + b.ravel()
-
-    def dense(self, u: np.ndarray) -> np.ndarray:
-        """The full Jacobian as a dense array (for tests and small problems)."""
-        J = self.local(u).toarray()
-        g = self.forcing_row(u, sp.csc_matrix(J))
-        if g is not None:
-            J += np.outer(self.e_v, g)
-        return J
 
 
 # ------------------------------------------------------------ integrator

@@ -46,9 +46,9 @@ the augmented block matrix instead (Al-Mohy & Higham's ``expm``), which
 needs no eigenvectors.  Coefficients are computed once per (model, dt).
 
 The hot loop is a numba function generated next to the model's kernel module
-and cached on disk (like :mod:`granpde.integrators`), so a repeated run does
+and cached on disk (like :mod:`granpde.solvers.fixed_step`; template ``granpde/templates/etdrk4.py``), so a repeated run does
 not recompile; every step is checked for a non-finite or non-physical state
-(:class:`granpde.integrators.NonPhysicalState`).
+(:class:`granpde.solvers.checks.NonPhysicalState`).
 
 References
 ----------
@@ -62,14 +62,15 @@ the matrix exponential", SIAM J. Matrix Anal. Appl. 31, 970-989 (2009).
 
 from __future__ import annotations
 
-
 import numpy as np
 from pde.solvers.base import SolverBase
+from scipy.linalg import expm
 
-from . import linear, stencils
-from .integrators import NonPhysicalState, describe_problem
+from .. import linear, stencils
+from ..kernels import load_companion
+from .checks import NonPhysicalState, describe_problem
 
-__all__ = ["ETDRK4Solver", "etd_coefficients", "etd_coefficients_expm", "compile_etd", "default_dt"]
+__all__ = ["ETDRK4Solver", "compile_etd", "default_dt", "etd_coefficients", "etd_coefficients_expm"]
 
 #: contour points per eigenvalue (Kassam & Trefethen use 32 or 64)
 CONTOUR_POINTS = 64
@@ -103,8 +104,6 @@ def _scalar_functions(z: np.ndarray, m: int = CONTOUR_POINTS) -> dict[str, np.nd
 def _phi_expm(Lh: np.ndarray) -> tuple[np.ndarray, ...]:
     """exp(M), phi_1(M), phi_2(M), phi_3(M) of blocks M (n, nf, nf) by one
     exponential of the augmented matrix [[M, I, 0, 0], [0, 0, I, 0], [0, 0, 0, I], 0]."""
-    from scipy.linalg import expm
-
     n, nf, _ = Lh.shape
     big = np.zeros((n, 4 * nf, 4 * nf), dtype=complex)
     big[:, :nf, :nf] = Lh
@@ -174,102 +173,11 @@ def etd_coefficients(A: np.ndarray, h: float) -> dict[str, np.ndarray]:
 
 
 # ------------------------------------------------------------ hot loop
-ETD_SOURCE = '''
 
-@njit(cache=True)
-def _physical(wh, u0, u):
-    """u = u_0 + irfft(w^), in place."""
-    nf, n = u.shape
-    for i in range(nf):
-        u[i] = np.fft.irfft(wh[i], n)
-        u[i] += u0[i]
-    return u
-
-
-@njit(cache=True)
-def _nonlinear(u, wh, A, prm, mult, dz, out):
-    """out = N^ = rfft(rhs(u)) - A w^, in place."""
-    r = rhs(u, prm, mult, dz)
-    nf, nk = wh.shape
-    for i in range(nf):
-        out[i] = np.fft.rfft(r[i])
-    for k in range(nk):
-        for i in range(nf):
-            s = 0j
-            for j in range(nf):
-                s += A[k, i, j] * wh[j, k]
-            out[i, k] -= s
-    return out
-
-
-@njit(cache=True)
-def advance_etdrk4(wh, u, n_steps, E, E2, Q, F1, F2, F3, A, u0, prm, mult, dz):
-    """n_steps ETDRK4 steps of (w^, u); returns (w^, u, u_prev, done, code)."""
-    nf, nk = wh.shape
-    wh = wh.copy()
-    u = u.copy()
-    prev = u.copy()
-    us = np.empty_like(u)
-    a = np.empty_like(wh)
-    b = np.empty_like(wh)
-    c = np.empty_like(wh)
-    Nu = np.empty_like(wh)
-    Na = np.empty_like(wh)
-    Nb = np.empty_like(wh)
-    Nc = np.empty_like(wh)
-    for step in range(n_steps):
-        prev[:] = u
-        _nonlinear(u, wh, A, prm, mult, dz, Nu)
-        for k in range(nk):
-            for i in range(nf):
-                s = 0j
-                for j in range(nf):
-                    s += E2[k, i, j] * wh[j, k] + Q[k, i, j] * Nu[j, k]
-                a[i, k] = s
-        _nonlinear(_physical(a, u0, us), a, A, prm, mult, dz, Na)
-        for k in range(nk):
-            for i in range(nf):
-                s = 0j
-                for j in range(nf):
-                    s += E2[k, i, j] * wh[j, k] + Q[k, i, j] * Na[j, k]
-                b[i, k] = s
-        _nonlinear(_physical(b, u0, us), b, A, prm, mult, dz, Nb)
-        for k in range(nk):
-            for i in range(nf):
-                s = 0j
-                for j in range(nf):
-                    s += E2[k, i, j] * a[j, k] + Q[k, i, j] * (2.0 * Nb[j, k] - Nu[j, k])
-                c[i, k] = s
-        _nonlinear(_physical(c, u0, us), c, A, prm, mult, dz, Nc)
-        for k in range(nk):
-            for i in range(nf):
-                s = 0j
-                for j in range(nf):
-                    s += (E[k, i, j] * wh[j, k] + F1[k, i, j] * Nu[j, k]
-                          + 2.0 * F2[k, i, j] * (Na[j, k] + Nb[j, k]) + F3[k, i, j] * Nc[j, k])
-                a[i, k] = s  # a is free again: the new w^
-        wh[:] = a
-        _physical(wh, u0, u)
-        code = problem_code(u, prm)
-        if code:
-            return wh, u, prev, step, code
-    return wh, u, prev, n_steps, 0
-
-
-@njit(cache=True)
-def to_fourier(u, u0):
-    nf, n = u.shape
-    wh = np.empty((nf, n // 2 + 1), dtype=np.complex128)
-    for i in range(nf):
-        wh[i] = np.fft.rfft(u[i] - u0[i])
-    return wh
-'''
 
 def compile_etd(model):
     """The cached ETD module of a model's kernel module (generated, numba ``cache=True``)."""
-    from .model import load_companion
-
-    return load_companion(model, "granpde_etd", "rhs, problem_code", ETD_SOURCE)
+    return load_companion(model, "granpde_etd", "rhs, problem_code", "etdrk4")
 
 
 def linear_operator(model) -> np.ndarray:

@@ -8,6 +8,7 @@ the fastest-growing mode, in SI units and in the paper's normalisation
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import sys
@@ -15,9 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .parameters import CaseError
+from ..analysis.dispersion import dispersion_dataset
+from ..parameters import CaseError
+from .common import add_case_arguments, load_from_args
 
-__all__ = ["CLI", "parse_kD", "cmd_dispersion", "summary_dict"]
+__all__ = ["add_parser", "cmd_dispersion", "parse_kD", "summary_dict"]
 
 
 def parse_kD(specs: list[str] | None) -> np.ndarray:
@@ -47,7 +50,7 @@ def parse_kD(specs: list[str] | None) -> np.ndarray:
 
 
 def summary_dict(ds) -> dict:
-    """The JSON form of a dispersion Dataset (:func:`granpde.linear.dispersion_dataset`)."""
+    """The JSON form of a dispersion Dataset (:func:`granpde.analysis.dispersion.dispersion_dataset`)."""
     a = ds.attrs
     out = {
         "case": a["case_name"],
@@ -117,9 +120,7 @@ def _print_text(ds, rows: int) -> None:
 
 def _plot(ds, path: str) -> None:
     """Hand the Dataset to postprocess/plot_dispersion.py (imported lazily: matplotlib lives there)."""
-    import importlib.util
-
-    script = Path(__file__).resolve().parent.parent / "postprocess" / "plot_dispersion.py"
+    script = Path(__file__).resolve().parents[2] / "postprocess" / "plot_dispersion.py"
     if not script.exists():
         raise CaseError(f"--plot: {script} not found (needs a source checkout of granpde)")
     spec = importlib.util.spec_from_file_location("granpde_plot_dispersion", script)
@@ -129,11 +130,8 @@ def _plot(ds, path: str) -> None:
 
 
 def cmd_dispersion(args) -> int:
-    from .case import load_case, parse_overrides
-    from .linear import dispersion_dataset
-
     kD = parse_kD(args.kD)
-    case = load_case(args.case, parse_overrides(args.set))
+    case = load_from_args(args)
     ds = dispersion_dataset(case, kD / case.D, discrete=args.discrete)
     if args.output:
         out = Path(args.output)
@@ -156,10 +154,9 @@ def cmd_dispersion(args) -> int:
     return 0
 
 
-def _p_dispersion(sub):
+def add_parser(sub):
     p = sub.add_parser("dispersion", help="linear dispersion relation: branches, unstable band, fastest mode")
-    p.add_argument("case", help="TOML case file")
-    p.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a case key (repeatable)")
+    add_case_arguments(p)
     p.add_argument("--kD", action="append", metavar="MIN:MAX:N", help="kD grid (repeatable, merged; default 0:5:1001)")
     p.add_argument("--discrete", action="store_true", help="semi-discrete: the symbols of the case's stencils on its grid spacing")
     p.add_argument("-o", "--output", metavar="FILE.nc", help="write the branches, band and fastest mode as netCDF")
@@ -168,5 +165,3 @@ def _p_dispersion(sub):
     p.add_argument("--rows", type=int, default=20, help="about this many table rows in the text output (0: none)")
     p.set_defaults(func=cmd_dispersion)
 
-
-CLI = {"dispersion": _p_dispersion}

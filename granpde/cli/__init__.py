@@ -1,0 +1,54 @@
+"""Command line: ``granpde run | info | dispersion | verify | plugs`` (also ``python -m granpde``).
+
+Exit status: 0 success, 1 a run that stopped early (the file keeps what was
+computed, with the reason), 2 invalid input (one line naming the key).
+
+Each sub-command is a module of this package with ``add_parser(subparsers)``
+(which sets ``func``, returning the exit status) and is listed in
+:data:`COMMANDS`; :mod:`granpde.cli.common` adds the case argument and ``--set``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .._version import __version__
+from ..parameters import CaseError
+from . import dispersion, info, plugs, run, verify
+
+__all__ = ["COMMANDS", "build_parser", "main"]
+
+#: sub-commands, in the order ``granpde --help`` lists them
+COMMANDS = (run, info, dispersion, verify, plugs)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="granpde", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="store_true", help="print the version")
+    sub = parser.add_subparsers(dest="command")
+    for command in COMMANDS:
+        command.add_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as err:  # argparse already printed a one-line usage error
+        return int(err.code or 0)
+    if args.version:
+        print(__version__)
+        return 0
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except CaseError as err:
+        print(f"granpde: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("granpde: interrupted", file=sys.stderr)
+        return 130

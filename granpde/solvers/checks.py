@@ -1,0 +1,81 @@
+"""Admissible states: what every solver checks, and how a problem is reported.
+
+The check itself is compiled once, ``problem_code(u, prm)`` in the kernel
+module (``granpde/templates/stepper.py``): 0 for an admissible state, 1 for a
+non-finite value, 2 for P <= 0, 3 for a compactness outside [0, c_max).  The
+compiled loops call it every step; :func:`check_state` calls the same function
+from Python for the solvers whose loops are not granpde's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..closures import I_C, I_P, I_V
+
+__all__ = ["NonPhysicalState", "SolverError", "check_state", "describe_problem", "state_summary"]
+
+
+class SolverError(RuntimeError):
+    """A solver cannot run the case as asked (message states why)."""
+
+
+class NonPhysicalState(RuntimeError):
+    """A step produced a non-finite or non-physical state.
+
+    Attributes
+    ----------
+    t_good : float
+        Time of the last good state, s.
+    u_good : ndarray
+        The last good state, shape (n_fields, N).
+    """
+
+    def __init__(self, message, t_good, u_good):
+        super().__init__(message)
+        self.t_good = t_good
+        self.u_good = u_good
+
+
+def describe_problem(model, u, code, t) -> str:
+    """One line naming the time, the place and the quantity."""
+    z = model.grid.axes_coords[0]
+    fields = model.fields
+    if code == 1:
+        bad = ~np.isfinite(u)
+        row, i = np.unravel_index(int(np.argmax(bad)), u.shape)
+        what = f"non-finite {fields[row]}"
+    elif code == 2:
+        i = int(np.argmin(u[I_P]))
+        what = f"pressure P = {model.case.P0 * (1 + u[I_P, i]):.6g} Pa <= 0"
+    else:
+        c = u[I_C]
+        i = int(np.argmin(c)) if c.min() < 0 else int(np.argmax(c))
+        what = f"compactness c = {c[i]:.6g} outside [0, c_max = {model.case.physics.max_compactness:g})"
+    return f"{what} at t = {t:.6g} s, z = {z[i]:.6g} m"
+
+
+def state_summary(model, u: np.ndarray) -> str:
+    """Extremes of a state (n_fields, N) that tell why a solver stalls (P, v, c, where).
+
+    Leads with the limit the state is running into, if any: P -> 0 (below
+    1e-3 P_0) or c -> c_max (within 1e-4).
+    """
+    z = model.grid.axes_coords[0]
+    i = int(np.argmin(u[I_P]))
+    parts = [f"min P = {model.case.P0 * (1 + u[I_P, i]):.6g} Pa at z = {z[i]:.4g} m"]
+    lead = "pressure P -> 0: " if 1 + u[I_P, i] < 1e-3 else ""
+    j = int(np.argmax(np.abs(u[I_V])))
+    parts.append(f"max |v| = {abs(u[I_V, j]):.4g} m/s at z = {z[j]:.4g} m")
+    if u.shape[0] > I_C:
+        k = int(np.argmax(u[I_C]))
+        cmax = model.case.physics.max_compactness
+        parts.append(f"max c = {u[I_C, k]:.7g} at z = {z[k]:.4g} m, {cmax - u[I_C, k]:.2g} below c_max = {cmax:g}")
+        lead = lead or ("compactness c -> c_max: " if cmax - u[I_C, k] < 1e-4 else "")
+    return lead + ", ".join(parts)
+
+
+def check_state(model, u: np.ndarray, t: float) -> str | None:
+    """None for an admissible state (n_fields, N), else the one-line problem at time t (s)."""
+    code = model.kernels.problem_code(np.ascontiguousarray(u, dtype=float), model.prm)
+    return describe_problem(model, u, code, t) if code else None

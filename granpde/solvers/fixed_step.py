@@ -1,0 +1,67 @@
+"""granpde's own compiled fixed-step integrators, as py-pde solvers.
+
+py-pde builds and numba-compiles a new stepper for every solve (measured here:
+about 7 s for its Runge-Kutta stepper on every call, warm or cold).  These
+steppers are generated next to the right-hand side in the on-disk kernel
+module (:func:`granpde.kernels.compile_kernels`, template ``granpde/templates/stepper.py``) and cached by numba, so a
+repeated run starts in well under a second.  They check every step for a
+non-finite or non-physical state and stop with the last good one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pde.solvers.base import SolverBase
+
+from .checks import NonPhysicalState, describe_problem
+
+__all__ = ["METHODS", "CompiledFixedStepSolver"]
+
+
+
+#: fixed-step methods available in the generated module: name -> (function, order)
+METHODS = {"euler": ("advance_euler", 1), "rk4": ("advance_rk4", 4)}
+
+
+class CompiledFixedStepSolver(SolverBase):
+    """Fixed-step explicit integration with granpde's cached compiled steppers.
+
+    Parameters
+    ----------
+    pde : GranularFlowPDE
+    method : {"euler", "rk4"}
+        Forward Euler (order 1) or classical Runge-Kutta (order 4).
+    """
+
+    name = "granpde-fixed"
+
+    def __init__(self, pde, method: str = "rk4", **kwargs):
+        super().__init__(pde, backend="numba")
+        self.method = method
+        self.info["method"] = method
+
+    def make_stepper(self, state, dt=None):
+        if dt is None:
+            raise ValueError("CompiledFixedStepSolver needs a time step")
+        model = self.pde
+        advance = getattr(model.kernels, METHODS[self.method][0])
+        prm, mult, dz = model.prm, model.mult, model.dz
+        self.info.update(dt=float(dt), steps=0, dt_adaptive=False, stochastic=False)
+
+        # Steps are counted from the first call, so that splitting an interval
+        # (e.g. by the progress tracker) never changes the number of steps.
+        origin = {}
+
+        def stepper(state, t_start, t_end):
+            t0 = origin.setdefault("t0", t_start)
+            done_before = self.info["steps"]
+            n = max(1, round((t_end - t0) / dt) - done_before)
+            u, prev, done, code = advance(np.ascontiguousarray(state.data), dt, n, prm, mult, dz)
+            self.info["steps"] += done
+            if code:
+                t_bad = t0 + (done_before + done + 1) * dt
+                raise NonPhysicalState(describe_problem(model, u, code, t_bad), t0 + (done_before + done) * dt, prev)
+            state.data[:] = u
+            return t0 + self.info["steps"] * dt
+
+        return stepper

@@ -1,0 +1,223 @@
+"""The Jacobian of the discrete right-hand side: its pattern, column colouring, and values.
+
+:func:`jacobian_sparsity` is the structural pattern (scipy's BDF takes it as
+``jac_sparsity``); :class:`SparseJacobian` fills it by coloured finite
+differences of the compiled ``rhs_local`` (template ``granpde/templates/jacobian.py``)
+and adds the held flow rate's rank-one term (rodas4, the eigenvalues of
+:mod:`granpde.solvers.limits`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+from scipy.sparse.linalg import splu
+
+from .. import linear
+from ..closures import I_V
+from ..kernels import load_companion
+
+__all__ = ["SparseJacobian", "colour_columns", "compile_jacobian", "jacobian_sparsity"]
+
+
+def jacobian_sparsity(model, forcing: bool = True):
+    """Structural sparsity of the discrete Jacobian, a scipy sparse matrix.
+
+    From the kernels' partial derivatives (which fields a term reads, through
+    which stencil); spectral derivatives, spectral filters and the held flow
+    rate (a mean) couple a whole row.  ``forcing=False``: without the held
+    flow rate's dense rows (the pattern of ``rhs_local``).
+    """
+    fam = model.family
+    n = model.case.domain.points
+    nf = len(fam.fields)
+    u0 = fam.basic_state(model.case)
+    idx = np.arange(n)
+
+    def band(offsets):
+        cols = np.concatenate([(idx + off) % n for off in offsets])
+        rows = np.tile(idx, len(offsets))
+        return sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+
+    def merge(a, b):
+        return b if a is None else a.maximum(b)
+
+    def dense():  # built only where needed: O(N^2)
+        return sp.csr_matrix(np.ones((n, n)))
+
+    blocks = [[None] * nf for _ in range(nf)]
+    for term in fam.terms:
+        lin = linear.term_linearisation(term, u0, model.prm)
+        i = term.field
+        for j in range(nf):
+            offsets = set()
+            if lin["u"][j] != 0 or lin["w"][j] != 0:
+                offsets.add(0)
+            for name in ("d1", "du", "d2"):
+                if lin[name][j] != 0:
+                    offsets |= {-2, -1, 0, 1, 2}
+            if not offsets:
+                continue
+            if term.filtered or model.scheme == "spectral":
+                blocks[i][j] = dense()
+                continue
+            blocks[i][j] = merge(blocks[i][j], band(sorted(offsets)))
+    if fam.flux_terms:
+        # variable-c families: every field enters every equation away from the
+        # uniform state (e.g. d(P_z/c)/dc = 0 only where P_z = 0), and the flux
+        # differences reach two cells: a band of half-width 2 in every block
+        five = band(range(-2, 3))
+        for i in range(nf):
+            for j in range(nf):
+                blocks[i][j] = merge(blocks[i][j], five)
+    if fam.holds_mean and forcing:
+        for j in range(nf):
+            if blocks[I_V][j] is not None and blocks[I_V][j].nnz:
+                blocks[I_V][j] = dense()
+    for i in range(nf):
+        for j in range(nf):
+            if blocks[i][j] is None:
+                blocks[i][j] = sp.csr_matrix((n, n))
+    out = sp.csr_matrix(sp.bmat(blocks))
+    out.data[:] = 1.0
+    return out
+
+
+def colour_columns(pattern) -> np.ndarray:
+    """Greedy colouring of the columns of a sparsity pattern.
+
+    Two columns get different colours when they have a non-zero in a common
+    row, so all columns of one colour can be perturbed together.
+
+    Parameters
+    ----------
+    pattern : scipy sparse matrix, shape (m, m)
+
+    Returns
+    -------
+    ndarray of int, shape (m,)
+        Colour of each column (0 ... n_colours - 1).
+    """
+    csc = sp.csc_matrix(pattern)
+    csr = sp.csr_matrix(pattern)
+    csc.sort_indices()
+    csr.sort_indices()
+    return _greedy_colours(csc.indptr.astype(np.int64), csc.indices.astype(np.int64),
+                           csr.indptr.astype(np.int64), csr.indices.astype(np.int64), csc.shape[1])
+
+
+@njit(cache=True)
+def _greedy_colours(col_ptr, col_rows, row_ptr, row_cols, m):
+    """Greedy colouring loop (compiled: at N = 4096 the Python version took 2 s)."""
+    colour = np.full(m, -1, dtype=np.int64)
+    # stamp[c] == j marks colour c as taken by a neighbour of column j
+    stamp = np.full(m + 1, -1, dtype=np.int64)
+    for j in range(m):
+        for p in range(col_ptr[j], col_ptr[j + 1]):
+            i = col_rows[p]
+            for q in range(row_ptr[i], row_ptr[i + 1]):
+                c = colour[row_cols[q]]
+                if c >= 0:
+                    stamp[c] = j
+        c = 0
+        while stamp[c] == j:
+            c += 1
+        colour[j] = c
+    return colour
+
+
+
+
+
+def compile_jacobian(model):
+    """The cached Jacobian module of a model's kernel module (generated, numba ``cache=True``)."""
+    return load_companion(model, "granpde_jac", "rhs_local", "jacobian")
+
+
+class SparseJacobian:
+    """The Jacobian of a model's right-hand side: sparse local part plus the forcing's rank one.
+
+    ``J = J_loc + e_v g^T`` (see the module notes).
+
+    Parameters
+    ----------
+    model : GranularFlowPDE
+    central : bool
+        Central differences (error ~1e-11 relative; two evaluations per
+        colour) or forward ones (~1e-8; one per colour).
+    """
+
+    def __init__(self, model, central: bool = True):
+        self.model = model
+        self.central = bool(central)
+        nf, n = len(model.fields), model.case.domain.points
+        self.shape = (nf, n)
+        pattern = sp.csc_matrix(jacobian_sparsity(model, forcing=False) + sp.identity(nf * n))
+        pattern.sort_indices()
+        self.pattern = pattern
+        self.colour = colour_columns(pattern)
+        self.n_colours = int(self.colour.max()) + 1
+        self.typical = np.repeat(np.abs(model.basic_state_scale()), n).astype(float)
+        self.module = compile_jacobian(model)
+        self.gradient = model.family.forcing_gradient
+        self.e_v = np.zeros(nf * n)
+        self.e_v[I_V * n : (I_V + 1) * n] = 1.0
+        self.data = np.zeros(pattern.nnz)
+        # The LU works on the cell-major ordering (all fields of cell 0, then
+        # cell 1, ...): there the periodic band is a narrow band plus corners,
+        # and SuperLU without column reordering fills least (measured against
+        # COLAMD and MMD on the field-major ordering).  LAPACK's banded LU
+        # with the corners by Woodbury was tried and was no faster at N = 256.
+        self.perm = np.arange(nf * n).reshape(nf, n).T.ravel()
+        self.iperm = np.argsort(self.perm)
+        tagged = sp.csc_matrix((np.arange(1.0, pattern.nnz + 1), pattern.indices, pattern.indptr), shape=pattern.shape)
+        cell = sp.csc_matrix(tagged[self.perm][:, self.perm])
+        cell.sort_indices()
+        self.lu_map = cell.data.astype(np.int64) - 1
+        self.lu_indices, self.lu_indptr = cell.indices, cell.indptr
+        col = np.repeat(np.arange(nf * n), np.diff(cell.indptr))
+        self.lu_diag = np.flatnonzero(cell.indices == col)
+
+    def local(self, u: np.ndarray) -> sp.csc_matrix:
+        """J_loc at state u (n_fields, N), CSC with the pattern's structure."""
+        m = self.model
+        self.module.jacobian_data(
+            np.ascontiguousarray(u, dtype=float), m.prm, m.mult, m.dz, self.colour, self.n_colours,
+            self.pattern.indices, self.pattern.indptr, self.typical, self.data, self.central,
+        )
+        return sp.csc_matrix((self.data.copy(), self.pattern.indices, self.pattern.indptr), shape=self.pattern.shape)
+
+    def factor(self, shift: float):
+        """LU of ``shift I - J_loc`` at the last :meth:`local` state; returns ``solve(r)``."""
+        data = -self.data[self.lu_map]
+        data[self.lu_diag] += shift
+        perm, iperm = self.perm, self.iperm
+        lu = splu(sp.csc_matrix((data, self.lu_indices, self.lu_indptr), shape=self.pattern.shape), permc_spec="NATURAL")
+
+        def solve(r):
+            return lu.solve(r[perm])[iperm]
+
+        return solve
+
+    def forcing_row(self, u: np.ndarray, J_loc, f_loc: np.ndarray | None = None) -> np.ndarray | None:
+        """g, the Jacobian row of the forcing (length n_fields N), or None when F is constant.
+
+        ``f_loc``: ``rhs_local(u)`` if already at hand.
+        """
+        if self.gradient is None:
+            return None
+        m = self.model
+        u = np.ascontiguousarray(u, dtype=float).reshape(self.shape)
+        if f_loc is None:
+            f_loc = m.kernels.rhs_local(u, m.prm, m.mult, m.dz)
+        a, b = self.gradient(u, np.asarray(f_loc).reshape(self.shape), m.prm)
+        return J_loc.T @ a.ravel() + b.ravel()
+
+    def dense(self, u: np.ndarray) -> np.ndarray:
+        """The full Jacobian as a dense array (for tests and small problems)."""
+        J = self.local(u).toarray()
+        g = self.forcing_row(u, sp.csc_matrix(J))
+        if g is not None:
+            J += np.outer(self.e_v, g)
+        return J

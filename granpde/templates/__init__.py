@@ -1,0 +1,1 @@
+"""Static code templates of the compiled solver loops (real files, read as text by :mod:`granpde.kernels`)."""

@@ -1,0 +1,72 @@
+"""Fixed-step loops (Euler, RK4) and the admissibility check, appended to every kernel module.
+
+Template: :func:`granpde.kernels.template` uses the text after the marker
+line, appended to the generated kernel module after ``rhs``.  The lines above the marker only name, for linters and editors,
+what the generated module provides.
+"""
+
+import numpy as np
+from numba import njit
+
+from granpde import closures as _c
+
+rhs = None  # generated: du/dt of the enabled terms
+
+# --- template ---
+@njit(cache=True)
+def problem_code(u, prm):
+    """Admissibility of a state, stated once for every solver.
+
+    0: admissible; 1: non-finite; 2: P <= 0 (p <= -1); 3: compactness
+    outside [0, c_max).  :func:`granpde.solvers.checks.describe_problem`
+    turns a code into a message.
+    """
+    if not np.all(np.isfinite(u)):
+        return 1
+    if np.min(u[_c.I_P]) <= -1.0:
+        return 2
+    if u.shape[0] > _c.I_C:
+        # the granular pressure Pi0 c/(c_max - c) changes sign past c_max
+        if np.min(u[_c.I_C]) < 0.0 or np.max(u[_c.I_C]) >= prm[_c.K_CMAX]:
+            return 3
+    return 0
+
+
+@njit(cache=True)
+def step_euler(u, dt, prm, mult, dz):
+    return u + dt * rhs(u, prm, mult, dz)
+
+
+@njit(cache=True)
+def step_rk4(u, dt, prm, mult, dz):
+    k1 = rhs(u, prm, mult, dz)
+    k2 = rhs(u + (0.5 * dt) * k1, prm, mult, dz)
+    k3 = rhs(u + (0.5 * dt) * k2, prm, mult, dz)
+    k4 = rhs(u + dt * k3, prm, mult, dz)
+    return u + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+# One loop per method, not a loop taking the step function as an argument:
+# numba cannot cache a function that receives a dispatcher.
+@njit(cache=True)
+def advance_euler(u, dt, n, prm, mult, dz):
+    prev = u.copy()
+    for i in range(n):
+        prev[:] = u
+        u = step_euler(u, dt, prm, mult, dz)
+        code = problem_code(u, prm)
+        if code:
+            return u, prev, i, code
+    return u, prev, n, 0
+
+
+@njit(cache=True)
+def advance_rk4(u, dt, n, prm, mult, dz):
+    prev = u.copy()
+    for i in range(n):
+        prev[:] = u
+        u = step_rk4(u, dt, prm, mult, dz)
+        code = problem_code(u, prm)
+        if code:
+            return u, prev, i, code
+    return u, prev, n, 0
