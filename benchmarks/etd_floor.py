@@ -13,11 +13,11 @@ def floor_step(wh, E2, Q, n_inverse, n_forward):
     n = 2 * (nk - 1)
     out = np.empty_like(wh)
     acc = 0.0
-    for stage in range(4):
+    for _stage in range(4):
         for i in range(n_inverse):
             x = np.fft.irfft(wh[i % nf], n)
             acc += x[0]
-        for i in range(n_forward):
+        for _ in range(n_forward):
             y = np.fft.rfft(x)
             acc += y[1].real
         for k in range(nk):

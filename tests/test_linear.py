@@ -21,7 +21,7 @@ from granpde.model import GranularFlowPDE
 
 from .conftest import CASES
 
-ALL_TERMS = linear._PAPER_TERMS
+ALL_TERMS = linear_results._PAPER_TERMS
 
 
 @pytest.fixture(scope="module")
