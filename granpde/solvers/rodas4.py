@@ -54,7 +54,7 @@ from pde.solvers.base import SolverBase
 from .checks import NonPhysicalState, describe_problem, state_summary
 from .sparsity import SparseJacobian
 
-__all__ = ["RODAS4", "RosenbrockSolver"]
+__all__ = ["RODAS4", "RosenbrockSolver", "StepController", "rodas4_step"]
 
 #: RODAS4 in the transformed form (Hairer & Wanner, ``rodas.f``): stage
 #: matrices A and C (strictly lower), weights M, error weights E, gamma.
@@ -89,6 +89,104 @@ RODAS4 = {
 SAFETY, FAC_MIN, FAC_MAX, FAC_BAD = 0.9, 0.2, 6.0, 0.25
 
 
+# ------------------------------------------------------------ one step
+def rodas4_step(rhs, solve, u, f0, h, tab, K, inadmissible):
+    """One RODAS4 step of size h from u (flat), given f0 = f(u) and ``solve`` = (I/(h gamma) - J)^{-1}.
+
+    Parameters
+    ----------
+    rhs : callable
+        f(x) for a flat state x.
+    solve : callable
+        r -> (I/(h gamma) - J)^{-1} r, J the Jacobian used for this step.
+    u, f0 : ndarray (m,)
+    h : float
+    tab : dict
+        The tableau (:data:`RODAS4`).
+    K : ndarray (stages, m)
+        Work array for the stage increments.
+    inadmissible : callable
+        x -> True when x is not a physical state.
+
+    Returns
+    -------
+    (u_new, err, bad)
+        The new state and the embedded error vector ``E K`` (not yet
+        normalised); or ``(None, None, x)`` with the first inadmissible
+        stage value or result x.
+    """
+    A, C, Mw, E = tab["A"], tab["C"], tab["M"], tab["E"]
+    for i in range(len(Mw)):
+        if i == 0:
+            r = f0
+        else:
+            Y = u + A[i, :i] @ K[:i]
+            fi = rhs(Y)
+            if not np.all(np.isfinite(fi)) or inadmissible(Y):
+                return None, None, Y
+            r = fi + (C[i, :i] / h) @ K[:i]
+        K[i] = solve(r)
+    u_new = u + Mw @ K
+    err = E @ K
+    if not (np.all(np.isfinite(u_new)) and np.all(np.isfinite(err))) or inadmissible(u_new):
+        return None, None, u_new
+    return u_new, err, None
+
+
+# ------------------------------------------------------- step-size control
+class StepController:
+    """Step-size selection from the embedded error (as scipy's ``RungeKutta._step_impl``).
+
+    ``err = ||e / (atol + rtol max(|u|, |u_new|))||_rms``; accept when
+    ``err <= 1``; next step ``h min(6, max(0.2, 0.9 err^(-1/(q+1))))`` with q
+    the lower of the two orders, no growth right after a rejection; a step
+    whose stages left the physical states is cut by 4.  ``adaptive=False``:
+    every step of the fixed size ``h`` is accepted.
+    """
+
+    def __init__(self, rtol: float, atol: float, order: int, adaptive: bool = True, h: float | None = None):
+        self.rtol, self.atol = float(rtol), float(atol)
+        self.expo = 1.0 / (order + 1)
+        self.adaptive = bool(adaptive)
+        self.h = None if h is None else float(h)  # the next step to try
+        self.rejected = False
+
+    def initial(self, u, f0, span):
+        """First step: 1 % of |u|/|f(u)| in the error norm (Hairer-Norsett-Wanner), at most ``span``."""
+        scale = self.atol + self.rtol * np.abs(u)
+        d0 = np.sqrt(np.mean((u / scale) ** 2))
+        d1 = np.sqrt(np.mean((f0 / scale) ** 2))
+        h = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+        return min(h, span)
+
+    def error_norm(self, u, u_new, err) -> float:
+        scale = self.atol + self.rtol * np.maximum(np.abs(u), np.abs(u_new))
+        return float(np.sqrt(np.mean((err / scale) ** 2)))
+
+    def new_step(self):
+        """Call before the first try of a step."""
+        self.rejected = False
+
+    def judge(self, h_try: float, err: float) -> bool:
+        """Accept or reject a try of size ``h_try`` with error norm ``err``; sets :attr:`h`."""
+        if not self.adaptive:
+            return True
+        fac = SAFETY * err**-self.expo if err > 0 else FAC_MAX
+        if err <= 1.0:
+            h_next = h_try * min(1.0 if self.rejected else FAC_MAX, max(FAC_MIN, fac))
+            # a step shortened to hit t_end does not shrink the next one
+            self.h = max(h_next, self.h) if h_try < self.h else h_next
+            return True
+        self.h = h_try * max(FAC_MIN, fac)
+        self.rejected = True
+        return False
+
+    def failed(self, h_try: float):
+        """The try left the physical states: cut the step."""
+        self.h = FAC_BAD * h_try
+        self.rejected = True
+
+
 # ------------------------------------------------------------ integrator
 class RosenbrockSolver(SolverBase):
     """Adaptive RODAS4 with the sparse Jacobian of the current state.
@@ -110,8 +208,9 @@ class RosenbrockSolver(SolverBase):
     Notes
     -----
     See the module docstring for the scheme, the Jacobian and the step
-    control.  ``info`` counts ``steps`` (accepted), ``rejected``,
-    ``jacobians`` and ``factorisations``.
+    control.  One step is :func:`rodas4_step`, the step size
+    :class:`StepController`; this class drives them.  ``info`` counts
+    ``steps`` (accepted), ``rejected``, ``jacobians`` and ``factorisations``.
     """
 
     name = "rodas4"
@@ -130,109 +229,73 @@ class RosenbrockSolver(SolverBase):
         model = self.pde
         jac = SparseJacobian(model, central=self.jacobian == "central")
         tab = self.tableau
-        A, C, Mw, E, gam = tab["A"], tab["C"], tab["M"], tab["E"], tab["gamma"]
-        s = len(Mw)
-        expo = 1.0 / (min(tab["order"], tab["error_order"]) + 1)
+        gam = tab["gamma"]
         kern = model.kernels
         prm, mult, dz = model.prm, model.mult, model.dz
         shape = jac.shape
-        rtol, atol = self.rtol, self.atol
-        self.info.update(steps=0, rejected=0, jacobians=0, factorisations=0, dt_adaptive=True, stochastic=False,
-                         method="rodas4", rtol=rtol, atol=atol, jacobian=self.jacobian, jacobian_colours=jac.n_colours)
-        adaptive = self.adaptive
-        if not adaptive and dt is None:
+        self.info.update(steps=0, rejected=0, jacobians=0, factorisations=0, dt_adaptive=self.adaptive,
+                         stochastic=False, method="rodas4", rtol=self.rtol, atol=self.atol, jacobian=self.jacobian,
+                         jacobian_colours=jac.n_colours, linear_solver="banded" if jac.banded is not None else "superlu")
+        if not self.adaptive and dt is None:
             raise ValueError("RosenbrockSolver(adaptive=False) needs a time step")
-        self.info["dt_adaptive"] = adaptive
-        memory = {"h": None if dt is None else float(dt)}
+        control = StepController(self.rtol, self.atol, min(tab["order"], tab["error_order"]), self.adaptive,
+                                 None if dt is None else dt)
+        info = self.info
 
-        def f(x):
+        def rhs(x):
             return kern.rhs(x.reshape(shape), prm, mult, dz).ravel()
 
-        def initial_step(u, f0, span):
-            scale = atol + rtol * np.abs(u)
-            d0 = np.sqrt(np.mean((u / scale) ** 2))
-            d1 = np.sqrt(np.mean((f0 / scale) ** 2))
-            h = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
-            return min(h, span)
+        def inadmissible(x):
+            return bool(kern.problem_code(x.reshape(shape), prm))
+
+        def stop(t, u, u_bad):
+            if u_bad is not None:
+                code = kern.problem_code(u_bad.reshape(shape), prm) or 1
+                why = "the last step tried left the physical states: " + describe_problem(model, u_bad.reshape(shape), code, t)
+            else:
+                why = "the error test fails at every step size"
+            return NonPhysicalState(
+                f"rodas4: step size fell below {1e-14 * (1 + abs(t)):.3g} s at t = {t:.6g} s ({why}); "
+                f"last good state: {state_summary(model, u.reshape(shape))}",
+                t, u.reshape(shape).copy(),
+            )
 
         def stepper(state, t_start, t_end):
             t = t_start
             u = np.ascontiguousarray(state.data, dtype=float).ravel().copy()
-            K = np.empty((s, u.size))
+            K = np.empty((len(tab["M"]), u.size))
             # (a remainder of a few ulps left by summing steps is not a step)
             while t_end - t > 1e-12 * abs(t_end):
                 f0, f_loc = kern.rhs_split(u.reshape(shape), prm, mult, dz)
                 f0 = f0.ravel()
                 J = jac.local(u.reshape(shape))
                 g = jac.forcing_row(u, J, f_loc)
-                self.info["jacobians"] += 1
-                h = memory["h"] or initial_step(u, f0, t_end - t)
-                rejected, u_bad = False, None
+                info["jacobians"] += 1
+                if control.h is None:
+                    control.h = control.initial(u, f0, t_end - t)
+                control.new_step()
+                u_bad = None
                 while True:
-                    h_try = min(h, t_end - t)
+                    h_try = min(control.h, t_end - t)
                     if h_try < 1e-14 * (1.0 + abs(t)):
-                        if u_bad is not None:
+                        raise stop(t, u, u_bad)
+                    solve = jac.solver(1.0 / (h_try * gam), g)
+                    info["factorisations"] += 1
+                    u_new, err, u_bad = rodas4_step(rhs, solve, u, f0, h_try, tab, K, inadmissible)
+                    if u_new is None:
+                        if not self.adaptive:
                             code = kern.problem_code(u_bad.reshape(shape), prm) or 1
-                            why = "the last step tried left the physical states: " + describe_problem(model, u_bad.reshape(shape), code, t)
-                        else:
-                            why = "the error test fails at every step size"
-                        raise NonPhysicalState(
-                            f"rodas4: step size fell below {1e-14 * (1 + abs(t)):.3g} s at t = {t:.6g} s ({why}); "
-                            f"last good state: {state_summary(model, u.reshape(shape))}",
-                            t, u.reshape(shape).copy(),
-                        )
-                    lu_solve = jac.factor(1.0 / (h_try * gam))
-                    self.info["factorisations"] += 1
-                    if g is not None:
-                        y = lu_solve(jac.e_v)
-                        denom = 1.0 - g @ y
-
-                    def solve(r):
-                        x = lu_solve(r)
-                        if g is not None:
-                            x += y * ((g @ x) / denom)
-                        return x
-
-                    u_bad, ok = None, True
-                    for i in range(s):
-                        if i == 0:
-                            fi = f0
-                        else:
-                            Y = u + A[i, :i] @ K[:i]
-                            fi = f(Y)
-                            if not np.all(np.isfinite(fi)) or kern.problem_code(Y.reshape(shape), prm):
-                                u_bad, ok = Y, False
-                                break
-                        r = fi + (C[i, :i] / h_try) @ K[:i] if i else fi
-                        K[i] = solve(r)
-                    if ok:
-                        u_new = u + Mw @ K
-                        scale = atol + rtol * np.maximum(np.abs(u), np.abs(u_new))
-                        err = float(np.sqrt(np.mean(((E @ K) / scale) ** 2)))
-                        if not np.isfinite(err) or kern.problem_code(u_new.reshape(shape), prm):
-                            u_bad, ok = u_new, False
-                    if not ok and not adaptive:
-                        code = kern.problem_code(u_bad.reshape(shape), prm) or 1
-                        raise NonPhysicalState(describe_problem(model, u_bad.reshape(shape), code, t + h_try), t,
-                                               u.reshape(shape).copy())
-                    if not ok:
-                        self.info["rejected"] += 1
-                        h = FAC_BAD * h_try
-                        rejected = True
+                            raise NonPhysicalState(describe_problem(model, u_bad.reshape(shape), code, t + h_try), t,
+                                                   u.reshape(shape).copy())
+                        info["rejected"] += 1
+                        control.failed(h_try)
                         continue
-                    fac = SAFETY * err**-expo if err > 0 else FAC_MAX
-                    if err <= 1.0 or not adaptive:
-                        grow = 1.0 if rejected else FAC_MAX
-                        h_next = h_try * min(grow, max(FAC_MIN, fac)) if adaptive else h
-                        # a step shortened to hit t_end does not shrink the next one
-                        memory["h"] = max(h_next, h) if h_try < h else h_next
+                    if control.judge(h_try, control.error_norm(u, u_new, err)):
                         t += h_try
                         u = u_new
-                        self.info["steps"] += 1
+                        info["steps"] += 1
                         break
-                    self.info["rejected"] += 1
-                    h = h_try * max(FAC_MIN, fac)
-                    rejected = True
+                    info["rejected"] += 1
             state.data[:] = u.reshape(shape)
             return t_end
 

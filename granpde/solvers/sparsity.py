@@ -17,6 +17,7 @@ from scipy.sparse.linalg import splu
 from .. import linear
 from ..closures import I_V
 from ..kernels import load_companion
+from .banded import BandedSystem
 
 __all__ = ["SparseJacobian", "colour_columns", "compile_jacobian", "jacobian_sparsity"]
 
@@ -151,7 +152,9 @@ class SparseJacobian:
     def __init__(self, model, central: bool = True):
         self.model = model
         self.central = bool(central)
-        nf, n = len(model.fields), model.case.domain.points
+        nf = len(model.fields)
+        # the state's columns (an open tube carries extra unknowns after the cells)
+        n = int(getattr(model, "n_state", model.case.domain.points))
         self.shape = (nf, n)
         pattern = sp.csc_matrix(jacobian_sparsity(model, forcing=False) + sp.identity(nf * n))
         pattern.sort_indices()
@@ -165,19 +168,25 @@ class SparseJacobian:
         self.e_v[I_V * n : (I_V + 1) * n] = 1.0
         self.data = np.zeros(pattern.nnz)
         # The LU works on the cell-major ordering (all fields of cell 0, then
-        # cell 1, ...): there the periodic band is a narrow band plus corners,
-        # and SuperLU without column reordering fills least (measured against
-        # COLAMD and MMD on the field-major ordering).  LAPACK's banded LU
-        # with the corners by Woodbury was tried and was no faster at N = 256.
+        # cell 1, ...), where a stencil of w cells is a band of half-width
+        # (w + 1) n_fields - 1 apart from a few rows (the periodic corners):
+        # banded LU plus a Woodbury border (banded.py).  Patterns that are not
+        # narrow bands (spectral schemes, filters) keep SuperLU, which on the
+        # cell-major ordering without column reordering fills least.
+        try:
+            self.banded = BandedSystem(pattern, self.shape, max_rank=max(64, nf * n // 8))
+        except ValueError:
+            self.banded = None
         self.perm = np.arange(nf * n).reshape(nf, n).T.ravel()
         self.iperm = np.argsort(self.perm)
-        tagged = sp.csc_matrix((np.arange(1.0, pattern.nnz + 1), pattern.indices, pattern.indptr), shape=pattern.shape)
-        cell = sp.csc_matrix(tagged[self.perm][:, self.perm])
-        cell.sort_indices()
-        self.lu_map = cell.data.astype(np.int64) - 1
-        self.lu_indices, self.lu_indptr = cell.indices, cell.indptr
-        col = np.repeat(np.arange(nf * n), np.diff(cell.indptr))
-        self.lu_diag = np.flatnonzero(cell.indices == col)
+        if self.banded is None:
+            tagged = sp.csc_matrix((np.arange(1.0, pattern.nnz + 1), pattern.indices, pattern.indptr), shape=pattern.shape)
+            cell = sp.csc_matrix(tagged[self.perm][:, self.perm])
+            cell.sort_indices()
+            self.lu_map = cell.data.astype(np.int64) - 1
+            self.lu_indices, self.lu_indptr = cell.indices, cell.indptr
+            col = np.repeat(np.arange(nf * n), np.diff(cell.indptr))
+            self.lu_diag = np.flatnonzero(cell.indices == col)
 
     def local(self, u: np.ndarray) -> sp.csc_matrix:
         """J_loc at state u (n_fields, N), CSC with the pattern's structure."""
@@ -189,7 +198,14 @@ class SparseJacobian:
         return sp.csc_matrix((self.data.copy(), self.pattern.indices, self.pattern.indptr), shape=self.pattern.shape)
 
     def factor(self, shift: float):
-        """LU of ``shift I - J_loc`` at the last :meth:`local` state; returns ``solve(r)``."""
+        """LU of ``shift I - J_loc`` at the last :meth:`local` state; returns ``solve(r)``.
+
+        Banded LU with the Woodbury border when the pattern is a narrow band
+        in the cell-major ordering, SuperLU otherwise.  A banded ``solve`` is
+        valid until the next ``factor``.
+        """
+        if self.banded is not None:
+            return self.banded.factor(shift, self.data)
         data = -self.data[self.lu_map]
         data[self.lu_diag] += shift
         perm, iperm = self.perm, self.iperm
@@ -197,6 +213,26 @@ class SparseJacobian:
 
         def solve(r):
             return lu.solve(r[perm])[iperm]
+
+        return solve
+
+    def solver(self, shift: float, g: np.ndarray | None = None):
+        """``r -> (shift I - J_loc - e_v g^T)^{-1} r`` at the last :meth:`local` state.
+
+        One LU of ``shift I - J_loc`` (:meth:`factor`) and, for the forcing's
+        rank one ``g`` (:meth:`forcing_row`), Sherman-Morrison:
+        ``x = y + z (g.y)/(1 - g.z)``, ``y = M0^{-1} r``, ``z = M0^{-1} e_v``.
+        """
+        lu_solve = self.factor(shift)
+        if g is None:
+            return lu_solve
+        z = lu_solve(self.e_v)
+        denom = 1.0 - g @ z
+
+        def solve(r):
+            x = lu_solve(r)
+            x += z * ((g @ x) / denom)
+            return x
 
         return solve
 

@@ -1,0 +1,102 @@
+"""The banded LU with its Woodbury border (granpde/solvers/banded.py) against dense algebra."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from granpde.solvers.banded import BandedSystem, band_lu, band_solve
+
+
+def periodic_pattern(nf, n, w):
+    idx = np.arange(n)
+    cols = np.concatenate([(idx + off) % n for off in range(-w, w + 1)])
+    band = sp.csr_matrix((np.ones(cols.size), (np.tile(idx, 2 * w + 1), cols)), shape=(n, n))
+    return sp.csc_matrix(sp.kron(np.ones((nf, nf)), band))
+
+
+def random_values(pattern, rng, scale=1.0):
+    p = sp.csc_matrix(pattern)
+    p.sort_indices()
+    return p, scale * rng.standard_normal(p.nnz)
+
+
+def dense(p, data):
+    return sp.csc_matrix((data, p.indices, p.indptr), shape=p.shape).toarray()
+
+
+@pytest.mark.parametrize("nf,n,w", [(3, 16, 2), (3, 40, 2), (2, 31, 1), (1, 12, 3)])
+def test_periodic_band_solves_like_dense(nf, n, w):
+    """A periodic stencil pattern: band in the cell-major ordering plus the corners by Woodbury."""
+    rng = np.random.default_rng(n)
+    p, data = random_values(periodic_pattern(nf, n, w), rng)
+    system = BandedSystem(p, (nf, n))
+    if n >= 16:  # (tiny systems may go to the border entirely: cheaper)
+        assert system.kl == (w + 1) * nf - 1 and system.rank == 2 * w * nf
+    for shift in (0.3, 50.0):  # 0.3: far from diagonally dominant, pivoting needed
+        M = shift * np.eye(nf * n) - dense(p, data)
+        r = rng.standard_normal(nf * n)
+        x = system.factor(shift, data)(r)
+        np.testing.assert_allclose(M @ x, r, atol=1e-9 * np.abs(r).max() * np.linalg.cond(M))
+        np.testing.assert_allclose(x, np.linalg.solve(M, r), rtol=0, atol=1e-10 * np.abs(x).max() * np.linalg.cond(M))
+
+
+def test_open_band_with_border_rows_and_columns():
+    """No corners, plus extra unknowns after the cells that read and are read far from the band
+    (the open tube's accumulators): they become the border, whatever their position."""
+    nf, n_cells, extra = 3, 30, 2
+    n = n_cells + extra
+    idx = np.arange(n_cells)
+    rows, cols = [], []
+    for f in range(nf):
+        for g in range(nf):
+            for off in range(-2, 3):
+                ok = (idx + off >= 0) & (idx + off < n_cells)
+                rows.append(f * n + idx[ok])
+                cols.append(g * n + idx[ok] + off)
+            # accumulators read cells 0..2 and the last three; cells 0, 1 read the first extra column
+            for e in range(extra):
+                for c in (0, 1, 2, n_cells - 3, n_cells - 2, n_cells - 1):
+                    rows.append([f * n + n_cells + e])
+                    cols.append([g * n + c])
+            rows.append([f * n + 0, f * n + 1])
+            cols.append([g * n + n_cells, g * n + n_cells])
+    r_, c_ = np.concatenate(rows), np.concatenate(cols)
+    pattern = sp.csc_matrix((np.ones(r_.size), (r_, c_)), shape=(nf * n, nf * n))
+    pattern.data[:] = 1.0
+    rng = np.random.default_rng(1)
+    p, data = random_values(pattern, rng)
+    system = BandedSystem(p, (nf, n))
+    assert 0 < system.rank <= 4 * nf
+    shift = 2.0
+    M = shift * np.eye(nf * n) - dense(p, data)
+    r = rng.standard_normal(nf * n)
+    np.testing.assert_allclose(system.factor(shift, data)(r), np.linalg.solve(M, r), atol=1e-9)
+
+
+def test_band_lu_pivots_and_reports_a_zero_pivot():
+    m, kl, ku = 7, 2, 1
+    rng = np.random.default_rng(5)
+    A = np.zeros((m, m))
+    for i in range(m):
+        for j in range(max(0, i - kl), min(m, i + ku + 1)):
+            A[i, j] = rng.standard_normal()
+    A[0, 0] = 0.0  # forces a row interchange at the first column
+    ab = np.zeros((m, 2 * kl + ku + 1))
+    for i in range(m):
+        for j in range(m):
+            if A[i, j]:
+                ab[j, kl + ku + i - j] = A[i, j]
+    ipiv = np.zeros(m, dtype=np.int64)
+    assert band_lu(ab, kl, ku, ipiv) == -1
+    assert ipiv[0] != 0
+    b = rng.standard_normal(m)
+    x = b.copy()
+    band_solve(ab, kl, ku, ipiv, x)
+    np.testing.assert_allclose(A @ x, b, atol=1e-10)
+    assert band_lu(np.zeros((m, 2 * kl + ku + 1)), kl, ku, ipiv) == 0
+
+
+def test_not_a_band_is_refused():
+    pattern = sp.csc_matrix(np.ones((40, 40)))
+    with pytest.raises(ValueError, match="not a narrow band"):
+        BandedSystem(pattern, (2, 20), max_rank=8)
