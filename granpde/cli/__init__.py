@@ -1,4 +1,4 @@
-"""Command line: ``granpde run | info | dispersion | verify | plugs`` (also ``python -m granpde``).
+"""Command line: ``granpde run | info | dispersion | verify | plugs | regime | calibrate`` (also ``python -m granpde``).
 
 Exit status: 0 success, 1 a run that stopped early (the file keeps what was
 computed, with the reason), 2 invalid input (one line naming the key).
@@ -15,12 +15,12 @@ import sys
 
 from .._version import __version__
 from ..parameters import CaseError
-from . import dispersion, info, plugs, run, verify
+from . import calibrate, dispersion, info, plugs, regime, run, verify
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
 #: sub-commands, in the order ``granpde --help`` lists them
-COMMANDS = (run, info, dispersion, verify, plugs)
+COMMANDS = (run, info, dispersion, verify, plugs, regime, calibrate)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,359 @@
+"""Calibration of the plug-train closure on measured plug wavelengths.
+
+A calibration file (TOML, ``cases/calibration/*.toml``) names a base case, a
+table of runs (``data/table1.csv``), the free constants with their bounds and
+the objective.  :func:`fit` chooses the free constants so that the linear
+theory's fastest mode (:func:`granpde.analysis.regime.fastest`) reproduces
+the measured lambda/D of the training runs, subject to the fitted celerity
+being >= ``celerity_min`` v_0 (downward or standing waves) at those runs
+(``celerity_at = "train"``) or at every run's conditions (``"all"``: uses
+the conditions only, never the held-out measurements);
+:func:`predict` gives lambda/D and the celerity at every other run.
+
+Objective (``objective``)::
+
+    chi2:  sum_train ((lambda_model - lambda_measured)/sigma)^2
+    abs:   sum_train |lambda_model - lambda_measured|/D
+
+plus ``1e6 (1 + celerity_min - c/v_0)`` for each violated celerity bound and
+``1e7`` for each bounded or training run with no growing mode, so that any
+admissible set of constants beats any inadmissible one.
+Search: a coarse grid (``grid_points`` per free constant, log-spaced for
+``scale = "log"``) and a Nelder-Mead polish, in the unit cube of the bounds,
+from the ``starts`` best grid points.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..case import load_case
+from ..parameters import PARAMETERS, CaseError, coerce, split_key
+from . import regime
+
+__all__ = ["Calibration", "Run", "load_calibration", "read_runs", "fit", "predict", "calibrate", "constant_predictor"]
+
+#: calibration-file keys: name -> (default, description)
+KEYS = {
+    "base_case": (None, "case file the runs modify (path relative to the calibration file)"),
+    "data": (None, "CSV table of runs: run, d_min_um, d_max_um, W_g_per_s, lambda_over_D, sigma_lambda_over_D"),
+    "objective": ("chi2", "chi2 (sum of squared errors over sigma) or abs (sum of |error| in D)"),
+    "celerity_min": (0.0, "lower bound of the fitted celerity/v_0"),
+    "celerity_at": ("train", "where the celerity bound applies: train (the training runs) or all (every run's conditions)"),
+    "grid_points": (5, "points per free constant of the coarse search"),
+    "starts": (3, "best grid points polished by Nelder-Mead"),
+    "max_evaluations": (150, "Nelder-Mead evaluations per start"),
+    "kD": ([0.01, 40.0, 240], "log-spaced kD search grid of the fastest mode: [min, max, points]"),
+    "free": ({}, "free constants: {\"section.key\" = {min, max, scale = \"log\" | \"linear\"}}"),
+    "fixed": ({}, "case overrides applied to every run: {\"section.key\" = value}"),
+}
+OBJECTIVES = ("chi2", "abs")
+
+
+@dataclass(frozen=True)
+class Run:
+    """One measured run: conditions and the measured lambda/D +- sigma."""
+
+    run: int
+    grain_diameter: float  # m, mid-range of the sieve range
+    mass_flow_rate: float  # kg/s
+    lambda_over_D: float
+    sigma: float
+
+
+@dataclass(frozen=True)
+class Free:
+    key: str
+    low: float
+    high: float
+    scale: str = "log"
+
+    def value(self, x: float) -> float:
+        """Unit-cube coordinate -> value."""
+        x = min(max(x, 0.0), 1.0)
+        if self.scale == "log":
+            return math.exp(math.log(self.low) + x * (math.log(self.high) - math.log(self.low)))
+        return self.low + x * (self.high - self.low)
+
+
+@dataclass
+class Calibration:
+    """A validated calibration file."""
+
+    path: Path
+    base: object  # granpde.Case, with ``fixed`` applied
+    runs: list[Run]
+    free: list[Free]
+    objective: str = "chi2"
+    celerity_min: float = 0.0
+    celerity_at: str = "train"
+    grid_points: int = 5
+    starts: int = 3
+    max_evaluations: int = 150
+    kD: np.ndarray = field(default_factory=lambda: regime.DEFAULT_KD)
+    fixed: dict = field(default_factory=dict)
+
+    def run(self, number: int) -> Run:
+        for r in self.runs:
+            if r.run == number:
+                return r
+        raise CaseError(f"--train: no run {number} in {self.path.name} (runs: {', '.join(str(r.run) for r in self.runs)})")
+
+    def case_for(self, run: Run, params: dict):
+        """The base case at a run's conditions with the constants ``params``."""
+        over = {"physics.grain_diameter": run.grain_diameter, "physics.mass_flow_rate": run.mass_flow_rate}
+        over.update(params)
+        return self.base.with_overrides(over)
+
+
+def read_runs(path) -> list[Run]:
+    """Runs of a Table-1-like CSV (``#`` comment lines; d in um, W in g/s)."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    need = ("run", "d_min_um", "d_max_um", "W_g_per_s", "lambda_over_D", "sigma_lambda_over_D")
+    if not rows or any(k not in rows[0] for k in need):
+        raise CaseError(f"data: {path} must have the columns {', '.join(need)}")
+    return [
+        Run(
+            int(r["run"]),
+            0.5e-6 * (float(r["d_min_um"]) + float(r["d_max_um"])),
+            1e-3 * float(r["W_g_per_s"]),
+            float(r["lambda_over_D"]),
+            float(r["sigma_lambda_over_D"]),
+        )
+        for r in rows
+    ]
+
+
+def load_calibration(path, overrides: dict | None = None) -> Calibration:
+    """Read and check a calibration file; unknown keys and bad values raise :class:`CaseError`."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise CaseError(f"{path}: no such calibration file") from None
+    except tomllib.TOMLDecodeError as err:
+        raise CaseError(f"{path}: not valid TOML: {err}") from None
+    raw.update(overrides or {})
+    for key in raw:
+        if key not in KEYS:
+            raise CaseError(f"{key}: unknown calibration key (allowed: {', '.join(KEYS)})")
+    for key in ("base_case", "data"):
+        if not isinstance(raw.get(key), str):
+            raise CaseError(f"{key}: required, a path relative to {path.name}")
+    objective = raw.get("objective", "chi2")
+    if objective not in OBJECTIVES:
+        raise CaseError(f"objective: must be one of {', '.join(OBJECTIVES)}; got {objective!r}")
+    ints = {}
+    for key in ("grid_points", "starts", "max_evaluations"):
+        val = raw.get(key, KEYS[key][0])
+        if not isinstance(val, int) or isinstance(val, bool) or val < 1 or (key == "grid_points" and val < 2):
+            raise CaseError(f"{key}: expected an integer >= {2 if key == 'grid_points' else 1}, got {val!r}")
+        ints[key] = val
+    cmin = raw.get("celerity_min", 0.0)
+    if isinstance(cmin, bool) or not isinstance(cmin, (int, float)):
+        raise CaseError(f"celerity_min: expected a number, got {cmin!r}")
+    where = raw.get("celerity_at", "train")
+    if where not in ("train", "all"):
+        raise CaseError(f"celerity_at: must be train or all, got {where!r}")
+    kd = raw.get("kD", KEYS["kD"][0])
+    if not (isinstance(kd, list) and len(kd) == 3 and 0 < kd[0] < kd[1] and isinstance(kd[2], int) and kd[2] >= 8):
+        raise CaseError(f"kD: expected [min > 0, max > min, points >= 8], got {kd!r}")
+    fixed = {}
+    for dotted, value in dict(raw.get("fixed", {})).items():
+        section, key = split_key(dotted)
+        fixed[dotted] = coerce(section, key, value)
+    free = []
+    for dotted, spec in dict(raw.get("free", {})).items():
+        section, key = split_key(dotted)
+        if PARAMETERS[section][key].kind != "float":
+            raise CaseError(f"free.{dotted}: only numeric keys can be free")
+        if not isinstance(spec, dict) or set(spec) - {"min", "max", "scale"} or not {"min", "max"} <= set(spec):
+            raise CaseError(f"free.{dotted}: expected {{min, max[, scale]}}, got {spec!r}")
+        lo, hi = coerce(section, key, float(spec["min"])), coerce(section, key, float(spec["max"]))
+        scale = spec.get("scale", "log")
+        if scale not in ("log", "linear"):
+            raise CaseError(f"free.{dotted}.scale: must be log or linear, got {scale!r}")
+        if not lo < hi or (scale == "log" and lo <= 0):
+            raise CaseError(f"free.{dotted}: need 0 < min < max for log scale (min < max for linear), got {lo}, {hi}")
+        free.append(Free(dotted, lo, hi, scale))
+    if not free:
+        raise CaseError("free: no free constants")
+    base = load_case(path.parent / raw["base_case"], fixed)
+    if base.closure.model != "plug_train":
+        raise CaseError(f"base_case: closure.model must be plug_train, got {base.closure.model!r}")
+    runs = read_runs(path.parent / raw["data"])
+    return Calibration(
+        path=path,
+        base=base,
+        runs=runs,
+        free=free,
+        objective=objective,
+        celerity_min=float(cmin),
+        celerity_at=where,
+        kD=np.geomspace(kd[0], kd[1], kd[2]),
+        fixed=fixed,
+        **ints,
+    )
+
+
+def predict(calib: Calibration, params: dict, runs) -> list[dict]:
+    """The linear theory's fastest mode at each run with the constants ``params``.
+
+    Returns
+    -------
+    list of dict
+        ``run``, ``lambda_over_D`` (NaN: no growing mode), ``measured``,
+        ``sigma``, ``celerity_over_v0``, ``growth`` (1/s), ``error_D``
+        (model minus measured), ``within_sigma``.
+    """
+    out = []
+    for r in runs:
+        f = regime.fastest(calib.case_for(r, params), calib.kD)
+        err = f["lambda_over_D"] - r.lambda_over_D
+        out.append(
+            {
+                "run": r.run,
+                "lambda_over_D": float(f["lambda_over_D"]),
+                "measured": r.lambda_over_D,
+                "sigma": r.sigma,
+                "celerity_over_v0": float(f["celerity_over_v0"]),
+                "growth": float(f["growth"]),
+                "error_D": float(err),
+                "within_sigma": bool(math.isfinite(err) and abs(err) <= r.sigma),
+            }
+        )
+    return out
+
+
+def _loss(calib: Calibration, rows: list[dict], bound: list[dict]) -> float:
+    """Objective of the training rows plus the penalties (see the module docstring)."""
+    total = 0.0
+    for row in rows:
+        if not math.isfinite(row["lambda_over_D"]):
+            total += 1e7
+            continue
+        e = row["error_D"]
+        total += (e / row["sigma"]) ** 2 if calib.objective == "chi2" else abs(e)
+    for row in bound:
+        cel = row["celerity_over_v0"]
+        if not math.isfinite(cel):
+            total += 1e7
+        elif cel < calib.celerity_min:
+            total += 1e6 * (1.0 + calib.celerity_min - cel)
+    return total
+
+
+def _bound_runs(calib: Calibration, runs: list[Run]) -> list[Run]:
+    """Runs whose celerity is bounded: the training runs, or one run per distinct condition."""
+    if calib.celerity_at == "train":
+        return runs
+    seen, out = set(), []
+    for r in calib.runs:
+        if (r.grain_diameter, r.mass_flow_rate) not in seen:
+            seen.add((r.grain_diameter, r.mass_flow_rate))
+            out.append(r)
+    return out
+
+
+def fit(calib: Calibration, train: list[int]) -> dict:
+    """Fit the free constants to the training runs (coarse grid, then Nelder-Mead).
+
+    Returns
+    -------
+    dict
+        ``params`` {key: value}, ``loss``, ``evaluations``, ``constraint_satisfied``
+        (every bounded run grows with celerity/v_0 >= celerity_min),
+        ``train_fit`` (:func:`predict` at the training runs).
+    """
+    import itertools
+
+    from scipy.optimize import minimize
+
+    runs = [calib.run(n) for n in train]
+    bound = _bound_runs(calib, runs)
+    conds = {(r.grain_diameter, r.mass_flow_rate) for r in runs}
+    extra = [r for r in bound if (r.grain_diameter, r.mass_flow_rate) not in conds]
+    nfree = len(calib.free)
+    count = [0]
+    cache = {}
+
+    def params_of(x):
+        return {f.key: f.value(xi) for f, xi in zip(calib.free, x)}
+
+    def loss(x):
+        x = tuple(float(min(max(xi, 0.0), 1.0)) for xi in x)
+        if x not in cache:
+            count[0] += 1
+            rows = predict(calib, params_of(x), runs + extra)
+            cache[x] = _loss(calib, rows[: len(runs)], rows if calib.celerity_at == "all" else rows[: len(runs)])
+        return cache[x]
+
+    axis = np.linspace(0.0, 1.0, calib.grid_points)
+    grid = sorted(((loss(x), x) for x in itertools.product(axis, repeat=nfree)), key=lambda t: t[0])
+    best = grid[0]
+    step = 0.5 / (calib.grid_points - 1)
+    for _, x0 in grid[: calib.starts]:
+        simplex = [np.array(x0)] + [np.clip(np.array(x0) + step * np.eye(nfree)[i] * (1 if x0[i] < 0.5 else -1), 0, 1) for i in range(nfree)]
+        res = minimize(
+            loss, x0, method="Nelder-Mead",
+            options={"initial_simplex": np.array(simplex), "maxfev": calib.max_evaluations, "xatol": 1e-4, "fatol": 1e-6},
+        )
+        x = tuple(float(min(max(xi, 0.0), 1.0)) for xi in res.x)
+        if loss(x) < best[0]:
+            best = (loss(x), x)
+    params = params_of(best[1])
+    rows = predict(calib, params, runs + extra)
+    checked = rows if calib.celerity_at == "all" else rows[: len(runs)]
+    ok = all(math.isfinite(r["lambda_over_D"]) and r["celerity_over_v0"] >= calib.celerity_min for r in checked)
+    rows = rows[: len(runs)]
+    return {"params": params, "loss": best[0], "evaluations": count[0], "constraint_satisfied": ok, "train_fit": rows}
+
+
+def constant_predictor(calib: Calibration, train: list[int], heldout: list[int]) -> dict:
+    """The mean of the training runs' lambda/D as the prediction for every held-out run."""
+    mean = float(np.mean([calib.run(n).lambda_over_D for n in train]))
+    errs = [(mean - calib.run(n).lambda_over_D, calib.run(n).sigma) for n in heldout]
+    return {
+        "lambda_over_D": mean,
+        "within_sigma": sum(abs(e) <= s for e, s in errs),
+        "mean_abs_error_D": float(np.mean([abs(e) for e, _ in errs])) if errs else math.nan,
+    }
+
+
+def calibrate(calib: Calibration, train: list[int]) -> dict:
+    """Fit on ``train``, predict every other run; the report ``granpde calibrate --json`` prints."""
+    heldout = [r.run for r in calib.runs if r.run not in train]
+    res = fit(calib, train)
+    preds = predict(calib, res["params"], [calib.run(n) for n in heldout])
+    errs = [abs(p["error_D"]) for p in preds]
+    out = {
+        "calibration": str(calib.path),
+        "base_case": calib.base.name,
+        "objective": calib.objective,
+        "celerity_min": calib.celerity_min,
+        "celerity_at": calib.celerity_at,
+        "free": {f.key: {"min": f.low, "max": f.high, "scale": f.scale} for f in calib.free},
+        "fixed": calib.fixed,
+        "params": res["params"],
+        "loss": res["loss"],
+        "evaluations": res["evaluations"],
+        "constraint_satisfied": res["constraint_satisfied"],
+        "train": list(train),
+        "train_fit": res["train_fit"],
+        "predictions": preds,
+        "n_heldout": len(preds),
+        "within_sigma": sum(p["within_sigma"] for p in preds),
+        "mean_abs_error_D": float(np.mean(errs)) if errs and all(map(math.isfinite, errs)) else math.nan,
+        "celerity_nonnegative_all": all(
+            p["celerity_over_v0"] >= 0 for p in [*preds, *res["train_fit"]] if math.isfinite(p["celerity_over_v0"])
+        ) and all(math.isfinite(p["celerity_over_v0"]) for p in [*preds, *res["train_fit"]]),
+        "constant_predictor": constant_predictor(calib, train, heldout),
+    }
+    return out

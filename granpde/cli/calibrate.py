@@ -1,0 +1,92 @@
+"""``granpde calibrate CALIB.toml --train RUNS [--json]``: fit the plug-train closure to measured wavelengths.
+
+Fits the free constants named in the calibration file to the measured
+lambda/D of the training runs (linear theory, fastest mode), with the
+celerity constraint; predicts every other run and compares with the constant
+predictor (the mean of the training runs).  See
+:mod:`granpde.analysis.calibrate`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+from ..parameters import CaseError
+
+__all__ = ["add_parser", "cmd_calibrate", "parse_runs"]
+
+
+def parse_runs(text: str) -> list[int]:
+    """``"1,3,6,8"`` -> [1, 3, 6, 8] (no repeats)."""
+    try:
+        runs = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise CaseError(f"--train: expected run numbers separated by commas, got {text!r}") from None
+    if not runs or len(set(runs)) != len(runs):
+        raise CaseError(f"--train: expected distinct run numbers, got {text!r}")
+    return runs
+
+
+def _clean(x):
+    """JSON without NaN (null instead)."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_clean(v) for v in x]
+    return x
+
+
+def _table(title: str, rows: list[dict]) -> None:
+    print(title)
+    print(f"  {'run':>3s} {'model':>8s} {'measured':>9s} {'sigma':>6s} {'error':>7s} {'within':>6s} {'celerity/v0':>11s}")
+    for r in rows:
+        print(
+            f"  {r['run']:3d} {r['lambda_over_D']:8.3f} {r['measured']:9.2f} {r['sigma']:6.2f} {r['error_D']:+7.3f} "
+            f"{'yes' if r['within_sigma'] else 'no':>6s} {r['celerity_over_v0']:11.4f}"
+        )
+
+
+def cmd_calibrate(args) -> int:
+    from ..analysis import calibrate as cal
+
+    calib = cal.load_calibration(args.calibration)
+    train = parse_runs(args.train)
+    for n in train:
+        calib.run(n)
+    if len(train) >= len(calib.runs):
+        raise CaseError("--train: leave at least one run out to predict")
+    res = cal.calibrate(calib, train)
+    if args.json:
+        json.dump(_clean(res), sys.stdout, indent=1)
+        print()
+        return 0
+    print(f"calibration {res['calibration']} (base case {res['base_case']}, objective {res['objective']}, "
+          f"celerity/v0 >= {res['celerity_min']:g} at the training runs)")
+    for key, val in res["params"].items():
+        f = res["free"][key]
+        print(f"  {key} = {val:.6g}   (free in [{f['min']:g}, {f['max']:g}], {f['scale']})")
+    ok = "satisfied" if res["constraint_satisfied"] else "VIOLATED"
+    print(f"  loss {res['loss']:.6g} after {res['evaluations']} evaluations; constraint {ok}")
+    _table(f"training runs {','.join(map(str, train))} (lambda/D of the fastest linear mode):", res["train_fit"])
+    _table("held-out runs:", res["predictions"])
+    cp = res["constant_predictor"]
+    print(
+        f"held out: {res['within_sigma']} of {res['n_heldout']} within sigma, mean |error| {res['mean_abs_error_D']:.3f} D; "
+        f"constant predictor ({cp['lambda_over_D']:.3f} D): {cp['within_sigma']} of {res['n_heldout']}, "
+        f"{cp['mean_abs_error_D']:.3f} D"
+    )
+    print(f"celerity >= 0 at every run: {'yes' if res['celerity_nonnegative_all'] else 'no'}")
+    return 0
+
+
+def add_parser(sub):
+    p = sub.add_parser("calibrate", help="fit the plug-train constants to measured lambda/D; predict the other runs")
+    p.add_argument("calibration", help="calibration TOML (cases/calibration/)")
+    p.add_argument("--train", required=True, metavar="RUNS", help="training runs, e.g. 1,3,6,8")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_calibrate)
+

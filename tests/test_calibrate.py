@@ -1,0 +1,134 @@
+"""Calibration of the plug-train closure: file checks, recovery of known constants, JSON schema."""
+
+import json
+import math
+
+import pytest
+
+from granpde import CaseError
+from granpde.analysis import calibrate as cal
+from granpde.analysis import regime
+from granpde.cli import main
+
+from .conftest import CASES, ROOT
+
+BASE = CASES / "table1" / "run01.toml"
+
+# (run, d_min, d_max um, W g/s): three conditions of Table 1 and one more
+CONDITIONS = [(1, 212, 300, 0.52), (2, 212, 300, 0.67), (3, 106, 212, 0.60), (4, 106, 212, 0.80)]
+
+
+def _synthetic(tmp_path, truth: dict, free: str, extra: str = "") -> cal.Calibration:
+    """A data file whose 'measured' lambda/D are the model's own at ``truth``, and its calibration file."""
+    base = cal.load_calibration(_write_calib(tmp_path, free, "table1.csv", extra))
+    lines = ["run,d_min_um,d_max_um,W_g_per_s,lambda_over_D,sigma_lambda_over_D"]
+    for run, lo, hi, W in CONDITIONS:
+        r = cal.Run(run, 0.5e-6 * (lo + hi), 1e-3 * W, 0.0, 1.0)
+        lam = regime.fastest(base.case_for(r, truth), base.kD)["lambda_over_D"]
+        lines.append(f"{run},{lo},{hi},{W},{lam!r},1.0")
+    (tmp_path / "synthetic.csv").write_text("\n".join(lines) + "\n")
+    return cal.load_calibration(_write_calib(tmp_path, free, "synthetic.csv", extra))
+
+
+def _write_calib(tmp_path, free: str, data: str, extra: str = ""):
+    if data == "table1.csv":
+        (tmp_path / data).write_text((ROOT / "data" / "table1.csv").read_text())
+    path = tmp_path / "calib.toml"
+    path.write_text(
+        f'base_case = "{BASE.as_posix()}"\ndata = "{data}"\ngrid_points = 3\nstarts = 1\n'
+        f'max_evaluations = 60\ncelerity_min = -100.0\n{extra}\n{free}'
+    )
+    return path
+
+
+FIXED = '[fixed]\n"physics.granular_pressure" = 0.2\n'
+ETA = '[free."physics.grain_viscosity"]\nmin = 2.0\nmax = 200.0\nscale = "log"\n'
+N = '[free."physics.wall_exponent"]\nmin = 3.0\nmax = 12.0\nscale = "linear"\n'
+
+
+def test_recovers_one_constant(tmp_path):
+    """eta that generated synthetic wavelengths is found again from three runs."""
+    truth = {"physics.grain_viscosity": 17.0}
+    calib = _synthetic(tmp_path, truth, ETA, FIXED + '"physics.wall_exponent" = 6.0\n')
+    res = cal.fit(calib, [1, 3, 4])
+    assert all(math.isfinite(r["measured"]) for r in res["train_fit"])
+    assert res["params"]["physics.grain_viscosity"] == pytest.approx(17.0, rel=2e-3)
+    assert all(abs(r["error_D"]) < 1e-2 for r in res["train_fit"])
+    # the held-out run is predicted exactly too (same model)
+    out = cal.predict(calib, res["params"], [calib.run(2)])[0]
+    assert abs(out["error_D"]) < 1e-2 and out["within_sigma"]
+
+
+@pytest.mark.slow
+def test_recovers_two_constants(tmp_path):
+    truth = {"physics.grain_viscosity": 17.0, "physics.wall_exponent": 7.5}
+    calib = _synthetic(tmp_path, truth, ETA + N, FIXED)
+    res = cal.fit(calib, [1, 2, 3, 4])
+    assert res["loss"] < 1e-4
+    assert res["params"]["physics.grain_viscosity"] == pytest.approx(17.0, rel=2e-2)
+    assert res["params"]["physics.wall_exponent"] == pytest.approx(7.5, rel=2e-2)
+
+
+def test_celerity_bound_is_enforced(tmp_path):
+    """With celerity/v_0 >= 0 required, the fit leaves the wall exponents whose waves move up."""
+    path = _write_calib(tmp_path, N, "table1.csv", '[fixed]\n"physics.grain_viscosity" = 20.0\n"physics.granular_pressure" = 0.2\n')
+    text = path.read_text().replace("celerity_min = -100.0", "celerity_min = 0.0")
+    path.write_text(text)
+    calib = cal.load_calibration(path)
+    res = cal.fit(calib, [1, 8])
+    assert res["constraint_satisfied"]
+    assert all(r["celerity_over_v0"] >= 0 for r in res["train_fit"])
+
+
+def test_constant_predictor_of_the_issue():
+    """The mean of runs 1, 3, 6, 8 predicts 2 of the other 6 within sigma, mean |error| 2.02 D."""
+    calib = cal.load_calibration(CASES / "calibration" / "table1.toml")
+    cp = cal.constant_predictor(calib, [1, 3, 6, 8], [2, 4, 5, 7, 9, 10])
+    assert cp["lambda_over_D"] == pytest.approx((7.1 + 4.5 + 4.9 + 10.9) / 4)
+    assert cp["within_sigma"] == 2
+    assert cp["mean_abs_error_D"] == pytest.approx(12.1 / 6)
+
+
+@pytest.mark.parametrize(
+    "text,key",
+    [
+        ('bogus = 1\n', "bogus"),
+        ('objective = "l3"\n', "objective"),
+        ('[free."physics.nope"]\nmin = 1.0\nmax = 2.0\n', "physics.nope"),
+        ('[free."physics.grain_viscosity"]\nmin = 5.0\nmax = 2.0\n', "free.physics.grain_viscosity"),
+        ('[free."closure.model"]\nmin = 1.0\nmax = 2.0\n', "free.closure.model"),
+        ('celerity_at = "some"\n', "celerity_at"),
+    ],
+)
+def test_bad_calibration_file(tmp_path, text, key):
+    (tmp_path / "table1.csv").write_text((ROOT / "data" / "table1.csv").read_text())
+    path = tmp_path / "c.toml"
+    path.write_text(f'base_case = "{BASE.as_posix()}"\ndata = "table1.csv"\n{text}' + ("" if "free" in text else ETA))
+    with pytest.raises(CaseError, match=key.replace(".", r"\.")):
+        cal.load_calibration(path)
+
+
+def test_cli_json_schema(tmp_path, capsys):
+    """``granpde calibrate --json``: one object with the keys the issue lists (small fit)."""
+    _write_calib(tmp_path, ETA, "table1.csv", '[fixed]\n"physics.wall_exponent" = 4.0\n"physics.granular_pressure" = 0.2\n')
+    assert main(["calibrate", str(tmp_path / "calib.toml"), "--train", "1,3,6,8", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("params", "train", "predictions", "within_sigma", "n_heldout", "mean_abs_error_D", "constant_predictor"):
+        assert key in out
+    assert out["train"] == [1, 3, 6, 8] and out["n_heldout"] == 6
+    assert [p["run"] for p in out["predictions"]] == [2, 4, 5, 7, 9, 10]
+    for p in out["predictions"]:
+        assert set(p) >= {"run", "lambda_over_D", "measured", "sigma", "celerity_over_v0"}
+        assert p["within_sigma"] == (abs(p["lambda_over_D"] - p["measured"]) <= p["sigma"])
+    errs = [abs(p["lambda_over_D"] - p["measured"]) for p in out["predictions"]]
+    assert out["mean_abs_error_D"] == pytest.approx(sum(errs) / 6)
+    assert out["within_sigma"] == sum(p["within_sigma"] for p in out["predictions"])
+    assert set(out["params"]) == {"physics.grain_viscosity"}
+    assert math.isfinite(out["params"]["physics.grain_viscosity"])
+
+
+@pytest.mark.parametrize("train", ["1,99", "1,1", "a,b", "1,2,3,4,5,6,7,8,9,10"])
+def test_cli_bad_train(train, capsys):
+    assert main(["calibrate", str(CASES / "calibration" / "table1.toml"), "--train", train]) == 2
+    err = capsys.readouterr().err
+    assert "--train" in err and len(err.strip().splitlines()) == 1

@@ -1,0 +1,121 @@
+"""The regime map of the plug-train closure: kinematic speeds, fastest mode, W_c."""
+
+import math
+
+import numpy as np
+import pytest
+
+from granpde import linear, load_case
+from granpde.analysis import regime
+
+from .conftest import CASES
+
+PLUG = CASES / "plug_train.toml"
+RUN01 = CASES / "table1" / "run01.toml"
+
+
+def _reduced_roots(case, k):
+    """Roots W = omega - v_0 k of the quasi-steady kinematic relation with a compressible Darcy air.
+
+    Grain continuity, the air-mass balance with Darcy flux (relaxation time
+    tau = 1/(B_1 k^2)) and a momentum balance without inertia or stresses
+    (gravity, wall stress ~ v^2 c^n, pressure gradient) give
+
+        W (Lambda/(1 - i W tau) + m g/v_0) = -(n - 1) g k,   m = 2,
+
+    a quadratic in W.  Both limits of :func:`regime.kinematic_speed` are its
+    kinematic root: tau -> 0 (air slaved) and tau -> infinity (k -> 0).
+    """
+    ks = regime.kinematic_speed(case)
+    g, v0, n, lam = case.physics.gravity, case.v0, case.physics.wall_exponent, ks["Lambda"]
+    tau = 1.0 / (case.B1 * k * k)
+    return np.roots([-1j * tau * 2 * g / v0, lam + 2 * g / v0 - 1j * tau * g * (n - 1) * k, g * (n - 1) * k])
+
+
+@pytest.mark.parametrize("path,over", [(PLUG, {}), (RUN01, {}), (RUN01, {"physics.wall_exponent": 4.0})])
+def test_long_wave_limit_matches_reduced_relation(path, over):
+    """The linear module's two slow branches tend to the reduced relation's roots as k -> 0.
+
+    The neglected inertia and stresses enter at relative order k: the
+    mismatch must fall roughly in proportion to kD.
+    """
+    case = load_case(path, over)
+    errors = []
+    for kD in (1e-5, 1e-4, 1e-3):
+        k = kD / case.D
+        omega = linear.dispersion(case, [k])[0][:, 0] - case.v0 * k
+        err = max(min(abs(omega - W)) / abs(W) for W in _reduced_roots(case, k))
+        errors.append(err)
+    assert errors[-1] < 5e-3
+    assert errors[0] < errors[1] < errors[2]
+
+
+def test_kinematic_speed_air_slaved_and_free():
+    """Where Darcy diffusion slaves the air the slow branch moves at
+    v_0 - (n-1) g/(2g/v_0 + Lambda); as k -> 0 (air moving with the grains)
+    at v_0 (1 - (n-1)/2), the speed the docs used to quote."""
+    case = load_case(PLUG)
+    ks = regime.kinematic_speed(case)
+    assert ks["c_kin_free"] == pytest.approx(case.v0 * (3 - 20) / 2, rel=1e-14)
+    # air slaved: a stiff air (large P_0: B_1 k^2 >> the wave) at a long wave
+    stiff = load_case(PLUG, {"physics.p_atm": 1e9})
+    k = 1e-3 / case.D
+    cel = (linear.dispersion(stiff, [k])[0][:, 0] / k).real
+    assert min(abs(cel - ks["c_kin"])) < 1e-3 * abs(ks["c_kin"])
+    # free air: k -> 0 at the real P_0
+    k = 1e-6 / case.D
+    cel = (linear.dispersion(case, [k])[0][:, 0] / k).real
+    assert min(abs(cel - ks["c_kin_free"])) < 1e-4 * abs(ks["c_kin_free"])
+
+
+def test_kinematic_direction_flips_at_n_down():
+    """c_kin changes sign at the wall exponent n_down = 1 + m + Lambda v_0/g."""
+    case = load_case(PLUG)
+    n_down = regime.kinematic_speed(case)["n_down"]
+    below = regime.kinematic_speed(case.with_overrides({"physics.wall_exponent": n_down - 0.01}))["c_kin"]
+    above = regime.kinematic_speed(case.with_overrides({"physics.wall_exponent": n_down + 0.01}))["c_kin"]
+    assert below > 0 > above
+
+
+def test_fastest_matches_linear_fastest_mode():
+    """The log-grid search with parabolic refinement agrees with linear.fastest_mode."""
+    for path in (PLUG, RUN01):
+        case = load_case(path)
+        ref = linear.fastest_mode(case, np.linspace(0, 8, 8001)[1:] / case.D)
+        got = regime.fastest(case)
+        assert got["lambda_over_D"] == pytest.approx(ref["wavelength"] / case.D, rel=2e-3)
+        assert got["growth"] == pytest.approx(ref["growth"], rel=1e-5)
+        assert got["celerity"] == pytest.approx(ref["celerity"], rel=2e-3)
+        band = linear.unstable_band(case, np.linspace(0, 8, 4001) / case.D)
+        assert got["band_kD_low"] == pytest.approx(band[0][0] * case.D, rel=2e-2)
+        assert got["band_kD_high"] == pytest.approx(band[0][1] * case.D, rel=2e-2)
+
+
+def test_fastest_stable_case_is_nan():
+    """Without the grain-stress term the Table 1 closure has no growing mode here."""
+    got = regime.fastest(load_case(RUN01, {"terms.grain_stress": False}))
+    assert got["growth"] <= 0 and math.isnan(got["lambda_over_D"]) and math.isnan(got["celerity"])
+
+
+def test_zero_celerity_flow_rate_is_a_root():
+    case = load_case(RUN01)
+    wc = regime.zero_celerity_flow_rate(case, 0.3e-3, 6e-3)
+    assert 0.3e-3 < wc < 6e-3
+    for W, sign in ((0.97 * wc, -1), (1.03 * wc, 1)):
+        assert sign * regime.fastest(case.with_overrides({"physics.mass_flow_rate": W}))["celerity"] > 0
+
+
+def test_regime_map_dataset(tmp_path):
+    case = load_case(RUN01)
+    W = [0.4e-3, 0.8e-3, 1.6e-3, 3.2e-3]
+    ds = regime.regime_map(case, {"physics.grain_diameter": [159e-6, 256e-6], "physics.mass_flow_rate": W})
+    assert ds["lambda_over_D"].dims == ("grain_diameter", "mass_flow_rate")
+    one = regime.fastest(case.with_overrides({"physics.grain_diameter": 256e-6, "physics.mass_flow_rate": 1.6e-3}))
+    assert float(ds["celerity_over_v0"].sel(grain_diameter=256e-6, mass_flow_rate=1.6e-3)) == one["celerity_over_v0"]
+    cel = ds["celerity"].sel(grain_diameter=256e-6).values
+    wc = float(ds["W_c"].sel(grain_diameter=256e-6))
+    i = int(np.argmax(cel >= 0))
+    assert W[i - 1] < wc < W[i] and cel[i - 1] < 0
+    ds.to_netcdf(tmp_path / "map.nc")
+    for name, var in ds.data_vars.items():
+        assert "units" in var.attrs and "long_name" in var.attrs, name
