@@ -7,7 +7,8 @@ from granpde.run import simulate
 
 from .conftest import CASES
 
-SHIPPED = sorted(p for p in CASES.rglob("*.toml") if "hard" not in p.parts)
+# cases/calibration holds calibration files and regime-map axes, not cases
+SHIPPED = sorted(p for p in CASES.rglob("*.toml") if "hard" not in p.parts and "calibration" not in p.parts)
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[str(p.relative_to(CASES)) for p in SHIPPED])
