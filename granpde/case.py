@@ -6,7 +6,9 @@ A case is one scene in TOML, SI units, with the sections and keys of
 
 from __future__ import annotations
 
+import json
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -15,7 +17,7 @@ from typing import Any
 
 from .parameters import MODEL_FIELDS, PARAMETERS, CaseError, coerce, parse_override, split_key
 
-__all__ = ["Case", "CaseError", "load_case"]
+__all__ = ["Case", "CaseError", "load_case", "text_with_overrides"]
 
 
 class _Section:
@@ -77,6 +79,7 @@ class Case:
         self._values = full
         self.text = text
         self.name = name
+        self.overrides: dict[str, Any] = {}
         for section, entries in full.items():
             object.__setattr__(self, section, _Section(section, entries))
         self._check_consistency()
@@ -90,17 +93,23 @@ class Case:
         return {s: dict(v) for s, v in self._values.items()}
 
     def with_overrides(self, overrides: Mapping[str, Any] | None) -> Case:
-        """A new case with ``{"section.key": value}`` replaced."""
+        """A new case with ``{"section.key": value}`` replaced.
+
+        Its ``text`` is the case text with the new values written in place
+        (the old ones kept in comments) and the overrides listed at the end;
+        ``overrides`` holds every override applied so far (typed values).
+        """
         if not overrides:
             return self
         values = self.as_dict()
         for dotted, value in overrides.items():
             section, key = split_key(dotted)
             values[section][key] = value
-        text = self.text
-        lines = "\n".join(f"#   {k} = {v!r}" for k, v in overrides.items())
-        text = f"{text.rstrip()}\n\n# overrides applied by granpde:\n{lines}\n"
-        return Case(values, text=text, name=self.name)
+        typed = Case(values, text=self.text, name=self.name)  # validated and typed from the table
+        applied = {dotted: typed.get(dotted) for dotted in overrides}
+        case = Case(values, text=text_with_overrides(self.text, applied), name=self.name)
+        case.overrides = {**self.overrides, **applied}
+        return case
 
     def _check_consistency(self):
         if self.domain.length is not None and "length_over_D" in self._explicit_keys():
@@ -215,6 +224,86 @@ class Case:
 
     def __repr__(self):
         return f"Case({self.name!r})"
+
+
+def _toml_value(value) -> str:
+    """A TOML literal for a case value (scalars, strings, lists of inline tables)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"no TOML form for {value!r}")
+
+
+def _bracket_depth(line: str) -> int:
+    """Net count of open brackets/braces on a line, outside strings and comments."""
+    depth, quote = 0, None
+    for ch in line:
+        if quote:
+            if ch == quote:
+                quote = None
+        elif ch in "\"'":
+            quote = ch
+        elif ch == "#":
+            break
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+    return depth
+
+
+def text_with_overrides(text: str, overrides: dict) -> str:
+    """The case text with each ``section.key`` set to its new value in place.
+
+    The old line is replaced (its value kept in a comment); a key the text
+    does not set is added at the end of its section (the section is added if
+    missing).  A list of the overrides applied closes the text.
+    """
+    lines = text.rstrip("\n").split("\n") if text.strip() else []
+    for dotted, value in overrides.items():
+        section, key = dotted.split(".")
+        # TOML has no null: a key set to None (its optional default) is taken out
+        new = f"# {key}: unset by an override (its default)" if value is None else f"{key} = {_toml_value(value)}"
+        header = re.compile(rf"^\s*\[\s*{re.escape(section)}\s*\]\s*(#.*)?$")
+        start = next((i for i, ln in enumerate(lines) if header.match(ln)), None)
+        if start is None:
+            if value is not None:
+                lines += ["", f"[{section}]", f"{new}  # added by an override"]
+            continue
+        end = next((i for i in range(start + 1, len(lines)) if re.match(r"^\s*\[", lines[i])), len(lines))
+        keyline = re.compile(rf"^\s*{re.escape(key)}\s*=")
+        hit = next((i for i in range(start + 1, end) if keyline.match(lines[i])), None)
+        if hit is None:
+            if value is None:
+                continue
+            last = end
+            while last - 1 > start and not lines[last - 1].strip():
+                last -= 1
+            lines.insert(last, f"{new}  # added by an override")
+            continue
+        stop, depth = hit, _bracket_depth(lines[hit].split("=", 1)[1])
+        while depth > 0 and stop + 1 < end:
+            stop += 1
+            depth += _bracket_depth(lines[stop])
+        old = " ".join(ln.strip() for ln in lines[hit:stop + 1])
+        lines[hit:stop + 1] = [f"{new}  # overridden (was: {old})"]
+    if overrides:
+        lines += ["", "# overrides applied by granpde:"]
+        lines += [f"#   {k} = {'(default)' if v is None else _toml_value(v)}" for k, v in overrides.items()]
+    return "\n".join(lines) + "\n"
 
 
 def load_case(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Case:

@@ -1,19 +1,25 @@
-"""netCDF output: one metadata table, an incremental writer, Dataset reading.
+"""netCDF output: one metadata table, one attributes builder, an incremental writer, Dataset I/O.
 
-Files follow CF-1.10: dimensions ``time`` (unlimited) and ``z``; every variable
-carries ``units`` and ``long_name`` from :data:`VARIABLES`; global attributes
-hold the case text, the versions, the solver settings and a ``history`` line.
-Each stored time is flushed to disk as it is computed, so an interrupted run
-keeps everything up to its last output time; ``status`` says how the run
-ended ("running", "complete", "interrupted", "stopped").
+Every file granpde writes (run, dispersion, verify, sweep) carries the global
+attributes of :func:`file_attributes` (CF header, provenance: the case text
+as run, the command line, versions with the git revision, dates) and follows
+CF-1.8 (:data:`CONVENTIONS`): units on every variable, time as "seconds since"
+the run's start, no ``_FillValue`` on coordinates, no string coordinates, no
+variable names that differ only in case.  A run has dimensions ``time``
+(unlimited) and ``z``; every variable carries ``units`` and ``long_name`` from
+:data:`VARIABLES`.  Each stored time is flushed to disk as it is computed, so
+an interrupted run keeps everything up to its last output time; ``status``
+says how the run ended ("running", "complete", "interrupted", "stopped").
 """
 
 from __future__ import annotations
 
 import datetime
+import functools
 import json
 import os
 import platform
+import subprocess
 from pathlib import Path
 
 import netCDF4
@@ -23,15 +29,36 @@ import pde
 import scipy
 import xarray as xr
 
-from ._version import __version__
+from ._version import __version__, command_line
 
-__all__ = ["VARIABLES", "NetCDFWriter", "global_attributes", "open_run", "versions"]
+__all__ = [
+    "CONVENTIONS",
+    "FILE_KINDS",
+    "VARIABLES",
+    "NetCDFWriter",
+    "command_line",
+    "file_attributes",
+    "global_attributes",
+    "granpde_version",
+    "open_run",
+    "time_units",
+    "versions",
+    "write_dataset",
+]
 
-#: name -> (units, long_name, standard_name or None)
+#: the CF version the files declare: the newest that both cfchecks (4.1 knows up to
+#: CF-1.8) and the IOOS compliance checker check; nothing of CF-1.9/1.10 is used
+CONVENTIONS = "CF-1.8"
+
+#: what the ``granpde_file`` attribute says a file is
+FILE_KINDS = ("run", "dispersion", "verify", "sweep")
+
+#: name -> (units, long_name, standard_name or None); the time units get the run's epoch (:func:`time_units`)
 VARIABLES = {
     "time": ("s", "time since the start of the run", "time"),
     "z": ("m", "position along the tube, positive downwards", None),
-    "P": ("Pa", "air pressure", "air_pressure"),
+    # not "P": CF names must differ by more than case from "p"
+    "pressure": ("Pa", "air pressure P", "air_pressure"),
     "p": ("1", "relative air-pressure perturbation P/P_0 - 1", None),
     "v": ("m s-1", "grain speed, positive downwards", None),
     "c": ("1", "grain compactness (solid volume fraction)", None),
@@ -48,10 +75,60 @@ DERIVED = {
 }
 
 
+_TITLES = {
+    "run": "granpde run of case {}",
+    "dispersion": "granpde linear dispersion of case {}",
+    "verify": "granpde verify: linear growth rates of case {}",
+    "sweep": "granpde sweep of case {}",
+}
+
+@functools.cache
+def granpde_version() -> str:
+    """The package version; run from a git checkout, with ``+g<revision>`` and ``.dirty`` if modified."""
+    root = Path(__file__).resolve().parent.parent
+    if not (root / ".git").exists():
+        return __version__
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "--short=12", "HEAD"],
+                             capture_output=True, text=True, timeout=20)
+        status = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                                capture_output=True, text=True, timeout=20)
+    except (OSError, subprocess.SubprocessError):
+        return __version__
+    if rev.returncode != 0:
+        return __version__
+    dirty = ".dirty" if status.returncode != 0 or status.stdout.strip() else ""
+    return f"{__version__}+g{rev.stdout.strip()}{dirty}"
+
+
+def _utc_now() -> datetime.datetime:
+    return datetime.datetime.now(datetime.UTC).replace(microsecond=0)
+
+
+def utc_stamp(now: datetime.datetime | None = None) -> str:
+    """``YYYY-MM-DDThh:mm:ssZ`` (the form of ``date_created`` and of each ``history`` line)."""
+    return f"{now or _utc_now():%Y-%m-%dT%H:%M:%SZ}"
+
+
+def time_units(start: datetime.datetime) -> str:
+    """CF time units with the run's start as the epoch: ``seconds since YYYY-MM-DD hh:mm:ss``."""
+    return f"seconds since {start:%Y-%m-%d %H:%M:%S}"
+
+
+def run_time_units(attrs: dict) -> str:
+    """Time units of a run: seconds since its ``date_created`` (now if absent)."""
+    try:
+        start = datetime.datetime.strptime(attrs["date_created"], "%Y-%m-%dT%H:%M:%SZ")
+    except (KeyError, ValueError):
+        start = _utc_now()
+    return time_units(start)
+
+
 def versions() -> dict[str, str]:
+    """Versions of granpde and the libraries that produced a file (CF-valid attribute names)."""
     return {
-        "granpde_version": __version__,
-        "py-pde_version": pde.__version__,
+        "granpde_version": granpde_version(),
+        "py_pde_version": pde.__version__,
         "numpy_version": np.__version__,
         "scipy_version": scipy.__version__,
         "numba_version": numba.__version__,
@@ -60,35 +137,89 @@ def versions() -> dict[str, str]:
     }
 
 
-def global_attributes(case, solver_info: dict) -> dict:
-    """Attributes of a run: CF header, case text, versions, solver, derived quantities."""
-    now = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+def file_attributes(case, kind: str, now: datetime.datetime | None = None, **extra) -> dict:
+    """The global attributes every file granpde writes carries.
+
+    Parameters
+    ----------
+    case : granpde.Case
+        The case as run (overrides applied).
+    kind : str
+        One of :data:`FILE_KINDS` (stored as ``granpde_file``; ``granpde plot`` reads it).
+    now : datetime, optional
+        Creation time (UTC); default now.
+    **extra
+        Further attributes, appended.
+
+    Returns
+    -------
+    dict
+        CF header (``Conventions``, ``title``, ``institution``, ``source``,
+        ``references``, ``history`` = date and the full command line,
+        ``date_created``), provenance (``case_name``, ``case_text``: the text
+        that was run with the overrides applied and listed, ``case_json``,
+        ``overrides``, ``host``, versions with the git revision), the closure
+        choices and the derived scalars (with ``<name>_units``).
+    """
+    if kind not in FILE_KINDS:
+        raise ValueError(f"kind: one of {', '.join(FILE_KINDS)}, got {kind!r}")
+    stamp = utc_stamp(now)
+    overrides = getattr(case, "overrides", {}) or {}
     attrs = {
-        "Conventions": "CF-1.10",
-        "title": f"granpde run of case {case.name}",
+        "Conventions": CONVENTIONS,
+        "title": _TITLES[kind].format(case.name),
         "institution": "granpde",
         "source": "granpde 1D two-phase model (Franklin & Zambrano 2015) on py-pde",
         "references": "E. M. Franklin and C. A. Zambrano, J. Braz. Soc. Mech. Sci. Eng. 37, 1507-1513 (2015)",
-        "history": f"{now} granpde run {case.name}",
+        "history": f"{stamp} {command_line()}",
+        "date_created": stamp,
+        "granpde_file": kind,
+        "host": platform.node(),
         "case_name": case.name,
         "case_text": case.text or "",
         # every key as validated (overrides applied): what --resume rebuilds the case from
         "case_json": json.dumps(case.as_dict()),
+        "overrides": "; ".join(f"{k}={json.dumps(v)}" for k, v in overrides.items()),
         "closure_model": case.closure.model,
         "wall_stress_sign": case.closure.wall_stress_sign,
         "coefficients": case.closure.coefficients,
         "plug_length": case.closure.plug_length,
         "forcing_mode": case.forcing.mode,
         "numerics_scheme": case.numerics.scheme,
-        "status": "running",
-        "stop_reason": "",
     }
     attrs.update(versions())
+    for key, (unit, _) in DERIVED.items():
+        attrs[key] = float(getattr(case, key))
+        attrs[f"{key}_units"] = unit
+    attrs.update(extra)
+    return attrs
+
+
+def global_attributes(case, solver_info: dict, now: datetime.datetime | None = None) -> dict:
+    """Attributes of a run: :func:`file_attributes` plus the solver settings and the run's status."""
+    attrs = file_attributes(case, "run", now=now, status="running", stop_reason="")
     for key, value in solver_info.items():
         attrs[f"solver_{key}"] = "none" if value is None else value
-    for key in DERIVED:
-        attrs[key] = float(getattr(case, key))
     return attrs
+
+
+def write_dataset(ds, path) -> Path:
+    """Write a Dataset (dispersion, verify, sweep) as CF netCDF, via ``path.part`` moved into place.
+
+    Coordinates get no ``_FillValue`` (CF 2.5.1), 64-bit integers are stored
+    as 32-bit ones (CF-1.8 has none); strings must not be coordinates (keep
+    them in attributes).
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".part")
+    encoding = {name: {"_FillValue": None} for name in ds.coords}
+    for name, var in ds.variables.items():
+        # CF-1.8 knows no 64-bit integers; granpde's integers (mode numbers, branches, counts) are small
+        if var.dtype == np.int64:
+            encoding.setdefault(name, {})["dtype"] = "int32"
+    ds.to_netcdf(tmp, encoding=encoding)
+    tmp.replace(path)
+    return path
 
 
 class NetCDFWriter:
@@ -132,16 +263,16 @@ class NetCDFWriter:
             var = ds.createVariable(name, "f8", (name,))
             self._describe(var, name)
             var.axis = "T" if name == "time" else "Z"
+        ds["time"].units = run_time_units(attrs)
+        ds["time"].calendar = "proleptic_gregorian"
         ds["z"].positive = "down"
         ds["z"][:] = z
-        names = ("P",) + self.fields if "p" in self.fields else self.fields
+        names = ("pressure",) + self.fields if "p" in self.fields else self.fields
         for name in names:
             var = ds.createVariable(name, "f8", ("time", "z"), zlib=True, complevel=1)
             self._describe(var, name)
         for key, value in attrs.items():
             setattr(ds, key, value)
-        for key, (unit, _) in DERIVED.items():
-            setattr(ds, f"{key}_units", unit)
         self.ds = ds
         ds.sync()
 
@@ -164,7 +295,7 @@ class NetCDFWriter:
         for row, name in enumerate(self.fields):
             self.ds[name][i, :] = data[row]
         if "p" in self.fields:
-            self.ds["P"][i, :] = self.P0 * (1.0 + data[self.fields.index("p")])
+            self.ds["pressure"][i, :] = self.P0 * (1.0 + data[self.fields.index("p")])
         self.ds.sync()
 
     def close(self, status: str = "complete", reason: str = "", **attrs) -> Path:
@@ -179,7 +310,11 @@ class NetCDFWriter:
 
 
 def open_run(path):
-    """Open a run's netCDF as an :class:`xarray.Dataset` (coordinates z in m, time in s)."""
+    """Open a run's netCDF as an :class:`xarray.Dataset` (coordinates z in m, time in s since the start).
+
+    Times stay numbers (``decode_times=False``): xarray would turn "seconds
+    since <start>" into dates.
+    """
     return xr.open_dataset(path, decode_times=False)
 
 
@@ -194,12 +329,13 @@ def dataset_from_arrays(times, states, z, fields, attrs, P0):
     for row, name in enumerate(fields):
         data_vars[name] = (("time", "z"), states[:, row, :])
     if "p" in fields:
-        data_vars["P"] = (("time", "z"), P0 * (1.0 + states[:, fields.index("p"), :]))
+        data_vars["pressure"] = (("time", "z"), P0 * (1.0 + states[:, fields.index("p"), :]))
     ds = xr.Dataset(data_vars, coords=coords, attrs=attrs)
     for name in list(ds.variables):
         units, long_name, standard = VARIABLES[name]
         ds[name].attrs.update(units=units, long_name=long_name)
         if standard:
             ds[name].attrs["standard_name"] = standard
-    ds["z"].attrs["positive"] = "down"
+    ds["time"].attrs.update(units=run_time_units(attrs), calendar="proleptic_gregorian", axis="T")
+    ds["z"].attrs.update(positive="down", axis="Z")
     return ds

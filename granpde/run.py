@@ -13,9 +13,10 @@ import pde
 from pde.trackers.base import TrackerBase
 from pde.trackers.interrupts import FixedInterrupts
 
+from ._version import command_line
 from .case import Case
 from .closures import K_FORCE
-from .io import NetCDFWriter, dataset_from_arrays, global_attributes
+from .io import NetCDFWriter, dataset_from_arrays, global_attributes, utc_stamp
 from .model import GranularFlowPDE
 from .parameters import CaseError
 from .solvers import NonPhysicalState, make_solver
@@ -233,5 +234,5 @@ def resume(path, progress: bool = False):
         # started from, not by the state it resumes from)
         case = Case({**values, "solver": {**values.get("solver", {}), "dt": dt_stored}}, text=text, name=name)
     writer = NetCDFWriter(path, None, fields, {}, case.P0, append=True)
-    writer.ds.history = f"{writer.ds.history}\nresumed at t = {t_last!r} s"
+    writer.ds.history = f"{writer.ds.history}\n{utc_stamp()} {command_line()} (resumed at t = {t_last!r} s)"
     return simulate(case, progress=progress, initial=u_last, t_start=t_last, _resume_writer=writer)

@@ -24,3 +24,24 @@ def granpde_cli(tmp_path):
         )
 
     return run
+
+
+#: tiny files of every kind granpde writes (CF checkers, plots); cheap once the kernels are cached
+TINY_RUN = ["--set", "domain.points=32", "--set", "output.t_end=0.004", "--set", "output.interval=0.002"]
+TINY_PLUGS = ["--set", "domain.points=32", "--set", "domain.length_over_D=12.5", "--set", "output.t_end=1.0",
+              "--set", "output.interval=0.05"]
+TINY_VERIFY = ["--modes", "1,3", "--set", "domain.points=70", "--set", "output.t_end=0.05"]
+
+
+@pytest.fixture(scope="session")
+def granpde_files(tmp_path_factory):
+    """``{"run", "plug_run", "dispersion", "verify"}`` -> path of a tiny file written by the commands."""
+    from granpde.cli import main
+
+    d = tmp_path_factory.mktemp("granpde_files")
+    files = {k: d / f"{k}.nc" for k in ("run", "plug_run", "dispersion", "verify")}
+    assert main(["run", str(CASES / "default.toml"), "-o", str(files["run"]), "-q", *TINY_RUN]) == 0
+    assert main(["run", str(CASES / "plug_train.toml"), "-o", str(files["plug_run"]), "-q", *TINY_PLUGS]) == 0
+    assert main(["dispersion", str(CASES / "paper_fig3.toml"), "--kD", "0:1:41", "-o", str(files["dispersion"])]) == 0
+    assert main(["verify", str(CASES / "growth_check.toml"), *TINY_VERIFY, "-o", str(files["verify"])]) in (0, 1)
+    return files

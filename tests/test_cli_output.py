@@ -16,18 +16,18 @@ def test_run_writes_cf_netcdf_that_reopens(granpde_cli, tmp_path):
     out = tmp_path / "run.nc"
     r = granpde_cli("run", CASES / "default.toml", "-o", out, "-q", *TINY)
     assert r.returncode == 0, r.stderr
-    ds = xr.open_dataset(out)
-    assert ds.attrs["Conventions"] == "CF-1.10"
+    ds = xr.open_dataset(out, decode_times=False)
+    assert ds.attrs["Conventions"] == "CF-1.8"
     assert "[physics]" in ds.attrs["case_text"] and "domain.points" in ds.attrs["case_text"]
-    for key in ("granpde_version", "py-pde_version", "numpy_version", "solver_name", "solver_dt", "history"):
+    for key in ("granpde_version", "py_pde_version", "date_created", "numpy_version", "solver_name", "solver_dt", "history"):
         assert key in ds.attrs, key
     assert ds.attrs["status"] == "complete"
     assert ds.attrs["solver_name"] == "rk4"
-    assert ds["P"].attrs["units"] == "Pa" and ds["v"].attrs["units"] == "m s-1"
-    assert ds["z"].attrs["units"] == "m" and ds["time"].attrs["units"] == "s"
+    assert ds["pressure"].attrs["units"] == "Pa" and ds["v"].attrs["units"] == "m s-1"
+    assert ds["z"].attrs["units"] == "m" and ds["time"].attrs["units"].startswith("seconds since ")
     assert ds.sizes == {"time": 3, "z": 32}
     np.testing.assert_allclose(ds.time.values, [0, 0.002, 0.004], rtol=0, atol=1e-15)
-    np.testing.assert_allclose(ds.P.values, ds.attrs["P0"] * (1 + ds.p.values), rtol=1e-15)
+    np.testing.assert_allclose(ds.pressure.values, ds.attrs["P0"] * (1 + ds.p.values), rtol=1e-15)
     # the same run through the Python API gives the same numbers
     case = load_case(CASES / "default.toml", {"domain.points": 32, "output.t_end": 0.004, "output.interval": 0.002})
     mem = granpde.simulate(case)

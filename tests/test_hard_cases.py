@@ -313,11 +313,11 @@ def test_hard_case_stops_with_its_diagnosis(name, tmp_path):
     out = tmp_path / f"{name}.nc"
     case, ds, message = run_hard(name, output=out)
     verify(name, case, ds, message)
-    with xr.open_dataset(out) as f:
+    with xr.open_dataset(out, decode_times=False) as f:
         assert f.attrs["status"] == "stopped"
         assert f.attrs["stop_reason"] == message.removeprefix("run stopped: ")
         np.testing.assert_array_equal(f.p.values, ds.p.values)
-        assert np.isfinite(f.v.values).all() and (f.P.values > 0).all()
+        assert np.isfinite(f.v.values).all() and (f.pressure.values > 0).all()
 
 
 def test_hard_blowup_from_the_command_line(granpde_cli, tmp_path):

@@ -241,7 +241,7 @@ def test_short_plug_train_saturates():
     s = diagnostics.summary(ds)
     c = ds["c"].values
     assert c.min() > 0 and c.max() < case.physics.max_compactness
-    assert (ds["P"].values > 0).all()
+    assert (ds["pressure"].values > 0).all()
     assert s["saturated"] and s["n_plugs"] == 2
     assert s["wavelength_over_D"] == pytest.approx(6.25)
     assert 0.015 < s["amplitude"] < 0.03  # rms of c: well above the seed (0.006)

@@ -35,13 +35,13 @@ def test_sigterm_then_resume_is_bit_identical(tmp_path, monkeypatch, solver):
     with pytest.raises(RunStopped, match="interrupted"):
         simulate(case, output=out)
     monkeypatch.undo()
-    part = xr.open_dataset(out)
+    part = xr.open_dataset(out, decode_times=False)
     assert part.attrs["status"] == "interrupted"
     assert part.sizes["time"] == 4
     np.testing.assert_array_equal(part.v.values, reference.v.values[:4])
     part.close()
     resume(out)
-    full = xr.open_dataset(out)
+    full = xr.open_dataset(out, decode_times=False)
     assert full.attrs["status"] == "complete"
     assert "resumed at" in full.attrs["history"]
     np.testing.assert_allclose(full.time.values, reference.time.values, rtol=0, atol=1e-15)
@@ -72,7 +72,7 @@ def test_external_sigterm_leaves_a_valid_file(tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 1, err
     assert "interrupted" in err and "Traceback" not in err
-    ds = xr.open_dataset(out)
+    ds = xr.open_dataset(out, decode_times=False)
     assert ds.attrs["status"] == "interrupted"
     assert ds.attrs["t_final"] < 1000.0
     assert np.all(np.diff(ds.time.values) > 0)
@@ -88,11 +88,11 @@ def test_blow_up_stops_with_diagnosis_and_keeps_the_last_good_state(tmp_path, gr
                     "--set", "output.t_end=0.2", "--set", "output.interval=0.005")
     assert r.returncode == 1
     assert "pressure P" in r.stderr and "<= 0 at t =" in r.stderr and "z =" in r.stderr
-    ds = xr.open_dataset(out)
+    ds = xr.open_dataset(out, decode_times=False)
     assert ds.attrs["status"] == "stopped"
     assert "pressure P" in ds.attrs["stop_reason"]
     last = ds.isel(time=-1)
-    assert np.isfinite(last.p).all() and (last.P > 0).all()
+    assert np.isfinite(last.p).all() and (last.pressure > 0).all()
     t_bad = float(ds.attrs["stop_reason"].split("t = ")[1].split(" s")[0])
     assert 0 < t_bad - float(last.time) < 2 * ds.attrs["solver_dt"]  # one step before the problem
 

@@ -68,10 +68,10 @@ def dispersion_dataset(case_or_model, k, discrete: bool = False):
     """:func:`analyse` as an :class:`xarray.Dataset` (what ``granpde dispersion -o`` writes).
 
     Variables (dimensions ``branch``, ``field``, ``kD``; ``root`` for the
-    quartics): ``k`` (1/m), ``omega_r``, ``omega_i`` (rad/s, 1/s),
+    quartics): ``k`` (1/m), ``omega_r``, ``omega_i`` (rad/s),
     ``omega_i_td`` (1), ``celerity`` (m/s), ``eigenvector_re/_im``; for the
     paper family with every term on, ``quartic_printed`` and
-    ``quartic_correct``: the real roots omega_i (1/s) of the paper's printed
+    ``quartic_correct``: the real roots omega_i (rad/s) of the paper's printed
     quartic and of the correct one (:mod:`granpde.paper`).  Attributes hold
     the case text, the band edges and the fastest mode.
     """
@@ -84,44 +84,32 @@ def dispersion_dataset(case_or_model, k, discrete: bool = False):
     with np.errstate(divide="ignore", invalid="ignore"):
         celerity = np.where(res["k"] > 0, omega.real / res["k"], np.nan)
     nb = omega.shape[0]
+    # the components' names go in an attribute: a string coordinate is not CF
+    fields = " ".join(model.fields)
     data = {
         "k": (("kD",), res["k"], {"units": "m-1", "long_name": "wavenumber"}),
         "omega_r": (("branch", "kD"), omega.real, {"units": "rad s-1", "long_name": "angular frequency omega_r"}),
-        "omega_i": (("branch", "kD"), omega.imag, {"units": "s-1", "long_name": "growth rate omega_i"}),
+        "omega_i": (("branch", "kD"), omega.imag, {"units": "rad s-1", "long_name": "growth rate omega_i (imaginary part of omega)"}),
         "omega_i_td": (("branch", "kD"), omega.imag * td, {"units": "1", "long_name": "growth rate times t_d"}),
         "celerity": (("branch", "kD"), celerity, {"units": "m s-1", "long_name": "phase speed omega_r/k, positive downwards"}),
-        "eigenvector_re": (("branch", "field", "kD"), res["eigenvectors"].real, {"units": "1", "long_name": "eigenvector, real part"}),
-        "eigenvector_im": (("branch", "field", "kD"), res["eigenvectors"].imag, {"units": "1", "long_name": "eigenvector, imaginary part"}),
+        "eigenvector_re": (("branch", "field", "kD"), res["eigenvectors"].real, {"units": "1", "long_name": "eigenvector, real part", "fields": fields}),
+        "eigenvector_im": (("branch", "field", "kD"), res["eigenvectors"].imag, {"units": "1", "long_name": "eigenvector, imaginary part", "fields": fields}),
     }
     if case.closure.model == "paper" and all(getattr(case.terms, t) for t in _PAPER_TERMS):
         for name, quartic in (("printed", paper.printed_quartic), ("correct", paper.correct_quartic)):
             data[f"quartic_{name}"] = (
                 ("root", "kD"),
                 paper.quartic_real_roots(quartic(case, res["k"])),
-                {"units": "s-1", "long_name": f"real roots omega_i of the paper's {name} quartic (NaN: fewer real roots)"},
+                {"units": "rad s-1", "long_name": f"real roots omega_i of the paper's {name} quartic (NaN: fewer real roots)"},
             )
     fast = res["fastest"]
-    attrs = {
-        "Conventions": "CF-1.10",
-        "title": f"granpde linear dispersion of case {case.name}",
-        "references": "E. M. Franklin and C. A. Zambrano, J. Braz. Soc. Mech. Sci. Eng. 37, 1507-1513 (2015)",
-        "case_name": case.name,
-        "case_text": case.text or "",
-        "closure_model": case.closure.model,
-        "wall_stress_sign": case.closure.wall_stress_sign,
-        "coefficients": case.closure.coefficients,
-        "plug_length": case.closure.plug_length,
-        "forcing_mode": case.forcing.mode,
+    attrs = io.file_attributes(case, "dispersion")
+    attrs.update({
         "terms": " ".join(dict.fromkeys(t.name for t in [*model.family.terms, *getattr(model.family, "flux_terms", [])])),
         "discrete": int(discrete),
-        "numerics_scheme": case.numerics.scheme,
         "points": case.domain.points,
         "dz": case.dz,
-        "t_d": td,
-        "D": case.D,
-        "v0": case.v0,
-        "B1": case.B1,
-        "c_s": case.c_s,
+        "fields": fields,
         "band_kD_low": np.array([b[0] for b in res["bands_kD"]], dtype=float),
         "band_kD_high": np.array([b[1] for b in res["bands_kD"]], dtype=float),
         "fastest_kD": fast["kD"],
@@ -130,16 +118,14 @@ def dispersion_dataset(case_or_model, k, discrete: bool = False):
         "fastest_growth_td": fast["growth_td"],
         "fastest_celerity": fast["celerity"],
         "fastest_at_long_wave_end": int(fast["at_long_wave_end"]),
-    }
+    })
     if "long_wave_limit" in fast:
         attrs["long_wave_limit_growth_td"] = fast["long_wave_limit_td"]
-    attrs.update(io.versions())
     ds = xr.Dataset(
         {name: xr.Variable(*spec) for name, spec in data.items()},
         coords={
             "kD": ("kD", kD, {"units": "1", "long_name": "wavenumber times tube diameter"}),
-            "branch": ("branch", np.arange(nb), {"long_name": "branch, by growth rate, descending"}),
-            "field": ("field", list(model.fields)),
+            "branch": ("branch", np.arange(nb), {"units": "1", "long_name": "branch, by growth rate, descending"}),
         },
         attrs=attrs,
     )

@@ -56,7 +56,7 @@ import numpy as np
 import xarray as xr
 
 from .. import linear
-from ..io import versions
+from ..io import file_attributes
 from ..model import GranularFlowPDE
 from ..parameters import CaseError
 from ..run import RunStopped, simulate
@@ -523,31 +523,22 @@ def report_dataset(meas: Measurement, curve_points: int = 400):
         "k_grid": ("k_grid", k_grid[sel], {"units": "m-1", "long_name": "grid wavenumber"}),
         "k_curve": ("k_curve", k_curve, {"units": "m-1", "long_name": "wavenumber"}),
     }
-    attrs = {
-        "title": f"granpde verify: linear growth rates of case {case.name}",
-        "case_name": case.name,
-        "case_text": case.text or "",
-        "wall_stress_sign": case.closure.wall_stress_sign,
-        "coefficients": case.closure.coefficients,
-        "forcing_mode": case.forcing.mode,
-        "solver_name": case.solver.name,
-        "solver_dt": meas.dt if meas.dt is not None else "adaptive",
-        "numerics_scheme": case.numerics.scheme,
-        "points": case.domain.points,
-        "length": case.length,
-        "D": D,
-        "t_d": case.t_d,
-        "amplitude": meas.amplitude,
-        "wall_time_s": meas.wall_time,
-        "runs": meas.runs,
-        "run_status": meas.status,
-        "stop_reason": meas.stop_reason,
-        "max_rel_error_semidiscrete": meas.max_rel_error_semidiscrete,
-        "max_rel_error_continuous": meas.max_rel_error_continuous,
-        "max_rel_time_discretisation_error": time_discretisation_error(meas),
-        "notes": "\n".join(meas.notes),
-    }
-    attrs.update(versions())
+    attrs = file_attributes(
+        case, "verify",
+        solver_name=case.solver.name,
+        solver_dt=meas.dt if meas.dt is not None else "adaptive",
+        points=case.domain.points,
+        length=case.length,
+        amplitude=meas.amplitude,
+        wall_time_s=meas.wall_time,
+        runs=meas.runs,
+        run_status=meas.status,
+        stop_reason=meas.stop_reason,
+        max_rel_error_semidiscrete=meas.max_rel_error_semidiscrete,
+        max_rel_error_continuous=meas.max_rel_error_continuous,
+        max_rel_time_discretisation_error=time_discretisation_error(meas),
+        notes="\n".join(meas.notes),
+    )
     return xr.Dataset({k: (v[0], v[1], v[2]) for k, v in data.items()}, coords=coords, attrs=attrs)
 
 

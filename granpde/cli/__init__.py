@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .._version import __version__
+from .._version import __version__, record_command
 from ..parameters import CaseError
 from . import calibrate, dispersion, info, plugs, regime, run, verify
 
@@ -33,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    record_command(["granpde", *(sys.argv[1:] if argv is None else argv)])
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

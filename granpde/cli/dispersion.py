@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.dispersion import dispersion_dataset
+from ..io import write_dataset
 from ..parameters import CaseError
 from .common import add_case_arguments, load_from_args
 
@@ -134,13 +135,10 @@ def cmd_dispersion(args) -> int:
     case = load_from_args(args)
     ds = dispersion_dataset(case, kD / case.D, discrete=args.discrete)
     if args.output:
-        out = Path(args.output)
-        tmp = out.with_name(out.name + ".part")
         try:
-            ds.to_netcdf(tmp)
+            write_dataset(ds, args.output)
         except OSError as err:
-            raise CaseError(f"-o: cannot write {out} ({err})") from None
-        tmp.replace(out)
+            raise CaseError(f"-o: cannot write {args.output} ({err})") from None
     if args.plot:
         _plot(ds, args.plot)
     if args.json:

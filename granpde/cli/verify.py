@@ -10,6 +10,7 @@ import tempfile
 from pathlib import Path
 
 from ..analysis.verify import measure, report_dataset, report_json, report_table
+from ..io import write_dataset
 from ..parameters import CaseError
 from ..run import RunStopped
 from ..solvers import SolverError
@@ -58,7 +59,7 @@ def cmd_verify(args) -> int:
         tmp = tempfile.TemporaryDirectory()
         out = str(Path(tmp.name) / "report.nc")
     if out:
-        report_dataset(meas).to_netcdf(out)
+        write_dataset(report_dataset(meas), out)
     if args.json:
         print(json.dumps(report_json(meas)))
     else:
