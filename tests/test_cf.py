@@ -60,6 +60,7 @@ def ioos(path, test, tmp_path) -> tuple[int, dict]:
     report = tmp_path / f"{Path(path).stem}_{test.replace(':', '_')}.json"
     r = subprocess.run([_tool("compliance-checker"), f"--test={test}", "--format=json", f"--output={report}", str(path)],
                        capture_output=True, text=True, timeout=300)
+    assert report.exists(), r.stdout + r.stderr
     data = json.loads(report.read_text())
     result = next(iter(data.values()))
     return len(failed(result, "high_priorities")), result
