@@ -1,4 +1,4 @@
-"""The banded LU with its Woodbury border (granpde/solvers/banded.py) against dense algebra."""
+"""The banded LU with its bordered block (granpde/solvers/banded.py) against dense algebra."""
 
 import numpy as np
 import pytest
@@ -26,12 +26,12 @@ def dense(p, data):
 
 @pytest.mark.parametrize("nf,n,w", [(3, 16, 2), (3, 40, 2), (2, 31, 1), (1, 12, 3)])
 def test_periodic_band_solves_like_dense(nf, n, w):
-    """A periodic stencil pattern: band in the cell-major ordering plus the corners by Woodbury."""
+    """A periodic stencil pattern: band in the cell-major ordering, the first w cells as the separator."""
     rng = np.random.default_rng(n)
     p, data = random_values(periodic_pattern(nf, n, w), rng)
     system = BandedSystem(p, (nf, n))
     if n >= 16:  # (tiny systems may go to the border entirely: cheaper)
-        assert system.kl == (w + 1) * nf - 1 and system.rank == 2 * w * nf
+        assert system.kl == (w + 1) * nf - 1 and system.rank == w * nf
     for shift in (0.3, 50.0):  # 0.3: far from diagonally dominant, pivoting needed
         M = shift * np.eye(nf * n) - dense(p, data)
         r = rng.standard_normal(nf * n)
@@ -66,7 +66,7 @@ def test_open_band_with_border_rows_and_columns():
     rng = np.random.default_rng(1)
     p, data = random_values(pattern, rng)
     system = BandedSystem(p, (nf, n))
-    assert 0 < system.rank <= 4 * nf
+    assert system.rank == nf * extra  # the accumulators: no corners
     shift = 2.0
     M = shift * np.eye(nf * n) - dense(p, data)
     r = rng.standard_normal(nf * n)

@@ -1,18 +1,20 @@
-"""Banded LU with a low-rank border for ``(shift I - J) x = r``.
+"""Banded LU with a bordered (Schur) block for ``(shift I - J) x = r``.
 
 The Jacobian of a 1D stencil problem is a band in the cell-major ordering
 (all fields of cell 0, then of cell 1, ...) of half-width
 ``(w + 1) n_fields - 1`` for a stencil reaching w cells, apart from a few
-rows: the periodic corners (the first and last w cells), or the border rows
-and columns of extra unknowns.  Those rows R go into a low-rank correction,
+entries: the periodic corners (cells 0 .. w-1 against the last w cells), or
+the rows and columns of extra unknowns (an open tube's accumulators).  A
+small set S of unknowns covers every such entry (greedy vertex cover; the
+periodic case: the first w cells, |S| = w n_fields).  Ordering S last,
 
-    M = B + E_R C,     M^{-1} r = y - Z S^{-1} C y,   y = B^{-1} r,
-    Z = B^{-1} E_R,    S = I + C Z                       (Woodbury),
+    M = [[B, E], [F, G]],   B banded,
+    x_S = (G - F B^{-1} E)^{-1} (r_S - F B^{-1} r_B),   x_B = B^{-1} r_B - (B^{-1} E) x_S,
 
-with B the in-band part (LU with partial pivoting inside the band, the
-algorithm of LAPACK's ``dgbtf2``, compiled) and C the out-of-band entries
-of the rows R.  Cost: O(m w^2) per factorisation plus rank(R) solves, O(m
-(w + rank)) per solve, m = n_fields N.
+with B's LU by partial pivoting inside the band (the algorithm of LAPACK's
+``dgbtf2``, compiled: LAPACK's own ``dgbtrf``/``dgbtrs`` through scipy were
+slower than SuperLU on these small bands).  Cost: O(m w^2) plus |S| banded
+solves per factorisation, O(m (w + |S|)) per solve, m = n_fields n.
 """
 
 from __future__ import annotations
@@ -88,76 +90,92 @@ def band_solve(ab, kl, ku, ipiv, b):
 
 
 @njit(cache=True)
-def factor_system(data, shift, band_pos, diag_pos, out_pos, out_row, out_col, border, ab, ipiv, out_val, Z, Sinv, kl, ku):
-    """Scatter ``shift I - J`` (CSC values ``data``) into band and border, LU, Woodbury set-up.
+def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_row, E_col, F_row, F_col, kl, ku):
+    """Scatter ``shift I - J`` (J's CSC values ``data``) into B, E, F, G; LU of B; Schur complement.
 
-    Returns the first zero pivot or -1.
+    ``kind[p]``: 0 band (``pos`` a flat index of ``ab``), 1 E, 2 F (``pos``
+    the entry's slot), 3 G (``pos`` = row * s + col).  Returns the first
+    zero pivot of B or -1.
     """
     ab[:] = 0.0
+    G[:] = 0.0
     flat = ab.reshape(ab.size)
+    gflat = G.reshape(G.size)
+    nb = ab.shape[0]
     for p in range(data.size):
-        q = band_pos[p]
-        if q >= 0:
-            flat[q] = -data[p]
+        k = kind[p]
+        if k == 0:
+            flat[pos[p]] = -data[p]
+        elif k == 1:
+            E_val[pos[p]] = -data[p]
+        elif k == 2:
+            F_val[pos[p]] = -data[p]
         else:
-            out_val[out_pos[p]] = -data[p]
-    for q in diag_pos:
-        flat[q] += shift
+            gflat[pos[p]] = -data[p]
+    ldab = ab.shape[1]
+    for i in range(nb):
+        flat[i * ldab + kl + ku] += shift
+    s = G.shape[0]
+    for k in range(s):
+        G[k, k] += shift
     bad = band_lu(ab, kl, ku, ipiv)
-    if bad >= 0:
+    if bad >= 0 or s == 0:
         return bad
-    rank = border.size
-    if rank:
-        m = ab.shape[0]
-        col = np.empty(m)
-        S = np.eye(rank)
-        for k in range(rank):
-            col[:] = 0.0
-            col[border[k]] = 1.0
-            band_solve(ab, kl, ku, ipiv, col)
-            Z[k] = col
-            for e in range(out_row.size):
-                S[out_row[e], k] += out_val[e] * col[out_col[e]]
-        Sinv[:] = np.linalg.inv(S)
+    S = G.copy()
+    for k in range(s):
+        col = np.zeros(nb)
+        for e in range(E_row.size):
+            if E_col[e] == k:
+                col[E_row[e]] = E_val[e]
+        band_solve(ab, kl, ku, ipiv, col)
+        Z[k] = col
+        for e in range(F_row.size):
+            S[F_row[e], k] -= F_val[e] * col[F_col[e]]
+    Sinv[:] = np.linalg.inv(S)
     return -1
 
 
 @njit(cache=True)
-def solve_system(ab, kl, ku, ipiv, out_row, out_col, out_val, Z, Sinv, cm, r):
-    """x = (shift I - J)^{-1} r for the factors of :func:`factor_system`; r, x field-major."""
-    m = r.size
-    y = np.empty(m)
-    for i in range(m):
-        y[cm[i]] = r[i]
+def solve_system(ab, kl, ku, ipiv, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r):
+    """x = M^{-1} r with the factors of :func:`factor_system`; r and x in the state's (field-major) order."""
+    nb = ab.shape[0]
+    s = Sinv.shape[0]
+    y = np.empty(nb)
+    for i in range(nb):
+        y[i] = r[band_index[i]]
     band_solve(ab, kl, ku, ipiv, y)
-    rank = Z.shape[0]
-    if rank:
-        w = np.zeros(rank)
-        for e in range(out_row.size):
-            w[out_row[e]] += out_val[e] * y[out_col[e]]
-        c = Sinv @ w
-        for k in range(rank):
-            ck = c[k]
+    x = np.empty(r.size)
+    if s:
+        w = np.empty(s)
+        for k in range(s):
+            w[k] = r[sep_index[k]]
+        for e in range(F_row.size):
+            w[F_row[e]] -= F_val[e] * y[F_col[e]]
+        xs = Sinv @ w
+        for k in range(s):
+            x[sep_index[k]] = xs[k]
+            c = xs[k]
             zk = Z[k]
-            for i in range(m):
-                y[i] -= zk[i] * ck
-    x = np.empty(m)
-    for i in range(m):
-        x[i] = y[cm[i]]
+            for i in range(nb):
+                y[i] -= zk[i] * c
+    for i in range(nb):
+        x[band_index[i]] = y[i]
     return x
 
 
-def choose_halfwidth(ri, ci, nf, max_cells=8):
-    """Band half-width (in the cell-major ordering) that minimises band plus border work."""
-    d = np.abs(ci - ri)
-    best = None
-    for w in range(max_cells + 1):
-        bw = (w + 1) * nf - 1
-        rank = np.unique(ri[d > bw]).size
-        cost = 2 * bw * bw + 4 * rank * bw + 8 * (3 * bw + 2 * rank)
-        if best is None or cost < best[0]:
-            best = (cost, bw)
-    return best[1]
+def _cover(ri, ci, limit):
+    """Greedy vertex cover of the entries (ri, ci) (off the diagonal): unknowns to take out of the band."""
+    keep = ri != ci
+    ri, ci = ri[keep], ci[keep]
+    chosen = []
+    while ri.size:
+        if len(chosen) >= limit:
+            return None
+        v = int(np.argmax(np.bincount(np.concatenate([ri, ci]))))
+        chosen.append(v)
+        keep = (ri != v) & (ci != v)
+        ri, ci = ri[keep], ci[keep]
+    return np.array(sorted(chosen), dtype=np.int64)
 
 
 class BandedSystem:
@@ -169,53 +187,81 @@ class BandedSystem:
         Structure of J in the field-major ordering of a state (n_fields, n)
         (``u.ravel()``); J's values are given in its sorted CSC order.
     shape : (n_fields, n)
-    max_rank : int, optional
-        Refuse (``ValueError``) a pattern whose border would have more rows
-        (not a narrow band: spectral schemes, filters).
+    max_rank : int
+        Refuse (``ValueError``) a pattern that needs a larger separator (not a
+        narrow band: spectral schemes, filters).
+
+    Attributes
+    ----------
+    kl, ku : int
+        Band half-widths of B.
+    rank : int
+        Size of the separator S.
     """
 
-    def __init__(self, pattern, shape, max_rank: int | None = None):
+    def __init__(self, pattern, shape, max_rank: int = 64):
         nf, n = shape
         m = nf * n
         csc = sp.csc_matrix(pattern)
         csc.sort_indices()
-        self.pattern = csc
         rows = csc.indices.astype(np.int64)
         cols = np.repeat(np.arange(m), np.diff(csc.indptr))
         cm = ((np.arange(m) % n) * nf + np.arange(m) // n).astype(np.int64)
         ri, ci = cm[rows], cm[cols]
-        bw = choose_halfwidth(ri, ci, nf)
+        best = None
+        for w in range(9):  # stencils reach a few cells; the cost decides
+            bw = (w + 1) * nf - 1
+            far = np.abs(ci - ri) > bw
+            if far.sum() > 2 * max_rank * m:
+                continue
+            sep = _cover(ri[far], ci[far], max_rank)
+            if sep is None or 4 * bw >= m:
+                continue
+            cost = 2 * bw * bw + 4 * sep.size * bw + 8 * (3 * bw + 2 * sep.size)
+            if best is None or cost < best[0]:
+                best = (cost, bw, sep)
+        if best is None:
+            raise ValueError(f"not a narrow band: no band with a separator of <= {max_rank} unknowns")
+        _, bw, sep = best
         self.kl = self.ku = kl = ku = int(bw)
+        self.rank = s = sep.size
         ldab = 2 * kl + ku + 1
-        outside = np.abs(ci - ri) > bw
-        border = np.unique(ri[outside]).astype(np.int64)
-        if max_rank is not None and (border.size > max_rank or 4 * bw >= m):
-            raise ValueError(f"not a narrow band: half-width {bw}, {border.size} border rows of {m}")
-        rank_of = -np.ones(m, dtype=np.int64)
-        rank_of[border] = np.arange(border.size)
-        self.band_pos = np.where(outside, -1, ci * ldab + (kl + ku + ri - ci)).astype(np.int64)
-        self.out_pos = -np.ones(rows.size, dtype=np.int64)
-        self.out_pos[outside] = np.arange(int(outside.sum()))
-        self.out_row = rank_of[ri[outside]].astype(np.int64)
-        self.out_col = ci[outside].astype(np.int64)
-        self.out_val = np.zeros(int(outside.sum()))
-        self.diag_pos = (np.arange(m) * ldab + kl + ku).astype(np.int64)
-        self.border = border
-        self.ab = np.zeros((m, ldab))
-        self.ipiv = np.zeros(m, dtype=np.int64)
-        self.Z = np.zeros((border.size, m))
-        self.Sinv = np.zeros((border.size, border.size))
-        self.cm = cm
-        self.rank = border.size
+        in_sep = np.zeros(m, dtype=bool)
+        in_sep[sep] = True
+        # positions: band unknowns keep their cell-major order, separator last
+        bpos = np.cumsum(~in_sep) - 1
+        spos = np.cumsum(in_sep) - 1
+        rs, cs = in_sep[ri], in_sep[ci]
+        kind = np.where(~rs & ~cs, 0, np.where(~rs & cs, 1, np.where(rs & ~cs, 2, 3))).astype(np.int64)
+        pos = np.zeros(rows.size, dtype=np.int64)
+        b = kind == 0
+        pos[b] = bpos[ci[b]] * ldab + (kl + ku + bpos[ri[b]] - bpos[ci[b]])
+        e, f, g = kind == 1, kind == 2, kind == 3
+        pos[e] = np.arange(int(e.sum()))
+        pos[f] = np.arange(int(f.sum()))
+        pos[g] = spos[ri[g]] * s + spos[ci[g]]
+        self.kind, self.pos = kind, pos
+        self.E_row, self.E_col = bpos[ri[e]].astype(np.int64), spos[ci[e]].astype(np.int64)
+        self.F_row, self.F_col = spos[ri[f]].astype(np.int64), bpos[ci[f]].astype(np.int64)
+        self.E_val, self.F_val = np.zeros(int(e.sum())), np.zeros(int(f.sum()))
+        field_major = np.argsort(cm)  # cell-major position -> index in u.ravel()
+        self.band_index = field_major[~in_sep].astype(np.int64)
+        self.sep_index = field_major[in_sep].astype(np.int64)
+        self.ab = np.zeros((m - s, ldab))
+        self.ipiv = np.zeros(m - s, dtype=np.int64)
+        self.G = np.zeros((s, s))
+        self.Z = np.zeros((s, m - s))
+        self.Sinv = np.zeros((s, s))
 
     def factor(self, shift: float, data: np.ndarray):
-        """Factor ``shift I - J`` (J's CSC values ``data``); returns ``solve(r)``."""
-        bad = factor_system(data, float(shift), self.band_pos, self.diag_pos, self.out_pos, self.out_row, self.out_col,
-                            self.border, self.ab, self.ipiv, self.out_val, self.Z, self.Sinv, self.kl, self.ku)
+        """Factor ``shift I - J`` (J's CSC values ``data``); returns ``solve(r)``, valid until the next call."""
+        bad = factor_system(data, float(shift), self.pos, self.kind, self.ab, self.ipiv, self.E_val,
+                            self.F_val, self.G, self.Z, self.Sinv, self.E_row, self.E_col, self.F_row, self.F_col,
+                            self.kl, self.ku)
         if bad >= 0:
             raise np.linalg.LinAlgError(f"singular matrix: zero pivot in row {bad} of the banded LU")
         return self.solve
 
     def solve(self, r: np.ndarray) -> np.ndarray:
-        return solve_system(self.ab, self.kl, self.ku, self.ipiv, self.out_row, self.out_col, self.out_val,
-                            self.Z, self.Sinv, self.cm, np.ascontiguousarray(r, dtype=float))
+        return solve_system(self.ab, self.kl, self.ku, self.ipiv, self.F_row, self.F_col, self.F_val, self.Z,
+                            self.Sinv, self.band_index, self.sep_index, np.ascontiguousarray(r, dtype=float))

@@ -24,13 +24,18 @@ computed by forward (default) or central differences of the compiled
 18-20 colours for the plug train's band, however large N is); the forcing contributes the rank-one term ``e_v g^T`` with
 ``g = J_loc^T a + b`` from the closure's ``forcing_gradient`` (a = dF/df,
 b = dF/du).  The systems ``(M0 - e_v g^T) x = r``, ``M0 = I/(h gamma) -
-J_loc``, are solved by one sparse LU of M0 per step (SuperLU) and the
-Sherman-Morrison formula, so the held flow rate costs one extra solve per
-step, not a dense matrix.  The LU is done on the cell-major ordering (all
-fields of one cell together), where the periodic band is narrow.
+J_loc``, are solved by one LU of M0 per step and the Sherman-Morrison
+formula, so the held flow rate costs one extra solve per step, not a dense
+matrix.  The LU (:mod:`granpde.solvers.banded`) works on the cell-major
+ordering (all fields of one cell together), where the stencil is a band of
+half-width 8 for three fields; the periodic corners are a bordered block of
+the first two cells (Schur complement: 6 extra solves per factorisation).
+Patterns that are not narrow bands (spectral schemes) use SuperLU.
 
 Notes
 -----
+One step is :func:`rodas4_step` (new state and its error vector); the step
+size is :class:`StepController`'s; :class:`RosenbrockSolver` drives both.
 RODAS4 (Hairer & Wanner): 6 stages, order 4, embedded order 3, L-stable and
 stiffly accurate (u_new is the last stage value), coefficients in the
 transformed form of ``rodas.f``.  Step control: ``err = ||K_6 / (atol + rtol
@@ -268,8 +273,10 @@ class RosenbrockSolver(SolverBase):
             while t_end - t > 1e-12 * abs(t_end):
                 f0, f_loc = kern.rhs_split(u.reshape(shape), prm, mult, dz)
                 f0 = f0.ravel()
-                J = jac.local(u.reshape(shape))
-                g = jac.forcing_row(u, J, f_loc)
+                # a fresh Jacobian every step: RODAS4 is not a W-method (with one
+                # kept over 3 steps it took 8x the steps: docs/benchmarks.md)
+                jac.evaluate(u.reshape(shape))
+                g = jac.forcing_row(u, None, f_loc)
                 info["jacobians"] += 1
                 if control.h is None:
                     control.h = control.initial(u, f0, t_end - t)
@@ -287,10 +294,8 @@ class RosenbrockSolver(SolverBase):
                             code = kern.problem_code(u_bad.reshape(shape), prm) or 1
                             raise NonPhysicalState(describe_problem(model, u_bad.reshape(shape), code, t + h_try), t,
                                                    u.reshape(shape).copy())
-                        info["rejected"] += 1
                         control.failed(h_try)
-                        continue
-                    if control.judge(h_try, control.error_norm(u, u_new, err)):
+                    elif control.judge(h_try, control.error_norm(u, u_new, err)):
                         t += h_try
                         u = u_new
                         info["steps"] += 1

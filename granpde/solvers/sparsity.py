@@ -109,6 +109,19 @@ def colour_columns(pattern) -> np.ndarray:
 
 
 @njit(cache=True)
+def _csc_rmatvec(indptr, indices, data, a):
+    """J^T a for J in CSC (without building the transpose)."""
+    m = indptr.size - 1
+    out = np.zeros(m)
+    for j in range(m):
+        acc = 0.0
+        for p in range(indptr[j], indptr[j + 1]):
+            acc += data[p] * a[indices[p]]
+        out[j] = acc
+    return out
+
+
+@njit(cache=True)
 def _greedy_colours(col_ptr, col_rows, row_ptr, row_cols, m):
     """Greedy colouring loop (compiled: at N = 4096 the Python version took 2 s)."""
     colour = np.full(m, -1, dtype=np.int64)
@@ -169,8 +182,8 @@ class SparseJacobian:
         self.data = np.zeros(pattern.nnz)
         # The LU works on the cell-major ordering (all fields of cell 0, then
         # cell 1, ...), where a stencil of w cells is a band of half-width
-        # (w + 1) n_fields - 1 apart from a few rows (the periodic corners):
-        # banded LU plus a Woodbury border (banded.py).  Patterns that are not
+        # (w + 1) n_fields - 1 apart from a few entries (the periodic corners):
+        # banded LU with those unknowns as a bordered block (banded.py).  Patterns that are not
         # narrow bands (spectral schemes, filters) keep SuperLU, which on the
         # cell-major ordering without column reordering fills least.
         try:
@@ -188,19 +201,24 @@ class SparseJacobian:
             col = np.repeat(np.arange(nf * n), np.diff(cell.indptr))
             self.lu_diag = np.flatnonzero(cell.indices == col)
 
-    def local(self, u: np.ndarray) -> sp.csc_matrix:
-        """J_loc at state u (n_fields, N), CSC with the pattern's structure."""
+    def evaluate(self, u: np.ndarray) -> np.ndarray:
+        """Fill :attr:`data` (J_loc's CSC values) at state u (n_fields, N); returns it."""
         m = self.model
         self.module.jacobian_data(
             np.ascontiguousarray(u, dtype=float), m.prm, m.mult, m.dz, self.colour, self.n_colours,
             self.pattern.indices, self.pattern.indptr, self.typical, self.data, self.central,
         )
+        return self.data
+
+    def local(self, u: np.ndarray) -> sp.csc_matrix:
+        """J_loc at state u (n_fields, N), CSC with the pattern's structure."""
+        self.evaluate(u)
         return sp.csc_matrix((self.data.copy(), self.pattern.indices, self.pattern.indptr), shape=self.pattern.shape)
 
     def factor(self, shift: float):
         """LU of ``shift I - J_loc`` at the last :meth:`local` state; returns ``solve(r)``.
 
-        Banded LU with the Woodbury border when the pattern is a narrow band
+        Banded LU with the bordered block (:mod:`granpde.solvers.banded`) when the pattern is a narrow band
         in the cell-major ordering, SuperLU otherwise.  A banded ``solve`` is
         valid until the next ``factor``.
         """
@@ -236,9 +254,10 @@ class SparseJacobian:
 
         return solve
 
-    def forcing_row(self, u: np.ndarray, J_loc, f_loc: np.ndarray | None = None) -> np.ndarray | None:
+    def forcing_row(self, u: np.ndarray, J_loc=None, f_loc: np.ndarray | None = None) -> np.ndarray | None:
         """g, the Jacobian row of the forcing (length n_fields N), or None when F is constant.
 
+        ``J_loc``: a sparse J_loc, or None for the last :meth:`evaluate`;
         ``f_loc``: ``rhs_local(u)`` if already at hand.
         """
         if self.gradient is None:
@@ -248,6 +267,8 @@ class SparseJacobian:
         if f_loc is None:
             f_loc = m.kernels.rhs_local(u, m.prm, m.mult, m.dz)
         a, b = self.gradient(u, np.asarray(f_loc).reshape(self.shape), m.prm)
+        if J_loc is None:
+            return _csc_rmatvec(self.pattern.indptr, self.pattern.indices, self.data, a.ravel()) + b.ravel()
         return J_loc.T @ a.ravel() + b.ravel()
 
     def dense(self, u: np.ndarray) -> np.ndarray:
