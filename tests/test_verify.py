@@ -147,22 +147,15 @@ def test_cli_rejects_unresolved_sampling(capsys):
 
 
 # ----------------------------------------------------------------- solvers
-#: solvers too slow for the suite here (measured in docs/verification.md): py-pde
-#: builds and numba-compiles a new stepper per run (tens of seconds for two runs)
-EXPENSIVE = {
-    "pypde-euler": "py-pde compiles a new stepper per run",
-    "pypde-rk4": "py-pde compiles a new stepper per run (~20 s each)",
-    "pypde-euler-adaptive": "py-pde compiles a new stepper per run; tolerance-limited",
-    "pypde-rk45": "py-pde compiles a new stepper per run (~25 s each)",
-    "pypde-implicit": "py-pde compiles a new stepper per run",
-    "pypde-crank-nicolson": "py-pde compiles a new stepper per run",
-}
+#: py-pde builds and numba-compiles a new stepper per run (tens of seconds for
+#: two runs, docs/verification.md): these run in the slow set
+EXPENSIVE = {name for name in SOLVERS if name.startswith("pypde-")}
 
 
-@pytest.mark.parametrize("name", sorted(SOLVERS))
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in EXPENSIVE else n for n in sorted(SOLVERS)]
+)
 def test_every_solver(name, growth_case):
-    if name in EXPENSIVE:
-        pytest.skip(f"expensive here: {EXPENSIVE[name]}")
     spec = SOLVERS[name]
     over = {"solver.name": name, "output.t_end": 0.03}
     if not spec.fixed_step:
@@ -179,4 +172,9 @@ def test_every_solver(name, growth_case):
         # ... which is within the tolerance of the theory only for an accurate enough step
         if time_discretisation_error(meas) > 1e-4:
             return
+    if spec.fixed_step and spec.stability is None and spec.order == 1:
+        # py-pde's backward Euler (fixed-point iterations, no closed-form map):
+        # its O(dt) error at the default step is 8.8e-2 (docs/verification.md)
+        assert meas.max_rel_error_semidiscrete < 0.15
+        return
     assert meas.max_rel_error_semidiscrete < 1e-3
