@@ -1,4 +1,6 @@
-"""Every registered solver runs the same short case and agrees with a fine reference."""
+"""Every registered solver runs the same short nonlinear case and agrees with a fine reference.
+
+(Orders of accuracy against an exact solution: tests/test_solver_family.py.)"""
 
 import numpy as np
 import pytest
@@ -49,11 +51,6 @@ def test_solver_agrees_with_reference(name, reference):
     err = rel_err(ds, reference)
     assert err < TOLERANCE.get(name, 1e-4), err
     assert ds.attrs["solver_name"] == name
-
-
-def test_rk4_converges_at_fourth_order(reference):
-    errs = [rel_err(simulate(case_for("rk4", dt=dt)), reference) for dt in (1e-4, 5e-5)]
-    assert 3.6 < np.log2(errs[0] / errs[1]) < 4.4, errs
 
 
 def test_explicit_solver_refuses_an_unstable_step():
