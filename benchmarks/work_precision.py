@@ -309,13 +309,26 @@ def work_precision(case, quick: bool, repeats: int, ref_steps: int, kind: str = 
         log(f"  {name:22s} {json.dumps(dict(settings))}: wall {rec['wall']:.3g} s, "
             f"error {rec.get('error', float('nan')):.2e}" + ("" if rec.get("ok") else f"  FAILED {rec.get('failure')}"))
         runs.append(rec)
+    return {"reference": ref_info, "runs": runs, **targets(runs)}
+
+
+def by_solver(runs) -> dict:
+    """Runs grouped by solver name, in their order."""
     by = {}
     for r in runs:
         by.setdefault(r["solver"], []).append(r)
-    at = {name: time_at_target(rs) for name, rs in by.items()}
-    # the Controller's "solver" profile: stepping only, without py-pde's compilation
-    at_run = {name: time_at_target(rs, key="solver_s") for name, rs in by.items()}
-    return {"reference": ref_info, "runs": runs, "time_at_target": at, "stepping_time_at_target": at_run}
+    return by
+
+
+def targets(runs) -> dict:
+    """Time at the target error per solver: wall, and stepping only (the Controller's "solver"
+    profile, without py-pde's compilation; runs that have it)."""
+    by = by_solver(runs)
+    return {
+        "time_at_target": {name: time_at_target(rs) for name, rs in by.items()},
+        "stepping_time_at_target": {name: time_at_target([r for r in rs if "solver_s" in r], key="solver_s")
+                                    for name, rs in by.items()},
+    }
 
 
 def speedups(at):
@@ -675,11 +688,9 @@ def plot(result, path):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), sharey=True)
-    by = {}
     # (a Dedalus peer's errors are against its own reference: see docs/benchmarks.md)
-    for r in result["runs"] + (result.get("dedalus") or {}).get("runs", []):
-        if r.get("ok") and r.get("error") is not None:
-            by.setdefault(r["solver"], []).append(r)
+    by = by_solver([r for r in result["runs"] + (result.get("dedalus") or {}).get("runs", [])
+                    if r.get("ok") and r.get("error") is not None])
     for ax, key, label in zip(axes, ("wall", "solver_s"), ("wall time per solve (s)", "stepping time per solve (s), py-pde compilation excluded")):
         for name, runs in sorted(by.items()):
             ax.loglog([r[key] for r in runs], [max(r["error"], 1e-16) for r in runs], "o-", label=name)
@@ -692,6 +703,122 @@ def plot(result, path):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def scene_growth(quick, repeats) -> dict:
+    """The growth scene (upwind2): work-precision runs and the headline speed-ups."""
+    log("growth scene (cases/paper_fig3.toml, numerics.scheme = upwind2)")
+    growth = growth_scene()
+    wp = work_precision(growth, quick, repeats, ref_steps=640)
+    wp["title"] = "growth check (paper_fig3), upwind2, N = %d" % growth.domain.points
+    fastest, ratios = speedups(wp["time_at_target"])
+    run_only = speedups(wp["stepping_time_at_target"])[1]
+    return {"growth": wp, **ratios, "fastest_granpde_s": fastest,
+            "stepping_only": {k + "_stepping_only": v for k, v in run_only.items()}}
+
+
+def scene_growth_spectral(quick, repeats, ded) -> dict:
+    """The spectral growth scene with the Dedalus peer (quick: ETDRK4 at four steps only)."""
+    log("growth scene, spectral" + (" (Dedalus peer)" if quick else ""))
+    spec = growth_scene("spectral")
+    out = {}
+    if quick:
+        ref, ref_info = reference(spec, 640)
+        runs = []
+        for n in (5, 10, 20, 40):
+            rec = timed(spec, "etdrk4", repeats=repeats, dt=spec.output.t_end / n)
+            rec["error"] = rel_error(spec, rec.pop("u"), ref)
+            runs.append(rec)
+        runs += dedalus_runs(spec, ref, ded, quick=True)
+        wp = {"reference": ref_info, "runs": runs, **targets(runs)}
+        out["growth_spectral_dedalus"] = wp
+        granpde_best = wp["time_at_target"].get("etdrk4")
+    else:
+        wp = work_precision(spec, False, repeats, ref_steps=640, kind="spectral")
+        if ded:
+            ref, _ = reference(spec, 640)
+            wp["runs"] += dedalus_runs(spec, ref, ded, quick=False)
+            wp.update(targets(wp["runs"]))
+        wp["title"] = "growth check (paper_fig3), spectral, N = %d" % spec.domain.points
+        wp["speedups"] = speedups(wp["time_at_target"])[1]
+        out["growth_spectral"] = wp
+        granpde_best = min((t for n, t in wp["time_at_target"].items() if n in GRANPDE_SOLVERS and t), default=None)
+    if wp["time_at_target"].get("dedalus-rk443") and granpde_best:
+        out["speedup_vs_dedalus"] = wp["time_at_target"]["dedalus-rk443"] / granpde_best
+    return out
+
+
+def scene_plug_onset(repeats) -> dict:
+    """The plug-train onset from white noise (cases/plug_train.toml to PLUG_T_END)."""
+    plug = plug_train_scene()
+    if plug is None:
+        return {"plug_train": None}
+    log("plug-train onset (cases/plug_train.toml to t = %g s)" % PLUG_T_END)
+    wp = work_precision(plug, False, repeats, ref_steps=0, kind="plug")
+    wp["title"] = "plug-train onset (plug_train.toml, t_end = %g s), upwind2, N = %d" % (PLUG_T_END, plug.domain.points)
+    wp["speedups"] = speedups(wp["time_at_target"])[1]
+    return {"plug_train": wp}
+
+
+def scene_saturated(quick, repeats, ded, with_dedalus) -> dict:
+    """The saturated plug train (the state of cases/plug_train.toml at SATURATED_T), with its Dedalus peer."""
+    sat = saturated_plug_state()
+    if sat is None:
+        return {"plug_train_saturated": None}
+    sat_case, sat_u = sat
+    log("saturated plug train (cases/plug_train.toml from its state at t = %g s, %g s window)" % (SATURATED_T, SATURATED_WINDOW))
+    wp = work_precision(sat_case, quick, repeats, ref_steps=0, kind="saturated", initial=sat_u)
+    if ded and dedalus_plug_runs is not None and with_dedalus:
+        try:
+            # RK443 and SBDF2 at four step counts each against the 64000-step
+            # RK443 reference (the stability and N = 512 probes of
+            # dedalus_plug.py are left to its own command)
+            extra = dedalus_plug_runs(sat_case, sat_u, ded, quick=False, extras=False,
+                                      counts={"RK443": (1000, 4000, 8000, 16000), "SBDF2": (1000, 4000, 8000, 16000)})
+        except Exception as err:  # the peer failing is a result, not a crash of the benchmark
+            extra = {"failure": f"{type(err).__name__}: {err}"[:300]}
+        wp["dedalus"] = extra
+        wp["time_at_target"].update(extra.get("time_at_target", {}))
+    wp["title"] = "saturated plug train (plug_train.toml from t = %g s, %g s), upwind2, N = %d" % (
+        SATURATED_T, SATURATED_WINDOW, sat_case.domain.points)
+    wp["speedups"] = speedups(wp["time_at_target"])[1]
+    return {"plug_train_saturated": wp}
+
+
+def costs(quick) -> dict:
+    """Cost per step against the floor: ETDRK4 (spectral growth scene) and RODAS4 (plug train)."""
+    log("cost per step (spectral growth scene)")
+    rows = cost_per_step((128, 1024, 8192) if quick else (128, 256, 512, 1024, 2048, 4096, 8192))
+    log("cost per step of rodas4 (plug-train scene)")
+    rrows = rosenbrock_cost_per_step((128, 512, 2048) if quick else (128, 256, 512, 1024, 2048))
+    return {"cost_per_step": rows, "cost_per_step_over_floor": max(r["etdrk4_over_floor"] for r in rows),
+            "rodas4_cost_per_step": rrows, "rodas4_cost_per_step_over_floor": max(r["rodas4_over_floor"] for r in rrows)}
+
+
+def extras() -> dict:
+    """Full run only: peak memory, py-pde's per-solve compilation, its implicit solvers near the limit."""
+    growth = growth_scene()
+    log("peak memory")
+    out = {"peak_memory": peak_memory()}
+    log("py-pde per-solve compilation")
+    out["pypde_rk4_compile_s"] = pypde_compile_per_solve(growth)
+    log("py-pde implicit solvers near the explicit limit")
+    out["pypde_implicit"] = implicit_limits(growth)
+    return out
+
+
+def summary_of(result) -> dict:
+    """The headline keys (``--json``)."""
+    summary = {k: result.get(k) for k in ("speedup_vs_pypde_rk", "speedup_vs_scipy_bdf", "speedup_vs_dedalus",
+                                          "cost_per_step_over_floor", "rodas4_cost_per_step_over_floor",
+                                          "fastest_granpde_s", "target_error")}
+    summary["time_at_target_s"] = result["growth"]["time_at_target"]
+    summary.update(result["stepping_only"])
+    for key in ("plug_train", "plug_train_saturated"):
+        if result.get(key):
+            summary[key] = {"speedups": result[key]["speedups"], "time_at_target_s": result[key]["time_at_target"]}
+    summary["benchmark_wall_s"] = result["benchmark_wall_s"]
+    return summary
 
 
 def main(argv=None):
@@ -717,107 +844,18 @@ def main(argv=None):
     repeats = args.repeats or (3 if quick else 5)
     t_start = time.perf_counter()
     result = {"machine": machine(), "target_error": TARGET, "quick": quick, "repeats": repeats}
-
-    log("growth scene (cases/paper_fig3.toml, numerics.scheme = upwind2)")
-    growth = growth_scene()
-    wp = work_precision(growth, quick, repeats, ref_steps=640)
-    wp["title"] = "growth check (paper_fig3), upwind2, N = %d" % growth.domain.points
-    result["growth"] = wp
-    fastest, ratios = speedups(wp["time_at_target"])
-    result.update(ratios)
-    result["fastest_granpde_s"] = fastest
-    run_only = speedups(wp["stepping_time_at_target"])[1]
-    result["stepping_only"] = {k + "_stepping_only": v for k, v in run_only.items()}
-
     ded = dedalus_python()
-    if quick and ded:
-        # Dedalus is spectral: it is compared on the spectral growth scene
-        log("growth scene, spectral (Dedalus peer)")
-        spec = growth_scene("spectral")
-        ref, ref_info = reference(spec, 640)
-        runs = []
-        for n in (5, 10, 20, 40):
-            rec = timed(spec, "etdrk4", repeats=repeats, dt=spec.output.t_end / n)
-            rec["error"] = rel_error(spec, rec.pop("u"), ref)
-            runs.append(rec)
-        runs += dedalus_runs(spec, ref, ded, quick=True)
-        by = {}
-        for r in runs:
-            by.setdefault(r["solver"], []).append(r)
-        at = {name: time_at_target(rs) for name, rs in by.items()}
-        result["growth_spectral_dedalus"] = {"reference": ref_info, "runs": runs, "time_at_target": at}
-        if at.get("dedalus-rk443") and at.get("etdrk4"):
-            result["speedup_vs_dedalus"] = at["dedalus-rk443"] / at["etdrk4"]
+    result.update(scene_growth(quick, repeats))
+    if ded or not quick:
+        result.update(scene_growth_spectral(quick, repeats, ded))
     if not quick:
-        log("growth scene, spectral")
-        spec = growth_scene("spectral")
-        wp2 = work_precision(spec, False, repeats, ref_steps=640, kind="spectral")
-        if ded:
-            ref, _ = reference(spec, 640)
-            wp2["runs"] += dedalus_runs(spec, ref, ded, quick=False)
-            by = {}
-            for r in wp2["runs"]:
-                by.setdefault(r["solver"], []).append(r)
-            wp2["time_at_target"] = {name: time_at_target(rs) for name, rs in by.items()}
-            wp2["stepping_time_at_target"] = {name: time_at_target([r for r in rs if "solver_s" in r], key="solver_s")
-                                              for name, rs in by.items()}
-            at = wp2["time_at_target"]
-            if at.get("dedalus-rk443") and at.get("etdrk4"):
-                result["speedup_vs_dedalus"] = at["dedalus-rk443"] / min(t for n, t in at.items() if n in GRANPDE_SOLVERS and t)
-        wp2["title"] = "growth check (paper_fig3), spectral, N = %d" % spec.domain.points
-        wp2["speedups"] = speedups(wp2["time_at_target"])[1]
-        result["growth_spectral"] = wp2
-        plug = plug_train_scene()
-        if plug is not None:
-            log("plug-train onset (cases/plug_train.toml to t = %g s)" % PLUG_T_END)
-            wp3 = work_precision(plug, False, repeats, ref_steps=0, kind="plug")
-            wp3["title"] = "plug-train onset (plug_train.toml, t_end = %g s), upwind2, N = %d" % (PLUG_T_END, plug.domain.points)
-            wp3["speedups"] = speedups(wp3["time_at_target"])[1]
-            result["plug_train"] = wp3
-        else:
-            result["plug_train"] = None
-        sat = saturated_plug_state()
-        if sat is not None:
-            sat_case, sat_u = sat
-            log("saturated plug train (cases/plug_train.toml from its state at t = %g s, %g s window)" % (SATURATED_T, SATURATED_WINDOW))
-            wp4 = work_precision(sat_case, False, repeats, ref_steps=0, kind="saturated", initial=sat_u)
-            if ded and dedalus_plug_runs is not None and not args.no_dedalus_plug:
-                try:
-                    # RK443 and SBDF2 at four step counts each against the 64000-step
-                    # RK443 reference (the stability and N = 512 probes of
-                    # dedalus_plug.py are left to its own command)
-                    extra = dedalus_plug_runs(sat_case, sat_u, ded, quick=False, extras=False,
-                                              counts={"RK443": (1000, 4000, 8000, 16000), "SBDF2": (1000, 4000, 8000, 16000)})
-                except Exception as err:  # the peer failing is a result, not a crash of the benchmark
-                    extra = {"failure": f"{type(err).__name__}: {err}"[:300]}
-                wp4["dedalus"] = extra
-                wp4["time_at_target"].update(extra.get("time_at_target", {}))
-            wp4["title"] = "saturated plug train (plug_train.toml from t = %g s, %g s), upwind2, N = %d" % (
-                SATURATED_T, SATURATED_WINDOW, sat_case.domain.points)
-            wp4["speedups"] = speedups(wp4["time_at_target"])[1]
-            result["plug_train_saturated"] = wp4
-        else:
-            result["plug_train_saturated"] = None
-
-    log("cost per step (spectral growth scene)")
-    pts = (128, 1024, 8192) if quick else (128, 256, 512, 1024, 2048, 4096, 8192)
-    rows = cost_per_step(pts)
-    result["cost_per_step"] = rows
-    result["cost_per_step_over_floor"] = max(r["etdrk4_over_floor"] for r in rows)
-    log("cost per step of rodas4 (plug-train scene)")
-    rrows = rosenbrock_cost_per_step((128, 512, 2048) if quick else (128, 256, 512, 1024, 2048))
-    result["rodas4_cost_per_step"] = rrows
-    result["rodas4_cost_per_step_over_floor"] = max(r["rodas4_over_floor"] for r in rrows)
-
+        result.update(scene_plug_onset(repeats))
+        result.update(scene_saturated(quick, repeats, ded, with_dedalus=not args.no_dedalus_plug))
+    result.update(costs(quick))
     log("start-up")
     result["startup"] = startup(ROOT / "cases" / "default.toml", cold=not quick)
     if not quick:
-        log("peak memory")
-        result["peak_memory"] = peak_memory()
-        log("py-pde per-solve compilation")
-        result["pypde_rk4_compile_s"] = pypde_compile_per_solve(growth)
-        log("py-pde implicit solvers near the explicit limit")
-        result["pypde_implicit"] = implicit_limits(growth)
+        result.update(extras())
     result["benchmark_wall_s"] = time.perf_counter() - t_start
 
     if args.out:
@@ -827,15 +865,7 @@ def main(argv=None):
         for key in SCENE_KEYS:
             if result.get(key):
                 plot(result[key], args.out / f"work_precision_{key}{'_quick' if quick else ''}.png")
-    summary = {k: result[k] for k in ("speedup_vs_pypde_rk", "speedup_vs_scipy_bdf", "speedup_vs_dedalus",
-                                      "cost_per_step_over_floor", "rodas4_cost_per_step_over_floor",
-                                      "fastest_granpde_s", "target_error")}
-    summary["time_at_target_s"] = wp["time_at_target"]
-    summary.update(result["stepping_only"])
-    for key in ("plug_train", "plug_train_saturated"):
-        if result.get(key):
-            summary[key] = {"speedups": result[key]["speedups"], "time_at_target_s": result[key]["time_at_target"]}
-    summary["benchmark_wall_s"] = result["benchmark_wall_s"]
+    summary = summary_of(result)
     if args.json:
         print(json.dumps(summary, default=float))
     else:
