@@ -1,0 +1,474 @@
+"""Running a sweep on dask.distributed: one task per run, each record written at once.
+
+Layout of a sweep directory ``DIR``::
+
+    DIR/sweep.nc           the results Dataset (granpde.sweep.results), rewritten at the end
+    DIR/runs/ID.json       one record per finished run (status, message, diagnostics, timings)
+    DIR/runs/ID.nc         the run file itself when ``keep.runs = true``
+
+``ID`` is :func:`granpde.sweep.spec.run_hash` of the run's validated case:
+``--resume`` skips every run whose record says ``complete`` or ``stopped``
+(a physical outcome that a rerun would repeat) and runs the rest, including
+``failed`` ones (an exception or a worker that died too often).
+
+The client writes the records (workers only need a shared file system when
+run files are kept).  A run's task catches everything the run can raise and
+returns a record, so dask's own retry budget is spent only on workers that
+die: the scheduler reschedules the run of a lost worker up to
+``distributed.scheduler.allowed-failures`` times (``[run] retries`` on the
+LocalCluster this module starts) and the record counts those retries.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..parameters import CaseError
+from .spec import SweepSpec
+
+__all__ = ["run_sweep", "run_task", "warm_task", "open_client", "SweepRun", "DONE", "read_records"]
+
+#: statuses of a record that --resume does not recompute
+DONE = ("complete", "stopped")
+#: the sections whose values shape the compiled code (one warm-up per distinct combination)
+_STRUCTURE = ("closure", "terms", "numerics", "forcing")
+
+
+def _now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+# ----------------------------------------------------------------- the tasks
+def _case(payload):
+    from ..case import Case
+
+    return Case(payload["values"], text=payload["text"], name=payload["name"])
+
+
+def _prime(case) -> None:
+    """One step of ``case``: numba compiles lazily, at the first call, so this is
+    what loads the kernels and solver loops (or compiles them on a cold cache)."""
+    from ..run import RunStopped, simulate
+
+    tau = 1e-9 * case.output.t_end
+    try:
+        simulate(case.with_overrides({"output.t_end": tau, "output.interval": tau}))
+    except RunStopped:  # a first step that fails is the real run's business
+        pass
+
+
+def warm_task(payload: dict) -> dict:
+    """Compile (or load from the on-disk numba cache) what every run of this
+    structure uses; returns the time it took and the worker's process id."""
+    start = time.perf_counter()
+    _prime(_case(payload))
+    return {"compile_s": time.perf_counter() - start, "pid": os.getpid()}
+
+
+def _linear_prediction(case, kD, discrete) -> dict:
+    from .. import linear
+
+    k = kD / case.D
+    best = linear.fastest_mode(case, k, discrete)
+    bands = linear.unstable_band(case, k, discrete)
+    out = {
+        "linear_growth_rate": best["growth"],
+        "linear_wavelength_over_D": best["wavelength"] / case.D,
+        "linear_celerity": best["celerity"],
+        "linear_at_long_wave_end": bool(best["at_long_wave_end"]),
+        "band_kD_low": bands[0][0] * case.D if bands else float("nan"),
+        "band_kD_high": bands[-1][1] * case.D if bands else float("nan"),
+        "n_bands": len(bands),
+    }
+    return out
+
+
+def run_diagnostics(ds, last: float) -> dict:
+    """The per-run diagnostics of a run Dataset (plug statistics and growth)."""
+    from ..analysis import plugs
+
+    s = plugs.summary(ds, last=last)
+    out = {key: s[key] for key in ("wavelength_over_D", "celerity", "amplitude", "n_plugs", "t_final")}
+    out["saturated"] = bool(s["saturated"])
+    out["celerity_over_v0"] = s.get("celerity_over_v0", float("nan"))
+    out["growth_rate"] = plugs.growth_rate(ds)
+    return out
+
+
+def run_task(payload: dict) -> dict:
+    """One run of a sweep (a dask task): simulate, analyse, return the record.
+
+    Parameters
+    ----------
+    payload : dict
+        ``values``, ``text``, ``name`` of the validated case, ``run_id``,
+        ``run_file`` (path or None), ``last`` (diagnostics window), ``kD``,
+        ``discrete`` (linear prediction).
+
+    Returns
+    -------
+    dict
+        ``status`` (complete / stopped / failed / interrupted), ``message``,
+        ``diagnostics``, ``timing`` (``setup_s``: one step of the case, i.e.
+        kernel compile or cache load on a worker's first run; ``run_s``: the
+        run; ``diagnostics_s``), ``worker``.
+    """
+    import socket
+    import traceback
+
+    import numpy as np
+
+    t0 = time.perf_counter()
+    rec: dict[str, Any] = {"run_id": payload["run_id"], "started": _now(), "pid": os.getpid(),
+                           "host": socket.gethostname(), "diagnostics": {}, "timing": {}}
+    try:
+        from distributed import get_worker
+
+        rec["worker"] = get_worker().address
+    except (ImportError, ValueError):
+        rec["worker"] = None
+    try:
+        from ..run import RunStopped, simulate
+
+        case = _case(payload)
+        _prime(case)  # compile or load the kernels: timed apart from the run
+        t1 = time.perf_counter()
+        rec["timing"]["setup_s"] = t1 - t0
+        run_file = payload.get("run_file")
+        try:
+            ds = simulate(case, output=run_file, overwrite=True)
+            rec["status"], rec["message"] = "complete", "reached t_end"
+        except RunStopped as err:
+            ds = err.dataset
+            status = ds.attrs.get("status", "stopped") if ds is not None else "stopped"
+            rec["status"] = "interrupted" if status == "interrupted" else "stopped"
+            rec["message"] = str(err)
+        t2 = time.perf_counter()
+        rec["timing"]["run_s"] = t2 - t1
+        if ds is not None:
+            rec["timing"]["solve_s"] = float(ds.attrs.get("wall_time_s", float("nan")))
+        if ds is not None and ds.sizes.get("time", 0) >= 3:
+            try:
+                rec["diagnostics"] = run_diagnostics(ds, payload["last"])
+            except Exception as err:  # a degenerate run: keep its status, say why there is no diagnostic
+                rec["message"] += f"; diagnostics failed: {type(err).__name__}: {err}"
+        elif ds is not None:
+            rec["message"] += f"; no diagnostics ({ds.sizes.get('time', 0)} stored times)"
+        rec["diagnostics"].update(_linear_prediction(case, np.asarray(payload["kD"]), payload["discrete"]))
+        rec["timing"]["diagnostics_s"] = time.perf_counter() - t2
+    except Exception as err:  # anything else: this run failed, the others go on
+        rec["status"] = "failed"
+        rec["message"] = f"{type(err).__name__}: {err}"
+        rec["traceback"] = traceback.format_exc(limit=8)
+    rec["timing"]["total_s"] = time.perf_counter() - t0
+    rec["finished"] = _now()
+    return rec
+
+
+# ------------------------------------------------------------------ clients
+def open_client(scheduler: str | None = None, workers: int | None = None, retries: int = 2):
+    """A dask client and the cluster it started (None for an existing scheduler).
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        ``tcp://host:port`` of a running scheduler, or the path of its
+        scheduler file (``dask scheduler --scheduler-file``).  Default: a
+        LocalCluster of worker processes on 127.0.0.1.
+    workers : int, optional
+        LocalCluster size (default: the cores this process may use).
+    retries : int
+        LocalCluster only: how often a run whose worker died is rescheduled.
+    """
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        if workers is not None:
+            raise CaseError("--workers: the workers of an existing scheduler are its own (drop --workers)")
+        try:
+            if os.path.isfile(scheduler):
+                return Client(scheduler_file=scheduler, timeout="20s"), None
+            return Client(scheduler, timeout="20s"), None
+        except (OSError, TimeoutError, ValueError) as err:
+            raise CaseError(f"--scheduler: cannot connect to {scheduler} ({err})") from None
+    n = workers if workers is not None else len(os.sched_getaffinity(0))
+    if n < 1:
+        raise CaseError(f"--workers: must be >= 1, got {n}")
+    # one run per worker at a time: a second run queued on a busy worker would
+    # wait there while another worker idles (runs are long and uneven)
+    with dask.config.set({"distributed.scheduler.allowed-failures": retries,
+                          "distributed.scheduler.worker-saturation": 1.0}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, scheduler_port=0, silence_logs=40)
+    return Client(cluster), cluster
+
+
+def _suspicious(client, key: str) -> int | None:
+    """How often the scheduler saw a worker die while it ran ``key``."""
+
+    def count(dask_scheduler, key=key):  # nested: pickled by value, the scheduler needs no granpde
+        ts = dask_scheduler.tasks.get(key)
+        return None if ts is None else ts.suspicious
+
+    try:
+        return client.run_on_scheduler(count)
+    except Exception:  # the scheduler refuses run_on_scheduler: the count is unknown
+        return None
+
+
+# ------------------------------------------------------------------ records
+def read_records(out_dir: Path) -> dict[str, dict]:
+    """Every run record in ``DIR/runs`` by run id (unreadable ones skipped)."""
+    out = {}
+    for path in sorted((Path(out_dir) / "runs").glob("*.json")):
+        try:
+            rec = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(rec, dict) and "run_id" in rec:
+            out[rec["run_id"]] = rec
+    return out
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".json.part")
+    tmp.write_text(json.dumps(data, indent=1, default=float))
+    os.replace(tmp, path)
+
+
+@dataclass
+class SweepRun:
+    """What a sweep did: the Dataset, the records, and the counts."""
+
+    dataset: Any
+    records: dict[str, dict]
+    path: Path | None
+    computed: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)
+    warmup: list[dict] = field(default_factory=list)
+    wall_s: float = 0.0
+    interrupted: bool = False
+
+
+class Progress:
+    """A tqdm bar over runs on a terminal; a line every ``interval`` s otherwise."""
+
+    def __init__(self, total: int, stream=None, interval: float = 10.0, enabled: bool = True):
+        self.total, self.interval, self.enabled = total, interval, enabled
+        self.stream = stream or sys.stderr
+        self.done = self.failed = self.running = 0
+        self.t0 = self.last = time.perf_counter()
+        self.bar = None
+        if enabled and hasattr(self.stream, "isatty") and self.stream.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="run", file=self.stream, dynamic_ncols=True)
+
+    def update(self, done: int, failed: int, running: int, force: bool = False) -> None:
+        if not self.enabled:
+            return
+        new = done + failed - self.done - self.failed
+        self.done, self.failed, self.running = done, failed, running
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"done {done}, failed {failed}, running {running}", refresh=False)
+            self.bar.update(new)
+            return
+        now = time.perf_counter()
+        if force or now - self.last >= self.interval:
+            self.last = now
+            print(f"sweep: {done + failed}/{self.total} runs finished ({failed} failed), {running} running, "
+                  f"{now - self.t0:.0f} s", file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _prepare_dir(out_dir: Path, resume: bool, overwrite: bool) -> None:
+    runs = out_dir / "runs"
+    if out_dir.exists() and not out_dir.is_dir():
+        raise CaseError(f"-o {out_dir}: exists and is not a directory")
+    if runs.exists() and any(runs.iterdir()) and not (resume or overwrite):
+        raise CaseError(f"-o {out_dir}: holds a sweep already (--resume to continue it, --overwrite to start again)")
+    if overwrite and not resume:
+        shutil.rmtree(runs, ignore_errors=True)
+        (out_dir / "sweep.nc").unlink(missing_ok=True)
+    runs.mkdir(parents=True, exist_ok=True)
+
+
+def _structure(case) -> str:
+    d = case.as_dict()
+    return json.dumps({s: d[s] for s in _STRUCTURE} | {"solver": d["solver"]["name"]}, sort_keys=True)
+
+
+def run_sweep(spec: SweepSpec, out_dir, *, client=None, scheduler: str | None = None, workers: int | None = None,
+              resume: bool = False, overwrite: bool = False, progress: bool = True, interval: float = 10.0,
+              stream=None, on_record: Callable[[dict], None] | None = None) -> SweepRun:
+    """Run every point of a sweep as a dask task and write ``DIR/sweep.nc``.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+        From :func:`granpde.sweep.load_sweep`.
+    out_dir : str or Path
+        The sweep directory (records in ``runs/``, results in ``sweep.nc``).
+    client : distributed.Client, optional
+        Use this client (its cluster is left running).  Otherwise one is
+        opened from ``scheduler`` / ``workers`` (:func:`open_client`) and
+        closed at the end.
+    resume : bool
+        Skip the runs whose record in ``DIR/runs`` is complete or stopped.
+    overwrite : bool
+        Delete the records of an earlier sweep in ``DIR`` first.
+    progress, interval, stream
+        Progress bar on a terminal, else a line every ``interval`` s.
+    on_record : callable, optional
+        Called with each record as soon as it is written.
+
+    Returns
+    -------
+    SweepRun
+        ``dataset`` (also in ``DIR/sweep.nc``), ``records`` by run id,
+        ``computed`` and ``skipped`` run ids, ``counts`` by status.
+
+    Notes
+    -----
+    On KeyboardInterrupt (Ctrl-C; the CLI turns SIGTERM into one) the
+    pending runs are cancelled, ``sweep.nc`` is written with them as
+    ``pending`` and the exception propagates: every finished record stays.
+    """
+    import numpy as np
+    from distributed import wait
+
+    from .results import sweep_dataset, write_dataset
+
+    t_start = time.perf_counter()
+    out_dir = Path(out_dir)
+    _prepare_dir(out_dir, resume, overwrite)
+    points = spec.points()
+    done = {rid: r for rid, r in read_records(out_dir).items() if r.get("status") in DONE} if resume else {}
+    todo: dict[str, Any] = {}
+    for p in points:
+        if p.case is not None and p.run_id not in done and p.run_id not in todo:
+            todo[p.run_id] = p.case
+    records: dict[str, dict] = dict(done)
+    result = SweepRun(dataset=None, records=records, path=out_dir / "sweep.nc",
+                      skipped=sorted({p.run_id for p in points if p.run_id in done}))
+    own = client is None
+    cluster = None
+    bar = None
+    futures: dict[Any, str] = {}
+    try:
+        if todo:
+            if own:
+                client, cluster = open_client(scheduler, workers, spec.retries)
+            # one task per distinct code structure first: the kernels are compiled
+            # once into the on-disk cache, and every run after that loads them
+            warm = {}
+            for case in todo.values():
+                key = _structure(case)
+                if key not in warm:
+                    payload = {"values": case.as_dict(), "text": case.text, "name": case.name}
+                    warm[key] = client.submit(warm_task, payload, key=f"granpde-warm-{len(warm)}-{time.time_ns()}",
+                                              pure=False)
+            if progress:
+                print(f"sweep: {len(todo)} runs to do ({len(result.skipped)} already done); "
+                      f"loading or compiling the kernels ({len(warm)} structure(s))", file=stream or sys.stderr,
+                      flush=True)
+            wait(list(warm.values()))
+            result.warmup = [f.result() for f in warm.values() if f.status == "finished"]
+            for rid, case in todo.items():
+                payload = {"values": case.as_dict(), "text": case.text, "name": case.name, "run_id": rid,
+                           "run_file": str((out_dir / "runs" / f"{rid}.nc").resolve()) if spec.keep_runs else None,
+                           "last": spec.last, "kD": np.asarray(spec.kD).tolist(), "discrete": spec.discrete}
+                fut = client.submit(run_task, payload, key=f"granpde-run-{rid}", pure=False)
+                futures[fut] = rid
+            bar = Progress(len(todo), stream, interval, progress)
+            n_ok = n_bad = 0
+            pending = set(futures)
+            next_count = 0.0
+            running = 0
+            while pending:
+                try:
+                    finished, pending = wait(pending, timeout=min(1.0, interval), return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    finished = set()
+                for fut in finished:
+                    rid = futures[fut]
+                    rec = _collect(client, fut, rid)
+                    if rec["status"] == "interrupted":  # a worker's run stopped by a signal: not a result
+                        continue
+                    _write_json(out_dir / "runs" / f"{rid}.json", rec)
+                    records[rid] = rec
+                    result.computed.append(rid)
+                    if rec["status"] in DONE:
+                        n_ok += 1
+                    else:
+                        n_bad += 1
+                    if on_record is not None:
+                        on_record(rec)
+                    fut.release()
+                now = time.perf_counter()
+                if now >= next_count:  # the scheduler's view costs a round trip: once a second
+                    next_count = now + 1.0
+                    try:
+                        keys = {f.key for f in pending}
+                        threads = client.nthreads()
+                        running = sum(min(threads.get(w, 1), sum(k in keys for k in ks))
+                                      for w, ks in client.processing().items())
+                    except Exception:  # the count is cosmetic
+                        running = 0
+                bar.update(n_ok, n_bad, running)
+            bar.update(n_ok, n_bad, 0, force=True)
+    except KeyboardInterrupt:
+        result.interrupted = True
+        if futures and client is not None:
+            try:
+                client.cancel(list(futures))
+            except Exception:
+                pass
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+        result.wall_s = time.perf_counter() - t_start
+        result.dataset = sweep_dataset(spec, points, records, mode="full", wall_s=result.wall_s,
+                                       interrupted=result.interrupted)
+        write_dataset(result.dataset, result.path)
+        result.counts = {s: int((result.dataset["status"].values == s).sum())
+                         for s in ("complete", "stopped", "failed", "invalid", "pending")}
+        if own and client is not None:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    return result
+
+
+def _collect(client, fut, rid: str) -> dict:
+    """The record of a finished future; a task that raised (worker died too often) becomes ``failed``."""
+    retries = _suspicious(client, fut.key)
+    if fut.status == "finished":
+        rec = fut.result()
+    else:
+        try:
+            exc = fut.exception()
+        except Exception as err:  # cancelled
+            exc = err
+        name = type(exc).__name__
+        msg = f"{name}: {exc}"
+        if name == "KilledWorker":
+            msg = f"worker died while running it, {retries if retries is not None else 'several'} times (KilledWorker)"
+        rec = {"run_id": rid, "status": "failed", "message": msg, "diagnostics": {}, "timing": {},
+               "finished": _now()}
+    rec["retries"] = retries if retries is not None else -1
+    return rec

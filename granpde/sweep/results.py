@@ -1,0 +1,170 @@
+"""The results of a sweep as one xarray Dataset (``DIR/sweep.nc``).
+
+Dimensions are the sweep's: an axis is named by its key without the section
+(``mass_flow_rate``) and carries its values as coordinate; a zip group is
+named by the group (``run``), indexed 0..n-1, with each of its keys as a
+coordinate along it.  Per point: ``status`` (complete / stopped / failed /
+invalid / pending), ``message``, ``run_id`` and one variable per diagnostic
+with its units.  Attributes: the sweep file's text, the base case's text
+(``[set]`` applied) and path, and how the sweep was run.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..parameters import PARAMETERS, split_key
+
+__all__ = ["DIAGNOSTICS", "LINEAR_DIAGNOSTICS", "sweep_dataset", "write_dataset"]
+
+#: full runs: name -> (units, long name); values from the run records
+DIAGNOSTICS = {
+    "wavelength_over_D": ("1", "dominant wavelength of the saturated pattern over D (spectrum of the last part)"),
+    "celerity": ("m s-1", "pattern speed, + down (cross-correlation of consecutive profiles)"),
+    "celerity_over_v0": ("1", "pattern speed over the basic grain speed v_0"),
+    "amplitude": ("1", "mean rms of the plug indicator over the last part"),
+    "saturated": ("1", "1 when the amplitude is stationary over the last part, else 0"),
+    "n_plugs": ("1", "mean number of plugs per profile over the last part"),
+    "growth_rate": ("s-1", "growth rate of the rms amplitude over the first half of the run"),
+    "t_final": ("s", "last stored time of the run"),
+    "linear_growth_rate": ("s-1", "linear theory: growth rate of the fastest mode"),
+    "linear_wavelength_over_D": ("1", "linear theory: wavelength of the fastest mode over D"),
+    "linear_celerity": ("m s-1", "linear theory: phase speed of the fastest mode, + down"),
+    "band_kD_low": ("1", "linear theory: lower edge of the unstable band, kD"),
+    "band_kD_high": ("1", "linear theory: upper edge of the unstable band, kD"),
+}
+#: --linear: name -> (units, long name)
+LINEAR_DIAGNOSTICS = {
+    "growth_rate": ("s-1", "growth rate of the fastest mode"),
+    "wavelength_over_D": ("1", "wavelength of the fastest mode over D"),
+    "fastest_kD": ("1", "wavenumber of the fastest mode times D"),
+    "celerity": ("m s-1", "phase speed of the fastest mode, + down"),
+    "celerity_over_v0": ("1", "phase speed of the fastest mode over v_0"),
+    "at_long_wave_end": ("1", "1 when the growth rate peaks at the smallest kD sampled (no interior maximum)"),
+    "band_kD_low": ("1", "lower edge of the unstable band, kD (NaN: stable)"),
+    "band_kD_high": ("1", "upper edge of the unstable band, kD (NaN: stable)"),
+    "n_bands": ("1", "number of separate unstable bands"),
+}
+_TIMING = {
+    "setup_time": ("setup_s", "s", "model build in the worker (kernel compile or cache load)"),
+    "run_time": ("run_s", "s", "integration wall time"),
+    "task_time": ("total_s", "s", "wall time of the whole task"),
+}
+STATUSES = ("complete", "stopped", "failed", "invalid", "pending")
+
+
+def _coord_attrs(key: str) -> dict:
+    section, name = split_key(key)
+    par = PARAMETERS[section][name]
+    attrs = {"long_name": par.description, "sweep_key": key}
+    if par.unit and par.kind in ("float", "int"):
+        attrs["units"] = par.unit
+    return attrs
+
+
+def _array(values):
+    arr = np.asarray(values)
+    if arr.dtype.kind == "b":
+        return arr.astype(np.int8)
+    if arr.dtype.kind in "US":
+        return arr.astype(object)
+    return arr
+
+
+def sweep_dataset(spec, points, records: dict, mode: str = "full", wall_s: float | None = None,
+                  interrupted: bool = False):
+    """Assemble the Dataset of a sweep from its points and run records.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+    points : list of Point
+        ``spec.points()``.
+    records : dict
+        Run id -> record (``status``, ``message``, ``diagnostics``, ``timing``,
+        ``retries``).  A valid point without a record is ``pending``.
+    mode : {"full", "linear"}
+    """
+    import xarray as xr
+
+    from .. import __version__
+
+    dims = [d.name for d in spec.dims]
+    shape = spec.shape
+    table = DIAGNOSTICS if mode == "full" else LINEAR_DIAGNOSTICS
+    status = np.full(shape, "pending", dtype=object)
+    message = np.full(shape, "", dtype=object)
+    run_id = np.full(shape, "", dtype=object)
+    data = {name: np.full(shape, np.nan) for name in table}
+    timing = {name: np.full(shape, np.nan) for name in _TIMING}
+    retries = np.full(shape, -1, dtype=np.int32)
+    for p in points:
+        i = p.index
+        if p.error is not None:
+            status[i], message[i] = "invalid", p.error
+            continue
+        run_id[i] = p.run_id
+        rec = records.get(p.run_id)
+        if rec is None:
+            continue
+        status[i], message[i] = rec.get("status", "failed"), rec.get("message", "")
+        retries[i] = int(rec.get("retries", -1))
+        for name in table:
+            value = rec.get("diagnostics", {}).get(name)
+            if value is not None:
+                data[name][i] = float(value)
+        for name, (src, _, _) in _TIMING.items():
+            value = rec.get("timing", {}).get(src)
+            if value is not None:
+                timing[name][i] = float(value)
+    coords = {}
+    for d in spec.dims:
+        if d.zipped:
+            coords[d.name] = (d.name, np.arange(d.size), {"long_name": f"index along the zip group {d.name}"})
+            for key, values in d.values.items():
+                coords[split_key(key)[1]] = (d.name, _array(values), _coord_attrs(key))
+        else:
+            key, values = next(iter(d.values.items()))
+            coords[d.name] = (d.name, _array(values), _coord_attrs(key))
+    variables = {
+        "status": (dims, status, {"long_name": "outcome of the run", "flag_meanings": " ".join(STATUSES)}),
+        "message": (dims, message, {"long_name": "why the run ended (or the validation error)"}),
+        "run_id": (dims, run_id, {"long_name": "SHA-256 (16 hex digits) of the validated case; runs/ID.json"}),
+    }
+    for name, (units, long_name) in table.items():
+        variables[name] = (dims, data[name], {"units": units, "long_name": long_name})
+    if mode == "full":
+        variables["retries"] = (dims, retries, {"long_name": "reschedules after a worker died (-1: unknown)"})
+        for name, (_, units, long_name) in _TIMING.items():
+            variables[name] = (dims, timing[name], {"units": units, "long_name": long_name})
+    counts = {s: int((status == s).sum()) for s in STATUSES}
+    attrs = {
+        "Conventions": "CF-1.10",
+        "title": f"granpde sweep {spec.name} ({mode})",
+        "source": f"granpde {__version__}",
+        "sweep_mode": mode,
+        "sweep_file": str(spec.path) if spec.path is not None else "",
+        "sweep_text": spec.text,
+        "base_case_file": str(spec.base_path),
+        "base_case_text": spec.base.text,
+        "sweep_dims": " ".join(dims),
+        "interrupted": int(interrupted),
+        **{f"n_{s}": n for s, n in counts.items()},
+    }
+    if wall_s is not None:
+        attrs["wall_time_s"] = float(wall_s)
+    return xr.Dataset(variables, coords=coords, attrs=attrs)
+
+
+def write_dataset(ds, path) -> Path:
+    """Write ``ds`` to netCDF via ``PATH.part`` (a reader never sees half a file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part")
+    encoding = {name: {"dtype": str} for name, var in ds.variables.items() if var.dtype == object}
+    ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+    os.replace(tmp, path)
+    return path
