@@ -21,10 +21,12 @@ LocalCluster this module starts) and the record counts those retries.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -40,6 +42,10 @@ __all__ = ["run_sweep", "run_task", "warm_task", "open_client", "SweepRun", "DON
 DONE = ("complete", "stopped")
 #: the sections whose values shape the compiled code (one warm-up per distinct combination)
 _STRUCTURE = ("closure", "terms", "numerics", "forcing")
+
+
+#: HDF5 (under netCDF4) is not thread-safe: one run file written at a time per process
+_NETCDF_LOCK = threading.Lock()
 
 
 def _now() -> str:
@@ -144,7 +150,9 @@ def run_task(payload: dict) -> dict:
         rec["timing"]["setup_s"] = t1 - t0
         run_file = payload.get("run_file")
         try:
-            ds = simulate(case, output=run_file, overwrite=True)
+            # a worker with several threads would otherwise write two files at once
+            with _NETCDF_LOCK if run_file else contextlib.nullcontext():
+                ds = simulate(case, output=run_file, overwrite=True)
             rec["status"], rec["message"] = "complete", "reached t_end"
         except RunStopped as err:
             ds = err.dataset
@@ -162,7 +170,8 @@ def run_task(payload: dict) -> dict:
                 rec["message"] += f"; diagnostics failed: {type(err).__name__}: {err}"
         elif ds is not None:
             rec["message"] += f"; no diagnostics ({ds.sizes.get('time', 0)} stored times)"
-        rec["diagnostics"].update(_linear_prediction(case, np.asarray(payload["kD"]), payload["discrete"]))
+        if payload.get("linear_prediction", True):
+            rec["diagnostics"].update(_linear_prediction(case, np.asarray(payload["kD"]), payload["discrete"]))
         rec["timing"]["diagnostics_s"] = time.perf_counter() - t2
     except Exception as err:  # anything else: this run failed, the others go on
         rec["status"] = "failed"
@@ -390,7 +399,8 @@ def run_sweep(spec: SweepSpec, out_dir, *, client=None, scheduler: str | None = 
             for rid, case in todo.items():
                 payload = {"values": case.as_dict(), "text": case.text, "name": case.name, "run_id": rid,
                            "run_file": str((out_dir / "runs" / f"{rid}.nc").resolve()) if spec.keep_runs else None,
-                           "last": spec.last, "kD": np.asarray(spec.kD).tolist(), "discrete": spec.discrete}
+                           "last": spec.last, "kD": np.asarray(spec.kD).tolist(), "discrete": spec.discrete,
+                           "linear_prediction": spec.linear_prediction}
                 fut = client.submit(run_task, payload, key=f"granpde-run-{rid}", pure=False)
                 futures[fut] = rid
             bar = Progress(len(todo), stream, interval, progress)

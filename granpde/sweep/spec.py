@@ -18,6 +18,7 @@ dimension) and what to keep::
     [run]
     retries = 2                            # a run whose worker dies is retried this often
     last = 0.3333                          # fraction of each run the diagnostics analyse
+    linear_prediction = true               # also the fastest linear mode of each run's case
     [linear]                               # --linear: the wavenumbers sampled
     kD = { start = 0.005, stop = 8.0, num = 1600 }
     discrete = false
@@ -50,7 +51,7 @@ __all__ = ["Dimension", "Point", "SweepSpec", "load_sweep", "parse_sweep", "run_
 TOP_KEYS = ("base", "description", "set", "axes", "zip", "keep", "run", "linear")
 RANGE_KEYS = ("start", "stop", "num", "scale")
 KEEP_KEYS = {"runs": False}
-RUN_KEYS = {"retries": 2, "last": 1 / 3}
+RUN_KEYS = {"retries": 2, "last": 1 / 3, "linear_prediction": True}
 LINEAR_KEYS = {"kD": {"start": 0.005, "stop": 8.0, "num": 1600}, "discrete": False}
 
 
@@ -106,6 +107,8 @@ class SweepSpec:
     keep_runs : bool
     retries : int
     last : float
+    linear_prediction : bool
+        Full runs also record the fastest linear mode of their case.
     kD : ndarray
         Wavenumbers times D sampled by ``--linear``.
     discrete : bool
@@ -121,6 +124,7 @@ class SweepSpec:
     keep_runs: bool = False
     retries: int = 2
     last: float = 1 / 3
+    linear_prediction: bool = True
     kD: np.ndarray = field(default_factory=lambda: np.linspace(0.005, 8.0, 1600))
     discrete: bool = False
 
@@ -337,6 +341,8 @@ def parse_sweep(text: str, path: Path | None = None, base_dir_path: Path | None 
     run = _table(data, "run", RUN_KEYS)
     if not isinstance(run["retries"], int) or isinstance(run["retries"], bool) or run["retries"] < 0:
         raise CaseError(f"run.retries: expected a non-negative integer, got {run['retries']!r}")
+    if not isinstance(run["linear_prediction"], bool):
+        raise CaseError(f"run.linear_prediction: expected true or false, got {run['linear_prediction']!r}")
     if not isinstance(run["last"], (int, float)) or isinstance(run["last"], bool) or not 0 < run["last"] <= 1:
         raise CaseError(f"run.last: must lie in (0, 1], got {run['last']!r}")
     lin = _table(data, "linear", LINEAR_KEYS)
@@ -357,7 +363,7 @@ def parse_sweep(text: str, path: Path | None = None, base_dir_path: Path | None 
         raise CaseError(f"set.{err}") from None
     return SweepSpec(
         path=path, text=text, base_path=base_path, base=base_case, overrides=overrides, dims=dims,
-        keep_runs=keep["runs"], retries=run["retries"], last=float(run["last"]), kD=kD, discrete=lin["discrete"],
+        keep_runs=keep["runs"], retries=run["retries"], last=float(run["last"]), linear_prediction=run["linear_prediction"], kD=kD, discrete=lin["discrete"],
     )
 
 

@@ -1,0 +1,234 @@
+"""Sweeps (granpde.sweep, granpde sweep): sweep files, points, runs on dask, records, resume.
+
+The fast tests run on an in-process dask cluster (threads); the ones that
+start worker processes (a 2-worker LocalCluster, ``dask scheduler`` and
+``dask worker`` as separate processes, a worker killed mid-run, Ctrl-C in a
+pty then ``--resume``) are marked slow.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import textwrap
+
+import numpy as np
+import pytest
+
+from granpde import linear, load_case
+from granpde.cli import main
+from granpde.parameters import CaseError
+from granpde.sweep import linear_sweep, parse_sweep, read_records, run_hash, run_sweep
+
+from .conftest import CASES
+
+#: a cheap scene: the paper's model on 32 points, 4 ms; linear prediction on 40 wavenumbers
+SMALL = f"""
+base = "{CASES / 'default.toml'}"
+[set]
+"domain.points" = 32
+"output.t_end" = 0.004
+"output.interval" = 0.001
+[linear]
+kD = {{ start = 0.05, stop = 8.0, num = 40 }}
+"""
+
+
+def spec_of(extra: str, base: str = SMALL):
+    return parse_sweep(textwrap.dedent(base) + textwrap.dedent(extra))
+
+
+# ---------------------------------------------------------------- sweep files
+@pytest.mark.parametrize(
+    "extra, key",
+    [
+        ("!colour = 1\n[axes]\n'physics.gravity' = [9.8]", "colour: unknown key (allowed: base,"),
+        ("[axes]\n'physics.nope' = [1.0]", "axes.physics.nope: unknown key"),
+        ("[axes]\n'nosection.x' = [1.0]", "axes.nosection.x: unknown section"),
+        ("[axes]\n'physics.gravity' = { start = 1.0, stop = 2.0 }", "axes.physics.gravity.num: missing"),
+        ("[axes]\n'physics.gravity' = { start = 1.0, stop = 2.0, num = 3, step = 1 }", "axes.physics.gravity.step: unknown key"),
+        ("[axes]\n'physics.gravity' = { start = -1.0, stop = 2.0, num = 3, scale = 'log' }", "axes.physics.gravity: scale = log"),
+        ("[axes]\n'physics.gravity' = []", "axes.physics.gravity: empty list"),
+        ("[axes]\n'physics.gravity' = 9.8", "axes.physics.gravity: expected a list"),
+        ("[axes]\n'physics.gravity' = [9.8, 'x']", "axes.physics.gravity: values of mixed types"),
+        ("[zip.run]\n'physics.gravity' = [1.0, 2.0]\n'physics.compactness' = [0.5]", "zip.run.physics.compactness: has 1 values"),
+        ("[axes]\n'physics.gravity' = [9.8]\n[zip.run]\n'physics.gravity' = [1.0]", "zip.run.physics.gravity: also in axes"),
+        ("[axes]\n'domain.points' = [32, 64]", "axes.domain.points: also in [set]"),
+        ("[axes]\n'physics.gravity' = [9.8]\n[keep]\nruns = 'yes'", "keep.runs: expected true or false"),
+        ("[axes]\n'physics.gravity' = [9.8]\n[keep]\nfiles = true", "keep.files: unknown key"),
+        ("[axes]\n'physics.gravity' = [9.8]\n[run]\nretries = -1", "run.retries"),
+        ("![set]\n'physics.compactness' = 2.0\n[axes]\n'physics.gravity' = [9.8]", "set.physics.compactness: must lie in (0, 1)"),
+        ("!base = 'no/such/case.toml'\n[axes]\n'physics.gravity' = [9.8]", "base: no case file 'no/such/case.toml'"),
+        ("", "axes: no axis and no zip group"),
+    ],
+)
+def test_bad_sweep_file_names_the_key(extra, key):
+    # "!...": the whole file after the base line (top-level keys, [set])
+    text = extra[1:] if extra.startswith("!") else extra
+    base = f'base = "{CASES / "default.toml"}"\n' if extra.startswith("!") and "base =" not in extra else ("" if extra.startswith("!") else SMALL)
+    with pytest.raises(CaseError) as err:
+        spec_of(text, base=base)
+    assert key in str(err.value)
+
+
+def test_bad_sweep_file_on_the_command_line(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text(textwrap.dedent(SMALL) + "[zip.pair]\n'physics.gravity' = [1.0, 2.0]\n'physics.compactness' = [0.5]\n")
+    assert main(["sweep", str(path), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "zip.pair.physics.compactness" in err and str(path) in err
+    assert not (tmp_path / "out").exists()  # nothing ran
+
+
+def test_points_outer_product_zip_and_ranges():
+    spec = spec_of("""
+        [axes]
+        "physics.mass_flow_rate" = [3e-3, 5e-3, 7e-3]
+        "physics.compactness" = { start = 0.5, stop = 0.6, num = 3, scale = "log" }
+        [zip.grains]
+        "physics.grain_diameter" = [1e-4, 2e-4]
+        "physics.tube_diameter" = [3e-3, 1e-2]
+    """)
+    assert [d.name for d in spec.dims] == ["mass_flow_rate", "compactness", "grains"]
+    assert spec.shape == (3, 3, 2) and spec.size == 18
+    np.testing.assert_allclose(spec.dims[1].values["physics.compactness"], [0.5, math.sqrt(0.5 * 0.6), 0.6], rtol=1e-15)
+    points = spec.points()
+    p = points[np.ravel_multi_index((2, 1, 1), spec.shape)]
+    assert p.index == (2, 1, 1)
+    assert p.case.physics.mass_flow_rate == 7e-3 and p.case.physics.grain_diameter == 2e-4
+    assert p.case.physics.tube_diameter == 1e-2 and p.case.domain.points == 32  # [set] kept
+    assert len({q.run_id for q in points}) == 18
+
+
+def test_run_id_is_the_validated_case():
+    base = load_case(CASES / "default.toml")
+    a = base.with_overrides({"physics.gravity": 9.8, "domain.points": 64})
+    b = base.with_overrides({"domain.points": 64}).with_overrides({"physics.gravity": 9.8})
+    assert run_hash(a) == run_hash(b)  # same case, other route: same run
+    assert run_hash(a) != run_hash(base.with_overrides({"physics.gravity": 9.8}))
+    # the default value written out is the same case as the key left out
+    assert run_hash(base.with_overrides({"physics.p_atm": 1.0e5})) == run_hash(base)
+
+
+def test_invalid_point_is_kept_with_its_message():
+    spec = spec_of("[axes]\n'physics.compactness' = [0.5, 1.5]\n")
+    good, bad = spec.points()
+    assert good.case is not None and good.error is None
+    assert bad.case is None and "physics.compactness: must lie in (0, 1)" in bad.error
+
+
+# ---------------------------------------------------------------- --linear
+def test_linear_sweep_matches_linear_theory_point_by_point(tmp_path):
+    spec = spec_of("""
+        [axes]
+        "physics.mass_flow_rate" = [3e-3, 6e-3]
+        "physics.compactness" = [0.55, 1.2]
+    """, base=f'base = "{CASES / "plug_train.toml"}"\n[linear]\nkD = {{ start = 0.05, stop = 4.0, num = 80 }}\n')
+    ds = linear_sweep(spec, tmp_path)
+    assert (tmp_path / "sweep.nc").exists()
+    assert ds["status"].sel(compactness=1.2).values.tolist() == ["invalid", "invalid"]
+    assert "physics.compactness" in str(ds["message"].sel(compactness=1.2, mass_flow_rate=3e-3).values)
+    for W in (3e-3, 6e-3):
+        case = load_case(CASES / "plug_train.toml", {"physics.mass_flow_rate": W, "physics.compactness": 0.55})
+        k = np.linspace(0.05, 4.0, 80) / case.D
+        best, band = linear.fastest_mode(case, k), linear.unstable_band(case, k)
+        point = ds.sel(mass_flow_rate=W, compactness=0.55)
+        assert str(point["status"].values) == "complete"
+        assert float(point["growth_rate"]) == pytest.approx(best["growth"], rel=1e-12)
+        assert float(point["wavelength_over_D"]) == pytest.approx(best["wavelength"] / case.D, rel=1e-12)
+        assert float(point["celerity"]) == pytest.approx(best["celerity"], rel=1e-12)
+        assert float(point["band_kD_low"]) == pytest.approx(band[0][0] * case.D, rel=1e-12)
+    assert ds["growth_rate"].attrs["units"] == "s-1" and ds["mass_flow_rate"].attrs["units"] == "kg/s"
+
+
+def test_linear_sweep_of_the_resistive_paper_model_is_stable():
+    # physics note, fact 3: with the wall stress resisting, every k decays
+    spec = spec_of("[axes]\n'physics.mass_flow_rate' = { start = 1e-3, stop = 8e-3, num = 4 }\n")
+    ds = linear_sweep(spec)
+    assert (ds["status"] == "complete").all()
+    assert (ds["growth_rate"] < 0).all() and ds["band_kD_low"].isnull().all()
+
+
+# ---------------------------------------------------- runs on an in-process cluster
+@pytest.fixture(scope="module")
+def thread_client():
+    from distributed import Client
+
+    client = Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None)  # two runs at once
+    yield client
+    client.close()
+
+
+def test_sweep_records_failures_and_resumes(tmp_path, thread_client):
+    spec = spec_of("""
+        [axes]
+        "physics.mass_flow_rate" = [4e-3, 5e-3]
+        "solver.dt" = [1e-4, 1e-3]                # 1e-3 s: above RK4's limit, refused
+        [zip.grains]
+        "physics.grain_diameter" = [1.25e-4, 1.25e-4, 2e-4]
+        "physics.compactness" = [0.6, 0.6, 1.5]   # repeated point, invalid point
+        [run]
+        linear_prediction = false
+    """)
+    res = run_sweep(spec, tmp_path, client=thread_client, progress=False)
+    ds = res.dataset
+    assert ds["status"].dims == ("mass_flow_rate", "dt", "grains")
+    assert ds["grain_diameter"].dims == ("grains",) and ds["compactness"].dims == ("grains",)
+    st = ds["status"]
+    assert (st.sel(dt=1e-4).isel(grains=[0, 1]) == "complete").all()
+    assert (st.sel(dt=1e-3).isel(grains=[0, 1]) == "failed").all()
+    assert (st.isel(grains=2) == "invalid").all()
+    msg = str(ds["message"].sel(dt=1e-3, mass_flow_rate=4e-3).isel(grains=0).values)
+    assert "SolverError" in msg and "solver.dt" in msg
+    # grains 0 and 1 are the same case: one run, one record, the same diagnostics
+    assert (ds["run_id"].isel(grains=0) == ds["run_id"].isel(grains=1)).all()
+    assert len(res.computed) == 4 and len(read_records(tmp_path)) == 4
+    assert res.counts == {"complete": 4, "stopped": 0, "failed": 4, "invalid": 4, "pending": 0}
+    ok = ds.sel(dt=1e-4, mass_flow_rate=5e-3).isel(grains=0)
+    assert float(ok["t_final"]) == pytest.approx(0.004)
+    assert math.isfinite(float(ok["wavelength_over_D"])) and math.isnan(float(ok["linear_growth_rate"]))
+    assert ds["celerity"].attrs["units"] == "m s-1"
+    assert "[zip.grains]" in ds.attrs["sweep_text"] and "[physics]" in ds.attrs["base_case_text"]
+
+    # the same file again: refused without --resume; with it, the complete runs
+    # are not recomputed (their records stay as they were), the failed ones are
+    with pytest.raises(CaseError, match="--resume"):
+        run_sweep(spec, tmp_path, client=thread_client, progress=False)
+    done = {rid for rid, r in read_records(tmp_path).items() if r["status"] == "complete"}
+    before = {rid: (tmp_path / "runs" / f"{rid}.json").read_text() for rid in done}
+    again = run_sweep(spec, tmp_path, client=thread_client, progress=False, resume=True)
+    assert set(again.skipped) == done and len(again.computed) == 2
+    assert {rid: (tmp_path / "runs" / f"{rid}.json").read_text() for rid in done} == before
+    # one more flow rate: only its runs are computed
+    grown = spec_of(str(spec.text).replace("[4e-3, 5e-3]", "[4e-3, 5e-3, 6e-3]"), base="")
+    third = run_sweep(grown, tmp_path, client=thread_client, progress=False, resume=True)
+    assert len(third.skipped) == 2 and len(third.computed) == 2 + 2
+    assert third.dataset.sizes["mass_flow_rate"] == 3 and third.counts["complete"] == 6
+
+
+def test_blown_up_point_is_stopped_while_the_other_completes(tmp_path, thread_client):
+    # cases/hard/hyperbolic_blowup.toml: without Darcy diffusion the 5 % wave drives P <= 0 near t = 10 ms
+    spec = parse_sweep(f"""
+        base = "{CASES / 'hard' / 'hyperbolic_blowup.toml'}"
+        [axes]
+        "output.t_end" = [0.015, 0.005]
+        [linear]
+        kD = {{ start = 0.05, stop = 8.0, num = 40 }}
+    """)
+    ds = run_sweep(spec, tmp_path, client=thread_client, progress=False).dataset
+    assert ds["status"].values.tolist() == ["stopped", "complete"]
+    assert float(ds["linear_growth_rate"].sel(t_end=0.005)) < 0  # resistive wall: stable (fact 3)
+    stopped = ds.sel(t_end=0.015)
+    assert "<= 0" in str(stopped["message"].values) and 0.005 < float(stopped["t_final"]) < 0.015
+
+
+def test_keep_runs_writes_each_run_file(tmp_path, thread_client):
+    from granpde.io import open_run
+
+    spec = spec_of("[axes]\n'physics.mass_flow_rate' = [4e-3, 5e-3]\n[keep]\nruns = true\n")
+    res = run_sweep(spec, tmp_path, client=thread_client, progress=False)
+    for rid in res.computed:
+        run = open_run(tmp_path / "runs" / f"{rid}.nc")
+        rec = json.loads((tmp_path / "runs" / f"{rid}.json").read_text())
+        assert run.attrs["status"] == "complete" and rec["status"] == "complete"
+        assert float(run["time"][-1]) == pytest.approx(0.004)
