@@ -21,6 +21,7 @@ from granpde.parameters import CaseError
 from granpde.sweep import linear_sweep, parse_sweep, read_records, run_hash, run_sweep
 
 from .conftest import CASES
+from .test_cf import tables  # noqa: F401  (a fixture: the CF checkers' tables)
 
 #: a cheap scene: the paper's model on 32 points, 4 ms; linear prediction on 40 wavenumbers
 SMALL = f"""
@@ -188,7 +189,7 @@ def test_sweep_records_failures_and_resumes(tmp_path, thread_client):
     assert float(ok["t_final"]) == pytest.approx(0.004)
     assert math.isfinite(float(ok["wavelength_over_D"])) and math.isnan(float(ok["linear_growth_rate"]))
     assert ds["celerity"].attrs["units"] == "m s-1"
-    assert "[zip.grains]" in ds.attrs["sweep_text"] and "[physics]" in ds.attrs["base_case_text"]
+    assert "[zip.grains]" in ds.attrs["sweep_text"] and "[physics]" in ds.attrs["case_text"]
 
     # the same file again: refused without --resume; with it, the complete runs
     # are not recomputed (their records stay as they were), the failed ones are
@@ -232,3 +233,21 @@ def test_keep_runs_writes_each_run_file(tmp_path, thread_client):
         rec = json.loads((tmp_path / "runs" / f"{rid}.json").read_text())
         assert run.attrs["status"] == "complete" and rec["status"] == "complete"
         assert float(run["time"][-1]) == pytest.approx(0.004)
+
+
+@pytest.mark.slow
+def test_sweep_files_pass_the_cf_checkers(tmp_path, thread_client, tables):  # noqa: F811
+    from granpde.sweep import open_sweep
+
+    from .test_cf import cfchecks, ioos
+
+    spec = spec_of("[axes]\n'physics.compactness' = [0.55, 1.5]\n'solver.name' = ['rk4', 'euler']\n")
+    run_sweep(spec, tmp_path / "full", client=thread_client, progress=False)
+    linear_sweep(spec, tmp_path / "linear")
+    for path in (tmp_path / "full" / "sweep.nc", tmp_path / "linear" / "sweep.nc"):
+        errors, warnings, out = cfchecks(path, tables)
+        assert errors == 0 and warnings == 0, out
+        assert ioos(path, "cf:1.8", tmp_path)[0] == 0
+        ds = open_sweep(path)
+        assert ds["name"].values.tolist() == ["rk4", "euler"]  # solver.name: a string axis
+        assert ds["status"].sel(compactness=1.5).values.tolist() == ["invalid", "invalid"]

@@ -15,11 +15,11 @@ execution, run records, resume), :mod:`.results` (the Dataset),
 
 from .engine import DONE, SweepRun, open_client, read_records, run_sweep, run_task
 from .linear_mode import linear_point, linear_sweep
-from .results import DIAGNOSTICS, LINEAR_DIAGNOSTICS, sweep_dataset, write_dataset
+from .results import DIAGNOSTICS, LINEAR_DIAGNOSTICS, open_sweep, sweep_dataset, write_dataset
 from .spec import Dimension, Point, SweepSpec, load_sweep, parse_sweep, run_hash
 
 __all__ = [
     "load_sweep", "parse_sweep", "SweepSpec", "Dimension", "Point", "run_hash",
     "run_sweep", "run_task", "open_client", "read_records", "SweepRun", "DONE",
-    "linear_sweep", "linear_point", "sweep_dataset", "write_dataset", "DIAGNOSTICS", "LINEAR_DIAGNOSTICS",
+    "linear_sweep", "linear_point", "open_sweep", "sweep_dataset", "write_dataset", "DIAGNOSTICS", "LINEAR_DIAGNOSTICS",
 ]

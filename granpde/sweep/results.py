@@ -5,20 +5,24 @@ Dimensions are the sweep's: an axis is named by its key without the section
 named by the group (``run``), indexed 0..n-1, with each of its keys as a
 coordinate along it.  Per point: ``status`` (complete / stopped / failed /
 invalid / pending), ``message``, ``run_id`` and one variable per diagnostic
-with its units.  Attributes: the sweep file's text, the base case's text
-(``[set]`` applied) and path, and how the sweep was run.
+with its units.  Attributes: :func:`granpde.io.file_attributes` of the base
+case (``[set]`` applied) plus the sweep file's text and how it was run.
+
+In the file (CF-1.8, :func:`granpde.io.write_dataset`) ``status`` is a flag
+variable (``flag_values`` / ``flag_meanings``) and an axis of strings (e.g.
+``solver.name``) is indexed 0..n-1 with its values in the attribute
+``values``; :func:`open_sweep` gives back the strings.
 """
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from ..parameters import PARAMETERS, split_key
 
-__all__ = ["DIAGNOSTICS", "LINEAR_DIAGNOSTICS", "sweep_dataset", "write_dataset"]
+__all__ = ["DIAGNOSTICS", "LINEAR_DIAGNOSTICS", "open_sweep", "sweep_dataset", "write_dataset"]
 
 #: full runs: name -> (units, long name); values from the run records
 DIAGNOSTICS = {
@@ -59,10 +63,7 @@ STATUSES = ("complete", "stopped", "failed", "invalid", "pending")
 def _coord_attrs(key: str) -> dict:
     section, name = split_key(key)
     par = PARAMETERS[section][name]
-    attrs = {"long_name": par.description, "sweep_key": key}
-    if par.unit and par.kind in ("float", "int"):
-        attrs["units"] = par.unit
-    return attrs
+    return {"long_name": par.description, "sweep_key": key, "units": par.unit if par.kind in ("float", "int") else "1"}
 
 
 def _array(values):
@@ -90,7 +91,7 @@ def sweep_dataset(spec, points, records: dict, mode: str = "full", wall_s: float
     """
     import xarray as xr
 
-    from .. import __version__
+    from ..io import file_attributes
 
     dims = [d.name for d in spec.dims]
     shape = spec.shape
@@ -130,41 +131,72 @@ def sweep_dataset(spec, points, records: dict, mode: str = "full", wall_s: float
             key, values = next(iter(d.values.items()))
             coords[d.name] = (d.name, _array(values), _coord_attrs(key))
     variables = {
-        "status": (dims, status, {"long_name": "outcome of the run", "flag_meanings": " ".join(STATUSES)}),
-        "message": (dims, message, {"long_name": "why the run ended (or the validation error)"}),
-        "run_id": (dims, run_id, {"long_name": "SHA-256 (16 hex digits) of the validated case; runs/ID.json"}),
+        "status": (dims, status, {"long_name": "outcome of the run", "units": "1"}),
+        "message": (dims, message, {"long_name": "why the run ended (or the validation error)", "units": "1"}),
+        "run_id": (dims, run_id, {"long_name": "SHA-256 (16 hex digits) of the validated case; runs/ID.json",
+                                  "units": "1"}),
     }
     for name, (units, long_name) in table.items():
         variables[name] = (dims, data[name], {"units": units, "long_name": long_name})
     if mode == "full":
-        variables["retries"] = (dims, retries, {"long_name": "reschedules after a worker died (-1: unknown)"})
+        variables["retries"] = (dims, retries, {"long_name": "reschedules after a worker died (-1: unknown)",
+                                                "units": "1"})
         for name, (_, units, long_name) in _TIMING.items():
             variables[name] = (dims, timing[name], {"units": units, "long_name": long_name})
     counts = {s: int((status == s).sum()) for s in STATUSES}
-    attrs = {
-        "Conventions": "CF-1.10",
-        "title": f"granpde sweep {spec.name} ({mode})",
-        "source": f"granpde {__version__}",
+    attrs = file_attributes(spec.base, "sweep")
+    attrs.update({
+        "title": f"granpde sweep {spec.name} ({mode}) of case {spec.base.name}",
         "sweep_mode": mode,
         "sweep_file": str(spec.path) if spec.path is not None else "",
         "sweep_text": spec.text,
         "base_case_file": str(spec.base_path),
-        "base_case_text": spec.base.text,
         "sweep_dims": " ".join(dims),
         "interrupted": int(interrupted),
         **{f"n_{s}": n for s, n in counts.items()},
-    }
+    })
     if wall_s is not None:
         attrs["wall_time_s"] = float(wall_s)
     return xr.Dataset(variables, coords=coords, attrs=attrs)
 
 
 def write_dataset(ds, path) -> Path:
-    """Write ``ds`` to netCDF via ``PATH.part`` (a reader never sees half a file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    encoding = {name: {"dtype": str} for name, var in ds.variables.items() if var.dtype == object}
-    ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
-    os.replace(tmp, path)
-    return path
+    """Write a sweep Dataset as CF netCDF (:func:`granpde.io.write_dataset`; see the module notes)."""
+    from ..io import write_dataset as write_cf
+
+    out = ds.copy()
+    codes = np.zeros(ds["status"].shape, dtype=np.int8)
+    for i, name in enumerate(STATUSES):
+        codes[ds["status"].values == name] = i
+    out["status"] = (ds["status"].dims, codes, {**ds["status"].attrs, "flag_values": np.arange(len(STATUSES), dtype=np.int8),
+                                                "flag_meanings": " ".join(STATUSES)})
+    for name in list(out.coords):
+        if out[name].dtype == object:
+            values = [str(v) for v in out[name].values]
+            attrs = {**out[name].attrs, "values": " ".join(values)}
+            if name in out.dims:
+                out = out.assign_coords({name: (name, np.arange(len(values)), attrs)})
+            else:
+                out = out.drop_vars(name).assign({name: (out[name].dims, np.asarray(values, dtype=object), attrs)})
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    for var in out.data_vars.values():
+        if var.dtype == object:  # fixed-width characters: CF-1.8 has no variable-length strings
+            var.encoding["dtype"] = "S1"
+    return write_cf(out, path)
+
+
+def open_sweep(path):
+    """Open ``DIR/sweep.nc`` with ``status`` and string axes as strings again."""
+    import xarray as xr
+
+    ds = xr.load_dataset(path)
+    meanings = ds["status"].attrs.get("flag_meanings", "").split()
+    if meanings and ds["status"].dtype.kind in "iu":
+        names = np.asarray(meanings, dtype=object)[ds["status"].values]
+        attrs = {k: v for k, v in ds["status"].attrs.items() if not k.startswith("flag_")}
+        ds["status"] = (ds["status"].dims, names, attrs)
+    for name in list(ds.coords):
+        if "values" in ds[name].attrs and name in ds.dims:
+            ds = ds.assign_coords({name: (name, np.asarray(ds[name].attrs["values"].split(), dtype=object),
+                                          ds[name].attrs)})
+    return ds
