@@ -132,10 +132,55 @@ class Case:
                     f"initial.modes[{i}].n: must be at most domain.points/2 = {self.domain.points // 2} "
                     f"(the grid's shortest wave), got {mode['n']}"
                 )
+        self._check_boundary()
         if self.output.interval > self.output.t_end:
             raise CaseError(
                 f"output.interval: must not exceed output.t_end = {self.output.t_end}, got {self.output.interval}"
             )
+
+    def _check_boundary(self):
+        """The open tube's keys: only with domain.boundary = open, and only where they apply."""
+        from .parameters import PARAMETERS as table
+
+        if self.domain.boundary == "periodic":
+            for section in ("inlet", "outlet"):
+                for key, par in table[section].items():
+                    if self._values[section][key] != par.default:
+                        raise CaseError(f"{section}.{key}: applies to domain.boundary = \"open\" only (boundary is periodic)")
+            return
+        if self.closure.model != "plug_train":
+            raise CaseError("domain.boundary: \"open\" needs closure.model = \"plug_train\" (the frozen-c paper model has no "
+                            "grain mass balance to feed at the inlet)")
+        if self.forcing.mode == "flow_rate":
+            raise CaseError("forcing.mode: \"flow_rate\" holds a periodic mean; in the open tube the inlet sets W (use gravity)")
+        if self.numerics.scheme == "spectral":
+            raise CaseError("numerics.scheme: \"spectral\" is periodic; the open tube needs upwind1, upwind2 or centred")
+        if self.closure.plug_length == "spectral" and self.physics.plug_length_a > 0:
+            raise CaseError("closure.plug_length: \"spectral\" (a Fourier multiplier) is periodic; use fixed in the open tube")
+        if self.initial.modes:
+            raise CaseError("initial.modes: Fourier modes are periodic; perturb the open tube through [inlet] or initial.noise_amplitude")
+        if self.domain.points < 16:
+            raise CaseError(f"domain.points: the open tube needs at least 16 cells, got {self.domain.points}")
+        inl = self.inlet
+        if inl.perturbation != "none":
+            if inl.frequency is None:
+                raise CaseError(f"inlet.frequency: needed for inlet.perturbation = {inl.perturbation!r}")
+            if inl.amplitude <= 0:
+                raise CaseError(f"inlet.amplitude: must be > 0 for inlet.perturbation = {inl.perturbation!r}")
+        elif inl.amplitude > 0:
+            raise CaseError("inlet.amplitude: set inlet.perturbation = tone or noise, or leave the amplitude at 0")
+        c_in = inl.compactness if inl.compactness is not None else self.physics.compactness
+        if c_in * (1 + inl.amplitude * (1.0 if inl.perturbation == "tone" else 4.0)) >= self.physics.max_compactness:
+            raise CaseError(f"inlet.amplitude: the inlet compactness would reach physics.max_compactness = {self.physics.max_compactness}")
+        out = self.outlet
+        if out.condition != "pressure_drop" and out.pressure_drop != 0:
+            raise CaseError("outlet.pressure_drop: applies to outlet.condition = pressure_drop only")
+        if out.condition != "porous_plug" and out.resistance != 0:
+            raise CaseError("outlet.resistance: applies to outlet.condition = porous_plug only")
+        if out.condition == "porous_plug" and out.resistance <= 0:
+            raise CaseError("outlet.resistance: must be > 0 for outlet.condition = porous_plug")
+        if out.pressure_drop <= -self.physics.p_atm:
+            raise CaseError(f"outlet.pressure_drop: P(z = L) would be <= 0, got {out.pressure_drop}")
 
     def _explicit_keys(self) -> set[str]:
         try:

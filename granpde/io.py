@@ -32,6 +32,7 @@ import xarray as xr
 from ._version import __version__, command_line
 
 __all__ = [
+    "BOUNDARY_VARIABLES",
     "CONVENTIONS",
     "FILE_KINDS",
     "VARIABLES",
@@ -62,6 +63,21 @@ VARIABLES = {
     "p": ("1", "relative air-pressure perturbation P/P_0 - 1", None),
     "v": ("m s-1", "grain speed, positive downwards", None),
     "c": ("1", "grain compactness (solid volume fraction)", None),
+}
+
+#: the open tube's boundary record, one value per stored time (granpde.boundary):
+#: name -> (units, long_name); the first five are the state's extra columns as they are
+BOUNDARY_VARIABLES = {
+    "air_in": ("m", "air entered through z = 0 since t = 0, as volume at P_0 per unit tube area"),
+    "air_out": ("m", "air left through z = L since t = 0, as volume at P_0 per unit tube area"),
+    "grain_in": ("m", "grain (solid) volume entered through z = 0 since t = 0, per unit tube area"),
+    "grain_out": ("m", "grain (solid) volume left through z = L since t = 0, per unit tube area"),
+    "inlet_clock": ("s", "clock of the inlet signal"),
+    "grain_flux_in": ("kg s-1", "grain mass flow rate through z = 0"),
+    "grain_flux_out": ("kg s-1", "grain mass flow rate through z = L"),
+    "air_flux_in": ("m3 s-1", "air volume flow rate (at P_0) through z = 0, downwards"),
+    "air_flux_out": ("m3 s-1", "air volume flow rate (at P_0) through z = L, downwards"),
+    "P_outlet": ("Pa", "air pressure on the outlet face z = L"),
 }
 
 #: derived scalar attributes stored with every run: attribute -> (unit, description)
@@ -243,11 +259,12 @@ class NetCDFWriter:
         Replace an existing file (otherwise :class:`FileExistsError`).
     """
 
-    def __init__(self, path, z, fields, attrs, P0, overwrite=False, append=False):
+    def __init__(self, path, z, fields, attrs, P0, overwrite=False, append=False, boundary=False):
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")
         self.fields = tuple(fields)
         self.P0 = float(P0)
+        self.boundary = bool(boundary)
         if append:
             os.replace(self.path, self.part)
             self.ds = netCDF4.Dataset(self.part, "a")
@@ -271,6 +288,10 @@ class NetCDFWriter:
         for name in names:
             var = ds.createVariable(name, "f8", ("time", "z"), zlib=True, complevel=1)
             self._describe(var, name)
+        if self.boundary:
+            for name, (units, long_name) in BOUNDARY_VARIABLES.items():
+                var = ds.createVariable(name, "f8", ("time",))
+                var.units, var.long_name = units, long_name
         for key, value in attrs.items():
             setattr(ds, key, value)
         self.ds = ds
@@ -288,14 +309,20 @@ class NetCDFWriter:
     def n_times(self) -> int:
         return len(self.ds.dimensions["time"])
 
-    def append(self, t: float, data: np.ndarray) -> None:
-        """Store the state ``data`` (n_fields, N) at time ``t`` and flush."""
+    def append(self, t: float, data: np.ndarray, record: dict | None = None) -> None:
+        """Store the cells ``data`` (n_fields, N) at time ``t`` and flush.
+
+        ``record``: the open tube's :data:`BOUNDARY_VARIABLES` at that time.
+        """
         i = self.n_times
         self.ds["time"][i] = t
         for row, name in enumerate(self.fields):
             self.ds[name][i, :] = data[row]
         if "p" in self.fields:
             self.ds["pressure"][i, :] = self.P0 * (1.0 + data[self.fields.index("p")])
+        if record:
+            for name, value in record.items():
+                self.ds[name][i] = value
         self.ds.sync()
 
     def close(self, status: str = "complete", reason: str = "", **attrs) -> Path:
@@ -318,8 +345,11 @@ def open_run(path):
     return xr.open_dataset(path, decode_times=False)
 
 
-def dataset_from_arrays(times, states, z, fields, attrs, P0):
-    """An in-memory Dataset with the same layout and metadata as the file."""
+def dataset_from_arrays(times, states, z, fields, attrs, P0, records=None):
+    """An in-memory Dataset with the same layout and metadata as the file.
+
+    ``records``: one :data:`BOUNDARY_VARIABLES` dict per time (open tube).
+    """
     states = np.asarray(states)
     coords = {
         "time": ("time", np.asarray(times, dtype=float)),
@@ -330,8 +360,14 @@ def dataset_from_arrays(times, states, z, fields, attrs, P0):
         data_vars[name] = (("time", "z"), states[:, row, :])
     if "p" in fields:
         data_vars["pressure"] = (("time", "z"), P0 * (1.0 + states[:, fields.index("p"), :]))
+    if records:
+        for name in BOUNDARY_VARIABLES:
+            data_vars[name] = (("time",), np.array([r[name] for r in records], dtype=float))
     ds = xr.Dataset(data_vars, coords=coords, attrs=attrs)
     for name in list(ds.variables):
+        if name in BOUNDARY_VARIABLES:
+            ds[name].attrs.update(units=BOUNDARY_VARIABLES[name][0], long_name=BOUNDARY_VARIABLES[name][1])
+            continue
         units, long_name, standard = VARIABLES[name]
         ds[name].attrs.update(units=units, long_name=long_name)
         if standard:

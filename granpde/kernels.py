@@ -40,18 +40,27 @@ def cache_dir() -> Path:
     return path
 
 
-def _rhs_source(family: closures.Family, scheme: str) -> str:
-    """Source of ``rhs(state, prm, mult, dz)`` for the family's enabled terms."""
+def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic") -> str:
+    """Source of ``rhs(state, prm, mult, dz)`` for the family's enabled terms.
+
+    ``boundary = "open"``: the periodic body becomes ``_cells`` (evaluated on
+    the state padded with ghost cells, :mod:`granpde.boundary`, and returning
+    the face fluxes too) and ``rhs_local`` crops it to the cells and adds the
+    time derivatives of the boundary-flux integrals (:func:`_open_source`).
+    """
     nf = len(family.fields)
+    is_open = boundary == "open"
     needs = sorted({need for term in family.terms for need in term.needs})
     lines = [
         "import numpy as np",
         "from numba import njit",
-        "from granpde import closures as _c, stencils as _s",
+        "from granpde import closures as _c, stencils as _s" + (", boundary as _b" if is_open else ""),
+        "",
+        f"N_EXTRA = {2 if is_open else 0}  # state columns after the cells (granpde.boundary)",
         "",
         "",
         "@njit(cache=True)",
-        "def rhs_local(u, prm, mult, dz):",
+        "def _cells(u, prm, mult, dz):" if is_open else "def rhs_local(u, prm, mult, dz):",
         '    """du/dt without the forcing (the forcing may couple the whole domain)."""',
         "    n = u.shape[1]",
         f"    out = np.zeros(({nf}, n))",
@@ -91,8 +100,13 @@ def _rhs_source(family: closures.Family, scheme: str) -> str:
         lines.append(f"    out[{term.field}] += {expr}  # {term.name}")
     if family.flux_terms:
         lines.extend(_flux_source(family))
-    lines.append("    return out")
-    force = f"    _c.{family.forcing.__name__}(u, out, prm)" if family.forcing is not None else "    pass"
+    if is_open:
+        lines.extend(_open_source(family))
+        force = f"    _c.{family.forcing.__name__}(u[:, :n], out[:, :n], prm)" if family.forcing is not None else "    pass"
+        force = "    n = u.shape[1] - N_EXTRA\n" + force
+    else:
+        lines.append("    return out")
+        force = f"    _c.{family.forcing.__name__}(u, out, prm)" if family.forcing is not None else "    pass"
     lines += ["", "", "@njit(cache=True)", "def rhs(u, prm, mult, dz):", "    out = rhs_local(u, prm, mult, dz)",
               force, "    return out",
               "", "", "@njit(cache=True)", "def rhs_split(u, prm, mult, dz):",
@@ -122,12 +136,49 @@ def _flux_source(family: closures.Family) -> list[str]:
     for term in family.flux_terms:
         name = term.flux.__name__
         if name not in done:
-            lines.append(f"    div_{name} = _s.face_divergence(_c.{name}(uf, gf, prm), dz)")
+            lines.append(f"    F_{name} = _c.{name}(uf, gf, prm)")
+            lines.append(f"    div_{name} = _s.face_divergence(F_{name}, dz)")
             done.add(name)
         expr = f"div_{name}"
         if term.weight is not None:
             expr = f"_c.{term.weight.__name__}(u, prm) * {expr}"
         lines.append(f"    out[{term.field}] -= {expr}  # {term.name} (flux form)")
+    return lines
+
+
+def _open_source(family: closures.Family) -> list[str]:
+    """Lines closing ``_cells`` and the open tube's ``rhs_local``.
+
+    ``rhs_local`` pads the cells with the ghosts of :func:`granpde.boundary.pad_open`,
+    evaluates ``_cells`` there, keeps the cells, and sets the derivatives of
+    the extra columns: the air-mass and grain fluxes on the inlet face (padded
+    face 1) and the outlet face (padded face N + 1), and d tau/dt = 1.
+    """
+    from . import boundary
+
+    air, grain = boundary.conserved_fluxes(family)
+    names = list(dict.fromkeys(air + grain))
+    zero = "np.zeros(u.shape[1])"
+    lines = ["    return out, (" + ", ".join([f"F_{name}" for name in names] or [zero]) + ("," if len(names) <= 1 else "") + ")"]
+    lines += [
+        "",
+        "",
+        "@njit(cache=True)",
+        "def rhs_local(u, prm, mult, dz):",
+        '    """du/dt of the cells and of the boundary-flux integrals, without the forcing."""',
+        "    n = u.shape[1] - N_EXTRA",
+        "    w = _b.pad_open(u, prm, dz)",
+        "    cells, fluxes = _cells(w, prm, mult, dz)",
+        "    out = np.zeros(u.shape)",
+        "    out[:, :n] = cells[:, 2 : n + 2]",
+        f"    out[{closures.I_V}, n] = 1.0  # the inlet clock",
+    ]
+    for row, group in ((closures.I_P, air), (closures.I_C, grain)):
+        for j, name in enumerate(names):
+            if name in group:
+                lines.append(f"    out[{row}, n] += fluxes[{j}][1]  # {name}, inlet face")
+                lines.append(f"    out[{row}, n + 1] += fluxes[{j}][n + 1]  # {name}, outlet face")
+    lines.append("    return out")
     return lines
 
 
@@ -145,7 +196,7 @@ def template(name: str) -> str:
 
 def _source_hash() -> str:
     h = hashlib.sha1()
-    for mod in ("closures.py", "stencils.py", "kernels.py"):
+    for mod in ("closures.py", "stencils.py", "kernels.py", "boundary.py"):
         h.update((_HERE / mod).read_bytes())
     for name in KERNEL_TEMPLATES:
         h.update(template(name).encode())
@@ -191,10 +242,10 @@ def load_companion(model, prefix: str, names: str, name: str):
     return load_generated(f"{prefix}_{kernel.rsplit('_', 1)[-1]}_{key}", src)
 
 
-def compile_kernels(family: closures.Family, scheme: str):
+def compile_kernels(family: closures.Family, scheme: str, boundary: str = "periodic"):
     """The generated kernel module of a family: ``rhs(u, prm, mult, dz)`` and
     the fixed-step loops and the admissibility check of ``templates/stepper.py``,
-    compiled once and cached on disk."""
-    src = _rhs_source(family, scheme) + "".join(template(name) for name in KERNEL_TEMPLATES)
+    compiled once and cached on disk.  ``boundary``: ``domain.boundary``."""
+    src = _rhs_source(family, scheme, boundary) + "".join(template(name) for name in KERNEL_TEMPLATES)
     key = hashlib.sha1((src + _source_hash()).encode()).hexdigest()[:16]
     return load_generated(f"granpde_rhs_{key}", src)

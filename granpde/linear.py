@@ -25,10 +25,16 @@ __all__ = [
     "fastest_mode",
     "grid_eigenvalues",
     "grid_jacobian",
+    "laurent_matrix",
     "matrix",
     "numerical_jacobian",
+    "pinch_point",
+    "polynomial_matrix",
     "semidiscrete_convergence",
     "semidiscrete_dispersion",
+    "spatial_branches",
+    "spatial_roots",
+    "temporal_bound",
     "term_linearisation",
     "top_growth",
     "unstable_band",
@@ -425,3 +431,261 @@ def semidiscrete_convergence(case, k, points=(64, 128, 256, 512), branch: int | 
         order = np.log(err[:-1] / err[1:]) / np.log(ratio)
         gorder = np.log(gerr[:-1] / gerr[1:]) / np.log(ratio)
     return {"points": list(points), "dz": dzs, "error": err, "growth_error": gerr, "order": order, "growth_order": gorder}
+
+
+# ---------------------------------------------------------- spatial stability
+# The open tube imposes a real frequency omega at the inlet; the response
+# travels with complex wavenumbers k(omega).  With continuous symbols every
+# entry of A(k) is a polynomial of degree <= 2 in k (ik, -k^2, and the flux
+# terms' ik (a + ik b)); with the stencils' symbols a Laurent polynomial in
+# e = exp(i k dz) of degrees -2 ... 2.  det(A + i omega I) = 0 is then a
+# polynomial eigenproblem, solved by companion linearisation.
+
+
+def polynomial_matrix(case_or_model):
+    """Coefficients of the continuous A(k) = A_0 + k A_1 + k^2 A_2.
+
+    Returns
+    -------
+    list of three complex ndarrays (nf, nf): A_0, A_1, A_2
+
+    Raises
+    ------
+    ValueError
+        When A(k) is not a quadratic polynomial in k (the spectral plug-length
+        filter exp(-a|k|) with a > 0, or a held mean that singles out k = 0).
+    """
+    model = _as_model(case_or_model)
+    _check_polynomial(model)
+    s = 1.0 / model.case.D
+    Am, A0, Ap = matrix(model, [-s, 0.0, s])
+    A1 = (Ap - Am) / (2.0 * s)
+    A2 = (Ap + Am - 2.0 * A0) / (2.0 * s**2)
+    for k in (2.7 * s, -4.1 * s):  # a higher degree would show here
+        ref = matrix(model, [k])[0]
+        if np.abs(A0 + k * A1 + k**2 * A2 - ref).max() > 1e-9 * np.abs(ref).max():
+            raise ValueError("spatial theory: A(k) is not a quadratic polynomial in k for this case")
+    return [A0, A1, A2]
+
+
+def _check_polynomial(model):
+    if model.family.holds_mean:
+        raise ValueError("spatial theory: forcing.mode = flow_rate acts on k = 0 only (not a polynomial in k); use gravity")
+    if model.case.physics.plug_length_a > 0 and any(t.filtered for t in model.family.terms):
+        raise ValueError("spatial theory: the plug-length filter exp(-a|k|) is not a polynomial in k (set "
+                         "physics.plug_length_a = 0 or closure.plug_length = fixed)")
+
+
+def laurent_matrix(case_or_model):
+    """Semi-discrete A = sum_{m=-2}^{2} B_m e^m, e = exp(i k dz), on the case's grid.
+
+    The coefficients are the discrete Fourier transform of the semi-discrete
+    A on 8 equally spaced k dz in [0, 2 pi), exact for the stencils' symbols;
+    checked at another k.
+
+    Returns
+    -------
+    list of five complex ndarrays (nf, nf): B_-2 ... B_2
+    """
+    model = _as_model(case_or_model)
+    _check_polynomial(model)
+    if model.scheme == "spectral":
+        raise ValueError("spatial theory: the spectral scheme has no finite stencil (use discrete=False)")
+    dz, M = model.dz, 8
+    theta = 2.0 * np.pi * np.arange(M) / M
+    A = matrix(model, theta / dz, discrete=True)
+    powers = np.arange(-2, 3)
+    coef = [np.tensordot(np.exp(-1j * m * theta), A, axes=(0, 0)) / M for m in powers]
+    th = 0.731
+    ref = matrix(model, [th / dz], discrete=True)[0]
+    rebuilt = sum(c * np.exp(1j * m * th) for c, m in zip(coef, powers, strict=True))
+    if np.abs(rebuilt - ref).max() > 1e-9 * np.abs(ref).max():
+        raise ValueError("spatial theory: the semi-discrete A(k) reaches beyond exp(+-2 i k dz)")
+    return coef
+
+
+def _roots(coef, omega, dz=None, shift=0):
+    """Roots of (sum_m coef[m] x^m + i omega I [x^shift]) y = 0: x = k, or x = e and k = -i log(e)/dz."""
+    import scipy.linalg as sl
+
+    coef = [np.asarray(c, dtype=complex) for c in coef]
+    d, nf = len(coef) - 1, coef[0].shape[0]
+    R = np.eye(d * nf, dtype=complex)
+    R[-nf:, -nf:] = coef[-1]
+    out = []
+    for w in np.atleast_1d(np.asarray(omega, dtype=complex)):
+        L = np.zeros((d * nf, d * nf), dtype=complex)
+        L[: (d - 1) * nf, nf:] = np.eye((d - 1) * nf)
+        for m in range(d):
+            L[-nf:, m * nf : (m + 1) * nf] = -(coef[m] + (1j * w * np.eye(nf) if m == shift else 0.0))
+        x = sl.eigvals(L, R)
+        if dz is None:
+            k = x[np.isfinite(x) & (np.abs(x) < 1e12)]
+        else:
+            x = x[np.isfinite(x) & (np.abs(x) > 1e-12) & (np.abs(x) < 1e12)]
+            k = -1j * np.log(x) / dz
+        out.append(np.sort_complex(k))
+    n = min(len(k) for k in out)
+    if any(len(k) != n for k in out):
+        raise ValueError("spatial theory: the number of finite roots changes with omega")
+    return np.array(out).T
+
+
+def spatial_roots(case_or_model, omega, discrete: bool = False) -> np.ndarray:
+    """Every complex wavenumber k(omega) of the dispersion relation det(A(k) + i omega I) = 0.
+
+    Parameters
+    ----------
+    omega : complex or array_like
+        Angular frequencies, rad/s (real for the signalling problem).
+    discrete : bool
+        The stencils' symbols on the case's grid (roots with Re k dz in
+        (-pi, pi]) instead of the continuous ones.
+
+    Returns
+    -------
+    complex ndarray, shape (n_roots, len(omega)), 1/m
+    """
+    model = _as_model(case_or_model)
+    if discrete:
+        return _roots(laurent_matrix(model), omega, dz=model.dz, shift=2)
+    return _roots(polynomial_matrix(model), omega)
+
+
+def _match(prev, new):
+    """Reorder ``new`` to follow ``prev`` (nearest assignment)."""
+    from scipy.optimize import linear_sum_assignment
+
+    rows, cols = linear_sum_assignment(np.abs(prev[:, None] - new[None, :]))
+    return new[cols[np.argsort(rows)]]
+
+
+def _follow(roots_at, r, s0, s1, steps):
+    """Follow the roots ``r`` = roots_at(s0) continuously to s1.
+
+    The step is halved until every root moves by less than a third of its
+    distance to the nearest other root, so that roots passing close to each
+    other (near a branch point) are not swapped.
+    """
+    h = (s1 - s0) / steps
+    s = s0
+    while (s1 - s) * np.sign(s1 - s0) > 0:
+        h = np.sign(h) * min(abs(h), abs(s1 - s))
+        new = _match(r, roots_at(s + h))
+        gap = np.abs(r[:, None] - r[None, :]) + np.diag(np.full(r.size, np.inf))
+        if np.all(np.abs(new - r) < gap.min(axis=1) / 3.0) or abs(h) < 1e-14 * max(abs(s0), 1.0):
+            r, s = new, s + h
+            h *= 1.5
+        else:
+            h /= 2.0
+    return r
+
+
+def temporal_bound(case_or_model) -> float:
+    """Largest temporal growth rate over real k (sampled 1e-4 <= kD <= 1e3), 1/s."""
+    model = _as_model(case_or_model)
+    kD = np.concatenate([[0.0], np.logspace(-4, 3, 1401)])
+    return float(top_growth(model, kD / model.case.D).max())
+
+
+def spatial_branches(case_or_model, omega, discrete: bool = False, steps: int = 400) -> dict:
+    """Complex wavenumbers k(omega), sorted into downstream (k+) and upstream (k-) branches.
+
+    Briggs-Bers: for Im(omega) above every temporal growth rate no root is
+    real; those with Im k > 0 carry the response downstream of a source
+    (z > z_s, down the tube: k+), the others upstream (k-).  Each root is
+    followed as Im(omega) is lowered to the given real omega.
+
+    Returns
+    -------
+    dict
+        ``omega`` (n_omega,), ``k`` (n_roots, n_omega) 1/m, ``downstream``
+        (bool, same shape), ``spatial_growth`` (n_omega,): the largest -Im k
+        over the k+ branches (1/m; > 0: an inlet signal grows down the
+        tube), ``k_growing``: that root, ``sigma_max`` (1/s) where the
+        classification was made.
+    """
+    model = _as_model(case_or_model)
+    coef = laurent_matrix(model) if discrete else polynomial_matrix(model)
+    dz, shift = (model.dz, 2) if discrete else (None, 0)
+    sigma_max = 2.0 * max(temporal_bound(model), 0.0) + 1.0
+    omega = np.atleast_1d(np.asarray(omega, dtype=float))
+    ks, side = [], []
+    for w in omega:
+        r = _roots(coef, w + 1j * sigma_max, dz, shift)[:, 0]
+        ks.append(_follow(lambda sg, w=w: _roots(coef, w + 1j * sg, dz, shift)[:, 0], r, sigma_max, 0.0, steps))
+        side.append(r.imag > 0)
+    k, down = np.array(ks).T, np.array(side).T
+    growth = np.where(down, -k.imag, -np.inf)
+    best = np.argmax(growth, axis=0)
+    cols = np.arange(omega.size)
+    return {"omega": omega, "k": k, "downstream": down, "spatial_growth": growth[best, cols],
+            "k_growing": k[best, cols], "sigma_max": sigma_max}
+
+
+def _branch_derivative(A, k, lam_ref):
+    """Eigenvalue of A(k) nearest lam_ref and its d/dk (left and right eigenvectors)."""
+    M = A[0] + k * A[1] + k * k * A[2]
+    lam, X = np.linalg.eig(M)
+    j = int(np.argmin(np.abs(lam - lam_ref)))
+    lamL, Y = np.linalg.eig(M.conj().T)
+    jl = int(np.argmin(np.abs(lamL.conj() - lam[j])))
+    x, y = X[:, j], Y[:, jl]
+    return lam[j], (y.conj() @ (A[1] + 2.0 * k * A[2]) @ x) / (y.conj() @ x)
+
+
+def pinch_point(case_or_model, steps: int = 200) -> dict:
+    """Absolute frequency omega_0 = omega(k_0) with d omega/dk (k_0) = 0: convective or absolute.
+
+    The saddle is followed from the temporal maximum k_max, which is the
+    saddle of omega(k) - V k for V the group velocity there, to V = 0 (the
+    laboratory frame; Huerre & Monkewitz 1990), by Newton's method on
+    d omega/dk = V.  The pinch is checked: the two roots k(omega) that merge
+    at k_0 must come from opposite half-planes as Im(omega) grows (the
+    criterion of :func:`spatial_branches`).  Continuous symbols.
+
+    Returns
+    -------
+    dict
+        ``k0`` (1/m), ``omega0`` (rad/s), ``absolute_growth`` (Im omega_0,
+        1/s), ``temporal_growth`` (the maximum over real k), ``k_max`` (1/m),
+        ``group_velocity`` (m/s, at k_max), ``pinch`` (bool), ``character``:
+        ``stable``, ``convective`` (omega_0,i < 0 < temporal growth) or
+        ``absolute``.
+    """
+    from scipy.optimize import minimize_scalar
+
+    model = _as_model(case_or_model)
+    D = model.case.D
+    A = polynomial_matrix(model)
+    kD = np.logspace(-4, 3, 1401)
+    g = top_growth(model, kD / D)
+    i = int(np.argmax(g))
+    lo, hi = kD[max(i - 1, 0)] / D, kD[min(i + 1, kD.size - 1)] / D
+    res = minimize_scalar(lambda x: -float(top_growth(model, [x])[0]), bounds=(lo, hi), method="bounded",
+                          options={"xatol": 1e-12 * hi})
+    kmax = float(res.x)
+    lam = np.linalg.eigvals(A[0] + kmax * A[1] + kmax**2 * A[2])
+    lam, dl = _branch_derivative(A, kmax + 0j, lam[np.argmax(lam.real)])
+    vg, temporal = float((1j * dl).real), float(lam.real)
+    k = kmax + 0j
+    for V in np.linspace(vg, 0.0, steps + 1)[1:]:
+        for _ in range(50):
+            lam, dl = _branch_derivative(A, k, lam)
+            h = 1e-7 * max(abs(k), 1.0 / D)
+            _, dl2 = _branch_derivative(A, k + h, lam)
+            step = (1j * dl - V) / (1j * (dl2 - dl) / h)
+            k = k - step
+            if abs(step) < 1e-12 * max(abs(k), 1.0 / D):
+                break
+    lam, _ = _branch_derivative(A, k, lam)
+    omega0 = complex(1j * lam)
+    sigma_max = 2.0 * max(temporal_bound(model), 0.0) + 1.0 + abs(omega0.imag)
+    s0 = omega0.imag + 1e-6 * max(1.0, abs(omega0))
+    r = _roots(A, omega0.real + 1j * s0)[:, 0]
+    pair = np.argsort(np.abs(r - k))[:2]
+    r = _follow(lambda sg: _roots(A, omega0.real + 1j * sg)[:, 0], r, s0, sigma_max, steps)
+    pinch = bool(np.sign(r[pair[0]].imag) != np.sign(r[pair[1]].imag))
+    character = "stable" if temporal <= 0 else ("absolute" if omega0.imag > 0 else "convective")
+    return {"k0": complex(k), "omega0": omega0, "absolute_growth": omega0.imag, "temporal_growth": temporal,
+            "k_max": kmax, "group_velocity": vg, "pinch": pinch, "character": character}

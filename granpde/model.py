@@ -10,7 +10,7 @@ import numpy as np
 import pde
 from pde.pdes.base import PDEBase
 
-from . import closures, stencils
+from . import boundary, closures, stencils
 from .closures import I_V
 from .kernels import compile_kernels
 from .parameters import CaseError
@@ -45,16 +45,31 @@ class GranularFlowPDE(PDEBase):
         self.case = case
         self.family = closures.family(case)
         self.scheme = case.numerics.scheme
-        self.grid = pde.CartesianGrid([(0.0, case.length)], [case.domain.points], periodic=True)
+        self.boundary = case.domain.boundary
         self.dz = case.dz
-        k = stencils.grid_wavenumbers(case.domain.points, self.dz)
+        n = case.domain.points
+        #: cells, and columns of the state (the open tube adds its boundary-flux integrals)
+        self.n_cells = n
+        self.n_state = n + (boundary.N_EXTRA if self.boundary == "open" else 0)
+        if self.boundary == "open":
+            # the extra columns ride on the grid as two points past z = L; only the cells are output
+            self.grid = pde.CartesianGrid([(0.0, case.length + boundary.N_EXTRA * self.dz)], [self.n_state], periodic=False)
+        else:
+            self.grid = pde.CartesianGrid([(0.0, case.length)], [n], periodic=True)
+        #: cell centres, m
+        self.z = self.grid.axes_coords[0][:n]
+        k = stencils.grid_wavenumbers(n, self.dz)
         self.mult = np.exp(-case.physics.plug_length_a * k)
-        self.kernels = compile_kernels(self.family, self.scheme)
+        self.kernels = compile_kernels(self.family, self.scheme, self.boundary)
         self.rhs_kernel = self.kernels.rhs
         self.prm = closures.constants(case)
+        if self.boundary == "open":
+            self.prm = np.concatenate([self.prm, boundary.constants(case)])
         if case.forcing.mode == "balanced":
             u0 = self.uniform_state()
-            self.prm[closures.K_FORCE] = -self.rhs_kernel(u0, self.prm, self.mult, self.dz)[I_V].mean()
+            f = self.rhs_kernel(u0, self.prm, self.mult, self.dz)[I_V]
+            # open: the middle cell, away from the boundary layers
+            self.prm[closures.K_FORCE] = -(f.mean() if self.boundary == "periodic" else f[n // 2])
 
     # ------------------------------------------------------------- states
     @property
@@ -62,9 +77,43 @@ class GranularFlowPDE(PDEBase):
         return self.family.fields
 
     def uniform_state(self) -> np.ndarray:
-        """Basic state on the grid, shape (n_fields, N)."""
+        """Basic state on the grid, shape (n_fields, n_state) (open: flux integrals and clock 0)."""
         base = self.family.basic_state(self.case)
-        return np.repeat(base[:, None], self.case.domain.points, axis=1)
+        u = np.zeros((base.size, self.n_state))
+        u[:, : self.n_cells] = base[:, None]
+        return u
+
+    def cells(self, u: np.ndarray) -> np.ndarray:
+        """The cells of a state (n_fields, n_state): (n_fields, N)."""
+        return u[:, : self.n_cells]
+
+    def boundary_record(self, u: np.ndarray) -> dict:
+        """The open tube's :data:`granpde.io.BOUNDARY_VARIABLES` at state ``u`` (n_fields, n_state)."""
+        n = self.n_cells
+        f = self.rhs(u)
+        area = np.pi * self.case.D**2 / 4.0
+        rho = self.case.physics.grain_density
+        P, V, C = closures.I_P, closures.I_V, closures.I_C
+        return {
+            "air_in": float(u[P, n]), "air_out": float(u[P, n + 1]),
+            "grain_in": float(u[C, n]), "grain_out": float(u[C, n + 1]),
+            "inlet_clock": float(u[V, n]),
+            "grain_flux_in": rho * area * float(f[C, n]), "grain_flux_out": rho * area * float(f[C, n + 1]),
+            "air_flux_in": area * float(f[P, n]), "air_flux_out": area * float(f[P, n + 1]),
+            "P_outlet": self.case.P0 * (1.0 + float(boundary.outlet_pressure(np.ascontiguousarray(u), n, self.prm, self.dz))),
+        }
+
+    @staticmethod
+    def with_boundary_columns(cells: np.ndarray, record: dict) -> np.ndarray:
+        """A state (n_fields, N + 2) from the cells and a boundary record (for resume)."""
+        P, V, C = closures.I_P, closures.I_V, closures.I_C
+        nf, n = cells.shape
+        u = np.zeros((nf, n + boundary.N_EXTRA))
+        u[:, :n] = cells
+        u[P, n], u[P, n + 1] = record["air_in"], record["air_out"]
+        u[C, n], u[C, n + 1] = record["grain_in"], record["grain_out"]
+        u[V, n] = record["inlet_clock"]
+        return u
 
     def basic_state_scale(self) -> np.ndarray:
         """Scale of each field for relative amplitudes: 1 for p, v_0, c_0."""
@@ -86,7 +135,8 @@ class GranularFlowPDE(PDEBase):
         amp = case.initial.noise_amplitude
         if amp > 0:
             rng = np.random.default_rng(case.initial.noise_seed)
-            u += amp * scale[:, None] * rng.standard_normal(u.shape)
+            n = self.n_cells
+            u[:, :n] += amp * scale[:, None] * rng.standard_normal((u.shape[0], n))
         return u
 
     def state_from_data(self, data: np.ndarray) -> pde.FieldCollection:

@@ -140,6 +140,24 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "length": Param(None, "m", "length of the periodic domain (overrides length_over_D)", check=_positive),
         "length_over_D": Param(64.0, "1", "length of the periodic domain in tube diameters", check=_positive),
         "points": Param(256, "1", "number of grid points", _I, check=_points),
+        "boundary": Param("periodic", "", "periodic domain, or the open tube (inlet at z = 0, outlet at z = L: [inlet], [outlet])",
+                          _C, ("periodic", "open")),
+    },
+    # the open tube (domain.boundary = "open"; granpde/boundary.py)
+    "inlet": {
+        "compactness": Param(None, "1", "compactness of the grains fed at z = 0 (default: physics.compactness)", check=_open_unit),
+        "perturbation": Param("none", "", "inlet compactness signal: none, a tone, or band-limited white noise", _C,
+                              ("none", "tone", "noise")),
+        "amplitude": Param(0.0, "1", "rms (noise) or peak (tone) of the relative inlet compactness signal", check=_nonneg),
+        "frequency": Param(None, "Hz", "tone frequency, or the upper edge of the noise band", check=_positive),
+        "noise_modes": Param(64, "1", "number of equally spaced frequencies of the inlet noise", _I, check=_positive),
+        "noise_seed": Param(0, "1", "seed of the inlet noise phases", _I, check=_nonneg),
+    },
+    "outlet": {
+        "condition": Param("atmospheric", "", "air pressure at z = L: P_atm, P_atm + pressure_drop, or a porous plug (Moriyama's restriction)",
+                           _C, ("atmospheric", "pressure_drop", "porous_plug")),
+        "pressure_drop": Param(0.0, "Pa", "P(z = L) - P_atm for condition = pressure_drop"),
+        "resistance": Param(0.0, "Pa s/m", "porous plug: P(z = L) - P_atm per unit air superficial velocity leaving", check=_nonneg),
     },
     "numerics": {
         "scheme": Param("upwind2", "", "spatial scheme: centred 2nd order with 1st/2nd-order upwind advection, all centred, or pseudo-spectral", _C, SCHEMES),

@@ -49,6 +49,8 @@ class StateRecorder(TrackerBase):
         self.writer = writer
         self.times: list[float] = []
         self.states: list[np.ndarray] = []
+        #: the open tube's boundary record (fluxes and their integrals) per stored time
+        self.records: list[dict] = []
         self.problem: str | None = None
         self.stop = {"signal": None} if stop is None else stop
 
@@ -70,9 +72,13 @@ class StateRecorder(TrackerBase):
 
     def store(self, t: float, data: np.ndarray) -> None:
         self.times.append(float(t))
-        self.states.append(np.array(data, copy=True))
+        cells = np.array(self.model.cells(data), copy=True)
+        self.states.append(cells)
+        record = self.model.boundary_record(data) if self.model.boundary == "open" else None
+        if record is not None:
+            self.records.append(record)
         if self.writer is not None:
-            self.writer.append(t, data)
+            self.writer.append(t, cells, record)
 
 
 def _solver_info(case, dt) -> dict:
@@ -122,13 +128,17 @@ def simulate(case, output=None, overwrite: bool = False, progress: bool = False,
     """
     model = GranularFlowPDE(case)
     data = model.initial_data() if initial is None else np.asarray(initial, dtype=float)
+    if data.shape[1] == model.n_cells < model.n_state:
+        # cells only: nothing has crossed the ends yet, the inlet clock starts now
+        zero = dict.fromkeys(("air_in", "air_out", "grain_in", "grain_out"), 0.0)
+        data = model.with_boundary_columns(data, {**zero, "inlet_clock": t_start})
     solver, dt = make_solver(model, case, data)
     state = model.state_from_data(data)
     info = _solver_info(case, dt)
     attrs = global_attributes(case, info)
     attrs["force"] = float(model.prm[K_FORCE])
     attrs["force_units"] = "m s-2"
-    z = model.grid.axes_coords[0]
+    z = model.z
     stop = {"signal": None}
     previous = signal.getsignal(signal.SIGTERM)
 
@@ -144,7 +154,8 @@ def simulate(case, output=None, overwrite: bool = False, progress: bool = False,
         writer = _resume_writer
     else:
         try:
-            writer = NetCDFWriter(output, z, model.fields, attrs, case.P0, overwrite=overwrite) if output else None
+            writer = NetCDFWriter(output, z, model.fields, attrs, case.P0, overwrite=overwrite,
+                                  boundary=model.boundary == "open") if output else None
         except BaseException:
             if previous is not None:
                 signal.signal(signal.SIGTERM, previous)
@@ -190,7 +201,8 @@ def simulate(case, output=None, overwrite: bool = False, progress: bool = False,
     extra = {"wall_time_s": wall, "t_final": recorder.times[-1] if recorder.times else t_start}
     path = writer.close(status, reason, **extra) if writer is not None else None
     attrs.update(status=status, stop_reason=reason, **extra)
-    ds = dataset_from_arrays(recorder.times, recorder.states, z, model.fields, attrs, case.P0) if recorder.times else None
+    ds = (dataset_from_arrays(recorder.times, recorder.states, z, model.fields, attrs, case.P0, recorder.records)
+          if recorder.times else None)
     if status != "complete":
         raise RunStopped(f"run {status}: {reason}", dataset=ds, path=path)
     return ds
@@ -222,6 +234,10 @@ def resume(path, progress: bool = False):
                 raise CaseError(f"{path}: holds no stored state to resume from")
             t_last = float(nc["time"][n - 1])
             u_last = np.array([np.asarray(nc[f][n - 1, :], dtype=float) for f in fields])
+            if "grain_in" in nc.variables:
+                # the open tube: the state's extra columns, stored as they were
+                record = {name: float(nc[name][n - 1]) for name in ("air_in", "air_out", "grain_in", "grain_out", "inlet_clock")}
+                u_last = GranularFlowPDE.with_boundary_columns(u_last, record)
             dt_stored = nc.getncattr("solver_dt") if "solver_dt" in nc.ncattrs() else None
             dt_stored = float(dt_stored) if isinstance(dt_stored, (float, np.floating)) else None
     except (OSError, KeyError, AttributeError) as err:

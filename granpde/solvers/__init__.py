@@ -102,6 +102,11 @@ def _scipy(method, sparse=True):
 
 
 def _etdrk4(model, case):
+    if model.boundary == "open":
+        raise SolverError(
+            "solver.name: etdrk4 takes its linear part diagonal in Fourier space, which needs the periodic domain; "
+            "for domain.boundary = open choose rodas4, rk4, euler or a scipy solver"
+        )
     return ETDRK4Solver(model)
 
 

@@ -39,7 +39,8 @@ class NonPhysicalState(RuntimeError):
 
 def describe_problem(model, u, code, t) -> str:
     """One line naming the time, the place and the quantity."""
-    z = model.grid.axes_coords[0]
+    u = model.cells(u)  # the open tube's extra columns are flux integrals, not cells
+    z = model.z
     fields = model.fields
     if code == 1:
         bad = ~np.isfinite(u)
@@ -61,7 +62,8 @@ def state_summary(model, u: np.ndarray) -> str:
     Leads with the limit the state is running into, if any: P -> 0 (below
     1e-3 P_0) or c -> c_max (within 1e-4).
     """
-    z = model.grid.axes_coords[0]
+    u = model.cells(u)
+    z = model.z
     i = int(np.argmin(u[I_P]))
     parts = [f"min P = {model.case.P0 * (1 + u[I_P, i]):.6g} Pa at z = {z[i]:.4g} m"]
     lead = "pressure P -> 0: " if 1 + u[I_P, i] < 1e-3 else ""

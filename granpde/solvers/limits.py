@@ -76,7 +76,7 @@ def explicit_dt_limit(model, stability: Callable, u: np.ndarray | None = None) -
     if u is not None:
         u = np.asarray(u, dtype=float)
         u0 = model.uniform_state()
-        dev = np.max(np.abs(u - u0) / np.abs(model.basic_state_scale())[:, None])
+        dev = np.max(np.abs(model.cells(u) - model.cells(u0)) / np.abs(model.basic_state_scale())[:, None])
         if dev > STATE_LIMIT_DEVIATION:
             lam = np.concatenate([lam, state_eigenvalues(model, u)])
     lam = lam[(np.abs(lam) > 0) & (lam.real <= 0)]

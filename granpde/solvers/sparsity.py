@@ -28,8 +28,11 @@ def jacobian_sparsity(model, forcing: bool = True):
     From the kernels' partial derivatives (which fields a term reads, through
     which stencil); spectral derivatives, spectral filters and the held flow
     rate (a mean) couple a whole row.  ``forcing=False``: without the held
-    flow rate's dense rows (the pattern of ``rhs_local``).
+    flow rate's dense rows (the pattern of ``rhs_local``).  The open tube
+    (:func:`open_sparsity`) has no periodic corners.
     """
+    if getattr(model, "boundary", "periodic") == "open":
+        return open_sparsity(model)
     fam = model.family
     n = model.case.domain.points
     nf = len(fam.fields)
@@ -81,6 +84,47 @@ def jacobian_sparsity(model, forcing: bool = True):
             if blocks[i][j] is None:
                 blocks[i][j] = sp.csr_matrix((n, n))
     out = sp.csr_matrix(sp.bmat(blocks))
+    out.data[:] = 1.0
+    return out
+
+
+def open_sparsity(model):
+    """Pattern of the open tube's Jacobian (granpde.boundary), a scipy sparse matrix.
+
+    Cells: every field on every field through a band of half-width 2 (the
+    variable-c families' flux differences), without wrap-around.  The ghosts
+    read cells 0, 1 and N-2, N-1 only (and the porous plug the last two
+    cells of every field), so they stay inside that band, except the inlet
+    clock tau (column N of the v row), read by the first two cells.  The
+    flux-integral rows read the cells next to their face and tau.
+    """
+    nf = len(model.fields)
+    n, m = model.n_cells, model.n_state
+    rows, cols = [], []
+    idx = np.arange(n)
+    for off in range(-2, 3):
+        keep = (idx + off >= 0) & (idx + off < n)
+        rows.append(idx[keep])
+        cols.append(idx[keep] + off)
+    r1, c1 = np.concatenate(rows), np.concatenate(cols)
+    R, C = [], []
+    for a in range(nf):
+        for b in range(nf):
+            R.append(a * m + r1)
+            C.append(b * m + c1)
+    tau = I_V * m + n
+    near = np.r_[0:3, n - 3:n]
+    for a in range(nf):
+        R.append(a * m + np.arange(2))
+        C.append(np.full(2, tau))
+        for col in (n, n + 1):
+            for b in range(nf):
+                R.append(np.full(near.size, a * m + col))
+                C.append(b * m + near)
+            R.append(np.array([a * m + col]))
+            C.append(np.array([tau]))
+    R, C = np.concatenate(R), np.concatenate(C)
+    out = sp.csr_matrix((np.ones(R.size), (R, C)), shape=(nf * m, nf * m))
     out.data[:] = 1.0
     return out
 

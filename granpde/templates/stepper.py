@@ -11,6 +11,7 @@ from numba import njit
 from granpde import closures as _c
 
 rhs = None  # generated: du/dt of the enabled terms
+N_EXTRA = 0  # generated: state columns after the cells (the open tube's boundary-flux integrals)
 
 # --- template ---
 @njit(cache=True)
@@ -23,11 +24,12 @@ def problem_code(u, prm):
     """
     if not np.all(np.isfinite(u)):
         return 1
-    if np.min(u[_c.I_P]) <= -1.0:
+    n = u.shape[1] - N_EXTRA  # the cells (the extra columns are flux integrals)
+    if np.min(u[_c.I_P, :n]) <= -1.0:
         return 2
     if u.shape[0] > _c.I_C:
         # the granular pressure Pi0 c/(c_max - c) changes sign past c_max
-        if np.min(u[_c.I_C]) < 0.0 or np.max(u[_c.I_C]) >= prm[_c.K_CMAX]:
+        if np.min(u[_c.I_C, :n]) < 0.0 or np.max(u[_c.I_C, :n]) >= prm[_c.K_CMAX]:
             return 3
     return 0
 

@@ -1,0 +1,59 @@
+"""Spatial growth of an inlet tone in the open tube against the complex-k theory.
+
+    python benchmarks/open_tube_tone.py [--case cases/open_tube_convective.toml] [--set key=value ...] [--json]
+
+Runs the case (an inlet tone, small amplitude), locks in on the tone over the
+last ``--window`` seconds and fits its growth along ``--z-range``; prints the
+measured -Im k with the continuous and semi-discrete predictions
+(granpde.linear.spatial_branches) and the mass budgets.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from granpde.analysis.open_tube import mass_budget, tone_growth  # noqa: E402
+from granpde.case import load_case, parse_overrides  # noqa: E402
+from granpde.run import simulate  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", default=str(ROOT / "cases" / "open_tube_convective.toml"))
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--window", type=float, default=2.0, help="lock-in window at the end of the run, s")
+    ap.add_argument("--z-range", default="0.1:0.5", help="fit range along the tube, m")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    case = load_case(args.case, parse_overrides(args.set))
+    z0, z1 = (float(x) for x in args.z_range.split(":"))
+    wall = time.perf_counter()
+    ds = simulate(case)
+    wall = time.perf_counter() - wall
+    res = tone_growth(ds, case, case.inlet.frequency, args.window, (z0, z1))
+    res["budget"] = mass_budget(ds, case)
+    res["wall_time_s"] = wall
+    res["case"] = case.name
+    if args.json:
+        print(json.dumps(res, default=str, indent=1))
+        return 0
+    print(f"{case.name}: tone f = {case.inlet.frequency} Hz (omega = {res['omega']:.6g} rad/s), {case.domain.points} cells, "
+          f"t_end = {case.output.t_end} s, fit over {z0}-{z1} m, wall {wall:.1f} s")
+    print(f"  measured  -Im k = {res['measured_growth']:.6g} 1/m, Re k = {res['measured_k']:.6g} 1/m "
+          f"(rms of log|a| about the fit {res['fit_residual']:.2g})")
+    for name in ("continuous", "discrete"):
+        th = res[name]
+        print(f"  {name:10s} -Im k = {th['growth']:.6g} 1/m, Re k = {th['k'].real:.6g} 1/m; "
+              f"relative difference {res[f'rel_error_{name}']:.3g}")
+    b = res["budget"]
+    print(f"  mass budget: grain {b['grain']:.3g}, air {b['air']:.3g} (relative; {b['grain_through']:.3g} tube contents fed)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

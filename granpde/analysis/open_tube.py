@@ -1,0 +1,114 @@
+"""Open-tube diagnostics: mass budgets with the boundary fluxes, and the spatial growth of an inlet tone.
+
+Pure functions of a run's Dataset (``domain.boundary = "open"``), used by the
+tests, the documentation's commands and ``benchmarks/open_tube_tone.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import linear
+
+__all__ = ["mass_budget", "tone_profile", "tone_growth", "weight_share"]
+
+
+def mass_budget(ds, case) -> dict:
+    """Relative drift of the grain and air masses with the boundary fluxes counted.
+
+    Grain: sum_j c_j dz + (out - in); air (as volume at P_0 per tube area):
+    sum_j (1 - c_j)(1 + p_j)^(1/gamma) dz + (out - in); both over their
+    initial value.
+
+    Returns
+    -------
+    dict
+        ``grain``, ``air``: max over the stored times of |M(t) - M(0)|/M(0);
+        ``grain_through``: the grain volume that entered, over the initial
+        content (how much the budget was exercised).
+    """
+    dz, g = case.dz, case.physics.gamma
+    grain = ds.c.sum("z") * dz + ds.grain_out - ds.grain_in
+    air = ((1 - ds.c) * (1 + ds.p) ** (1 / g)).sum("z") * dz + ds.air_out - ds.air_in
+    g0, a0 = float(grain[0]), float(air[0])
+    return {
+        "grain": float(np.abs(grain - g0).max() / g0),
+        "air": float(np.abs(air - a0).max() / a0),
+        "grain_through": float(ds.grain_in[-1] - ds.grain_in[0]) / float(ds.c[0].sum() * dz),
+    }
+
+
+def tone_profile(ds, frequency: float, window: float, field: str = "c"):
+    """Complex amplitude a(z) of the tone exp(-i omega t) in ``field`` over the last ``window`` seconds.
+
+    Lock-in on a whole number of periods (the window is shortened to one),
+    mean removed per z; the stored times must be uniform.
+
+    Returns
+    -------
+    z : ndarray (m), a : complex ndarray, with field - mean ~ Re(a exp(-i omega t))
+    """
+    omega = 2.0 * np.pi * frequency
+    t = ds.time.values
+    period = 1.0 / frequency
+    window = period * np.floor(window / period + 1e-9)
+    sel = t >= t[-1] - window - 1e-9 * window
+    tt = t[sel]
+    x = ds[field].values[sel]
+    x = x - x.mean(axis=0)
+    w = np.full(tt.size, tt[1] - tt[0])  # trapezoid on a closed window of whole periods
+    w[0] = w[-1] = 0.5 * (tt[1] - tt[0])
+    a = 2.0 / window * (w[:, None] * x * np.exp(1j * omega * tt)[:, None]).sum(axis=0)
+    return ds.z.values, a
+
+
+def tone_growth(ds, case, frequency: float, window: float, z_range: tuple[float, float], field: str = "c") -> dict:
+    """Measured spatial growth of an inlet tone against the complex-k theory.
+
+    Fits log|a(z)| and arg a(z) linearly over ``z_range``: a ~ exp(i k z)
+    gives -Im k (growth, 1/m) and Re k.  Theory: the most amplified
+    downstream root (:func:`granpde.linear.spatial_branches`), continuous and
+    semi-discrete.
+
+    Returns
+    -------
+    dict
+        ``measured_growth``, ``measured_k`` (Re k), ``continuous`` and
+        ``discrete`` (growth, k), ``rel_error_continuous``,
+        ``rel_error_discrete``, ``fit_residual`` (rms of log|a| about the fit).
+    """
+    z, a = tone_profile(ds, frequency, window, field)
+    m = (z >= z_range[0]) & (z <= z_range[1])
+    logamp = np.log(np.abs(a[m]))
+    phase = np.unwrap(np.angle(a[m]))
+    slope, icpt = np.polyfit(z[m], logamp, 1)
+    kr = np.polyfit(z[m], phase, 1)[0]
+    resid = float(np.sqrt(np.mean((logamp - (slope * z[m] + icpt)) ** 2)))
+    omega = 2.0 * np.pi * frequency
+    out = {"measured_growth": float(slope), "measured_k": float(kr), "fit_residual": resid,
+           "omega": omega, "z_range": tuple(z_range)}
+    for name, discrete in (("continuous", False), ("discrete", True)):
+        br = linear.spatial_branches(case, [omega], discrete=discrete)
+        out[name] = {"growth": float(br["spatial_growth"][0]), "k": complex(br["k_growing"][0])}
+        out[f"rel_error_{name}"] = abs(slope - out[name]["growth"]) / abs(out[name]["growth"])
+    return out
+
+
+def weight_share(ds, case, t_from: float | None = None) -> dict:
+    """Mean pressure gradient and the share of the grains' weight carried by the air.
+
+    Over the stored times from ``t_from`` (default: the second half of the
+    run): the mean air-pressure gradient <dP/dz> = (P(L) - P_atm)/L (the
+    inlet face is at P_atm), the column's weight per unit volume
+    rho_s <c> g, and their ratio, the share of the weight the air carries
+    (the force of the air on the grains, -dP/dz per unit volume, integrated
+    over the tube).
+    """
+    t = ds.time.values
+    t_from = t[0] + 0.5 * (t[-1] - t[0]) if t_from is None else t_from
+    sel = ds.time >= t_from
+    ph = case.physics
+    grad = float(((ds.P_outlet.where(sel, drop=True) - ph.p_atm) / case.length).mean())
+    c_mean = float(ds.c.where(sel, drop=True).mean())
+    weight = ph.grain_density * c_mean * ph.gravity
+    return {"mean_pressure_gradient": grad, "weight": weight, "air_share": grad / weight, "mean_c": c_mean}

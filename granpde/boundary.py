@@ -1,0 +1,144 @@
+"""The open tube: inlet at z = 0, outlet at z = L, both at the air pressure the case sets.
+
+``domain.boundary = "open"`` runs the same generated kernels as the periodic
+domain on the cells padded with two ghost cells at each end
+(:func:`pad_open`); the periodic stencils then see the boundary conditions
+through the ghosts, and what they compute in the ghosts is discarded.
+
+Boundary conditions (cell-centred grid, faces at z = 0 and z = L)
+-----------------------------------------------------------------
+inlet, z = 0 (the hopper):
+    p = p_in = 0 (P_atm), v = v_in, c = c_in (1 + a s(tau)) -- Dirichlet, by
+    odd reflection about the face (g_{-1} = 2 b - u_0, g_{-2} = 2 b - u_1),
+    second order.  ``s`` is the inlet signal: 0, a tone sin(2 pi f tau) or
+    band-limited white noise sqrt(2/M) sum_m sin(2 pi m f_max tau / M + phi_m).
+outlet, z = L:
+    c, v: linear extrapolation (g_N = 2 u_{N-1} - u_{N-2}, g_{N+1} = 3 u_{N-1} -
+    2 u_{N-2}): the grains leave at their own speed (v > 0, every grain
+    characteristic points out); u_zz = 0 on the last cell is the
+    outflow condition of least reflection among local ones for the
+    viscous term (second order, no imposed value).
+    p: Dirichlet p = p_out: ``atmospheric`` (0), ``pressure_drop``
+    (Delta P/P_0 imposed) or ``porous_plug``: P_b - P_atm = R u_a, u_a the
+    air superficial velocity through the outlet face (Darcy through a plug of
+    resistance R = mu_a l/K_plug, Pa s/m), solved for P_b in closed form.
+
+The two columns after the N cells of the state are ODE unknowns, not cells
+(:data:`N_EXTRA`): per row, [air in, clock tau, grain in] and [air out, 0,
+grain out], the time integrals of the boundary fluxes (air as volume at
+P_0, grain as solid volume, both per unit tube area).  With them the mass in
+the tube plus the net outflow is a linear invariant of the semi-discrete
+system, which Runge-Kutta and Rosenbrock steps keep to round-off.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import closures
+from .closures import I_C, I_P, I_V
+
+#: state columns after the cells: boundary-flux integrals and the inlet clock
+N_EXTRA = 2
+#: outlet pressure conditions
+OUTLETS = ("atmospheric", "pressure_drop", "porous_plug")
+#: inlet signals
+SIGNALS = ("none", "tone", "noise")
+
+# indices of the boundary constants appended to the constants vector
+_B = len(closures.CONSTANTS)
+(K_CIN, K_VIN, K_PIN, K_OUTLET, K_POUT, K_ROUT, K_AMP, K_NMODES) = range(_B, _B + 8)
+K_MODES = _B + 8  # then n_modes frequencies (rad/s) and n_modes phases
+
+
+def constants(case) -> np.ndarray:
+    """The boundary constants of an open case, to append to ``closures.constants``."""
+    ob = case.outlet
+    inl = case.inlet
+    ph = case.physics
+    c_in = inl.compactness if inl.compactness is not None else ph.compactness
+    area = math.pi * case.D**2 / 4.0
+    v_in = ph.mass_flow_rate / (ph.grain_density * c_in * area)
+    if inl.perturbation == "tone":
+        omegas = np.array([2.0 * math.pi * inl.frequency])
+        phases = np.zeros(1)
+        amp = inl.amplitude
+    elif inl.perturbation == "noise":
+        m = inl.noise_modes
+        omegas = 2.0 * math.pi * inl.frequency * np.arange(1, m + 1) / m
+        phases = np.random.default_rng(inl.noise_seed).uniform(0.0, 2.0 * math.pi, m)
+        amp = inl.amplitude * math.sqrt(2.0 / m)
+    else:
+        omegas, phases, amp = np.zeros(0), np.zeros(0), 0.0
+    mode = OUTLETS.index(ob.condition)
+    p_out = ob.pressure_drop / ph.p_atm if ob.condition == "pressure_drop" else 0.0
+    r_out = ob.resistance / ph.p_atm if ob.condition == "porous_plug" else 0.0
+    head = [c_in, v_in, 0.0, float(mode), p_out, r_out, amp, float(omegas.size)]
+    return np.concatenate([np.array(head, dtype=float), omegas, phases])
+
+
+@njit(cache=True)
+def inlet_signal(tau, prm):
+    """s(tau): sum of amp sin(omega_m tau + phi_m) over the inlet modes."""
+    m = int(prm[K_NMODES])
+    s = 0.0
+    for j in range(m):
+        s += math.sin(prm[K_MODES + j] * tau + prm[K_MODES + m + j])
+    return prm[K_AMP] * s
+
+
+@njit(cache=True)
+def outlet_pressure(u, n, prm, dz):
+    """p at the outlet face z = L."""
+    mode = int(prm[K_OUTLET])
+    if mode == 0:
+        return 0.0
+    if mode == 1:
+        return prm[K_POUT]
+    # porous plug: p_b = r u_a, u_a = (1-c_b) v_b - kappa_b 2 (p_b - p_{N-1})/dz
+    c_b = 1.5 * u[I_C, n - 1] - 0.5 * u[I_C, n - 2]
+    v_b = 1.5 * u[I_V, n - 1] - 0.5 * u[I_V, n - 2]
+    phi = 1.0 - c_b
+    kap = prm[closures.K_K0] * prm[closures.K_P0] * phi * phi * phi / (c_b * c_b)
+    r = prm[K_ROUT]
+    return r * (phi * v_b + 2.0 * kap * u[I_P, n - 1] / dz) / (1.0 + 2.0 * r * kap / dz)
+
+
+@njit(cache=True)
+def pad_open(u, prm, dz):
+    """The cells of ``u`` (n_fields, N + N_EXTRA) with two ghost cells at each end: (n_fields, N + 4)."""
+    nf = u.shape[0]
+    n = u.shape[1] - 2
+    w = np.empty((nf, n + 4))
+    w[:, 2 : n + 2] = u[:, :n]
+    tau = u[I_V, n]
+    inlet = np.empty(nf)
+    inlet[I_P] = prm[K_PIN]
+    inlet[I_V] = prm[K_VIN]
+    if nf > I_C:
+        inlet[I_C] = prm[K_CIN] * (1.0 + inlet_signal(tau, prm))
+    for r in range(nf):
+        w[r, 1] = 2.0 * inlet[r] - u[r, 0]
+        w[r, 0] = 2.0 * inlet[r] - u[r, 1]
+        w[r, n + 2] = 2.0 * u[r, n - 1] - u[r, n - 2]
+        w[r, n + 3] = 3.0 * u[r, n - 1] - 2.0 * u[r, n - 2]
+    pb = outlet_pressure(u, n, prm, dz)
+    w[I_P, n + 2] = 2.0 * pb - u[I_P, n - 1]
+    w[I_P, n + 3] = 2.0 * pb - u[I_P, n - 2]
+    return w
+
+
+def conserved_fluxes(family) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Names of the face fluxes of air mass and of grain volume among a family's flux terms.
+
+    Air mass (per rho_a(P_0)): the terms on p weighted by
+    ``weight_air_mass`` (p_t = -w div F_a); grain volume: the unweighted
+    term on c (c_t = -div F_c).
+    """
+    air = tuple(t.flux.__name__ for t in family.flux_terms
+                if t.field == I_P and t.weight is closures.weight_air_mass)
+    grain = tuple(t.flux.__name__ for t in family.flux_terms if t.field == I_C and t.weight is None)
+    return air, grain

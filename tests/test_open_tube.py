@@ -1,0 +1,229 @@
+"""The open tube (domain.boundary = "open"): keys, kernels, conservation, steady state, outlet, spatial theory."""
+
+import numpy as np
+import pytest
+
+from granpde import linear
+from granpde.case import load_case
+from granpde.model import GranularFlowPDE
+from granpde.parameters import CaseError
+
+from .conftest import CASES
+
+OPEN = CASES / "open_tube.toml"
+QUIET = {"inlet.perturbation": "none", "inlet.amplitude": 0.0, "inlet.frequency": None}
+# a short tube at 5 g/s with wall exponent 5: every grain characteristic points down,
+# linearly convectively unstable only (growth <= 0.92 1/s, far slower than the transit)
+DOWN = {**QUIET, "physics.wall_exponent": 5.0, "physics.mass_flow_rate": 5e-3, "domain.length": 0.1}
+
+
+def _case(**over):
+    return load_case(OPEN, {k.replace("__", "."): v for k, v in over.items()})
+
+
+# ------------------------------------------------------------------ keys
+@pytest.mark.parametrize(
+    "over, key",
+    [
+        ({"domain.boundary": "periodic", "inlet.perturbation": "tone"}, "inlet.perturbation"),
+        ({"closure.model": "paper"}, "domain.boundary"),
+        ({"forcing.mode": "flow_rate"}, "forcing.mode"),
+        ({"numerics.scheme": "spectral"}, "numerics.scheme"),
+        ({"inlet.frequency": None}, "inlet.frequency"),
+        ({"inlet.amplitude": 0.0}, "inlet.amplitude"),
+        ({"inlet.amplitude": 0.1}, "inlet.amplitude"),
+        ({"outlet.condition": "porous_plug"}, "outlet.resistance"),
+        ({"outlet.pressure_drop": 100.0}, "outlet.pressure_drop"),
+        ({"outlet.condition": "pressure_drop", "outlet.pressure_drop": -2e5}, "outlet.pressure_drop"),
+        ({"inlet.compactness": 1.2}, "inlet.compactness"),
+        ({"inlet.perturbation": "chirp"}, "inlet.perturbation"),
+    ],
+)
+def test_open_keys_are_validated(over, key):
+    with pytest.raises(CaseError, match=key.replace(".", r"\.")):
+        load_case(OPEN, over)
+
+
+def test_etdrk4_refuses_the_open_tube():
+    from granpde.solvers import SolverError, make_solver
+
+    case = load_case(OPEN, {"domain.points": 32, "solver.name": "etdrk4", "solver.dt": 1e-4})
+    with pytest.raises(SolverError, match="periodic"):
+        make_solver(GranularFlowPDE(case), case)
+
+
+def test_periodic_kernels_have_no_boundary_code():
+    from granpde.kernels import _rhs_source
+
+    case = load_case(CASES / "plug_train.toml")
+    model_src = _rhs_source(GranularFlowPDE(case).family, "upwind2")
+    assert "N_EXTRA = 0" in model_src and "pad_open" not in model_src and "_cells" not in model_src
+
+
+# --------------------------------------------------------------- kernels
+def test_uniform_state_is_steady_and_its_fluxes_are_the_feed():
+    case = _case(domain__points=64, **{k.replace(".", "__"): v for k, v in QUIET.items()})
+    m = GranularFlowPDE(case)
+    u = m.uniform_state()
+    f = m.rhs(u)
+    scale = m.basic_state_scale()[:, None]
+    assert np.abs(m.cells(f) / scale).max() < 1e-12
+    c0, v0 = case.physics.compactness, case.v0
+    n = m.n_cells
+    np.testing.assert_allclose(f[2, n : n + 2], c0 * v0, rtol=1e-13)  # grain volume flux in and out
+    np.testing.assert_allclose(f[0, n : n + 2], (1 - c0) * v0, rtol=1e-13)  # air carried down by the grains
+    assert f[1, n] == 1.0  # the inlet clock
+    rec = m.boundary_record(u)
+    assert rec["grain_flux_in"] == pytest.approx(case.physics.mass_flow_rate, rel=1e-13)
+
+
+def test_jacobian_pattern_holds_every_entry():
+    """rodas4's coloured Jacobian on the open pattern equals a dense finite-difference Jacobian."""
+    from granpde.solvers.sparsity import SparseJacobian
+
+    case = _case(domain__points=24, outlet__condition="porous_plug", outlet__resistance=5e3, inlet__amplitude=1e-2)
+    m = GranularFlowPDE(case)
+    rng = np.random.default_rng(3)
+    u = m.uniform_state()
+    u[:, : m.n_cells] *= 1 + 1e-2 * rng.standard_normal((3, m.n_cells))
+    u[1, m.n_cells] = 0.123  # inlet clock mid-tone
+    J = SparseJacobian(m, central=True).dense(u)
+    ref = np.empty_like(J)
+    typ = np.repeat(np.abs(m.basic_state_scale()), m.n_state)
+    for j in range(u.size):
+        h = 1e-6 * typ[j]
+        up, um = u.ravel().copy(), u.ravel().copy()
+        up[j] += h
+        um[j] -= h
+        ref[:, j] = (m.rhs(up.reshape(u.shape)) - m.rhs(um.reshape(u.shape))).ravel() / (2 * h)
+    assert np.abs(J - ref).max() <= 1e-6 * np.abs(ref).max()
+
+
+# ----------------------------------------------------------- conservation
+def _budget(ds, case):
+    dz, g = case.dz, case.physics.gamma
+    grain = ds.c.sum("z") * dz + ds.grain_out - ds.grain_in
+    air = ((1 - ds.c) * (1 + ds.p) ** (1 / g)).sum("z") * dz + ds.air_out - ds.air_in
+    return (float(np.abs(grain - grain[0]).max() / grain[0]), float(np.abs(air - air[0]).max() / air[0]))
+
+
+@pytest.mark.parametrize("solver", ["rodas4", "rk4"])
+def test_mass_is_conserved_with_the_boundary_fluxes(solver):
+    from granpde.run import simulate
+
+    over = {"domain.points": 64, "domain.length": 0.064, "inlet.perturbation": "noise", "inlet.amplitude": 1e-2,
+            "inlet.frequency": 20.0, "inlet.noise_modes": 16, "output.t_end": 0.2, "output.interval": 0.05,
+            "solver.name": solver, "outlet.condition": "porous_plug", "outlet.resistance": 2e3}
+    case = load_case(OPEN, over)
+    ds = simulate(case)
+    grain, air = _budget(ds, case)
+    assert ds.grain_in[-1] > 0.9 * case.physics.compactness * case.v0 * 0.2  # a real throughput
+    assert grain < 1e-13
+    # air: a linear invariant of the air mass, which the state holds through p (nonlinear): the time error
+    assert air < (1e-8 if solver == "rodas4" else 1e-10)
+
+
+# ------------------------------------------------------------ steady state
+def _steady_bvp(case, c_in):
+    """The steady open tube as an ODE in z (solved separately): c v = q, constant air flux m_a.
+
+    Unknowns v, w = v_z, p and the parameter m_a; v(0) = v_in, p(0) = p(L) = 0,
+    v_zz(L) = 0 (the outflow condition).
+    """
+    from scipy.integrate import solve_bvp
+
+    ph = case.physics
+    area = np.pi * case.D**2 / 4
+    v_in = ph.mass_flow_rate / (ph.grain_density * c_in * area)
+    q = c_in * v_in
+    g, P0, rho, eta, n = ph.gravity, ph.p_atm, ph.grain_density, ph.grain_viscosity, ph.wall_exponent
+    c0, v0, b, kap, gam = ph.compactness, case.v0, case.b, ph.redirection, ph.gamma
+    K0 = ph.grain_diameter**2 / (180 * ph.air_viscosity)
+    Pi0, cm = ph.granular_pressure, ph.max_compactness
+
+    def rhs(z, y, par):
+        v, w, p = y
+        c = q / v
+        pz = ((1 - c) * v - par[0] * (1 + p) ** (-1 / gam)) * c**2 / (K0 * P0 * (1 - c) ** 3)
+        cz = -q * w / v**2
+        wz = rho * c / eta * (v * w - g + P0 * pz / (rho * c) + Pi0 * cm / (cm - c) ** 2 * cz / (rho * c)
+                              + b * v * w / (kap * c) + g * (v / v0) ** 2 * (c / c0) ** n * c0 / c)
+        return np.vstack([w, wz, pz])
+
+    def bc(ya, yb, par):
+        return np.array([ya[0] - v_in, ya[2], yb[2], rhs(case.length, yb[:, None], par)[1, 0]])
+
+    z = np.linspace(0, case.length, 400)
+    sol = solve_bvp(rhs, bc, z, np.vstack([v_in + 0 * z, 0 * z, 0 * z]), p=[(1 - c0) * v0], tol=1e-9, max_nodes=100000)
+    assert sol.status == 0
+    return sol, q
+
+
+@pytest.mark.slow
+def test_steady_state_matches_its_ode_in_z():
+    from granpde.run import simulate
+
+    c_in = 0.58
+    errors = []
+    for n in (100, 200):
+        case = load_case(OPEN, {**DOWN, "inlet.compactness": c_in, "domain.points": n, "output.t_end": 2.0,
+                                "output.interval": 0.5})
+        sol, q = _steady_bvp(case, c_in)
+        ds = simulate(case)
+        y = sol.sol(ds.z.values)
+        # steady: the last two outputs agree
+        assert np.abs(ds.c[-1] - ds.c[-2]).max() < 1e-10
+        errors.append((np.abs(ds.c[-1].values - q / y[0]).max(), np.abs(ds.p[-1].values - y[2]).max()))
+    (ec1, ep1), (ec2, ep2) = errors
+    p_scale = np.abs(sol.sol(np.linspace(0, case.length, 50))[2]).max()
+    assert p_scale > 1e-5  # the inlet compactness drives a real pressure profile
+    assert ec1 < 1e-7 and ep1 < 1e-3 * p_scale  # measured 4.8e-8 (c_0 - c_in = 0.02) and 1.2e-4 p_scale
+    assert ec2 < 0.6 * ec1  # first order in c (the outlet extrapolation)
+    assert ep2 < 0.3 * ep1  # second order in p
+
+
+# ---------------------------------------------------------------- outlet
+@pytest.mark.slow
+def test_a_pulse_leaves_through_the_outlet_without_reflection():
+    """A compactness pulse advected out: the open tube against the same run on a tube twice as long."""
+    from granpde.run import simulate
+
+    out = {}
+    for length, n in ((0.1, 200), (0.2, 400)):
+        case = load_case(OPEN, {**DOWN, "domain.length": length, "domain.points": n, "output.t_end": 0.3, "output.interval": 0.01})
+        m = GranularFlowPDE(case)
+        u = m.initial_data()
+        u[2, :n] *= 1 + 1e-4 * np.exp(-(((m.z - 0.05) / 0.005) ** 2))
+        out[length] = simulate(case, initial=u).c.values
+    pulse = np.abs(out[0.2] - 0.6).max()
+    reflected = np.abs(out[0.1] - out[0.2][:, :200]).max()
+    assert pulse > 5e-5
+    assert reflected < 1e-2 * pulse  # measured: 0.59 %
+
+
+# ---------------------------------------------------------- spatial theory
+def test_spatial_roots_are_the_temporal_branches_at_real_k():
+    """omega(k) for real k, then k(omega): the real k must be among the roots (continuous and semi-discrete)."""
+    case = load_case(OPEN, {**QUIET, "domain.points": 200})
+    A = linear.polynomial_matrix(case)
+    k = np.array([20.0, 70.0, 300.0])
+    np.testing.assert_allclose(A[0] + k[:, None, None] * A[1] + k[:, None, None] ** 2 * A[2], linear.matrix(linear.LinearisedCase(case), k), rtol=1e-12, atol=1e-9)
+    for discrete in (False, True):
+        om, _ = linear.dispersion(case, k, discrete=discrete)
+        for j in range(k.size):
+            for b in range(om.shape[0]):
+                roots = linear.spatial_roots(case, om[b, j], discrete=discrete)[:, 0]
+                assert np.min(np.abs(roots - k[j])) < 1e-7 * k[j]
+
+
+@pytest.mark.slow
+def test_instability_character():
+    """Run 1's tube is absolutely unstable; at 5 g/s convective; the resistive paper-like wall stable."""
+    run1 = linear.pinch_point(load_case(OPEN, QUIET))
+    assert run1["character"] == "absolute" and run1["pinch"] and run1["absolute_growth"] > 2.0
+    fast = linear.pinch_point(load_case(OPEN, {**QUIET, "physics.mass_flow_rate": 5e-3}))
+    assert fast["character"] == "convective" and fast["pinch"] and fast["absolute_growth"] < 0 < fast["temporal_growth"]
+    stable = load_case(OPEN, {**QUIET, "physics.wall_exponent": 5.0})
+    assert linear.temporal_bound(stable) <= 0.0
+    with pytest.raises(ValueError, match="flow_rate"):
+        linear.polynomial_matrix(load_case(CASES / "plug_train.toml"))
