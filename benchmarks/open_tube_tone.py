@@ -17,9 +17,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from granpde.analysis.open_tube import mass_budget, tone_growth  # noqa: E402
-from granpde.case import load_case, parse_overrides  # noqa: E402
-from granpde.run import simulate  # noqa: E402
+from granpde.analysis.open_tube import mass_budget, tone_growth
+from granpde.case import load_case, parse_overrides
+from granpde.run import simulate
 
 
 def main(argv=None):
