@@ -19,6 +19,7 @@ half-way between its minimum and maximum at that time.
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 
@@ -27,14 +28,19 @@ import numpy as np
 from ..parameters import PARAMETERS
 
 __all__ = [
+    "PATTERN_THRESHOLD",
     "amplitude",
     "celerity_phase",
     "celerity_xcorr",
     "conservation",
     "detect_plugs",
     "growth_rate",
+    "has_pattern",
     "indicator",
+    "mode_growth",
     "plug_statistics",
+    "profile_has_pattern",
+    "relative_amplitude",
     "saturation",
     "spectrum_wavelength",
     "summary",
@@ -118,6 +124,38 @@ def spectrum_wavelength(ds, field: str | None = None, last: float = 1 / 3) -> di
         "wavelength_over_D": L / m / D if m > 0 else math.inf,
         "centroid_over_D": L / mc / D if mc > 0 else math.inf,
     }
+
+
+#: relative amplitude (half-range over the basic value: c_0, v_0, or 1 for p) below which a
+#: run carries no pattern: plugs, wavelength and celerity are then not reported
+PATTERN_THRESHOLD = 1e-2
+
+
+def _basic_scale(ds, name: str, profile=None) -> float:
+    """The basic value an indicator's amplitude is measured against (c_0, v_0, or 1 for p)."""
+    if name == "c":
+        return float(np.mean(profile)) if profile is not None else float(np.mean(ds["c"].values[0]))
+    if name == "v":
+        return abs(float(ds.attrs["v0"])) if "v0" in ds.attrs else float(np.abs(ds["v"].values).mean())
+    return 1.0
+
+
+def relative_amplitude(ds, field: str | None = None) -> np.ndarray:
+    """Half-range (max - min)/2 of the indicator at every time over its basic value (1)."""
+    x, name = indicator(ds, field)
+    return 0.5 * (x.max(axis=1) - x.min(axis=1)) / _basic_scale(ds, name)
+
+
+def has_pattern(ds, field: str | None = None, last: float = 1 / 3, threshold: float = PATTERN_THRESHOLD) -> bool:
+    """Does the last part of the run carry a pattern (mean relative amplitude above ``threshold``)?"""
+    return bool(relative_amplitude(ds, field)[_last(ds, last)].mean() > threshold)
+
+
+def profile_has_pattern(profile, ds, field: str | None = None, threshold: float = PATTERN_THRESHOLD) -> bool:
+    """Does one indicator profile carry a pattern (relative half-range above ``threshold``)?"""
+    name = field or ("c" if "c" in ds else "v")
+    x = np.asarray(profile, dtype=float)
+    return bool(0.5 * (x.max() - x.min()) / _basic_scale(ds, name, x if name == "c" else None) > threshold)
 
 
 def detect_plugs(profile: np.ndarray, dz: float, threshold: float | None = None) -> list[dict]:
@@ -353,7 +391,7 @@ def conservation(ds) -> dict:
     return out
 
 
-def summary(ds, field: str | None = None, last: float = 1 / 3, threshold: float | None = None) -> dict:
+def summary(ds, field: str | None = None, last: float = 1 / 3, threshold: float | None = None, min_amplitude: float = PATTERN_THRESHOLD) -> dict:
     """Every plug-train statistic of a run (the JSON of ``granpde plugs``).
 
     Keys
@@ -392,5 +430,98 @@ def summary(ds, field: str | None = None, last: float = 1 / 3, threshold: float 
     }
     if "v0" in ds.attrs:
         out["celerity_over_v0"] = out["celerity"] / float(ds.attrs["v0"])
+    L, D = _length(ds), _D(ds)
+    m = spec["mode"]
+    out["length_over_D"] = L / D
+    # lambda can only be L/m: its neighbours on the grid of possible values bound what is measured
+    out["wavelength_longer_over_D"] = L / (m - 1) / D if m > 1 else math.inf
+    out["wavelength_shorter_over_D"] = L / (m + 1) / D
+    out["relative_amplitude"] = float(relative_amplitude(ds, name)[idx].mean())
+    out["pattern"] = has_pattern(ds, name, last, min_amplitude)
     out.update(conservation(ds))
     return out
+
+
+def mode_growth(ds, field: str | None = None, window: tuple[float | None, float | None] | None = None,
+                modes: int = 3, linear_fraction: float = 0.1) -> dict:
+    """Growth rate and celerity of the dominant Fourier modes of a run, with linear theory.
+
+    Each mode's complex amplitude u^_m(t) = 2 rfft(u)/N (k = 2 pi m/L) is fitted
+    by ``a0 exp(-i omega t)`` (:func:`granpde.analysis.verify.fit_exponential`):
+    omega_i is its growth rate, omega_r/k its phase speed (+ down).
+
+    Parameters
+    ----------
+    field : {"c", "p", "v"}, optional
+        Default: c if the run has it, else p.
+    window : (t0, t1), optional
+        Fit interval, s; default: from the start until the rms of the field
+        first exceeds ``linear_fraction`` of its largest value (the linear
+        regime), or the whole run if that leaves fewer than 4 samples.
+    modes : int
+        Number of modes, the strongest at the end of the window.
+
+    Returns
+    -------
+    dict
+        ``field``, ``window`` (s), ``modes``: list of dicts with ``m``, ``kD``,
+        ``wavelength_over_D``, ``growth`` (rad/s), ``growth_error``,
+        ``growth_td`` (omega_i t_d), ``celerity`` (m/s), and when the run
+        holds its case, ``growth_semidiscrete`` and ``growth_continuous``
+        (the fastest branch of linear theory at that k).
+    """
+    from .verify import fit_exponential
+
+    field = field or ("c" if "c" in ds else "p")
+    if field not in ds:
+        raise KeyError(f"the run has no field {field!r}")
+    t = np.asarray(ds["time"].values, dtype=float)
+    x = np.asarray(ds[field].values, dtype=float)
+    x = x - x.mean(axis=1, keepdims=True)
+    uh = 2.0 * np.fft.rfft(x, axis=1) / x.shape[1]
+    if window is None:
+        rms = x.std(axis=1)
+        late = np.flatnonzero(rms > linear_fraction * rms.max())
+        t1 = t[late[0]] if late.size and late[0] >= 3 else t[-1]
+        window = (t[0], t1)
+    lo = t[0] if window[0] is None else window[0]
+    hi = t[-1] if window[1] is None else window[1]
+    sel = np.flatnonzero((t >= lo) & (t <= hi))
+    if sel.size < 4:
+        raise ValueError(f"growth: the window {lo:g}..{hi:g} s holds {sel.size} stored times; at least 4 are needed")
+    L, D = _length(ds), _D(ds)
+    strength = np.abs(uh[sel[-1], 1:])
+    picks = 1 + np.argsort(-strength)[:modes]
+    theory = _theory(ds, 2 * np.pi * picks / L)
+    out = []
+    for j, m in enumerate(picks):
+        omega, err = fit_exponential(t[sel], uh[sel, m])
+        k = 2 * np.pi * m / L
+        row = {
+            "m": int(m),
+            "kD": k * D,
+            "wavelength_over_D": L / m / D,
+            "growth": omega.imag,
+            "growth_error": err.imag,
+            "celerity": omega.real / k,
+        }
+        if "t_d" in ds.attrs:
+            row["growth_td"] = omega.imag * float(ds.attrs["t_d"])
+        if theory is not None:
+            row["growth_semidiscrete"] = float(theory[0][j])
+            row["growth_continuous"] = float(theory[1][j])
+        out.append(row)
+    return {"field": field, "window": [float(t[sel[0]]), float(t[sel[-1]])], "samples": int(sel.size), "modes": out}
+
+
+def _theory(ds, k):
+    """Fastest-branch omega_i (semi-discrete, continuous) of the run's own case at ``k``, or None."""
+    from .. import linear
+    from ..case import Case
+
+    try:
+        values = json.loads(ds.attrs["case_json"])
+        case = Case(values, text=ds.attrs.get("case_text", ""), name=ds.attrs.get("case_name", "case"))
+    except (KeyError, ValueError, TypeError):
+        return None
+    return tuple(linear.dispersion(case, k, discrete=d)[0].imag.max(axis=0) for d in (True, False))

@@ -93,6 +93,16 @@ class ModeResult:
     omega_fully_discrete: complex  # time-stepper's prediction (nan if not a fixed-step explicit solver)
     window: tuple[float, float]  # s
     points: int
+    times: np.ndarray | None = None  # s: the stored times of the run that measured it
+    amplitude: np.ndarray | None = None  # complex a_b(t) on ``times``: the evidence of the fit
+
+    @property
+    def log_amplitude0(self) -> float:
+        """Intercept ln|a_b(0)| of the fitted line ln|a_b(t)| = ln|a_b(0)| + omega_i t (least squares, slope fixed)."""
+        if self.amplitude is None or self.points < 1 or not np.isfinite(self.omega.imag):
+            return math.nan
+        t, a = self.times[: self.points], self.amplitude[: self.points]
+        return float(np.mean(np.log(np.abs(a)) - self.omega.imag * t))
 
     @property
     def rel_error_semidiscrete(self) -> float:
@@ -441,6 +451,7 @@ def measure(
                     omega_semidiscrete=w_sd, omega_continuous=w_c,
                     omega_fully_discrete=_fully_discrete(spec if spec.fixed_step else None, dt, w_sd),
                     window=(float(t[0]), float(t[max(m - 1, 0)])), points=m,
+                    times=t, amplitude=a,
                 )
     ordered = [results[key] for key in sorted(results)]
     short = [f"n={m.n} branch {m.branch}" for m in ordered if m.points < MIN_POINTS]
@@ -483,12 +494,14 @@ def report_json(meas: Measurement) -> dict:
     }
 
 
-def report_dataset(meas: Measurement, curve_points: int = 400):
+def report_dataset(meas: Measurement, curve_points: int = 400, tol: float | None = None):
     """The report as an :class:`xarray.Dataset`: measured modes and theory curves.
 
     Dimensions ``mode`` (measured (n, branch) pairs), ``branch``, ``k_grid``
-    (the grid's rfft wavenumbers: semi-discrete curves) and ``k_curve``
-    (a fine kD axis: continuous curves).
+    (the grid's rfft wavenumbers: semi-discrete curves), ``k_curve`` (a fine
+    kD axis: continuous curves) and ``t_sample`` (the stored times): each
+    mode's amplitude time series ``amplitude_abs``, ``amplitude_phase`` and
+    the fitted line's intercept ``fit_log_amplitude0``, the evidence of its fit.
     """
     case = meas.case
     D = case.D
@@ -519,10 +532,26 @@ def report_dataset(meas: Measurement, curve_points: int = 400):
             data[f"omega_{part}_{name}"] = ("mode", col(lambda m: get(getattr(m, attr))), {"units": "rad s-1", "long_name": f"{name.replace('_', ' ')} theory {what}"})
         data[f"curve_omega_{part}_semidiscrete"] = (("branch_curve", "k_grid"), get(om_sd[:, sel]), {"units": "rad s-1", "long_name": f"semi-discrete {what} on the grid wavenumbers"})
         data[f"curve_omega_{part}_continuous"] = (("branch_curve", "k_curve"), get(om_c), {"units": "rad s-1", "long_name": f"continuous {what}"})
+    series = [m for m in ms if m.times is not None]
+    if series:
+        # every run of a report stores the same output times; the shortest one bounds the common axis
+        n_t = min(m.times.size for m in series)
+        t_axis = series[0].times[:n_t]
+        amp = np.full((len(ms), n_t), np.nan)
+        phase = np.full((len(ms), n_t), np.nan)
+        for j, m in enumerate(ms):
+            if m.amplitude is not None:
+                amp[j] = np.abs(m.amplitude[:n_t])
+                phase[j] = np.unwrap(np.angle(m.amplitude[:n_t]))
+        data["amplitude_abs"] = (("mode", "t_sample"), amp, {"units": "1", "long_name": "modulus |a_b(t)| of the relative modal amplitude"})
+        data["amplitude_phase"] = (("mode", "t_sample"), phase, {"units": "rad", "long_name": "unwrapped phase of a_b(t)"})
+        data["fit_log_amplitude0"] = ("mode", col(lambda m: m.log_amplitude0), {"units": "1", "long_name": "intercept ln|a_b(0)| of the fitted line ln|a_b| = ln|a_b(0)| + omega_i t"})
     coords = {
         "k_grid": ("k_grid", k_grid[sel], {"units": "m-1", "long_name": "grid wavenumber"}),
         "k_curve": ("k_curve", k_curve, {"units": "m-1", "long_name": "wavenumber"}),
     }
+    if series:
+        coords["t_sample"] = ("t_sample", t_axis, {"units": "s", "long_name": "time since the start of each verification run"})
     attrs = file_attributes(
         case, "verify",
         solver_name=case.solver.name,
@@ -539,6 +568,9 @@ def report_dataset(meas: Measurement, curve_points: int = 400):
         max_rel_time_discretisation_error=time_discretisation_error(meas),
         notes="\n".join(meas.notes),
     )
+    if tol is not None:
+        attrs["tolerance"] = tol
+        attrs["verdict"] = verdict(meas, tol)
     return xr.Dataset({k: (v[0], v[1], v[2]) for k, v in data.items()}, coords=coords, attrs=attrs)
 
 
@@ -575,4 +607,23 @@ def report_table(meas: Measurement, tol: float | None = None) -> str:
         f"max rel. error of omega_i: {meas.max_rel_error_semidiscrete:.2e} vs semi-discrete, "
         f"{meas.max_rel_error_continuous:.2e} vs continuous; run {meas.wall_time:.1f} s ({meas.status})"
     )
+    if tol is not None:
+        lines.append(verdict(meas, tol))
     return "\n".join(lines)
+
+
+def failures(meas: Measurement, tol: float) -> list[ModeResult]:
+    """The modes whose omega_i differs from the semi-discrete theory by more than ``tol`` (relative)."""
+    return [m for m in meas.modes if not m.rel_error_semidiscrete <= tol]
+
+
+def verdict(meas: Measurement, tol: float) -> str:
+    """``PASS: ...`` or ``FAIL: ...``: every mode within ``tol`` of the semi-discrete growth rate or not."""
+    bad = failures(meas, tol)
+    worst = f"largest relative error {meas.max_rel_error_semidiscrete:.2e}"
+    if not meas.modes:
+        return f"FAIL: no mode measured (tolerance {tol:g})"
+    if bad:
+        return (f"FAIL: {len(bad)} of {len(meas.modes)} modes differ from the semi-discrete growth rate by more than "
+                f"the tolerance {tol:g} ({worst})")
+    return f"PASS: all {len(meas.modes)} modes within {tol:g} of the semi-discrete growth rate ({worst})"

@@ -8,11 +8,9 @@ the fastest-growing mode, in SI units and in the paper's normalisation
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -83,6 +81,18 @@ def summary_dict(ds) -> dict:
     return out
 
 
+def table_rows(kD: np.ndarray, rows: int, bands, fastest_kD: float, per_band: int = 5) -> list[int]:
+    """Indices of the table's rows: about ``rows`` evenly spaced ones, plus ``per_band`` inside each
+    unstable band and the fastest mode (a narrow band would otherwise fall between two rows)."""
+    picks = set(range(0, len(kD), max(1, len(kD) // rows)))
+    for lo, hi in bands:
+        inside = np.flatnonzero((kD > lo) & (kD < hi))
+        if inside.size:
+            picks.update(inside[np.linspace(0, inside.size - 1, min(per_band, inside.size)).astype(int)].tolist())
+    picks.add(int(np.argmin(np.abs(kD - fastest_kD))))
+    return sorted(picks)
+
+
 def _print_text(ds, rows: int) -> None:
     a = ds.attrs
     td, D = a["t_d"], a["D"]
@@ -91,15 +101,15 @@ def _print_text(ds, rows: int) -> None:
     print(f"t_d = {td:.6g} s, D = {D:.6g} m, terms: {a['terms']}")
     kD = ds["kD"].values
     nb = ds.sizes["branch"]
-    step = max(1, len(kD) // rows) if rows > 0 else 0
-    if step:
-        head = f"{'kD':>10s}" + "".join(f"  {'omega_r' + str(b):>13s}  {'omega_i' + str(b):>13s}  {'w_i t_d' + str(b):>11s}" for b in range(nb))
-        print(head + "     (rad/s, 1/s, 1)")
-        wr, wi = ds["omega_r"].values, ds["omega_i"].values
-        for j in range(0, len(kD), step):
-            line = f"{kD[j]:10.5g}" + "".join(f"  {wr[b, j]:13.6g}  {wi[b, j]:13.6g}  {wi[b, j] * td:11.4g}" for b in range(nb))
-            print(line)
     lows, highs = np.atleast_1d(a["band_kD_low"]), np.atleast_1d(a["band_kD_high"])
+    if rows > 0:
+        head = f"{'kD':>10s}" + "".join(f"  {'omega_r' + str(b):>13s}  {'omega_i' + str(b):>13s}  {'w_i t_d' + str(b):>11s}" for b in range(nb))
+        print(head + "     (rad/s, rad/s, 1; * inside an unstable band)")
+        wr, wi = ds["omega_r"].values, ds["omega_i"].values
+        for j in table_rows(kD, rows, list(zip(lows, highs)), float(a["fastest_kD"])):
+            inside = any(lo < kD[j] < hi for lo, hi in zip(lows, highs))
+            line = f"{kD[j]:10.5g}" + "".join(f"  {wr[b, j]:13.6g}  {wi[b, j]:13.6g}  {wi[b, j] * td:11.4g}" for b in range(nb))
+            print(line + (" *" if inside else ""))
     if lows.size == 0:
         print(f"unstable band: none (max omega_i < 0 at every kD > 0 of the {kD[kD > 0].size} sampled in [{kD[0]:g}, {kD[-1]:g}])")
     for lo, hi in zip(lows, highs):
@@ -112,7 +122,7 @@ def _print_text(ds, rows: int) -> None:
     label = "fastest growing" if a["fastest_growth"] > 0 else "least damped (nothing grows)"
     print(
         f"{label}: kD = {a['fastest_kD']:.6g}, lambda/D = {a['fastest_wavelength_over_D']:.6g}, "
-        f"omega_i = {a['fastest_growth']:.6g} 1/s, omega_i t_d = {a['fastest_growth_td']:.6g}, "
+        f"omega_i = {a['fastest_growth']:.6g} rad/s, omega_i t_d = {a['fastest_growth_td']:.6g}, "
         f"celerity omega_r/k = {a['fastest_celerity']:.6g} m/s{where}"
     )
     if "long_wave_limit_growth_td" in a:
@@ -120,14 +130,12 @@ def _print_text(ds, rows: int) -> None:
 
 
 def _plot(ds, path: str) -> None:
-    """Hand the Dataset to postprocess/plot_dispersion.py (imported lazily: matplotlib lives there)."""
-    script = Path(__file__).resolve().parents[2] / "postprocess" / "plot_dispersion.py"
-    if not script.exists():
-        raise CaseError(f"--plot: {script} not found (needs a source checkout of granpde)")
-    spec = importlib.util.spec_from_file_location("granpde_plot_dispersion", script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    module.plot([ds], path)
+    from .. import plotting  # matplotlib only when a figure is asked for
+
+    try:
+        plotting.save(plotting.dispersion([ds]), path)
+    except ValueError as err:
+        raise CaseError(f"--plot: {err}") from None
 
 
 def cmd_dispersion(args) -> int:
@@ -159,7 +167,7 @@ def add_parser(sub):
     p.add_argument("--discrete", action="store_true", help="semi-discrete: the symbols of the case's stencils on its grid spacing")
     p.add_argument("-o", "--output", metavar="FILE.nc", help="write the branches, band and fastest mode as netCDF")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
-    p.add_argument("--plot", metavar="FIG.png", help="plot omega_i t_d against kD (postprocess/plot_dispersion.py)")
+    p.add_argument("--plot", metavar="FIG.png", help="plot omega_i t_d against kD (granpde.plotting.dispersion)")
     p.add_argument("--rows", type=int, default=20, help="about this many table rows in the text output (0: none)")
     p.set_defaults(func=cmd_dispersion)
 

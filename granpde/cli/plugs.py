@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from ..analysis.plugs import summary
+from ..analysis.plugs import PATTERN_THRESHOLD, summary
 from ..io import open_run
 from ..parameters import CaseError
 
@@ -19,18 +19,61 @@ def cmd_plugs(args) -> int:
     if not 0 < args.last <= 1:
         raise CaseError(f"--last: must lie in (0, 1], got {args.last}")
     try:
-        result = summary(ds, args.field, args.last, args.threshold)
+        result = summary(ds, args.field, args.last, args.threshold, args.min_amplitude)
     except KeyError as err:
         raise CaseError(f"--field: {err.args[0]}") from None
     if args.json:
         print(json.dumps(result, indent=1))
         return 0
-    for key, value in result.items():
-        if isinstance(value, float):
-            print(f"{key:28s} {value:.6g}")
-        else:
-            print(f"{key:28s} {value}")
+    print(report_text(ds, result, args.min_amplitude))
     return 0
+
+
+_INDICATORS = {"c": ("compactness c", "1"), "v": ("slowness -v", "m/s"), "p": ("pressure perturbation p", "1")}
+
+
+def report_text(ds, r: dict, min_amplitude: float) -> str:
+    """The plug statistics in words, with units and the sign convention."""
+    D = float(ds.attrs["D"])
+    t = ds["time"].values
+    what, unit = _INDICATORS[r["field"]]
+    t0 = t[-1] - r["last_fraction"] * (t[-1] - t[0])
+    lines = [
+        f"{ds.attrs.get('case_name', 'run')}: plug indicator {what} [{unit}], last {r['last_fraction']:.3g} of the run "
+        f"(t = {t0:.4g} .. {t[-1]:.4g} s), L = {r['length_over_D']:.4g} D, N = {ds.sizes['z']}, D = {1e3 * D:.3g} mm",
+        "sign convention: z and v point down the tube; a celerity > 0 is a pattern travelling down (with the "
+        "grains), < 0 up, in the tube's frame",
+        f"{'amplitude (rms over z)':34s} {r['amplitude']:.3g} {unit}; relative half-range {r['relative_amplitude']:.3g} "
+        f"(of the basic value)",
+    ]
+    if not r["pattern"]:
+        lines.append(
+            f"no pattern: the relative amplitude {r['relative_amplitude']:.2g} is below --min-amplitude {min_amplitude:g}; "
+            "no plugs, wavelength or celerity are reported"
+        )
+        return "\n".join(lines)
+    m = r["mode"]
+    longer = "inf" if m <= 1 else f"{r['wavelength_longer_over_D']:.3g}"
+    lines += [
+        f"{'wavelength (spectrum peak)':34s} lambda = L/m = {r['wavelength_over_D']:.3g} D (m = {m}; resolution: the "
+        f"neighbouring modes give {longer} D and {r['wavelength_shorter_over_D']:.3g} D)",
+        f"{'wavelength (mean plug spacing)':34s} {r['wavelength_spacing_over_D']:.3g} D, spread between plugs "
+        f"{r['spacing_std_over_D']:.2g} D (standard deviation)",
+        f"{'plugs per profile':34s} {r['n_plugs']} (plug length {r['plug_length_over_D']:.3g} D, bubble length "
+        f"{r['bubble_length_over_D']:.3g} D)",
+    ]
+    speed = f"{r['celerity']:.3g} m/s" + (f" = {r['celerity_over_v0']:.3g} v_0" if "celerity_over_v0" in r else "")
+    direction = "down the tube" if r["celerity"] > 0 else "up the tube"
+    lines += [
+        f"{'celerity (cross-correlation)':34s} {speed}, {direction} (phase speed of mode {m}: {r['celerity_phase']:.3g} m/s)",
+        f"{'saturated':34s} {'yes' if r['saturated'] else 'no'} (window means spread {r['amplitude_window_spread']:.2g}, "
+        f"trend {r['amplitude_trend']:.2g}, relative)",
+        f"{'indicator range':34s} {r['indicator_min']:.4g} .. {r['indicator_max']:.4g} {unit}",
+    ]
+    drifts = [f"{k.removesuffix('_drift').replace('_', ' ')} {r[k]:.2g}" for k in r if k.endswith("_drift")]
+    if drifts:
+        lines.append(f"{'conservation (max relative drift)':34s} " + ", ".join(drifts))
+    return "\n".join(lines)
 
 
 def add_parser(sub):
@@ -40,4 +83,6 @@ def add_parser(sub):
     p.add_argument("--field", choices=("c", "v", "p"), help="plug indicator (default: c if present, else -v)")
     p.add_argument("--last", type=float, default=1 / 3, help="fraction of the run analysed (default 1/3)")
     p.add_argument("--threshold", type=float, help="plug threshold (default: (min + max)/2 of each profile)")
+    p.add_argument("--min-amplitude", type=float, default=PATTERN_THRESHOLD,
+                   help=f"relative amplitude below which the run has no pattern (default {PATTERN_THRESHOLD:g})")
     p.set_defaults(func=cmd_plugs)

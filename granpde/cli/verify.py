@@ -4,12 +4,9 @@
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
-import tempfile
-from pathlib import Path
 
-from ..analysis.verify import measure, report_dataset, report_json, report_table
+from ..analysis.verify import failures, measure, report_dataset, report_json, report_table
 from ..io import write_dataset
 from ..parameters import CaseError
 from ..run import RunStopped
@@ -31,11 +28,6 @@ def _parse_modes(text: str) -> list[int]:
     return out
 
 
-def plot_script() -> Path:
-    """``postprocess/plot_verify.py`` of the source tree."""
-    return Path(__file__).resolve().parents[2] / "postprocess" / "plot_verify.py"
-
-
 def cmd_verify(args) -> int:
     case = load_from_args(args)
     if args.tol <= 0:
@@ -53,30 +45,26 @@ def cmd_verify(args) -> int:
         print(note, file=sys.stderr)
     if meas.status != "complete":
         print(f"granpde: the run stopped early ({meas.stop_reason}); modes were fitted on the states reached", file=sys.stderr)
-    out = args.output
-    tmp = None
-    if args.plot and not out:
-        tmp = tempfile.TemporaryDirectory()
-        out = str(Path(tmp.name) / "report.nc")
-    if out:
-        write_dataset(report_dataset(meas), out)
+    report = report_dataset(meas, tol=args.tol) if (args.output or args.plot) else None
+    if args.output:
+        write_dataset(report, args.output)
     if args.json:
         print(json.dumps(report_json(meas)))
     else:
         print(report_table(meas, args.tol))
     if args.plot:
-        script = plot_script()
-        if not script.exists():
-            raise CaseError(f"--plot: {script} not found (needs the source tree)")
-        subprocess.run([sys.executable, str(script), out, "-o", args.plot], check=True)
+        from .. import plotting  # matplotlib only when a figure is asked for
+
+        try:
+            plotting.save(plotting.verify([report]), args.plot)
+        except ValueError as err:
+            raise CaseError(f"--plot: {err}") from None
         if not args.json:
             print(f"wrote {args.plot}")
-    if tmp is not None:
-        tmp.cleanup()
-    failed = [m for m in meas.modes if not m.rel_error_semidiscrete <= args.tol]
-    if failed:
+    bad = failures(meas, args.tol)
+    if bad:
         print(
-            f"granpde: {len(failed)} of {len(meas.modes)} modes differ from the semi-discrete growth rate by more "
+            f"granpde: {len(bad)} of {len(meas.modes)} modes differ from the semi-discrete growth rate by more "
             f"than --tol {args.tol:g} (largest {meas.max_rel_error_semidiscrete:.2e})",
             file=sys.stderr,
         )
@@ -95,7 +83,7 @@ def add_parser(sub):
     add_case_arguments(p, help="TOML case file (mode numbers from its initial.modes, or --modes)")
     p.add_argument("-o", "--output", help="write the report (netCDF) here")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of the table")
-    p.add_argument("--plot", metavar="FIG", help="plot measured points on the theoretical curves (postprocess/plot_verify.py)")
+    p.add_argument("--plot", metavar="FIG", help="plot measured points on the theoretical curves (granpde.plotting.verify)")
     p.add_argument("--tol", type=float, default=1e-3, help="tolerance on the relative error of omega_i vs semi-discrete theory (default 1e-3)")
     p.add_argument("--amplitude", type=float, default=1e-6, help="relative amplitude of each seeded wave (default 1e-6)")
     p.add_argument(
