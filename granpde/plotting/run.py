@@ -35,6 +35,14 @@ __all__ = [
 SCALES = ("linear", "per-time", "log")
 
 
+def measured_celerity(ds, field: str, default: float) -> float:
+    """Pattern speed of ``field`` (cross-correlation of successive profiles), m/s; ``default`` if it is flat."""
+    x = np.asarray(ds[field].values, dtype=float)
+    if ds.sizes["time"] < 3 or not np.ptp(x - x.mean(axis=1, keepdims=True)) > 0:
+        return default
+    return _plugs.celerity_xcorr(ds, field if field != "P" else "p", last=1.0)
+
+
 class RunView:
     """One field of a run, in a time window and a frame: what every run figure draws.
 
@@ -50,8 +58,7 @@ class RunView:
         Laboratory frame, or moving with ``celerity``.
     celerity : float or "v0" or None
         Speed of the co-moving frame, m/s (+ down); None: measured from the
-        pattern (cross-correlation of successive profiles), or v_0 when the
-        run has no pattern.
+        field (cross-correlation of successive profiles), or v_0 when it is flat.
     """
 
     def __init__(self, ds, field=None, t=None, frame="lab", celerity=None):
@@ -105,10 +112,7 @@ class RunView:
             return v0
         if celerity is not None:
             return float(celerity)
-        sub = self.ds.isel(time=self.index)
-        if sub.sizes["time"] >= 3 and _plugs.has_pattern(sub):
-            return _plugs.celerity_xcorr(sub, last=1.0)
-        return v0
+        return measured_celerity(self.ds.isel(time=self.index), self.field, v0)
 
     def _shift(self, x, t, c):
         """Rows sampled at z + c (t - t_0): the pattern in the frame moving at c."""
@@ -312,9 +316,8 @@ def k_omega(view: RunView, ax=None):
     k = kD / view.D
     lines = [(v0, "omega = v_0 k", "w--")]
     if view.frame == "lab":
-        sub = view.ds.isel(time=view.index)
-        if sub.sizes["time"] >= 3 and _plugs.has_pattern(sub):
-            c = _plugs.celerity_xcorr(sub, last=1.0)
+        c = measured_celerity(view.ds.isel(time=view.index), view.field, math.nan)
+        if math.isfinite(c):
             lines.append((c, f"omega = c k (measured c = {c:.3g} m/s)", "c:"))
     for speed, text, style in lines:
         ax.plot(kD, speed * k, style, lw=1.0, label=text)

@@ -33,7 +33,7 @@ def fits(ds, ax=None):
         ax = fig.add_subplot()
     if "amplitude_abs" not in ds:
         raise ValueError("this verify report holds no amplitude time series (written by an older granpde)")
-    t = ds["sample_time"].values
+    t = ds["t_sample"].values
     amp = ds["amplitude_abs"].values
     kD = ds["kD"].values
     import matplotlib

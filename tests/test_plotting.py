@@ -1,0 +1,204 @@
+"""granpde plot: every figure kind on tiny files (Agg), checked for content, and its exact pieces.
+
+Exact answers first: the co-moving frame of a travelling wave f(z - c t) is
+steady, the mode amplitudes of a sum of cosines are their amplitudes, the
+k-omega power of a travelling wave peaks on omega = c k, and the growth fit
+of an exponentially growing travelling wave returns its rate and speed.
+"""
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from granpde import plotting
+from granpde.analysis.plugs import mode_growth
+from granpde.cli import main
+from granpde.io import dataset_from_arrays
+
+D, L, N = 0.01, 0.5, 64
+
+
+def synthetic(times, profile, field="p", **attrs):
+    """A run Dataset with ``field(t, z) = profile(t, z)`` (v at v_0 + p when field is p)."""
+    z = (np.arange(N) + 0.5) * L / N
+    t = np.asarray(times, dtype=float)
+    x = np.array([profile(ti, z) for ti in t])
+    fields = ("p", "v") if field == "p" else ("p", "v", "c")
+    rows = {"p": x if field == "p" else 0 * x, "v": 0.04 + (0 * x), "c": x if field == "c" else 0 * x}
+    states = np.stack([rows[f] for f in fields], axis=1)
+    base = {"D": D, "v0": 0.04, "P0": 1e5, "t_d": 1e-4, "case_name": "synthetic", "granpde_file": "run"}
+    return dataset_from_arrays(t, states, z, fields, {**base, **attrs}, 1e5)
+
+
+def png_pixels(path):
+    img = np.asarray(Image.open(path).convert("RGB"), dtype=float)
+    assert img.std() > 5, "blank image"
+    return img
+
+
+# ------------------------------------------------------------ exact pieces
+def test_comoving_frame_of_a_travelling_wave_is_steady():
+    c = -0.03
+    ds = synthetic(np.linspace(0, 2, 41), lambda t, z: 1e-3 * np.cos(2 * np.pi * 3 * (z - c * t) / L))
+    lab = plotting.RunView(ds)
+    com = plotting.RunView(ds, frame="comoving", celerity=c)
+    assert np.ptp(lab.values, axis=0).max() > 1e-3  # moves in the lab frame
+    assert np.ptp(com.values, axis=0).max() < 2e-5  # stands still co-moving (linear interpolation error only)
+    measured = plotting.RunView(ds, frame="comoving")  # celerity measured from the pattern
+    assert measured.celerity == pytest.approx(c, rel=1e-2)  # sub-cell parabola of the cross-correlation
+    assert "co-moving" in measured.zlabel
+
+
+def test_mode_amplitudes_are_the_cosine_amplitudes():
+    ds = synthetic([0.0, 1.0], lambda t, z: 2e-3 * np.cos(2 * np.pi * 2 * z / L) + 5e-4 * np.sin(2 * np.pi * 7 * z / L))
+    m, amp = plotting.mode_amplitudes(plotting.RunView(ds))
+    np.testing.assert_allclose(amp[0, [2, 7]], [2e-3, 5e-4], rtol=1e-12)
+    assert np.delete(amp[0], [2, 7]).max() < 1e-15
+
+
+def test_k_omega_peaks_on_the_phase_speed():
+    c, m = 0.05, 4
+    k = 2 * np.pi * m / L
+    ds = synthetic(np.arange(128) * 0.02, lambda t, z: np.cos(k * (z - c * t)))
+    fig = plotting.k_omega(plotting.RunView(ds))
+    ax = fig.axes[0]
+    mesh = ax.collections[0]
+    power = np.asarray(mesh.get_array()).reshape(128, N // 2 + 1)
+    i, j = np.unravel_index(np.nanargmax(power), power.shape)
+    omega = np.fft.fftshift(2 * np.pi * np.fft.fftfreq(128, 0.02))
+    assert j == m
+    assert omega[i] == pytest.approx(c * k, abs=2 * np.pi / (128 * 0.02))  # one frequency bin
+    assert "rad s-1" in ax.get_ylabel() and ax.get_xlabel() == "kD"
+
+
+def test_growth_fit_of_a_growing_travelling_wave():
+    sigma, c, m = 3.0, -0.02, 5
+    k = 2 * np.pi * m / L
+    ds = synthetic(np.linspace(0, 1, 51), lambda t, z: 1e-6 * np.exp(sigma * t) * np.cos(k * (z - c * t)))
+    res = mode_growth(ds, "p", window=(None, None), modes=1)
+    top = res["modes"][0]
+    assert top["m"] == m
+    assert top["growth"] == pytest.approx(sigma, rel=1e-9)
+    assert top["celerity"] == pytest.approx(c, rel=1e-9)
+    assert top["wavelength_over_D"] == pytest.approx(L / m / D)
+
+
+# ------------------------------------------------------------ figures of real files
+def _labels(fig):
+    return [ax.get_xlabel() for ax in fig.axes] + [ax.get_ylabel() for ax in fig.axes]
+
+
+def test_run_overview_of_the_paper_model(granpde_files, tmp_path):
+    ds = plotting.open_file(granpde_files["run"])
+    fig = plotting.plot(ds)
+    labels = _labels(fig)
+    assert "z/D (down the tube)" in labels and "t [s]" in labels
+    bar = next(lab for lab in labels if "relative air-pressure perturbation" in lab)
+    assert bar.endswith("[1]")
+    mesh = fig.axes[0].collections[0]
+    p = ds["p"].values
+    assert mesh.get_cmap().name == "RdBu_r"
+    assert mesh.norm.vmin == -mesh.norm.vmax == pytest.approx(-np.abs(p).max())  # centred on zero, the data's range
+    assert "D = 10 mm" in fig._suptitle.get_text() and "W = 5 g/s" in fig._suptitle.get_text()
+    png_pixels(plotting.save(fig, tmp_path / "run.png"))
+
+
+def test_plug_train_overview_and_window(granpde_files, tmp_path):
+    ds = plotting.open_file(granpde_files["plug_run"])
+    view = plotting.RunView(ds, t=(0.5, None))
+    fig = plotting.overview(view)
+    mesh = fig.axes[0].collections[0]
+    c = ds["c"].values[ds["time"].values >= 0.5]
+    assert mesh.get_cmap().name == "viridis"
+    assert (mesh.norm.vmin, mesh.norm.vmax) == pytest.approx((c.min(), c.max()))
+    assert fig.axes[0].get_ylim() == pytest.approx((0.5, ds["time"].values[-1]))
+    assert any("compactness" in lab and "[1]" in lab for lab in _labels(fig))
+    assert "plug-train closure" in fig._suptitle.get_text()
+    png_pixels(plotting.save(fig, tmp_path / "plugs.png"))
+
+
+def test_spectrum_shows_the_mode_amplitudes(granpde_files, tmp_path):
+    ds = plotting.open_file(granpde_files["plug_run"])
+    fig = plotting.plot(ds, spectrum_view=True)
+    ax = fig.axes[0]
+    assert ax.get_yscale() == "log" and ax.get_xlabel() == "t [s]"
+    m, amp = plotting.mode_amplitudes(plotting.RunView(ds))
+    lines = ax.get_lines()
+    strongest = int(np.argmax(amp[:, 1:].max(axis=0))) + 1
+    assert any(np.allclose(line.get_ydata(), amp[:, strongest]) for line in lines)
+    png_pixels(plotting.save(fig, tmp_path / "spectrum.png"))
+
+
+@pytest.mark.slow
+def test_movie_gif_has_every_frame(granpde_files, tmp_path):
+    ds = plotting.open_file(granpde_files["plug_run"])
+    path, frames = plotting.movie(plotting.RunView(ds), tmp_path / "m.gif", fps=5)
+    assert frames == ds.sizes["time"]
+    with Image.open(path) as gif:
+        assert gif.n_frames == frames
+    with pytest.raises(ValueError, match="extension"):
+        plotting.movie(plotting.RunView(ds), tmp_path / "m.avi")
+
+
+def test_dispersion_figure_limits_follow_the_data(granpde_files, tmp_path):
+    ds = plotting.open_file(granpde_files["dispersion"])
+    fig = plotting.plot(ds)
+    zoom = fig.axes[1]
+    hi = float(np.atleast_1d(ds.attrs["band_kD_high"])[0])
+    assert zoom.get_xlim()[1] > hi  # the cut-off is inside the long-wave panel
+    kD, g = ds["kD"].values, ds["omega_i_td"].values[0]
+    inside = (kD > 0) & (kD <= zoom.get_xlim()[1])
+    lo_, hi_ = zoom.get_ylim()
+    assert lo_ < g[inside].min() and g[inside].max() < hi_
+    texts = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert any("continuous" in t for t in texts) and any("printed quartic" in t for t in texts)
+    png_pixels(plotting.save(fig, tmp_path / "disp.png"))
+
+
+def test_verify_figure_shows_the_fits(granpde_files, tmp_path):
+    ds = plotting.open_file(granpde_files["verify"])
+    assert "amplitude_abs" in ds and ds.attrs["verdict"].startswith(("PASS", "FAIL"))
+    fig = plotting.plot(ds)
+    fits = next(ax for ax in fig.axes if ax.get_ylabel().startswith("ln |a_b(t)|"))
+    dashed = [line for line in fits.get_lines() if line.get_linestyle() == "--" and len(line.get_xdata()) == 2]
+    assert len(dashed) == int(np.isfinite(ds["omega_i_measured"].values).sum())
+    for line, wi in zip(dashed, ds["omega_i_measured"].values[np.isfinite(ds["omega_i_measured"].values)]):
+        (t0, t1), (y0, y1) = line.get_xdata(), line.get_ydata()
+        assert (y1 - y0) / (t1 - t0) == pytest.approx(wi, rel=1e-9)
+    png_pixels(plotting.save(fig, tmp_path / "verify.png"))
+
+
+# ------------------------------------------------------------ the command
+@pytest.mark.slow
+def test_plot_command(granpde_files, tmp_path, capsys):
+    out = tmp_path / "r.svg"
+    assert main(["plot", str(granpde_files["plug_run"]), "-o", str(out), "--frame", "comoving", "--scale", "per-time"]) == 0
+    assert out.read_text().lstrip().startswith("<?xml")
+    assert main(["plot", str(granpde_files["dispersion"]), "-o", str(tmp_path / "d.pdf")]) == 0
+    assert (tmp_path / "d.pdf").read_bytes()[:4] == b"%PDF"
+    capsys.readouterr()
+    assert main(["plot", str(granpde_files["run"]), "-o", str(tmp_path / "x.bmp")]) == 2
+    assert "unknown image format" in capsys.readouterr().err
+    assert main(["plot", str(granpde_files["dispersion"]), "--spectrum"]) == 2
+    assert "only for run files" in capsys.readouterr().err
+    assert main(["plot", str(granpde_files["run"]), "--field", "c"]) == 2
+    assert "no field 'c'" in capsys.readouterr().err
+
+
+def test_growth_and_plugs_commands(granpde_files, capsys):
+    assert main(["growth", str(granpde_files["plug_run"]), "--modes", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "omega_i [rad/s]" in out and "theory: semi-discrete" in out and "celerity [m/s]" in out
+    assert main(["plugs", str(granpde_files["plug_run"])]) == 0
+    out = capsys.readouterr().out
+    assert "sign convention" in out and "[1]" in out
+
+
+def test_plugs_says_no_pattern_on_a_flat_run(tmp_path, capsys):
+    ds = synthetic(np.linspace(0, 1, 11), lambda t, z: 1e-7 * np.cos(2 * np.pi * 2 * z / L), field="c")
+    ds["c"] = ds["c"] + 0.6
+    path = tmp_path / "flat.nc"
+    ds.to_netcdf(path)
+    assert main(["plugs", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "no pattern" in out and "plugs per profile" not in out
