@@ -68,10 +68,13 @@ CONSTANTS = (
     "c_max",  # random close packing
     "eta",  # grain viscosity, Pa s
     "K0",  # Darcy permeability scale d^2/(180 mu_a), m^2/(Pa s)
+    "G_air",  # plug train: mean air-pressure gradient over P_0, 1/m (phi rho_s c_0 g/P_0)
+    "wall_share",  # plug train: share 1 - phi of the basic weight carried by the wall
 )
 (
     K_P0, K_RHO, K_C0, K_GAMMA, K_B1, K_KAPPA, K_B, K_MU, K_R, K_G, K_V0,
     K_WALL, K_EGS, K_EWS, K_FORCE, K_NWALL, K_PI0, K_CMAX, K_ETA, K_K0,
+    K_GAIR, K_WSHARE,
 ) = range(len(CONSTANTS))
 
 
@@ -103,6 +106,8 @@ def constants(case) -> np.ndarray:
         "c_max": ph.max_compactness,
         "eta": ph.grain_viscosity,
         "K0": ph.grain_diameter**2 / (180.0 * ph.air_viscosity),
+        "G_air": ph.air_weight_share * ph.grain_density * ph.compactness * ph.gravity / ph.p_atm,
+        "wall_share": 1.0 - ph.air_weight_share,
     }
     return np.array([values[name] for name in CONSTANTS], dtype=float)
 
@@ -420,6 +425,31 @@ def grain_viscosity(u, d1, du, d2, prm):
     return prm[K_ETA] / (prm[K_RHO] * u[I_C]) * d2[I_V]
 
 
+# --- basic state with a mean air-pressure gradient (physics.air_weight_share = phi > 0)
+# P = P_0 (1 + p + G z) with G = phi rho_s c_0 g/P_0: the mean gradient carries the share phi
+# of the grains' weight, the wall stress the rest (tau_w scaled by 1 - phi).  Only P_z enters
+# the grain force and the Darcy flux; rho_a keeps its local (1 + p) (a scene much shorter than
+# P_0/(G P_0)).  With phi = 0 the kernels above are used unchanged.
+@njit(cache=True)
+def pressure_gradient_mean(u, d1, du, d2, prm):
+    """-P_z/(rho_s c) = -P_0 (p_z + G)/(rho_s c)."""
+    return -prm[K_P0] / (prm[K_RHO] * u[I_C]) * (d1[I_P] + prm[K_GAIR])
+
+
+@njit(cache=True)
+def flux_air_darcy_mean(uf, gf, prm):
+    """Darcy air flux with the mean gradient, -(rho_a/rho_a0) (K(c)/mu_a) P_0 (p_z + G)."""
+    phi = 1.0 - uf[I_C]
+    return -((1.0 + uf[I_P]) ** (1.0 / prm[K_GAMMA])) * prm[K_K0] * prm[K_P0] * phi * phi * phi / (uf[I_C] * uf[I_C]) * (gf[I_P] + prm[K_GAIR])
+
+
+@njit(cache=True)
+def wall_stress_share(u, d1, du, d2, prm):
+    """-(1 - phi) g E[(v|v|/v_0^2)(c/c_0)^n] (times c_0/c): the wall's share of the weight."""
+    v0 = prm[K_V0]
+    return -prm[K_WSHARE] * prm[K_G] * prm[K_EWS] * (u[I_V] * np.sqrt(u[I_V] * u[I_V]) / (v0 * v0)) * (u[I_C] / prm[K_C0]) ** prm[K_NWALL]
+
+
 @njit(cache=True)
 def force_grain_flux(u, out, prm):
     """Held grain flux: a uniform F(t) with d<c v>/dt = 0 (applied after c_t is known).
@@ -466,11 +496,16 @@ def plug_train_family(case) -> Family:
     ``pressure_gradient``, ``grain_advection``, ``grain_stress``,
     ``wall_stress`` apply; grain continuity, the granular pressure and the
     grain viscosity are always on (set Pi_0 or eta to zero to remove them).
+    ``physics.air_weight_share`` = phi > 0 selects the basic state in which a
+    mean air-pressure gradient P_0 G = phi rho_s c_0 g carries the share phi
+    of the weight (``pressure_gradient_mean``, ``flux_air_darcy_mean``,
+    ``wall_stress_share``); phi = 0 (default) keeps the kernels without it.
     """
     t, cl, ph = case.terms, case.closure, case.physics
     spectral = cl.plug_length == "spectral"
+    shared = ph.air_weight_share > 0
     catalogue = [
-        Term("pressure_gradient", I_V, pressure_gradient_variable, (("d1", I_P),)),
+        Term("pressure_gradient", I_V, pressure_gradient_mean if shared else pressure_gradient_variable, (("d1", I_P),)),
         Term("grain_advection", I_V, grain_advection, (("du", I_V),)),
         Term(
             "grain_stress",
@@ -483,7 +518,7 @@ def plug_train_family(case) -> Family:
         Term(
             "wall_stress",
             I_V,
-            wall_stress_compaction,
+            wall_stress_share if shared else wall_stress_compaction,
             (),
             filtered=spectral and cl.filter_wall_stress,
             weight=weight_inverse_c,
@@ -499,7 +534,7 @@ def plug_train_family(case) -> Family:
         flux.append(FluxTerm("compression", I_P, flux_air_advective, weight_air_mass))
         flux.append(FluxTerm("compression", I_P, flux_grain, weight_air_compression))
     if t.pressure_diffusion:
-        flux.append(FluxTerm("pressure_diffusion", I_P, flux_air_darcy, weight_air_mass))
+        flux.append(FluxTerm("pressure_diffusion", I_P, flux_air_darcy_mean if shared else flux_air_darcy, weight_air_mass))
     flux.append(FluxTerm("grain_continuity", I_C, flux_grain, None))
     mode = case.forcing.mode
     forcing = force_grain_flux if mode == "flow_rate" else FORCINGS[mode]

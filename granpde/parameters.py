@@ -102,7 +102,7 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "redirection": Param(0.5, "1", "Janssen redirection coefficient kappa", check=_positive),
         "friction_angle_deg": Param(32.0, "degree", "grain friction angle; mu_s = tan(angle)", check=_angle),
         "surface_tension": Param(0.072, "N/m", "air-water surface tension Gamma; b = Gamma/D", check=_nonneg),
-        "capillary_b": Param(None, "N/m^2", "capillary factor b of the closures (overrides Gamma/D)", check=_nonneg),
+        "capillary_b": Param(None, "1", "capillary factor b of the closures as a pure number, as eq. 6 needs (overrides Gamma/D, whose SI value in Pa is used as that number)", check=_nonneg),
         "plug_length_a": Param(0.0, "m", "plug-length constant a of the factor exp(-a k)", check=_nonneg),
         "p_atm": Param(1.0e5, "Pa", "basic-state (atmospheric) pressure P_0", check=_positive),
         "gamma": Param(1.4, "1", "ratio of specific heats of the air (isentropic)", check=_gamma),
@@ -113,6 +113,8 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "granular_pressure": Param(0.2, "Pa", "plug-train granular pressure scale Pi_0", check=_nonneg),
         "max_compactness": Param(0.64, "1", "random close packing c_max of the plug-train closure", check=_cmax),
         "grain_viscosity": Param(100.0, "Pa s", "plug-train grain viscosity eta", check=_nonneg),
+        "air_weight_share": Param(0.0, "1", "plug train: share phi of the grains' weight carried in the basic state by a mean air-pressure gradient (the wall carries 1 - phi)",
+                                  check=lambda x: None if 0 <= x < 1 else "must lie in [0, 1)"),
     },
     "closure": {
         "model": Param("paper", "", "closure family: frozen-c paper model or variable-c plug train", _C, tuple(MODEL_FIELDS)),

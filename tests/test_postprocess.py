@@ -31,7 +31,12 @@ def inputs(tmp_path_factory):
     rc = cli.main(["verify", str(CASES / "growth_check.toml"), "--set", "domain.points=140",
                    "--set", "domain.length_over_D=70", "--modes", "1-3", "-o", str(rep)])
     assert rc in (0, 1) and rep.exists()
-    return {"plot_spacetime.py": [run], "plot_dispersion.py": [disp], "plot_verify.py": [rep]}
+    axes = d / "axes.toml"
+    axes.write_text('[axes]\n"physics.grain_diameter" = [159e-6, 256e-6]\n'
+                    '"physics.mass_flow_rate" = {min = 4e-4, max = 4e-3, points = 4, scale = "log"}\n')
+    regime = d / "regime.nc"
+    assert cli.main(["regime", str(CASES / "table1" / "run01.toml"), "--map", str(axes), "-o", str(regime)]) == 0
+    return {"plot_spacetime.py": [run], "plot_dispersion.py": [disp], "plot_verify.py": [rep], "plot_regime.py": [regime]}
 
 
 def test_every_script_has_an_input():

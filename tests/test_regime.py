@@ -119,3 +119,46 @@ def test_regime_map_dataset(tmp_path):
     ds.to_netcdf(tmp_path / "map.nc")
     for name, var in ds.data_vars.items():
         assert "units" in var.attrs and "long_name" in var.attrs, name
+
+
+# ------------------------------------------------ mean air-pressure gradient (air_weight_share)
+@pytest.mark.parametrize("phi", [0.3, 0.9])
+def test_kinematic_speed_with_air_weight_share(phi):
+    """With a share phi of the weight on a mean air-pressure gradient the slaved kinematic speed is
+    v_0 - g [(1-phi)(n-1) + phi (1+2c_0)/(1-c_0)]/((1-phi) 2g/v_0 + Lambda) (stiff air, long wave)."""
+    case = load_case(RUN01, {"physics.air_weight_share": phi, "physics.p_atm": 1e9})
+    ks = regime.kinematic_speed(case)
+    k = 1e-3 / case.D
+    cel = (linear.dispersion(case, [k])[0][:, 0] / k).real
+    assert min(abs(cel - ks["c_kin"])) < 1e-3 * abs(ks["c_kin"])
+    # and it differs from the phi = 0 speed by far more than that tolerance
+    assert abs(ks["c_kin"] - regime.kinematic_speed(case.with_overrides({"physics.air_weight_share": 0.0}))["c_kin"]) > 1e-2 * case.v0
+
+
+def test_air_weight_share_zero_keeps_the_kernels():
+    """phi = 0 (the default) builds the family from the kernels without the mean gradient."""
+    from granpde import closures
+
+    fam = closures.family(load_case(PLUG))
+    kernels = {t.kernel for t in fam.terms} | {t.flux for t in fam.flux_terms}
+    assert closures.pressure_gradient_variable in kernels and closures.flux_air_darcy in kernels
+    assert not kernels & {closures.pressure_gradient_mean, closures.flux_air_darcy_mean, closures.wall_stress_share}
+    shared = closures.family(load_case(PLUG, {"physics.air_weight_share": 0.5}))
+    kernels = {t.kernel for t in shared.terms} | {t.flux for t in shared.flux_terms}
+    assert {closures.pressure_gradient_mean, closures.flux_air_darcy_mean, closures.wall_stress_share} <= kernels
+
+
+@pytest.mark.slow
+def test_air_weight_share_basic_state_and_jacobian():
+    """With phi = 0.6 and real gravity the uniform state is an equilibrium of the compiled rhs, and
+    A(k) equals the finite-difference Jacobian of that rhs."""
+    from granpde.model import GranularFlowPDE
+
+    model = GranularFlowPDE(load_case(PLUG, {"physics.air_weight_share": 0.6, "forcing.mode": "gravity", "domain.points": 16}))
+    u0 = model.uniform_state()
+    f = model.rhs(u0)
+    assert np.abs(f[1]).max() < 1e-12 * model.case.physics.gravity
+    assert np.abs(f[0]).max() < 1e-12 and np.abs(f[2]).max() < 1e-14
+    J_lin = linear.grid_jacobian(model)
+    J_num = linear.numerical_jacobian(model)
+    assert np.abs(J_lin - J_num).max() < 1e-6 * np.abs(J_num).max()

@@ -18,6 +18,13 @@ Darcy drag Lambda v~ on the grains::
 
 (m = 2).  In the opposite limit (k -> 0, B_1 k^2 slower than the wave) the air
 moves with the grains, there is no drag, and c_kin -> v_0 (1 - (n-1)/m).
+With a share phi of the weight carried by a mean air-pressure gradient
+(``physics.air_weight_share``) the slaved speed becomes::
+
+    c_kin = v_0 - g [(1-phi)(n-1) + phi (1+2c_0)/(1-c_0)] / ((1-phi) m g/v_0 + Lambda):
+
+a denser region is supported less per grain by the mean gradient but sees
+a lower permeability K(c), hence a steeper gradient; the second wins.
 :func:`kinematic_speed` gives both; ``tests`` check them against the linear
 module.
 """
@@ -78,15 +85,19 @@ def kinematic_speed(case, m: float = 2.0) -> dict:
         ``v0`` (m/s).
     """
     ph = case.physics
-    c0, g, v0, n = ph.compactness, ph.gravity, case.v0, ph.wall_exponent
+    c0, g, v0, n, phi = ph.compactness, ph.gravity, case.v0, ph.wall_exponent, ph.air_weight_share
     perm = (1.0 - c0) ** 3 * ph.grain_diameter**2 / (180.0 * c0**2)
     lam = ph.air_viscosity / (ph.grain_density * c0 * perm)
+    # the air's share: denser grains feel less support per grain (+phi g c~/c_0) and see a lower
+    # permeability, hence a steeper gradient (phi g (c_0 K'/K) c~/c_0): together -(1+2c_0)/(1-c_0)
+    air = (1.0 + 2.0 * c0) / (1.0 - c0)
+    wall = 1.0 - phi
     return {
         "v0": v0,
         "Lambda": lam,
-        "c_kin": v0 - (n - 1.0) * g / (m * g / v0 + lam),
-        "c_kin_free": v0 * (1.0 - (n - 1.0) / m),
-        "n_down": 1.0 + m + lam * v0 / g,
+        "c_kin": v0 - g * (wall * (n - 1.0) + phi * air) / (m * wall * g / v0 + lam),
+        "c_kin_free": v0 * (1.0 - (n - 1.0) / m) if phi == 0 else math.nan,
+        "n_down": 1.0 + m + (lam * v0 / g - phi * air) / wall,
     }
 
 

@@ -64,8 +64,9 @@ def cmd_calibrate(args) -> int:
         json.dump(_clean(res), sys.stdout, indent=1)
         print()
         return 0
+    where = "the training runs" if res["celerity_at"] == "train" else "every run's conditions"
     print(f"calibration {res['calibration']} (base case {res['base_case']}, objective {res['objective']}, "
-          f"celerity/v0 >= {res['celerity_min']:g} at the training runs)")
+          f"celerity/v0 >= {res['celerity_min']:g} at {where})")
     for key, val in res["params"].items():
         f = res["free"][key]
         print(f"  {key} = {val:.6g}   (free in [{f['min']:g}, {f['max']:g}], {f['scale']})")

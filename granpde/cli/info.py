@@ -17,8 +17,8 @@ def info_dict(case) -> dict:
     rho_c = case.physics.grain_density * case.physics.compactness
     prm = model.prm
     wall = prm[closures.K_WALL] * prm[closures.K_MU] * prm[closures.K_B] * prm[closures.K_EWS] / prm[closures.K_R] * case.physics.grain_density * case.v0**2
-    if case.closure.model == "plug_train":  # tau_w = rho_s c_0 g (v/v_0)^2 (c/c_0)^n: gravity at the basic state
-        wall = rho_c * case.physics.gravity * prm[closures.K_EWS]
+    if case.closure.model == "plug_train":  # tau_w = (1 - phi) rho_s c_0 g (v/v_0)^2 (c/c_0)^n: the wall's share of gravity
+        wall = rho_c * case.physics.gravity * prm[closures.K_EWS] * prm[closures.K_WSHARE]
     limits = simple_limits(case)
     return {
         "case": case.name,
