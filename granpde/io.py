@@ -52,7 +52,7 @@ __all__ = [
 CONVENTIONS = "CF-1.8"
 
 #: what the ``granpde_file`` attribute says a file is
-FILE_KINDS = ("run", "dispersion", "verify", "sweep")
+FILE_KINDS = ("run", "dispersion", "verify", "sweep", "regime")
 
 #: name -> (units, long_name, standard_name or None); the time units get the run's epoch (:func:`time_units`)
 VARIABLES = {
@@ -96,6 +96,7 @@ _TITLES = {
     "dispersion": "granpde linear dispersion of case {}",
     "verify": "granpde verify: linear growth rates of case {}",
     "sweep": "granpde sweep of case {}",
+    "regime": "granpde regime map of the plug-train closure (base case {})",
 }
 
 @functools.cache

@@ -39,6 +39,8 @@ def _select(spec):
             sel[dim] = float(ds[dim].values[0])
     ds = ds.sel({k: v for k, v in sel.items() if k in ds.dims}, method="nearest")
     label = ", ".join(f"{k} = {float(ds[k]):g}" for k in sel if k in ds.coords)
+    if not label:  # a map of d and W only: its closure constants are the overrides it was made with
+        label = ds.attrs.get("overrides", "").replace("physics.", "") or "base case"
     return ds, label
 
 
@@ -60,18 +62,26 @@ def plot(specs, output, table_range=(0.39e-3, 0.80e-3)):
             axes[0].plot(W, one["celerity_over_v0"].values, ls=style, color=colour,
                          label=f"d = {d * 1e6:.0f} um; {label}")
             axes[1].plot(W, one["lambda_over_D"].values, ls=style, color=colour)
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
     for ax in axes:
         ax.axvspan(table_range[0] * 1e3, table_range[1] * 1e3, color="0.85", zorder=0)
         ax.set_xscale("log")
+        ax.set_xticks([0.3, 0.5, 1, 2, 3, 5])
+        ax.xaxis.set_major_formatter(ScalarFormatter())
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("W (g/s)")
         ax.grid(alpha=0.3)
     axes[0].axhline(0.0, color="k", lw=0.7)
-    axes[0].set_ylabel("celerity / v_0 of the fastest mode (> 0: downwards)")
+    axes[0].set_ylabel("celerity / v_0 of the fastest mode (> 0: down)")
     axes[1].set_ylabel("lambda / D of the fastest mode")
     axes[1].set_yscale("log")
+    axes[1].set_yticks([3, 5, 10, 20, 30, 50])
+    axes[1].yaxis.set_major_formatter(ScalarFormatter())
+    axes[1].yaxis.set_minor_formatter(NullFormatter())
     axes[0].set_title("(a) celerity (grey: Table 1 flow rates)")
     axes[1].set_title("(b) wavelength")
-    fig.legend(loc="outside lower center", ncol=2, fontsize=7, frameon=False)
+    fig.legend(loc="outside lower center", ncol=1, fontsize=7, frameon=False)
     Path(output).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(output, dpi=140)
     plt.close(fig)

@@ -7,7 +7,7 @@ import pytest
 
 from granpde.cli import COMMANDS, build_parser
 
-README_COMMANDS = ("run", "info", "dispersion", "verify", "plugs")
+README_COMMANDS = ("run", "info", "dispersion", "verify", "plugs", "regime", "calibrate")
 
 
 def test_documented_python_api():

@@ -69,6 +69,7 @@ def test_recovers_two_constants(tmp_path):
     assert res["params"]["physics.wall_exponent"] == pytest.approx(7.5, rel=2e-2)
 
 
+@pytest.mark.slow
 def test_celerity_bound_is_enforced(tmp_path):
     """With celerity/v_0 >= 0 required, the fit leaves the wall exponents whose waves move up."""
     path = _write_calib(tmp_path, N, "table1.csv", '[fixed]\n"physics.grain_viscosity" = 20.0\n"physics.granular_pressure" = 0.2\n')

@@ -268,17 +268,14 @@ def regime_map(base, axes: dict, kD=DEFAULT_KD, progress=None):
         wc.attrs = {"units": "kg s-1", "long_name": "flow rate where the fastest mode's celerity turns non-negative"}
         ds["W_c"] = wc
     ds.attrs.update(
-        {
-            "Conventions": "CF-1.10",
-            "title": f"granpde regime map of the plug-train closure (base case {base.name})",
-            "references": "E. M. Franklin and C. A. Zambrano, J. Braz. Soc. Mech. Sci. Eng. 37, 1507-1513 (2015)",
-            "base_case": base.name,
-            "base_case_text": base.text or "",
-            "kD_search": f"geomspace({float(kD[0])}, {float(kD[-1])}, {len(kD)})",
-            "celerity_convention": "omega_r/k of the fastest mode, lab frame, positive downwards",
-        }
+        io.file_attributes(
+            base,
+            "regime",
+            kD_search=f"geomspace({float(kD[0])}, {float(kD[-1])}, {len(kD)})",
+            celerity_convention="omega_r/k of the fastest mode, lab frame, positive downwards",
+            axes=" ".join(keys),
+        )
     )
-    ds.attrs.update(io.versions())
     return ds
 
 

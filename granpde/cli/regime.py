@@ -13,6 +13,7 @@ import math
 import sys
 from pathlib import Path
 
+from ..io import write_dataset
 from ..parameters import CaseError
 from .common import add_case_arguments, load_from_args
 
@@ -55,7 +56,8 @@ def _text(d: dict) -> None:
     )
     print(
         f"kinematic waves: Lambda = {d['Lambda']:.5g} 1/s; air slaved c_kin = {d['c_kin']:.5g} m/s "
-        f"= {d['c_kin_over_v0']:.4g} v_0; air moving with the grains (k -> 0) {d['c_kin_free']:.5g} m/s; "
+        f"= {d['c_kin_over_v0']:.4g} v_0; air moving with the grains (k -> 0) "
+        f"{'not derived with air_weight_share > 0' if math.isnan(d['c_kin_free']) else format(d['c_kin_free'], '.5g') + ' m/s'}; "
         f"downwards for n < {d['n_down']:.4g}"
     )
     if math.isnan(f["lambda_over_D"]):
@@ -94,12 +96,10 @@ def cmd_regime(args) -> int:
         axes = regime.load_axes(args.map)
         ds = regime.regime_map(case, axes)
         out = Path(args.output)
-        tmp = out.with_name(out.name + ".part")
         try:
-            ds.to_netcdf(tmp, encoding={v: {"zlib": True, "complevel": 4} for v in ds.data_vars})
+            write_dataset(ds, out)
         except OSError as err:
             raise CaseError(f"-o: cannot write {out} ({err})") from None
-        tmp.replace(out)
         summary = {"output": str(out), "points": int(ds["growth"].size), "dims": dict(ds.sizes)}
         if "W_c" in ds:
             summary["W_c_min"] = float(ds["W_c"].min())

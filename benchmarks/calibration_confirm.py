@@ -1,0 +1,145 @@
+"""Nonlinear confirmation of a calibration: saturated runs with the fitted constants.
+
+Jobs: the seven distinct conditions of Table 1 (runs 2, 7, 9 repeat 1, 6, 8) and
+six flow rates at d = 125 um, D = 3 mm, each the base case of the calibration
+file at those conditions with the fitted constants (``granpde calibrate
+--json`` output, key ``params``).  Each run starts from 0.1 % noise on
+``--length`` D with ``--points`` cells (rodas4) and is summarised with
+``granpde.analysis.plugs.summary``; next to it: the fastest linear mode, the
+plug count it implies on that domain (L/lambda), and the share of the grains'
+weight carried by the wall stress in the last third of the run,
+<tau_w>/(rho_s <c> g) (on the periodic domain the air's mean pressure gradient
+carries exactly ``physics.air_weight_share`` of it: <p_z> = 0).
+
+Usage::
+
+    granpde calibrate cases/calibration/table1.toml --train 1,3,6,8 --json > fit.json
+    python benchmarks/calibration_confirm.py fit.json --dir DIR [--jobs t1_run01 ...]
+    python benchmarks/calibration_confirm.py --table DIR
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+W_125 = (0.5e-3, 1.0e-3, 1.5e-3, 2.5e-3, 3.5e-3, 5.0e-3)
+
+
+def jobs(calib) -> dict:
+    """name -> (grain diameter m, mass flow rate kg/s, runs of Table 1 at these conditions)."""
+    out = {}
+    for r in calib.runs:
+        same = [s.run for s in calib.runs if (s.grain_diameter, s.mass_flow_rate) == (r.grain_diameter, r.mass_flow_rate)]
+        if r.run == same[0]:
+            out[f"t1_run{r.run:02d}"] = (r.grain_diameter, r.mass_flow_rate, same)
+    for W in W_125:
+        out[f"d125_W{W * 1e3:g}"] = (125e-6, W, [])
+    return out
+
+
+def wall_share(ds, case, last: float = 1 / 3) -> float:
+    """<tau_w>/(rho_s <c> g) over the last part of the run (tau_w of the plug-train closure)."""
+    ph = case.physics
+    n = ds.sizes["time"]
+    sl = slice(n - max(2, int(round(last * n))), n)
+    v, c = ds["v"].values[sl], ds["c"].values[sl]
+    tau = (1 - ph.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2 * (c / ph.compactness) ** ph.wall_exponent
+    return float(tau.mean() / (ph.grain_density * c.mean() * ph.gravity))
+
+
+def run_job(calib, params: dict, name: str, spec, out: Path, length: float, points: int, t_end: float) -> dict:
+    from granpde.analysis import plugs, regime
+    from granpde.run import RunStopped, simulate
+
+    d, W, runs = spec
+    over = {
+        "physics.grain_diameter": d, "physics.mass_flow_rate": W, **params,
+        "domain.length_over_D": length, "domain.points": points,
+        "solver.name": "rodas4", "solver.rtol": 1e-5, "solver.atol": 1e-8,
+        "output.t_end": t_end, "output.interval": t_end / 200, "initial.noise_amplitude": 1e-3,
+    }
+    case = calib.base.with_overrides(over)
+    lin = regime.fastest(case)
+    nc = out / f"{name}.nc"
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        ds = simulate(case, output=nc, overwrite=True)
+        status = "complete"
+    except RunStopped as err:
+        ds, status = err.dataset, str(err)
+    res = {
+        "job": name, "grain_diameter": d, "mass_flow_rate": W, "table1_runs": runs, "status": status,
+        "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+        "linear_lambda_over_D": lin["lambda_over_D"], "linear_celerity_over_v0": lin["celerity_over_v0"],
+        "linear_growth": lin["growth"], "linear_plug_count": length / lin["lambda_over_D"],
+        "length_over_D": length, "points": points,
+    }
+    if ds is not None and ds.sizes["time"] >= 6:
+        s = plugs.summary(ds)
+        res.update({k: s[k] for k in ("wavelength_over_D", "wavelength_spacing_over_D", "celerity_over_v0", "saturated",
+                                       "n_plugs", "plug_length_over_D", "bubble_length_over_D", "indicator_min",
+                                       "indicator_max", "t_final")})
+        count = length / s["wavelength_over_D"] if s["wavelength_over_D"] else math.nan
+        res["plug_count"] = count
+        res["within_one_plug"] = bool(abs(count - res["linear_plug_count"]) <= 1.0)
+        res["same_celerity_sign"] = bool(np.sign(s["celerity_over_v0"]) == np.sign(lin["celerity_over_v0"]))
+        res["wall_share"] = wall_share(ds, case)
+        res["air_share"] = case.physics.air_weight_share
+    (out / f"{name}.json").write_text(json.dumps(res, indent=1, default=float))
+    print(json.dumps({k: res.get(k) for k in ("job", "status", "linear_lambda_over_D", "wavelength_over_D",
+                                              "linear_celerity_over_v0", "celerity_over_v0", "saturated", "cpu_s")}), flush=True)
+    return res
+
+
+def table(out: Path) -> str:
+    cols = ("job", "table1_runs", "linear_lambda_over_D", "wavelength_over_D", "linear_plug_count", "plug_count",
+            "within_one_plug", "linear_celerity_over_v0", "celerity_over_v0", "same_celerity_sign", "saturated",
+            "plug_length_over_D", "bubble_length_over_D", "indicator_min", "indicator_max", "wall_share", "cpu_s")
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for f in sorted(out.glob("*.json")):
+        r = json.loads(f.read_text())
+        cells = []
+        for c in cols:
+            v = r.get(c, "")
+            cells.append(f"{v:.3g}" if isinstance(v, float) else str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("fit", nargs="?", help="JSON of granpde calibrate --json")
+    ap.add_argument("--dir", default="calibration_confirm")
+    ap.add_argument("--jobs", nargs="*", help="job names (default: all; --list to see them)")
+    ap.add_argument("--list", action="store_true")
+    ap.add_argument("--length", type=float, default=50.0, help="domain length / D")
+    ap.add_argument("--points", type=int, default=256)
+    ap.add_argument("--t-end", type=float, default=4.0, help="s")
+    ap.add_argument("--table", metavar="DIR")
+    args = ap.parse_args()
+    if args.table:
+        print(table(Path(args.table)))
+        return
+    from granpde.analysis import calibrate as cal
+
+    fit = json.loads(Path(args.fit).read_text())
+    calib = cal.load_calibration(ROOT / fit["calibration"] if not Path(fit["calibration"]).is_absolute() else fit["calibration"])
+    all_jobs = jobs(calib)
+    if args.list:
+        print("\n".join(all_jobs))
+        return
+    out = Path(args.dir)
+    out.mkdir(parents=True, exist_ok=True)
+    for name in args.jobs or list(all_jobs):
+        run_job(calib, fit["params"], name, all_jobs[name], out, args.length, args.points, args.t_end)
+
+
+if __name__ == "__main__":
+    main()
