@@ -90,7 +90,7 @@ def run_job(calib, params: dict, name: str, spec, out: Path, length: float, poin
         res["plug_count"] = count
         res["within_one_plug"] = bool(abs(count - res["linear_plug_count"]) <= 1.0)
         res["same_celerity_sign"] = bool(np.sign(s["celerity_over_v0"]) == np.sign(lin["celerity_over_v0"]))
-        res["wall_share"] = wall_share(ds, case)
+        res["wall_share"] = wall_share(ds, case) if status == "complete" else None
         res["air_share"] = case.physics.air_weight_share
     (out / f"{name}.json").write_text(json.dumps(res, indent=1, default=float))
     print(json.dumps({k: res.get(k) for k in ("job", "status", "linear_lambda_over_D", "wavelength_over_D",
@@ -99,7 +99,7 @@ def run_job(calib, params: dict, name: str, spec, out: Path, length: float, poin
 
 
 def table(out: Path) -> str:
-    cols = ("job", "table1_runs", "linear_lambda_over_D", "wavelength_over_D", "linear_plug_count", "plug_count",
+    cols = ("job", "status", "table1_runs", "linear_lambda_over_D", "wavelength_over_D", "linear_plug_count", "plug_count",
             "within_one_plug", "linear_celerity_over_v0", "celerity_over_v0", "same_celerity_sign", "saturated",
             "plug_length_over_D", "bubble_length_over_D", "indicator_min", "indicator_max", "wall_share", "cpu_s")
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
@@ -108,6 +108,10 @@ def table(out: Path) -> str:
         cells = []
         for c in cols:
             v = r.get(c, "")
+            if c == "wall_share" and r.get("status") != "complete":
+                v = "(stopped)"  # the last third holds the blow-up of the stopped run
+            if c == "status":
+                v = "complete" if v == "complete" else "stopped at t = " + f"{r.get('t_final', float('nan')):.2f} s"
             cells.append(f"{v:.3g}" if isinstance(v, float) else str(v))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
