@@ -17,7 +17,7 @@ from typing import Any
 
 from .parameters import MODEL_FIELDS, PARAMETERS, CaseError, coerce, parse_override, split_key
 
-__all__ = ["Case", "CaseError", "load_case", "text_with_overrides"]
+__all__ = ["SHIPPED_CASES", "Case", "CaseError", "load_case", "resolve_case_path", "shipped_cases", "text_with_overrides"]
 
 
 class _Section:
@@ -351,13 +351,42 @@ def text_with_overrides(text: str, overrides: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: the cases shipped with granpde (package data: also in a wheel install)
+SHIPPED_CASES = Path(__file__).resolve().parent / "cases"
+
+
+def shipped_cases() -> dict[str, Path]:
+    """Shipped case name (``default``, ``table1/run01``, ...) -> file, sorted by name."""
+    out = {}
+    for f in sorted(SHIPPED_CASES.rglob("*.toml")):
+        try:
+            sections = set(tomllib.loads(f.read_text()))
+        except (OSError, tomllib.TOMLDecodeError):
+            continue
+        if sections and sections <= set(PARAMETERS):  # not the calibration or sweep files kept beside them
+            out[f.relative_to(SHIPPED_CASES).with_suffix("").as_posix()] = f
+    return out
+
+
+def resolve_case_path(path: str | Path) -> Path:
+    """``path`` if it exists, else the shipped case of that name (``default``, ``table1/run01``)."""
+    p = Path(path)
+    if p.exists():
+        return p
+    name = p.as_posix().removesuffix(".toml")
+    shipped = SHIPPED_CASES / f"{name}.toml"
+    if not p.is_absolute() and ".." not in p.parts and shipped.is_file():
+        return shipped
+    return p
+
+
 def load_case(path: str | Path, overrides: Mapping[str, Any] | None = None) -> Case:
     """Read and validate a case file.
 
     Parameters
     ----------
     path : str or Path
-        TOML case file.
+        TOML case file, or the name of a shipped case (``granpde cases`` lists them).
     overrides : dict, optional
         ``{"section.key": value}``, e.g. ``{"physics.mass_flow_rate": 2e-3}``.
         String values of the form accepted by ``--set`` are typed from the
@@ -368,11 +397,11 @@ def load_case(path: str | Path, overrides: Mapping[str, Any] | None = None) -> C
     CaseError
         One line naming the key and the reason.
     """
-    path = Path(path)
+    path = resolve_case_path(path)
     try:
         text = path.read_text()
     except OSError as err:
-        raise CaseError(f"{path}: cannot read case file ({err.strerror})") from None
+        raise CaseError(f"{path}: cannot read case file ({err.strerror}; shipped case names: granpde cases)") from None
     except UnicodeDecodeError as err:
         raise CaseError(f"{path}: not a UTF-8 text file (byte {err.start})") from None
     try:

@@ -15,12 +15,12 @@ import sys
 
 from .._version import __version__, record_command
 from ..parameters import CaseError
-from . import calibrate, dispersion, growth, info, plot, plugs, regime, run, sweep, verify
+from . import calibrate, cases, dispersion, growth, info, plot, plugs, regime, run, sweep, verify
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
 #: sub-commands, in the order ``granpde --help`` lists them
-COMMANDS = (run, info, dispersion, verify, plugs, regime, calibrate, sweep, plot, growth)
+COMMANDS = (run, info, dispersion, verify, plugs, regime, calibrate, sweep, plot, growth, cases)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -171,7 +171,9 @@ def run_hash(case: Case) -> str:
 
 # -------------------------------------------------------------------- parsing
 def _shipped_cases_dir() -> Path:
-    return Path(__file__).resolve().parents[2] / "cases"
+    from ..case import SHIPPED_CASES
+
+    return SHIPPED_CASES
 
 
 def resolve_base(base: str, sweep_path: Path | None) -> Path:
