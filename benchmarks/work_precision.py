@@ -196,6 +196,11 @@ def reference(case, n_steps: int, kind: str = "growth", initial=None):
     and, independently, against scipy's BDF at rtol = 1e-11.
     """
     t_end = case.output.t_end
+    if kind == "saturated_quick":
+        a = solve(case, "rodas4", initial=initial, rtol=1e-9, atol=1e-12, jacobian="central")
+        b = solve(case, "rodas4", initial=initial, rtol=1e-10, atol=1e-13, jacobian="central")
+        return b["u"], {"method": "rodas4", "rtol": 1e-10, "self_convergence": rel_error(case, a["u"], b["u"]),
+                        "steps": b.get("steps"), "wall": b.get("wall")}
     if kind == "saturated":
         a = solve(case, "rodas4", initial=initial, rtol=1e-10, atol=1e-13, jacobian="central")
         b = solve(case, "rodas4", initial=initial, rtol=1e-11, atol=1e-14, jacobian="central")
@@ -244,6 +249,12 @@ def sweeps(case, quick: bool, kind: str = "growth", initial=None):
         out += [("rodas4", {"rtol": r, "atol": r * 1e-3}) for r in (1e-5, 1e-6, 1e-7, 1e-8, 1e-9)]
         out += [("rk4", {"dt": 0.9 * lim_rk4})]
         out += [("scipy-bdf", {"rtol": r, "atol": r * 1e-3}) for r in (1e-5, 1e-7, 1e-9)]
+        return out
+    if kind == "saturated_quick":
+        # the headline ratios only: around 1e-6 for rodas4 and scipy's BDF, py-pde's RK45 once
+        out += [("rodas4", {"rtol": r, "atol": r * 1e-3}) for r in (1e-6, 3e-7, 1e-7)]
+        out += [("scipy-bdf", {"rtol": r, "atol": r * 1e-3}) for r in (1e-6, 1e-8)]
+        out += [("pypde-rk45", {"rtol": 1e-8})]
         return out
     if kind == "saturated":
         # py-pde's RK45 and granpde's RK4 are held at their stability limit
@@ -412,16 +423,18 @@ def cost_per_step(points=(128, 256, 512, 1024, 2048, 4096, 8192), steps=20):
     return rows
 
 
-def rosenbrock_cost_per_step(points=(128, 256, 512, 1024, 2048), steps=10):
+def rosenbrock_cost_per_step(points=(256, 512, 1024, 2048, 4096, 8192), steps=10):
     """Seconds per RODAS4 step on the plug-train scene, against the floor of its kernels.
 
-    Set-up (colouring, LU layout: once per solve) is excluded.  The floor is
-    what one step cannot avoid, each part timed alone: six
-    evaluations of the right-hand side (one per stage), the coloured
-    Jacobian (two ``rhs_local`` per colour, inside one compiled call), the
-    forcing's rank-one row, one sparse LU of ``I/(h gamma) - J`` (SuperLU)
-    and seven triangular solves (six stages and the Sherman-Morrison
-    vector).  Above the floor is the Python glue of the step.
+    Set-up (colouring, band layout: once per solve) is excluded.  The floor is
+    what one step cannot avoid, each part timed alone: six evaluations of
+    the right-hand side (one per stage), the coloured forward-difference
+    Jacobian as the solver uses it (one ``rhs_local`` per colour plus one,
+    inside one compiled call), the forcing's rank-one row, one banded LU of
+    ``I/(h gamma) - J`` at the stencil's bandwidth with its bordered block
+    (the periodic corners) and seven solves (six stages and the
+    Sherman-Morrison vector).  Above the floor is the Python glue of the
+    step.
     """
     from granpde.solvers.rodas4 import RosenbrockSolver
     from granpde.solvers.sparsity import SparseJacobian
@@ -431,10 +444,11 @@ def rosenbrock_cost_per_step(points=(128, 256, 512, 1024, 2048), steps=10):
         case = load_case(ROOT / "cases" / "plug_train.toml").with_overrides({"domain.points": n})
         model = GranularFlowPDE(case)
         u = model.initial_data()
-        jac = SparseJacobian(model)
-        J = jac.local(u)
+        jac = SparseJacobian(model, central=False)
+        jac.evaluate(u)
+        g = jac.forcing_row(u)
         lu_solve = jac.factor(4e3)
-        b = np.random.default_rng(0).standard_normal(J.shape[0])
+        b = np.random.default_rng(0).standard_normal(u.size)
         kern, prm, mult, dz = model.kernels, model.prm, model.mult, model.dz
         dt = 1e-3
         solver = RosenbrockSolver(model, adaptive=False)
@@ -446,8 +460,8 @@ def rosenbrock_cost_per_step(points=(128, 256, 512, 1024, 2048), steps=10):
         fns = {
             "step": steps_fn,
             "rhs": lambda: kern.rhs(u, prm, mult, dz),
-            "jacobian": lambda: jac.local(u),
-            "forcing_row": lambda: jac.forcing_row(u, J),
+            "jacobian": lambda: jac.evaluate(u),
+            "forcing_row": lambda: jac.forcing_row(u),
             "lu": lambda: jac.factor(4e3),
             "solve": lambda: lu_solve(b),
         }
@@ -459,11 +473,41 @@ def rosenbrock_cost_per_step(points=(128, 256, 512, 1024, 2048), steps=10):
         floor = 6 * best["rhs"] + best["jacobian"] + best["forcing_row"] + best["lu"] + 7 * best["solve"]
         rows.append({"N": n, "rodas4_s": t_step, "floor_s": floor, "rhs_s": best["rhs"], "jacobian_s": best["jacobian"],
                      "forcing_row_s": best["forcing_row"], "lu_s": best["lu"], "solve_s": best["solve"],
-                     "colours": jac.n_colours, "rodas4_over_floor": t_step / floor})
+                     "colours": jac.n_colours, "linear_solver": "banded" if jac.banded is not None else "superlu",
+                     "bandwidth": getattr(jac.banded, "kl", None), "border": getattr(jac.banded, "rank", None),
+                     "rodas4_over_floor": t_step / floor, "forcing": g is not None})
         log(f"  N = {n:5d}: rodas4 {t_step * 1e6:8.1f} us/step, floor {floor * 1e6:8.1f} us "
             f"(rhs {best['rhs'] * 1e6:.1f}, jacobian {best['jacobian'] * 1e6:.1f}, lu {best['lu'] * 1e6:.1f}, "
             f"solve {best['solve'] * 1e6:.1f}), ratio {t_step / floor:.2f}")
     return rows
+
+
+def shipped_run_s(case_path, reference=None):
+    """Wall time of ``granpde run CASE`` as shipped (a subprocess, warm caches), and its final state's error.
+
+    The caches are warmed by a run of one output interval.  ``reference``:
+    (case, u) of a reference final state; the error is :func:`rel_error`.
+    """
+    case = load_case(case_path)
+    with tempfile.TemporaryDirectory() as run_dir:
+        out = os.path.join(run_dir, "run.nc")
+        base = [sys.executable, "-m", "granpde", "run", str(case_path), "-q", "-o", out, "--overwrite"]
+        subprocess.run(base + ["--set", f"output.t_end={case.output.interval}"], capture_output=True)
+        t = time.perf_counter()
+        p = subprocess.run(base, capture_output=True, text=True)
+        rec = {"case": str(Path(case_path).relative_to(ROOT)), "wall_s": time.perf_counter() - t,
+               "returncode": p.returncode, "load_after": os.getloadavg()[0]}
+        if p.returncode:
+            rec["stderr"] = p.stderr[-500:]
+        elif reference is not None:
+            import xarray as xr
+
+            with xr.open_dataset(out) as ds:
+                last = ds.isel(time=-1)
+                u = np.array([last[f].values for f in GranularFlowPDE(case).fields])
+                rec["error"] = rel_error(case, u, reference)
+    log(f"  granpde run {rec['case']}: {rec['wall_s']:.2f} s" + (f", error {rec['error']:.2e}" if "error" in rec else ""))
+    return rec
 
 
 # --------------------------------------------------------------- start-up
@@ -767,8 +811,10 @@ def scene_saturated(quick, repeats, ded, with_dedalus) -> dict:
         return {"plug_train_saturated": None}
     sat_case, sat_u = sat
     log("saturated plug train (cases/plug_train.toml from its state at t = %g s, %g s window)" % (SATURATED_T, SATURATED_WINDOW))
-    wp = work_precision(sat_case, quick, repeats, ref_steps=0, kind="saturated", initial=sat_u)
-    if ded and dedalus_plug_runs is not None and with_dedalus:
+    # quick: the headline ratios only (fewer settings, a cheaper reference, no Dedalus)
+    wp = work_precision(sat_case, quick, repeats, ref_steps=0, kind="saturated_quick" if quick else "saturated",
+                        initial=sat_u)
+    if not quick and ded and dedalus_plug_runs is not None and with_dedalus:
         try:
             # RK443 and SBDF2 at four step counts each against the 64000-step
             # RK443 reference (the stability and N = 512 probes of
@@ -790,9 +836,20 @@ def costs(quick) -> dict:
     log("cost per step (spectral growth scene)")
     rows = cost_per_step((128, 1024, 8192) if quick else (128, 256, 512, 1024, 2048, 4096, 8192))
     log("cost per step of rodas4 (plug-train scene)")
-    rrows = rosenbrock_cost_per_step((128, 512, 2048) if quick else (128, 256, 512, 1024, 2048))
+    rrows = rosenbrock_cost_per_step((256, 2048, 8192) if quick else (256, 512, 1024, 2048, 4096, 8192))
     return {"cost_per_step": rows, "cost_per_step_over_floor": max(r["etdrk4_over_floor"] for r in rows),
             "rodas4_cost_per_step": rrows, "rodas4_cost_per_step_over_floor": max(r["rodas4_over_floor"] for r in rrows)}
+
+
+def shipped_runs() -> dict:
+    """``granpde run`` of the shipped default and plug-train cases (wall time, warm caches)."""
+    log("shipped cases as a user runs them")
+    sat = saturated_plug_state()
+    out = {"default_run": shipped_run_s(ROOT / "cases" / "default.toml"),
+           "plug_train_run": shipped_run_s(ROOT / "cases" / "plug_train.toml", reference=sat[1] if sat else None)}
+    out["default_run_s"] = out["default_run"]["wall_s"]
+    out["plug_train_run_s"] = out["plug_train_run"]["wall_s"]
+    return out
 
 
 def extras() -> dict:
@@ -811,12 +868,16 @@ def summary_of(result) -> dict:
     """The headline keys (``--json``)."""
     summary = {k: result.get(k) for k in ("speedup_vs_pypde_rk", "speedup_vs_scipy_bdf", "speedup_vs_dedalus",
                                           "cost_per_step_over_floor", "rodas4_cost_per_step_over_floor",
-                                          "fastest_granpde_s", "target_error")}
+                                          "fastest_granpde_s", "target_error", "default_run_s", "plug_train_run_s")}
     summary["time_at_target_s"] = result["growth"]["time_at_target"]
     summary.update(result["stepping_only"])
     for key in ("plug_train", "plug_train_saturated"):
         if result.get(key):
-            summary[key] = {"speedups": result[key]["speedups"], "time_at_target_s": result[key]["time_at_target"]}
+            summary[key] = {**result[key]["speedups"], "speedups": result[key]["speedups"],
+                            "time_at_target_s": result[key]["time_at_target"]}
+    if result.get("plug_train_run"):
+        summary["plug_train_run_error"] = result["plug_train_run"].get("error")
+    summary["load_average"] = [result["machine"].get("load_start"), os.getloadavg()[0]]
     summary["benchmark_wall_s"] = result["benchmark_wall_s"]
     return summary
 
@@ -843,15 +904,17 @@ def main(argv=None):
     quick = args.quick
     repeats = args.repeats or (3 if quick else 5)
     t_start = time.perf_counter()
-    result = {"machine": machine(), "target_error": TARGET, "quick": quick, "repeats": repeats}
+    result = {"machine": machine() | {"load_start": os.getloadavg()[0]}, "target_error": TARGET, "quick": quick,
+              "repeats": repeats}
     ded = dedalus_python()
     result.update(scene_growth(quick, repeats))
     if ded or not quick:
         result.update(scene_growth_spectral(quick, repeats, ded))
     if not quick:
         result.update(scene_plug_onset(repeats))
-        result.update(scene_saturated(quick, repeats, ded, with_dedalus=not args.no_dedalus_plug))
+    result.update(scene_saturated(quick, repeats, ded, with_dedalus=not args.no_dedalus_plug))
     result.update(costs(quick))
+    result.update(shipped_runs())
     log("start-up")
     result["startup"] = startup(ROOT / "cases" / "default.toml", cold=not quick)
     if not quick:
