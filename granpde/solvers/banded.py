@@ -12,8 +12,10 @@ periodic case: the first w cells, |S| = w n_fields).  Ordering S last,
     x_S = (G - F B^{-1} E)^{-1} (r_S - F B^{-1} r_B),   x_B = B^{-1} r_B - (B^{-1} E) x_S,
 
 with B's LU by partial pivoting inside the band (the algorithm of LAPACK's
-``dgbtf2``, compiled: LAPACK's own ``dgbtrf``/``dgbtrs`` through scipy were
-slower than SuperLU on these small bands).  Cost: O(m w^2) plus |S| banded
+``dgbtf2``, compiled so that the scatter, the LU and the Schur block are one
+call; at N = 256 it took 0.6x the time of scipy's ``dgbtrf`` and 0.85x of
+``dgbtrs``, and 0.12-0.14x of SuperLU on the periodic matrix:
+docs/benchmarks.md).  Cost: O(m w^2) plus |S| banded
 solves per factorisation, O(m (w + |S|)) per solve, m = n_fields n.
 """
 

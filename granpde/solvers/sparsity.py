@@ -14,7 +14,6 @@ import scipy.sparse as sp
 from numba import njit
 from scipy.sparse.linalg import splu
 
-from .. import linear
 from ..closures import I_V
 from ..kernels import load_companion
 from .banded import BandedSystem
@@ -22,14 +21,56 @@ from .banded import BandedSystem
 __all__ = ["SparseJacobian", "colour_columns", "compile_jacobian", "jacobian_sparsity"]
 
 
+#: cells a derivative at cell j reads, per scheme (upwind ones: either direction)
+_STENCIL_REACH = {
+    "upwind2": {"d1": {-1, 1}, "du": {-2, -1, 0, 1, 2}, "d2": {-1, 0, 1}},
+    "upwind1": {"d1": {-1, 1}, "du": {-1, 0, 1}, "d2": {-1, 0, 1}},
+    "centred": {"d1": {-1, 1}, "du": {-1, 1}, "d2": {-1, 0, 1}},
+}
+
+
+def _reads_field(term, row, u0, prm, arg="u") -> bool:
+    """Whether ``term`` reads field ``row`` of its argument ``arg`` at a generic state.
+
+    ``arg``: ``"u"``, ``"d1"``, ``"du"``, ``"d2"`` (a pointwise term's kernel
+    or weight), ``"uf"``, ``"gf"`` (a flux) or ``"weight"`` (a flux term's
+    weight).  Evaluated at a random state near ``u0`` (a partial derivative
+    can vanish at the uniform state only, e.g. d(P_z/c)/dc there): a
+    function that does not read the input returns the same bits.
+    """
+    rng = np.random.default_rng(12345)
+    nf, k = u0.size, 6
+    u = u0[:, None] * (1.0 + 0.1 * rng.random((nf, k))) + 0.01 * rng.random((nf, k))
+    d1, du, d2, gf = (0.1 * rng.standard_normal((nf, k)) for _ in range(4))
+    if arg in ("uf", "gf"):
+        fn, args, pos = term.flux.py_func, [u, gf, prm], {"uf": 0, "gf": 1}[arg]
+    elif arg == "weight":
+        fn, args, pos = term.weight.py_func, [u, prm], 0
+    else:
+        kern = term.kernel.py_func
+        weight = term.weight.py_func if term.weight is not None else None
+
+        def fn(u, d1, du, d2, prm):
+            out = kern(u, d1, du, d2, prm)
+            return out * weight(u, prm) if weight is not None else out
+
+        args, pos = [u, d1, du, d2, prm], {"u": 0, "d1": 1, "du": 2, "d2": 3}[arg]
+    base = np.asarray(fn(*args), dtype=float)
+    moved = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+    moved[pos][row] *= 1.0 + 1e-3
+    moved[pos][row] += 1e-3
+    return bool(np.any(np.asarray(fn(*moved), dtype=float) != base))
+
+
 def jacobian_sparsity(model, forcing: bool = True):
     """Structural sparsity of the discrete Jacobian, a scipy sparse matrix.
 
-    From the kernels' partial derivatives (which fields a term reads, through
-    which stencil); spectral derivatives, spectral filters and the held flow
-    rate (a mean) couple a whole row.  ``forcing=False``: without the held
-    flow rate's dense rows (the pattern of ``rhs_local``).  The open tube
-    (:func:`open_sparsity`) has no periodic corners.
+    From what each term reads (which fields, through which stencil:
+    :func:`_reads_field`, ``_STENCIL_REACH``); spectral derivatives, spectral
+    filters and the held flow rate (a mean) couple a whole row.
+    ``forcing=False``: without the held flow rate's dense rows (the pattern of
+    ``rhs_local``).  The open tube (:func:`open_sparsity`) has no periodic
+    corners.
     """
     if getattr(model, "boundary", "periodic") == "open":
         return open_sparsity(model)
@@ -51,30 +92,34 @@ def jacobian_sparsity(model, forcing: bool = True):
         return sp.csr_matrix(np.ones((n, n)))
 
     blocks = [[None] * nf for _ in range(nf)]
+    reach = _STENCIL_REACH[model.scheme] if model.scheme in _STENCIL_REACH else _STENCIL_REACH["upwind2"]
     for term in fam.terms:
-        lin = linear.term_linearisation(term, u0, model.prm)
         i = term.field
         for j in range(nf):
-            offsets = set()
-            if lin["u"][j] != 0 or lin["w"][j] != 0:
-                offsets.add(0)
+            offsets = {0} if _reads_field(term, j, u0, model.prm) else set()
             for name in ("d1", "du", "d2"):
-                if lin[name][j] != 0:
-                    offsets |= {-2, -1, 0, 1, 2}
+                if _reads_field(term, j, u0, model.prm, name):
+                    offsets |= reach[name]
             if not offsets:
                 continue
             if term.filtered or model.scheme == "spectral":
                 blocks[i][j] = dense()
                 continue
             blocks[i][j] = merge(blocks[i][j], band(sorted(offsets)))
-    if fam.flux_terms:
-        # variable-c families: every field enters every equation away from the
-        # uniform state (e.g. d(P_z/c)/dc = 0 only where P_z = 0), and the flux
-        # differences reach two cells: a band of half-width 2 in every block
-        five = band(range(-2, 3))
-        for i in range(nf):
-            for j in range(nf):
-                blocks[i][j] = merge(blocks[i][j], five)
+    for term in fam.flux_terms or ():
+        # cell j: weight(u_j) (F_{j+1/2} - F_{j-1/2}); a face value reaches
+        # cells j-1 .. j+1, an upwind one (either direction) j-2 .. j+2
+        i = term.field
+        for j in range(nf):
+            offsets = set()
+            if term.weight is not None and _reads_field(term, j, u0, model.prm, "weight"):
+                offsets.add(0)
+            if _reads_field(term, j, u0, model.prm, "uf"):
+                offsets |= set(range(-2, 3)) if j in fam.upwind_faces else {-1, 0, 1}
+            if _reads_field(term, j, u0, model.prm, "gf"):
+                offsets |= {-1, 0, 1}
+            if offsets:
+                blocks[i][j] = merge(blocks[i][j], band(sorted(offsets)))
     if fam.holds_mean and forcing:
         for j in range(nf):
             if blocks[I_V][j] is not None and blocks[I_V][j].nnz:
