@@ -214,7 +214,8 @@ class BandedSystem:
         for w in range(9):  # stencils reach a few cells; the cost decides
             bw = (w + 1) * nf - 1
             far = np.abs(ci - ri) > bw
-            if far.sum() > 2 * max_rank * m:
+            # a separator unknown covers at most its row and column
+            if far.sum() > min(max_rank, 64) * (2 * np.bincount(ri).max() + 2):
                 continue
             sep = _cover(ri[far], ci[far], max_rank)
             if sep is None or 4 * bw >= m:
@@ -254,6 +255,14 @@ class BandedSystem:
         self.G = np.zeros((s, s))
         self.Z = np.zeros((s, m - s))
         self.Sinv = np.zeros((s, s))
+
+    def copy(self) -> BandedSystem:
+        """The same layout with work arrays of its own."""
+        new = object.__new__(BandedSystem)
+        new.__dict__.update(self.__dict__)
+        for name in ("ab", "ipiv", "G", "Z", "Sinv", "E_val", "F_val"):
+            setattr(new, name, np.zeros_like(getattr(self, name)))
+        return new
 
     def factor(self, shift: float, data: np.ndarray):
         """Factor ``shift I - J`` (J's CSC values ``data``); returns ``solve(r)``, valid until the next call."""

@@ -18,7 +18,7 @@ from ..closures import I_V
 from ..kernels import load_companion
 from .banded import BandedSystem
 
-__all__ = ["SparseJacobian", "colour_columns", "compile_jacobian", "jacobian_sparsity"]
+__all__ = ["SparseJacobian", "colour_columns", "stencil_colouring", "compile_jacobian", "jacobian_sparsity"]
 
 
 #: cells a derivative at cell j reads, per scheme (upwind ones: either direction)
@@ -197,6 +197,27 @@ def colour_columns(pattern) -> np.ndarray:
                            csr.indptr.astype(np.int64), csr.indices.astype(np.int64), csc.shape[1])
 
 
+def stencil_colouring(pattern, shape) -> np.ndarray:
+    """The fewest colours greedy colouring finds over a few column orders of a stencil pattern.
+
+    Orders: the state's own (field-major), and cell by cell with the cells
+    taken in classes j mod q (q = 5 ... 10: a colouring periodic in the
+    cells).  On the plug train's pattern this gives 13 colours at N = 256 ...
+    8192 against 14-16 for the field-major order alone.
+    """
+    nf, n = shape
+    pattern = sp.csc_matrix(pattern)
+    best = colour_columns(pattern)
+    for q in range(5, 11):
+        cells = np.lexsort((np.arange(n), np.arange(n) % q))
+        order = (np.arange(nf)[None, :] * n + cells[:, None]).ravel()
+        got = colour_columns(pattern[order][:, order])
+        if got.max() < best.max():
+            best = np.empty_like(got)
+            best[order] = got
+    return best
+
+
 @njit(cache=True)
 def _csc_rmatvec(indptr, indices, data, a):
     """J^T a for J in CSC (without building the transpose)."""
@@ -238,6 +259,43 @@ def compile_jacobian(model):
     return load_companion(model, "granpde_jac", "rhs_local", "jacobian")
 
 
+_LAYOUTS: dict = {}
+
+
+def _layout(model, shape):
+    """(pattern, colours, banded layout or None, SuperLU layout or None) of a model's J_loc, kept per process.
+
+    The structure depends only on the generated kernel module (the enabled
+    terms and the scheme) and the grid, so repeated solves of one scene
+    (a sweep, the benchmark) build it once.
+    """
+    key = (model.kernels.__name__, shape)
+    if key in _LAYOUTS:
+        return _LAYOUTS[key]
+    nf, n = shape
+    pattern = sp.csc_matrix(jacobian_sparsity(model, forcing=False) + sp.identity(nf * n))
+    pattern.sort_indices()
+    colour = stencil_colouring(pattern, shape)
+    # The LU works on the cell-major ordering (all fields of cell 0, then
+    # cell 1, ...), where a stencil of w cells is a band of half-width
+    # (w + 1) n_fields - 1 apart from a few entries (the periodic corners):
+    # banded LU with those unknowns as a bordered block (banded.py).  Patterns
+    # that are not narrow bands (spectral schemes, filters) keep SuperLU,
+    # which on the cell-major ordering without column reordering fills least.
+    try:
+        banded, lu = BandedSystem(pattern, shape, max_rank=max(64, nf * n // 8)), None
+    except ValueError:
+        banded = None
+        perm = np.arange(nf * n).reshape(nf, n).T.ravel()
+        tagged = sp.csc_matrix((np.arange(1.0, pattern.nnz + 1), pattern.indices, pattern.indptr), shape=pattern.shape)
+        cell = sp.csc_matrix(tagged[perm][:, perm])
+        cell.sort_indices()
+        col = np.repeat(np.arange(nf * n), np.diff(cell.indptr))
+        lu = (cell.data.astype(np.int64) - 1, cell.indices, cell.indptr, np.flatnonzero(cell.indices == col))
+    _LAYOUTS[key] = (pattern, colour, banded, lu)
+    return _LAYOUTS[key]
+
+
 class SparseJacobian:
     """The Jacobian of a model's right-hand side: sparse local part plus the forcing's rank one.
 
@@ -258,37 +316,20 @@ class SparseJacobian:
         # the state's columns (an open tube carries extra unknowns after the cells)
         n = int(getattr(model, "n_state", model.case.domain.points))
         self.shape = (nf, n)
-        pattern = sp.csc_matrix(jacobian_sparsity(model, forcing=False) + sp.identity(nf * n))
-        pattern.sort_indices()
-        self.pattern = pattern
-        self.colour = colour_columns(pattern)
+        layout = _layout(model, self.shape)
+        self.pattern, self.colour, banded, lu = layout
         self.n_colours = int(self.colour.max()) + 1
         self.typical = np.repeat(np.abs(model.basic_state_scale()), n).astype(float)
         self.module = compile_jacobian(model)
         self.gradient = model.family.forcing_gradient
         self.e_v = np.zeros(nf * n)
         self.e_v[I_V * n : (I_V + 1) * n] = 1.0
-        self.data = np.zeros(pattern.nnz)
-        # The LU works on the cell-major ordering (all fields of cell 0, then
-        # cell 1, ...), where a stencil of w cells is a band of half-width
-        # (w + 1) n_fields - 1 apart from a few entries (the periodic corners):
-        # banded LU with those unknowns as a bordered block (banded.py).  Patterns that are not
-        # narrow bands (spectral schemes, filters) keep SuperLU, which on the
-        # cell-major ordering without column reordering fills least.
-        try:
-            self.banded = BandedSystem(pattern, self.shape, max_rank=max(64, nf * n // 8))
-        except ValueError:
-            self.banded = None
+        self.data = np.zeros(self.pattern.nnz)
+        self.banded = banded.copy() if banded is not None else None
         self.perm = np.arange(nf * n).reshape(nf, n).T.ravel()
         self.iperm = np.argsort(self.perm)
-        if self.banded is None:
-            tagged = sp.csc_matrix((np.arange(1.0, pattern.nnz + 1), pattern.indices, pattern.indptr), shape=pattern.shape)
-            cell = sp.csc_matrix(tagged[self.perm][:, self.perm])
-            cell.sort_indices()
-            self.lu_map = cell.data.astype(np.int64) - 1
-            self.lu_indices, self.lu_indptr = cell.indices, cell.indptr
-            col = np.repeat(np.arange(nf * n), np.diff(cell.indptr))
-            self.lu_diag = np.flatnonzero(cell.indices == col)
+        if lu is not None:
+            self.lu_map, self.lu_indices, self.lu_indptr, self.lu_diag = lu
 
     def evaluate(self, u: np.ndarray) -> np.ndarray:
         """Fill :attr:`data` (J_loc's CSC values) at state u (n_fields, N); returns it."""
