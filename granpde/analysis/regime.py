@@ -132,7 +132,9 @@ def fastest(case, kD=DEFAULT_KD) -> dict:
     dict
         ``lambda_over_D``, ``kD``, ``growth`` (1/s), ``celerity`` (m/s),
         ``celerity_over_v0``, ``band_kD_low``, ``band_kD_high``, ``at_edge``
-        (bool), ``v0``; NaN for the mode's entries when nothing grows.
+        (bool), ``v0``; NaN for the mode's entries when nothing grows.  A band
+        still open at an end of the grid reports that end (``kD[0]`` or
+        ``kD[-1]``) as its edge.
     """
     model = linear.LinearisedCase(case)
     D = case.D
