@@ -42,7 +42,8 @@ __all__ = ["Calibration", "Run", "load_calibration", "read_runs", "fit", "predic
 #: calibration-file keys: name -> (default, description)
 KEYS = {
     "base_case": (None, "case file the runs modify (path relative to the calibration file)"),
-    "data": (None, "CSV table of runs: run, d_min_um, d_max_um, W_g_per_s, lambda_over_D, sigma_lambda_over_D"),
+    "data": (None, "CSV table of runs (run, d_min_um, d_max_um, W_g_per_s, lambda_over_D, sigma_lambda_over_D), "
+                   "relative to the calibration file, the working directory or the source tree"),
     "objective": ("chi2", "chi2 (sum of squared errors over sigma) or abs (sum of |error| in D)"),
     "celerity_min": (0.0, "lower bound of the fitted celerity/v_0"),
     "celerity_at": ("train", "where the celerity bound applies: train (the training runs) or all (every run's conditions)"),
@@ -131,6 +132,19 @@ def read_runs(path) -> list[Run]:
     ]
 
 
+def _find_data(calib_path: Path, name: str) -> Path:
+    """The data file: relative to the calibration file, the working directory, or the source tree's root.
+
+    (The shipped calibration files live in the package, ``granpde/cases/calibration``, while the
+    measurements stay in the repository's ``data/``.)
+    """
+    tried = [calib_path.parent / name, Path(name), Path(__file__).resolve().parents[2] / name]
+    for candidate in tried:
+        if candidate.is_file():
+            return candidate
+    raise CaseError(f"data: {name} not found (looked in {', '.join(str(t.parent) for t in tried)})")
+
+
 def load_calibration(path, overrides: dict | None = None) -> Calibration:
     """Read and check a calibration file; unknown keys and bad values raise :class:`CaseError`."""
     path = Path(path)
@@ -188,7 +202,7 @@ def load_calibration(path, overrides: dict | None = None) -> Calibration:
     base = load_case(path.parent / raw["base_case"], fixed)
     if base.closure.model != "plug_train":
         raise CaseError(f"base_case: closure.model must be plug_train, got {base.closure.model!r}")
-    runs = read_runs(path.parent / raw["data"])
+    runs = read_runs(_find_data(path, raw["data"]))
     return Calibration(
         path=path,
         base=base,
