@@ -115,10 +115,16 @@ class Case:
         if self.domain.length is not None and "length_over_D" in self._explicit_keys():
             raise CaseError("domain.length: give either length or length_over_D, not both")
         cmax = self.physics.max_compactness
-        if self.closure.model == "plug_train" and not self.physics.compactness < cmax:
+        if not self.physics.compactness < cmax:
+            # in every closure family: no packing of the grains is denser than c_max
             raise CaseError(
-                f"physics.compactness: must be below physics.max_compactness = {cmax} "
-                f"for the plug-train closure, got {self.physics.compactness}"
+                f"physics.compactness: must be below physics.max_compactness = {cmax}, got {self.physics.compactness}"
+            )
+        d, D = self.physics.grain_diameter, self.physics.tube_diameter
+        if not d <= MAX_GRAIN_TO_TUBE * D:
+            raise CaseError(
+                f"physics.grain_diameter: must be well below physics.tube_diameter = {D:g} m (d/D <= {MAX_GRAIN_TO_TUBE:g}: "
+                f"the model averages over many grains across the tube), got {d:g} m (d/D = {d / D:.3g})"
             )
         fields = MODEL_FIELDS[self.closure.model]
         for i, mode in enumerate(self.initial.modes):
@@ -350,6 +356,9 @@ def text_with_overrides(text: str, overrides: dict) -> str:
         lines += [f"#   {k} = {'(default)' if v is None else _toml_value(v)}" for k, v in overrides.items()]
     return "\n".join(lines) + "\n"
 
+#: largest grain-to-tube diameter ratio accepted (the shipped cases/table1 reach d/D = 0.085)
+MAX_GRAIN_TO_TUBE = 0.1
+
 
 #: the cases shipped with granpde (package data: also in a wheel install)
 SHIPPED_CASES = Path(__file__).resolve().parent / "cases"
@@ -408,6 +417,8 @@ def load_case(path: str | Path, overrides: Mapping[str, Any] | None = None) -> C
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise CaseError(f"{path}: not valid TOML ({err})") from None
+    if not data:  # empty, blank or comments only: a slip, not a request for every default
+        raise CaseError(f"{path}: empty case file (give at least one [section]; granpde info --keys lists the keys)")
     for section, entries in data.items():
         if section in PARAMETERS and not isinstance(entries, dict):
             raise CaseError(f"{section}: expected a table [{section}], got {entries!r}")

@@ -246,8 +246,9 @@ class NetCDFWriter:
     ----------
     path : str or Path
         Final file name.  The file is written under ``path + ".part"`` and
-        moved into place by :meth:`close` (also after an error, marked with
-        its ``status``), so a finished name never holds a half-written file.
+        moved into place by :meth:`close` when the run ended (``complete``,
+        or ``stopped`` with its reason); an ``interrupted`` run stays
+        ``.part`` to be resumed.  A final name never holds a half-written file.
     z : ndarray, shape (N,)
         Cell-centre coordinates, m.
     fields : tuple of str
@@ -260,19 +261,15 @@ class NetCDFWriter:
         Replace an existing file (otherwise :class:`FileExistsError`).
     """
 
-    def __init__(self, path, z, fields, attrs, P0, overwrite=False, append=False, boundary=False):
+    def __init__(self, path, z, fields, attrs, P0, overwrite=False, boundary=False):
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")
         self.fields = tuple(fields)
         self.P0 = float(P0)
         self.boundary = bool(boundary)
-        if append:
-            os.replace(self.path, self.part)
-            self.ds = netCDF4.Dataset(self.part, "a")
-            self.ds.status = "running"
-            return
-        if self.path.exists() and not overwrite:
-            raise FileExistsError(f"{self.path}: exists; pass --overwrite (overwrite=True) to replace it")
+        self.check_target(self.path, overwrite)
+        if overwrite:  # replaced: the old complete file must not stand next to an unfinished new one
+            self.path.unlink(missing_ok=True)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         ds = netCDF4.Dataset(self.part, "w", format="NETCDF4")
         ds.createDimension("time", None)
@@ -326,13 +323,59 @@ class NetCDFWriter:
                 self.ds[name][i] = value
         self.ds.sync()
 
+    @staticmethod
+    def check_target(path, overwrite: bool = False) -> None:
+        """Refuse (:class:`FileExistsError`) to write over a run, finished or not, unless ``overwrite``."""
+        path = Path(path)
+        part = path.with_name(path.name + ".part")
+        if overwrite:
+            return
+        if path.exists():
+            raise FileExistsError(f"{path}: exists; pass --overwrite (overwrite=True) to replace it")
+        if part.exists():
+            raise FileExistsError(f"{part}: an unfinished run is there; continue it with granpde run --resume {path} "
+                                  f"or pass --overwrite to replace it")
+
+    @classmethod
+    def reopen(cls, source, path, history: str | None = None, attrs: dict | None = None) -> NetCDFWriter:
+        """Append to the run file ``source`` (``path`` or ``path + ".part"``), as ``path + ".part"``.
+
+        Call only after everything that could refuse the run: the file is
+        moved and marked ``running`` here.  ``history``: a line added to the
+        ``history`` attribute; ``attrs``: global attributes to replace (e.g.
+        ``case_json`` of a run continued to a later ``t_end``).
+        """
+        self = cls.__new__(cls)
+        self.path = Path(path)
+        self.part = self.path.with_name(self.path.name + ".part")
+        source = Path(source)
+        if source != self.part:
+            os.replace(source, self.part)
+        self.ds = netCDF4.Dataset(self.part, "a")
+        self.fields = tuple(f for f in ("p", "v", "c") if f in self.ds.variables)
+        self.boundary = "grain_in" in self.ds.variables
+        self.P0 = float(self.ds.getncattr("P0"))
+        self.ds.status = "running"
+        if history:
+            self.ds.history = f"{self.ds.history}\n{history}"
+        for key, value in (attrs or {}).items():
+            setattr(self.ds, key, value)
+        self.ds.sync()
+        return self
+
     def close(self, status: str = "complete", reason: str = "", **attrs) -> Path:
-        """Mark the run's status, close, and move the file into place."""
+        """Mark the run's status and close; returns where the file now is.
+
+        A run that ended (``complete``, ``stopped``) is moved to its final
+        name; an ``interrupted`` one stays ``.part`` (to be resumed).
+        """
         self.ds.status = status
         self.ds.stop_reason = reason
         for key, value in attrs.items():
             setattr(self.ds, key, value)
         self.ds.close()
+        if status == "interrupted":
+            return self.part
         os.replace(self.part, self.path)
         return self.path
 

@@ -81,8 +81,32 @@ def _gamma(x):
     return None if x >= 1 else "must be >= 1"
 
 
+#: bytes per grid point below which no run goes (3 fields, about 100 working
+#: copies of the state in the solvers): with the physical memory, the upper
+#: bound of ``domain.points``
+BYTES_PER_POINT_MIN = 3 * 8 * 100
+
+
+def max_points() -> int:
+    """Upper bound of ``domain.points``: the machine's physical memory over :data:`BYTES_PER_POINT_MIN`."""
+    import os
+
+    try:
+        memory = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # not a POSIX system: no bound from here
+        return 2**62
+    return int(memory // BYTES_PER_POINT_MIN)
+
+
 def _points(n):
-    return None if n >= 8 else "must be >= 8"
+    if n < 8:
+        return "must be >= 8"
+    top = max_points()
+    return None if n <= top else f"must be at most {top} on this machine (its memory at {BYTES_PER_POINT_MIN} bytes per point)"
+
+
+def _fraction(x):
+    return None if 0 < x <= 1 else "must lie in (0, 1]"
 
 
 def _cmax(x):
@@ -175,6 +199,8 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "dt_safety": Param(0.5, "1", "fraction of the explicit stability limit used when dt is not given", check=_positive),
         "rtol": Param(1e-6, "1", "relative tolerance of adaptive solvers", check=_positive),
         "atol": Param(1e-9, "1", "absolute tolerance of adaptive solvers (state units: p, m/s, 1)", check=_positive),
+        "max_steps": Param(1e8, "1", "pre-flight: refuse a fixed-step run needing more steps (granpde run --force runs it)", check=_positive),
+        "max_memory": Param(0.8, "1", "pre-flight: refuse a run needing more than this fraction of the available memory (--force)", check=_fraction),
         "jacobian": Param("forward", "", "differences for rodas4's Jacobian: forward (1 rhs per colour, ~1e-8) or central (2, ~1e-11)",
                           _C, ("forward", "central")),
     },

@@ -1,11 +1,42 @@
-"""Running a case: model + solver + output, returning an xarray Dataset."""
+"""Running a case: set-up, pre-flight, the stepping under signal control, the file, the outcome.
+
+:func:`simulate` is assembled from parts that each do one thing:
+
+- :class:`SignalGuard`: SIGINT/SIGTERM handlers that, once stepping, only set
+  the run's stop flag (:class:`granpde.solvers.control.RunControl`); the step
+  loops poll it between steps or between chunks of compiled steps, so a
+  signal is honoured within about :data:`granpde.solvers.control.CHUNK_SECONDS`
+  at any grid size.  During set-up (before the file exists) a signal stops
+  at once.
+- :func:`_prepare`, :func:`_open_writer`, :func:`_drive`: set-up (model,
+  solver, pre-flight, compilation), the file (opened only after everything
+  that can refuse the run), the stepping under py-pde's controller.
+- :func:`preflight`: steps, memory and a rough wall time before the first
+  step (step cost measured on the compiled right-hand side); refuses absurd
+  runs (:class:`CaseError`, exit 2) unless ``force``.
+- :class:`StateRecorder` (py-pde tracker): stores every output time in memory
+  and in the :class:`granpde.io.NetCDFWriter`.
+- :func:`outcome`: maps how the stepping ended to ``(status, reason)``.
+- :class:`Progress`: simulated time, rate and ETA (a ``\\r`` line on a
+  terminal, a line every few seconds otherwise).
+
+File names: a run that ends ``complete`` or ``stopped`` (a diagnosed
+non-physical state or a solver failure) is moved to its final name; an
+``interrupted`` one, and one whose process was killed (``status =
+"running"``), stays ``NAME.part`` and is continued by :func:`resume`.
+"""
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import signal
+import sys
+import threading
 import time as _time
+from dataclasses import dataclass
+from pathlib import Path
 
 import netCDF4
 import numpy as np
@@ -19,31 +50,293 @@ from .closures import K_FORCE
 from .io import NetCDFWriter, dataset_from_arrays, global_attributes, utc_stamp
 from .model import GranularFlowPDE
 from .parameters import CaseError
-from .solvers import NonPhysicalState, make_solver
+from .solvers import SOLVERS, NonPhysicalState, control, make_solver
 from .solvers.checks import check_state
 
-__all__ = ["RunStopped", "StateRecorder", "resume", "simulate"]
+__all__ = ["simulate", "resume", "RunStopped", "StateRecorder", "SignalGuard", "Progress", "preflight",
+           "Estimate", "EXIT_STATUS", "find_run"]
+
+#: exit status of ``granpde run`` for a run stopped by a signal (128 + signal number, the shell's convention)
+EXIT_STATUS = {"SIGINT": 130, "SIGTERM": 143}
 
 
 class RunStopped(RuntimeError):
-    """The run stopped before t_end; ``dataset`` holds every state reached."""
+    """The run ended before t_end.
 
-    def __init__(self, message, dataset=None, path=None):
+    Attributes
+    ----------
+    dataset : xarray.Dataset or None
+        Every state reached (None when stopped before the first).
+    path : Path or None
+        The file holding them.
+    status : str
+        ``"interrupted"`` (a signal) or ``"stopped"`` (non-physical state, solver failure).
+    signal : str or None
+        ``"SIGINT"`` / ``"SIGTERM"`` for an interrupted run.
+    """
+
+    def __init__(self, message, dataset=None, path=None, status="stopped", signal=None):
         super().__init__(message)
         self.dataset = dataset
         self.path = path
+        self.status = status
+        self.signal = signal
 
 
+# ------------------------------------------------------------------ signals
+class SignalGuard:
+    """SIGINT and SIGTERM set the stop flag of ``ctl`` while the guard is active.
+
+    During set-up (``ctl.immediate``: compilation, pre-flight; no file yet)
+    and on a second signal the handler raises :class:`KeyboardInterrupt`
+    instead (a stop at once).  A signal the parent process set
+    to be ignored (a background job of a non-interactive shell) stays ignored,
+    and outside the main thread nothing is installed.
+    """
+
+    SIGNALS = ("SIGINT", "SIGTERM")
+
+    def __init__(self, ctl: control.RunControl, say: bool = False):
+        self.ctl = ctl
+        self.say = say
+        self.previous: dict[int, object] = {}
+
+    def _handle(self, signum, frame):
+        name = signal.Signals(signum).name
+        if self.ctl.stop is not None:
+            raise KeyboardInterrupt(name)
+        self.ctl.request_stop(name)
+        if self.ctl.immediate:
+            raise KeyboardInterrupt(name)
+        if self.say:  # os.write: print() is not reentrant and may be running
+            os.write(2, f"\ngranpde: {name}: stopping after the current step (again to force)\n".encode())
+
+    def __enter__(self):
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        for name in self.SIGNALS:
+            num = getattr(signal, name)
+            prev = signal.getsignal(num)
+            if prev is signal.SIG_IGN:
+                continue
+            self.previous[num] = prev
+            signal.signal(num, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        for num, prev in self.previous.items():
+            signal.signal(num, prev)
+        self.previous.clear()
+        return False
+
+
+# ----------------------------------------------------------------- progress
+def _duration(s: float) -> str:
+    if not math.isfinite(s):
+        return "?"
+    if s < 60:
+        return f"{s:.0f} s" if s >= 10 else f"{s:.1f} s"
+    if s < 3600:
+        return f"{int(s // 60)} min {int(s % 60):02d} s"
+    return f"{int(s // 3600)} h {int(s % 3600 // 60):02d} min"
+
+
+class Progress:
+    """Readable progress: simulated time with units, rate in simulated s per wall s, ETA.
+
+    Parameters
+    ----------
+    t_start, t_end : float
+        Simulated span, s.
+    stream : file, optional
+        Default ``sys.stderr``.
+    tty : bool, optional
+        One ``\\r``-rewritten line (a terminal) or a line every ``every`` s
+        (a log file); default: ``stream.isatty()``.
+    every : float
+        Seconds between two lines when not a terminal.
+
+    Notes
+    -----
+    The rate is measured over the last :attr:`window` s of wall time (the
+    first chunk of a run may include compilation).
+    """
+
+    window = 10.0
+
+    def __init__(self, t_start: float = 0.0, t_end: float = 0.0, stream=None, tty: bool | None = None,
+                 every: float = 10.0):
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)()) if tty is None else bool(tty)
+        self.every = float(every)
+        self.set_span(t_start, t_end)
+        self.open_line = False
+
+    def set_span(self, t_start: float, t_end: float) -> None:
+        """The simulated span, s (known once the case is)."""
+        self.t_start, self.t_end = float(t_start), float(t_end)
+        self.samples: list[tuple[float, float]] = []
+        self.last = -math.inf
+
+    def note(self, text: str) -> None:
+        """A line of its own (ends a pending ``\\r`` line)."""
+        self._end_line()
+        print(f"granpde: {text}", file=self.stream, flush=True)
+
+    def start(self, t: float) -> None:
+        """Stepping starts at simulated time t."""
+        self.samples = [(_time.perf_counter(), float(t))]
+
+    def rate(self, t: float, now: float) -> float:
+        """Simulated s per wall s over the last :attr:`window` s (nan before two samples)."""
+        self.samples.append((now, t))
+        while len(self.samples) > 2 and now - self.samples[1][0] >= self.window:
+            self.samples.pop(0)
+        w0, t0 = self.samples[0]
+        return (t - t0) / (now - w0) if now > w0 and t > t0 else math.nan
+
+    def line(self, t: float, rate: float) -> str:
+        span = self.t_end - self.t_start
+        frac = (t - self.t_start) / span if span > 0 else 1.0
+        eta = (self.t_end - t) / rate if rate > 0 else math.nan
+        speed = f"{rate:.3g} simulated s per wall s, ETA {_duration(eta)}" if rate > 0 else "measuring speed"
+        return f"t = {t:.6g} s of {self.t_end:.6g} s ({100 * frac:.1f} %), {speed}"
+
+    def update(self, t: float) -> None:
+        now = _time.perf_counter()
+        if not self.samples:
+            self.start(t)
+        rate = self.rate(float(t), now)
+        if self.tty:
+            print(f"\r{self.line(t, rate)}\x1b[K", end="", file=self.stream, flush=True)
+            self.open_line = True
+        elif now - self.last >= self.every and rate > 0:
+            self.last = now
+            print(f"granpde: {self.line(t, rate)}", file=self.stream, flush=True)
+
+    def _end_line(self) -> None:
+        if self.open_line:
+            print(file=self.stream, flush=True)
+            self.open_line = False
+
+    def close(self) -> None:
+        self._end_line()
+
+
+# ---------------------------------------------------------------- pre-flight
+#: right-hand-side evaluations per step (for the wall-time estimate; the
+#: others' steps are set by their tolerances)
+RHS_PER_STEP = {"euler": 1, "pypde-euler": 1, "rk4": 4, "pypde-rk4": 4, "etdrk4": 4,
+                "pypde-implicit": 2, "pypde-crank-nicolson": 2}
+
+
+def available_memory() -> float:
+    """Memory the run may use, bytes (``MemAvailable``, else the physical memory)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return math.inf
+
+
+@dataclass
+class Estimate:
+    """What a run will cost (rough: set-up, output and the machine's load are not in it)."""
+
+    steps: int | None  #: None for tolerance-driven solvers
+    dt: float | None
+    frames: int
+    memory: float  #: bytes
+    step_seconds: float | None  #: measured rhs cost times rhs per step
+    wall_seconds: float | None
+
+    def text(self, solver: str) -> str:
+        steps = (f"{self.steps:.3g} {solver} steps of {self.dt:.3g} s" if self.steps is not None
+                 else f"{solver}: steps set by the tolerances")
+        wall = f", about {_duration(self.wall_seconds)} of stepping" if self.wall_seconds is not None else ""
+        per = f" ({self.step_seconds * 1e3:.3g} ms per step, measured right-hand side)" if self.step_seconds else ""
+        return f"pre-flight: {steps}, {self.frames} stored states, about {self.memory / 2**20:.0f} MiB{wall}{per}"
+
+
+def _memory(model, case, frames: int) -> float:
+    nf, n = len(model.fields), case.domain.points
+    state = nf * n * 8.0
+    # frames kept by the recorder, then stacked once for the Dataset (and P from p)
+    total = 3 * frames * state
+    name = case.solver.name
+    if name == "etdrk4":
+        total += 8 * (n // 2 + 1) * nf * nf * 16 + 20 * state
+    elif name in ("rodas4", "scipy-bdf"):
+        dense = model.scheme == "spectral" or any(t.filtered for t in model.family.terms)
+        nnz = (nf * n) ** 2 if dense else nf * nf * 5 * n
+        # pattern, values, CSC copies and the LU fill of the cell-major band
+        total += 4 * 12 * nnz + 8 * 12 * nf * 10 * n + 12 * state
+    else:
+        total += 12 * state
+    return total
+
+
+def preflight(model, case, dt, t_start: float, u: np.ndarray, force: bool = False) -> Estimate:
+    """Estimate steps, memory and wall time; refuse an absurd run.
+
+    Raises
+    ------
+    CaseError
+        Naming the key to change, when the steps exceed ``solver.max_steps``
+        or the memory exceeds ``solver.max_memory`` of what is available;
+        not when ``force``.
+    """
+    span = case.output.t_end - t_start
+    frames = int(math.floor(span / case.output.interval * (1 + 1e-12))) + 2
+    spec = SOLVERS[case.solver.name]
+    steps = math.ceil(span / dt * (1 - 1e-12)) if spec.fixed_step and dt else None
+    memory = _memory(model, case, frames)
+    if not force:
+        if steps is not None and steps > case.solver.max_steps:
+            raise CaseError(
+                f"solver.max_steps: the run needs {steps:.3g} steps of {dt:.3g} s ({case.solver.name}), more than "
+                f"solver.max_steps = {case.solver.max_steps:.3g}; use a stiff solver (solver.name = etdrk4 or rodas4), "
+                f"fewer domain.points or a shorter output.t_end, or pass --force to run anyway"
+            )
+        avail = available_memory()
+        if memory > case.solver.max_memory * avail:
+            raise CaseError(
+                f"domain.points: the run needs about {memory / 2**30:.3g} GiB, more than solver.max_memory = "
+                f"{case.solver.max_memory:g} of the {avail / 2**30:.3g} GiB available; use fewer domain.points, "
+                f"a longer output.interval or a shorter output.t_end, or pass --force to run anyway"
+            )
+    step_seconds = wall = None
+    per = RHS_PER_STEP.get(case.solver.name)
+    if per is not None and steps is not None:
+        x = np.ascontiguousarray(u, dtype=float)
+        model.rhs(x)  # compiled (or loaded) before timing
+        reps, start = 0, _time.perf_counter()
+        while reps < 3 or (_time.perf_counter() - start < 0.02 and reps < 1000):
+            model.rhs(x)
+            reps += 1
+        step_seconds = per * (_time.perf_counter() - start) / reps
+        wall = step_seconds * steps
+    return Estimate(steps, dt, frames, memory, step_seconds, wall)
+
+
+# ------------------------------------------------------------------ recorder
 class StateRecorder(TrackerBase):
     """Stores the state at every output time and checks that it is physical.
 
     A non-finite value, P <= 0 or a compactness outside [0, c_max) stops the run
     (py-pde ``StopIteration``) with a message naming the time, the place and
     the quantity; the offending state is not stored, so the last stored state
-    is the last good one.
+    is the last good one.  After storing, it polls the run control (the stop
+    point of solvers that do not poll themselves).
     """
 
-    def __init__(self, interrupts, model: GranularFlowPDE, writer: NetCDFWriter | None = None, stop=None):
+    def __init__(self, interrupts, model: GranularFlowPDE, writer: NetCDFWriter | None = None):
         super().__init__(interrupts=interrupts)
         self.model = model
         self.writer = writer
@@ -52,23 +345,15 @@ class StateRecorder(TrackerBase):
         #: the open tube's boundary record (fluxes and their integrals) per stored time
         self.records: list[dict] = []
         self.problem: str | None = None
-        self.stop = {"signal": None} if stop is None else stop
-
-    @property
-    def signal(self) -> str | None:
-        """Name of the signal that asked the run to stop, if any."""
-        return self.stop["signal"]
 
     def handle(self, field, t: float) -> None:
-        if self.signal is not None:
-            # a signal whose KeyboardInterrupt was swallowed (e.g. inside numba's compiler)
-            raise StopIteration(f"interrupted by {self.signal}")
         data = field.data
         problem = check_state(self.model, data, t)
         if problem is not None:
             self.problem = problem
             raise StopIteration(problem)
         self.store(t, data)
+        control.poll(t)
 
     def store(self, t: float, data: np.ndarray) -> None:
         self.times.append(float(t))
@@ -83,8 +368,7 @@ class StateRecorder(TrackerBase):
 
 def _solver_info(case, dt) -> dict:
     s = case.solver
-    info = {"name": s.name, "dt": dt if dt is not None else "adaptive", "rtol": s.rtol, "atol": s.atol}
-    return info
+    return {"name": s.name, "dt": dt if dt is not None else "adaptive", "rtol": s.rtol, "atol": s.atol}
 
 
 def output_times(t_start: float, t_end: float, interval: float, include_start: bool = True) -> np.ndarray:
@@ -96,23 +380,74 @@ def output_times(t_start: float, t_end: float, interval: float, include_start: b
     return times
 
 
-def simulate(case, output=None, overwrite: bool = False, progress: bool = False, initial=None,
-             t_start: float = 0.0, _resume_writer=None):
+# ------------------------------------------------------------------- outcome
+def outcome(ctl: control.RunControl, recorder: StateRecorder, controller, error: BaseException | None,
+            t_start: float) -> tuple[str, str]:
+    """``(status, reason)`` of a run from how its stepping ended.
+
+    A requested stop wins over whatever the interrupted code raised (an
+    exception surfacing from a compiled call, py-pde's own KeyboardInterrupt
+    handling): the run was interrupted.
+    """
+    if ctl.stop is not None:
+        return "interrupted", f"interrupted by {ctl.stop}"
+    if isinstance(error, NonPhysicalState):
+        return "stopped", str(error)
+    if isinstance(error, KeyboardInterrupt):  # a SIGINT not delivered through the guard
+        return "interrupted", "interrupted by SIGINT"
+    if error is not None:
+        # the solver's message rarely says when: name the last good output time
+        t_last = recorder.times[-1] if recorder.times else t_start
+        return "stopped", (f"{type(error).__name__}: {str(error).rstrip('.')} "
+                           f"(after t = {t_last:.6g} s, the last stored state)")
+    if recorder.problem is not None:
+        return "stopped", recorder.problem
+    if not controller.info.get("successful", False):
+        return "interrupted", controller.info.get("stop_reason", "interrupted")
+    return "complete", "reached t_end"
+
+
+#: generated solver modules next to the kernels (prefix of :func:`granpde.kernels.load_companion`)
+COMPANIONS = {"rodas4": "granpde_jac", "etdrk4": "granpde_etd"}
+
+
+def kernels_cached(case) -> bool:
+    """Whether numba's on-disk cache holds the machine code of a case's kernels (and of its
+    solver's generated loops); else the first call compiles them (seconds to minutes)."""
+    from .closures import family
+    from .kernels import compile_kernels
+
+    module = compile_kernels(family(case), case.numerics.scheme)  # writes and imports; compiles nothing
+    cache = Path(module.__file__).parent / "__pycache__"
+    found = any(cache.glob(f"{module.__name__}.rhs-*.nbi"))
+    prefix = COMPANIONS.get(case.solver.name)
+    if prefix is not None:
+        found = found and any(cache.glob(f"{prefix}_{module.__name__.rsplit('_', 1)[-1]}_*.nbi"))
+    return found
+
+
+# ------------------------------------------------------------------ simulate
+def simulate(case, output=None, overwrite: bool = False, progress=False, initial=None,
+             t_start: float = 0.0, force: bool = False, _resume=None):
     """Integrate a case and return its stored states.
 
     Parameters
     ----------
     case : granpde.Case
     output : str or Path, optional
-        netCDF file written incrementally while the run goes on.
+        netCDF file written incrementally while the run goes on (as
+        ``output + ".part"`` until it ends; see the module notes for names).
     overwrite : bool
-        Replace an existing output file.
-    progress : bool
-        Show py-pde's progress bar.
+        Replace an existing output file (and an unfinished ``.part``).
+    progress : bool or Progress
+        Report set-up, pre-flight, progress and a summary on stderr (or to
+        the given :class:`Progress`).
     initial : ndarray, optional
         Initial state (n_fields, N) instead of the case's ``[initial]``.
     t_start : float
         Start time, s.
+    force : bool
+        Run even when the pre-flight estimate exceeds the case's limits.
 
     Returns
     -------
@@ -122,10 +457,59 @@ def simulate(case, output=None, overwrite: bool = False, progress: bool = False,
     Raises
     ------
     RunStopped
-        The run stopped early (non-physical state, solver failure, signal);
+        The run ended early (non-physical state, solver failure, signal);
         its ``dataset`` holds what was computed and the file is closed with
         the reason in its ``stop_reason`` attribute.
+    CaseError
+        Invalid or refused before the first step (no file written).
     """
+    if progress is True:
+        progress = Progress()
+    report = progress or None
+    if report is not None:
+        report.set_span(t_start, case.output.t_end)
+    ctl = control.RunControl(progress=report.update if report is not None else None)
+    with control.active(ctl), SignalGuard(ctl, say=report is not None):
+        try:
+            ctl.immediate = True  # set-up: a signal stops at once, nothing is written yet
+            if output is not None and _resume is None:
+                NetCDFWriter.check_target(output, overwrite)  # before any work
+            run = _prepare(case, initial, t_start, force, report)
+            ctl.poll()
+        except (control.Interrupted, KeyboardInterrupt):
+            sig = ctl.stop or "SIGINT"
+            if report is not None:
+                report.close()
+            raise RunStopped(f"run interrupted: interrupted by {sig} during set-up (nothing written)",
+                             status="interrupted", signal=sig) from None
+        ctl.immediate = False
+        try:
+            writer = _open_writer(run, output, overwrite, _resume)
+            return _drive(run, ctl, writer, report, first_output=_resume is None)
+        finally:
+            if report is not None:
+                report.close()
+
+
+@dataclass
+class _Prepared:
+    """A run ready to step: model, solver, step, initial state, attributes."""
+
+    case: object
+    model: GranularFlowPDE
+    solver: object
+    dt: float | None
+    data: np.ndarray
+    t_start: float
+    attrs: dict
+    wall0: float
+
+
+def _prepare(case, initial, t_start, force, report) -> _Prepared:
+    """Model, solver and step, pre-flight, compilation: everything that can refuse or take long before the file."""
+    wall0 = _time.perf_counter()
+    if report is not None and not kernels_cached(case):
+        report.note("compiling kernels (first run only)")
     model = GranularFlowPDE(case)
     data = model.initial_data() if initial is None else np.asarray(initial, dtype=float)
     if data.shape[1] == model.n_cells < model.n_state:
@@ -133,97 +517,115 @@ def simulate(case, output=None, overwrite: bool = False, progress: bool = False,
         zero = dict.fromkeys(("air_in", "air_out", "grain_in", "grain_out"), 0.0)
         data = model.with_boundary_columns(data, {**zero, "inlet_clock": t_start})
     solver, dt = make_solver(model, case, data)
-    state = model.state_from_data(data)
-    info = _solver_info(case, dt)
-    attrs = global_attributes(case, info)
+    est = preflight(model, case, dt, t_start, data, force=force)
+    if report is not None:
+        report.note(est.text(case.solver.name))
+    if hasattr(solver, "warm_up"):  # compile the stepping loop here, not inside the first interval
+        solver.warm_up(data, dt)
+    attrs = global_attributes(case, _solver_info(case, dt))
     attrs["force"] = float(model.prm[K_FORCE])
     attrs["force_units"] = "m s-2"
-    z = model.z
-    stop = {"signal": None}
-    previous = signal.getsignal(signal.SIGTERM)
+    return _Prepared(case, model, solver, dt, data, float(t_start), attrs, wall0)
 
-    def _sigterm(signum, frame):
-        stop["signal"] = "SIGTERM"
-        raise KeyboardInterrupt("SIGTERM")
 
-    try:
-        signal.signal(signal.SIGTERM, _sigterm)
-    except ValueError:  # not in the main thread
-        previous = None
-    if _resume_writer is not None:
-        writer = _resume_writer
-    else:
-        try:
-            writer = NetCDFWriter(output, z, model.fields, attrs, case.P0, overwrite=overwrite,
-                                  boundary=model.boundary == "open") if output else None
-        except BaseException:
-            if previous is not None:
-                signal.signal(signal.SIGTERM, previous)
-            raise
-    t_end = case.output.t_end
-    # a resumed run already holds its start state
-    times = output_times(t_start, t_end, case.output.interval, include_start=_resume_writer is None)
-    recorder = StateRecorder(FixedInterrupts(times), model, writer, stop)
-    trackers = [recorder]
-    if progress:
-        trackers.append("progress")
-    controller = pde.Controller(solver, t_range=(t_start, t_end), tracker=trackers)
+def _open_writer(run: _Prepared, output, overwrite: bool, resume_from: dict | None):
+    """The run's netCDF writer (None without output): new, or the resumed file reopened for append."""
+    if resume_from is not None:
+        return NetCDFWriter.reopen(resume_from["path"], output, history=resume_from.get("history"),
+                                   attrs=resume_from.get("attrs"))
+    if output is None:
+        return None
+    return NetCDFWriter(output, run.model.z, run.model.fields, run.attrs, run.case.P0, overwrite=overwrite,
+                        boundary=run.model.boundary == "open")
 
+
+def _drive(run: _Prepared, ctl, writer, report, first_output: bool = True):
+    """Step under py-pde's controller, close the file with the outcome, return the Dataset or raise RunStopped."""
+    case, model = run.case, run.model
+    times = output_times(run.t_start, case.output.t_end, case.output.interval, include_start=first_output)
+    recorder = StateRecorder(FixedInterrupts(times), model, writer)
+    controller = pde.Controller(run.solver, t_range=(run.t_start, case.output.t_end), tracker=[recorder])
+    if report is not None:
+        report.start(run.t_start)
     wall = _time.perf_counter()
-    status, reason = "complete", "reached t_end"
+    error = None
     try:
-        controller.run(state, dt=dt)
-        if recorder.problem is not None:
-            status, reason = "stopped", recorder.problem
-        elif recorder.signal is not None:
-            status, reason = "interrupted", f"interrupted by {recorder.signal}"
-        elif not controller.info.get("successful", False):
-            status, reason = "interrupted", controller.info.get("stop_reason", "interrupted")
+        controller.run(model.state_from_data(run.data), dt=run.dt)
     except NonPhysicalState as err:
-        status, reason = "stopped", str(err)
+        error = err
         # the last good state (one step before the problem) joins the record
         if not recorder.times or err.t_good > recorder.times[-1]:
             recorder.store(err.t_good, err.u_good)
-    except KeyboardInterrupt:  # raised outside py-pde's loop (e.g. while compiling)
-        status, reason = "interrupted", "User interrupted simulation"
-    except Exception as err:  # solver failure: keep what was computed
-        if stop["signal"] is not None:
-            # SIGTERM's KeyboardInterrupt raised inside a compiled call surfaces as a SystemError
-            status, reason = "interrupted", f"interrupted by {stop['signal']}"
-        else:
-            # the solver's message rarely says when: name the last good output time
-            t_last = recorder.times[-1] if recorder.times else t_start
-            status, reason = "stopped", f"{type(err).__name__}: {str(err).rstrip('.')} (after t = {t_last:.6g} s, the last stored state)"
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-    wall = _time.perf_counter() - wall
-    extra = {"wall_time_s": wall, "t_final": recorder.times[-1] if recorder.times else t_start}
+    except (Exception, KeyboardInterrupt) as err:  # solver failure or a stop: keep what was computed
+        error = err
+    status, reason = outcome(ctl, recorder, controller, error, run.t_start)
+    extra = {"wall_time_s": _time.perf_counter() - wall,
+             "t_final": recorder.times[-1] if recorder.times else run.t_start}
+    frames = writer.n_times if writer is not None else len(recorder.times)
     path = writer.close(status, reason, **extra) if writer is not None else None
-    attrs.update(status=status, stop_reason=reason, **extra)
-    ds = (dataset_from_arrays(recorder.times, recorder.states, z, model.fields, attrs, case.P0, recorder.records)
+    attrs = {**run.attrs, "status": status, "stop_reason": reason, **extra}
+    ds = (dataset_from_arrays(recorder.times, recorder.states, model.z, model.fields, attrs, case.P0, recorder.records)
           if recorder.times else None)
+    if report is not None:
+        where = f" in {path}" if path is not None else ""
+        report.note(f"{status}: {frames} stored states up to t = {extra['t_final']:.6g} s{where} "
+                    f"({_duration(_time.perf_counter() - run.wall0)} wall)")
     if status != "complete":
-        raise RunStopped(f"run {status}: {reason}", dataset=ds, path=path)
+        raise RunStopped(f"run {status}: {reason}", dataset=ds, path=path, status=status,
+                         signal=ctl.stop if status == "interrupted" else None)
     return ds
 
 
-def resume(path, progress: bool = False):
-    """Continue an unfinished run from the last state stored in its file.
+# -------------------------------------------------------------------- resume
+def find_run(path) -> tuple[Path, Path]:
+    """``(file to read, final name)`` of a run named ``RUN.nc`` or ``RUN.nc.part``.
+
+    ``RUN.nc`` finds ``RUN.nc.part`` when only that exists (a killed or
+    interrupted run); both existing is ambiguous and refused.
+    """
+    path = Path(path)
+    if path.name.endswith(".part"):
+        final = path.with_name(path.name[: -len(".part")])
+        if not path.exists():
+            raise CaseError(f"{path}: no such run file")
+        return path, final
+    part = path.with_name(path.name + ".part")
+    if path.exists() and part.exists():
+        raise CaseError(f"{path}: both {path.name} and {part.name} exist; resume one of them by its full name")
+    if part.exists():
+        return part, path
+    if path.exists():
+        return path, path
+    raise CaseError(f"{path}: no such run file (nor {part.name})")
+
+
+def resume(path, progress=False, t_end: float | None = None, force: bool = False):
+    """Continue a run from the last state stored in its file.
 
     The case is rebuilt from the file's ``case_json`` attribute (every key, as
-    validated), the run goes on from the last stored time and appends to the
-    same file.  For fixed-step solvers the result is bit-identical to an
-    uninterrupted run: the state is stored in float64 and the step count per
-    output interval is the same.
+    validated); the run goes on from the last stored time and appends to the
+    same file, which ends at its final name when the run completes.  For
+    fixed-step solvers the result is bit-identical to an uninterrupted run:
+    the state is stored in float64 and the step count per output interval is
+    the same.  Everything is checked before the file is opened for writing: a
+    refused resume leaves it byte-identical.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``RUN.nc`` (finds ``RUN.nc.part``) or ``RUN.nc.part``.
+    t_end : float, optional
+        A new ``output.t_end`` beyond the stored one: continue a finished or
+        stopped run further (recorded in ``history`` and ``case_json``).
 
     Returns
     -------
     xarray.Dataset
         The newly computed states (from the resume time on).
     """
+    source, final = find_run(path)
     try:
-        with netCDF4.Dataset(path) as nc:
+        with netCDF4.Dataset(source) as nc:
             status = nc.getncattr("status")
             values = json.loads(nc.getncattr("case_json"))
             text = nc.getncattr("case_text")
@@ -231,7 +633,7 @@ def resume(path, progress: bool = False):
             fields = [f for f in ("p", "v", "c") if f in nc.variables]
             n = len(nc.dimensions["time"])
             if n == 0:
-                raise CaseError(f"{path}: holds no stored state to resume from")
+                raise CaseError(f"{source}: holds no stored state to resume from")
             t_last = float(nc["time"][n - 1])
             u_last = np.array([np.asarray(nc[f][n - 1, :], dtype=float) for f in fields])
             if "grain_in" in nc.variables:
@@ -240,15 +642,27 @@ def resume(path, progress: bool = False):
                 u_last = GranularFlowPDE.with_boundary_columns(u_last, record)
             dt_stored = nc.getncattr("solver_dt") if "solver_dt" in nc.ncattrs() else None
             dt_stored = float(dt_stored) if isinstance(dt_stored, (float, np.floating)) else None
-    except (OSError, KeyError, AttributeError) as err:
-        raise CaseError(f"{path}: not a granpde run file that can be resumed ({err})") from None
-    if status == "complete":
-        raise CaseError(f"{path}: run is already complete (status = complete)")
+    except (OSError, KeyError, AttributeError, ValueError) as err:
+        raise CaseError(f"{source}: not a granpde run file that can be resumed ({err})") from None
+    if not np.all(np.isfinite(u_last)):
+        raise CaseError(f"{source}: its last stored state is not finite; nothing to resume from")
+    history = f"{utc_stamp()} {command_line()} (resumed at t = {t_last!r} s"
+    if t_end is not None:
+        if not t_end > t_last:
+            raise CaseError(f"output.t_end: must exceed the last stored time {t_last:.6g} s to continue, got {t_end}")
+        values = {**values, "output": {**values.get("output", {}), "t_end": float(t_end)}}
+        history += f", continued to t_end = {float(t_end)!r} s"
+    history += ")"
+    if t_end is None and status == "complete":
+        raise CaseError(f"{source}: run is already complete (status = complete); "
+                        f"continue it with --set output.t_end=T beyond {t_last:.6g} s")
     case = Case(values, text=text, name=name)
     if case.solver.dt is None and isinstance(dt_stored, float):
         # the step of the interrupted run (its default was set by the state it
         # started from, not by the state it resumes from)
         case = Case({**values, "solver": {**values.get("solver", {}), "dt": dt_stored}}, text=text, name=name)
-    writer = NetCDFWriter(path, None, fields, {}, case.P0, append=True)
-    writer.ds.history = f"{writer.ds.history}\n{utc_stamp()} {command_line()} (resumed at t = {t_last!r} s)"
-    return simulate(case, progress=progress, initial=u_last, t_start=t_last, _resume_writer=writer)
+    if not fields:
+        raise CaseError(f"{source}: holds no state variables (p, v, c) to resume from")
+    attrs = {"case_json": json.dumps(case.as_dict())} if t_end is not None else None
+    return simulate(case, output=final, progress=progress, initial=u_last, t_start=t_last, force=force,
+                    _resume={"path": source, "history": history, "attrs": attrs})

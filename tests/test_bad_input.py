@@ -23,7 +23,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from granpde import CaseError, load_case
@@ -240,8 +240,10 @@ def test_section_that_is_not_a_table(section, value):
 @SETTINGS
 @given(st.lists(st.sampled_from(list(PARAMETERS)), unique=True))
 def test_missing_sections_take_the_defaults(missing):
-    """Not an error: every key has a default (the table), so a section may be left out."""
+    """Not an error: every key has a default (the table), so a section may be left out
+    (all of them: an empty file, refused by test_empty_case_file_is_an_error)."""
     data = {s: v for s, v in BASE.items() if s not in missing}
+    assume(data)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "partial.toml"
         path.write_text(to_toml(data))
@@ -365,6 +367,11 @@ def test_run_exits_2_with_one_line_and_no_file(bad):
     assert err.startswith("granpde: error: ") and err.count("\n") == 1, err
     assert f"{section}.{key}" in err
     assert left == []
+
+
+@pytest.mark.parametrize("text", ["", "  \n\t\n", "# only a comment\n"], ids=["empty", "blank", "comment"])
+def test_empty_case_file_is_an_error(text):
+    assert "empty case file" in case_error(text)
 
 
 SUBPROCESS_EXAMPLES = [

@@ -35,12 +35,14 @@ def test_sigterm_then_resume_is_bit_identical(tmp_path, monkeypatch, solver):
     with pytest.raises(RunStopped, match="interrupted"):
         simulate(case, output=out)
     monkeypatch.undo()
-    part = xr.open_dataset(out, decode_times=False)
+    assert not out.exists()  # an interrupted run keeps its unfinished name
+    part = xr.open_dataset(out.with_name(out.name + ".part"), decode_times=False)
     assert part.attrs["status"] == "interrupted"
     assert part.sizes["time"] == 4
     np.testing.assert_array_equal(part.v.values, reference.v.values[:4])
     part.close()
-    resume(out)
+    resume(out)  # finds run.nc.part
+    assert not out.with_name(out.name + ".part").exists()
     full = xr.open_dataset(out, decode_times=False)
     assert full.attrs["status"] == "complete"
     assert "resumed at" in full.attrs["history"]
@@ -70,9 +72,9 @@ def test_external_sigterm_leaves_a_valid_file(tmp_path):
     time.sleep(3.0)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 1, err
-    assert "interrupted" in err and "Traceback" not in err
-    ds = xr.open_dataset(out, decode_times=False)
+    assert proc.returncode == 143, err
+    assert "interrupted by SIGTERM" in err and "Traceback" not in err
+    ds = xr.open_dataset(part, decode_times=False)
     assert ds.attrs["status"] == "interrupted"
     assert ds.attrs["t_final"] < 1000.0
     assert np.all(np.diff(ds.time.values) > 0)

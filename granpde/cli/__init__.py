@@ -1,7 +1,9 @@
 """Command line: ``granpde run | info | dispersion | verify | plugs | regime | calibrate`` (also ``python -m granpde``).
 
 Exit status: 0 success, 1 a run that stopped early (the file keeps what was
-computed, with the reason), 2 invalid input (one line naming the key).
+computed, with the reason), 2 invalid input or a run refused by the
+pre-flight check (one line naming the key), 130 / 143 a run interrupted by
+SIGINT / SIGTERM (:mod:`granpde.cli.run`).
 
 Each sub-command is a module of this package with ``add_parser(subparsers)``
 (which sets ``func``, returning the exit status) and is listed in
@@ -17,7 +19,7 @@ from .._version import __version__, record_command
 from ..parameters import CaseError
 from . import calibrate, cases, dispersion, growth, info, plot, plugs, regime, run, sweep, verify
 
-__all__ = ["COMMANDS", "build_parser", "main"]
+__all__ = ["COMMANDS", "build_parser", "entry", "main"]
 
 #: sub-commands, in the order ``granpde --help`` lists them
 COMMANDS = (run, info, dispersion, verify, plugs, regime, calibrate, sweep, plot, growth, cases)
@@ -30,6 +32,19 @@ def build_parser() -> argparse.ArgumentParser:
     for command in COMMANDS:
         command.add_parser(sub)
     return parser
+
+
+def entry() -> int:
+    """Console entry point: :func:`main`, then, once ``granpde run`` has closed its file, an exit
+    without the interpreter's teardown (which took 1-3 s on a loaded machine, after a Ctrl-C too)."""
+    import os
+
+    code = main()
+    if run.FINISHED["closed"]:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 def main(argv=None) -> int:

@@ -68,6 +68,7 @@ from scipy.linalg import expm
 
 from .. import linear, stencils
 from ..kernels import load_companion
+from . import control
 from .checks import NonPhysicalState, describe_problem
 
 __all__ = ["ETDRK4Solver", "compile_etd", "default_dt", "etd_coefficients", "etd_coefficients_expm"]
@@ -227,6 +228,19 @@ class ETDRK4Solver(SolverBase):
             cache[key] = {name: np.ascontiguousarray(c) for name, c in coef.items()}
         return cache["A"], cache[key]
 
+    def warm_up(self, data, dt) -> None:
+        """Coefficients for ``dt`` and the compiled loop (zero steps from ``data``)."""
+        if dt is None:
+            dt = default_dt(self.pde, self.pde.case)
+        model = self.pde
+        mod = compile_etd(model)
+        A, cf = self.coefficients(dt)
+        u0 = np.ascontiguousarray(model.family.basic_state(model.case), dtype=float)
+        u = np.ascontiguousarray(data, dtype=float)
+        wh = mod.to_fourier(u, u0)
+        mod.advance_etdrk4(wh, u, 0, cf["E"], cf["E2"], cf["Q"], cf["f1"], cf["f2"], cf["f3"], A, u0,
+                           model.prm, model.mult, model.dz)
+
     def make_stepper(self, state, dt=None):
         if dt is None:
             dt = default_dt(self.pde, self.pde.case)
@@ -241,13 +255,22 @@ class ETDRK4Solver(SolverBase):
             n = max(1, round((t_end - t_start) / dt))
             u = np.ascontiguousarray(state.data, dtype=float)
             wh = mod.to_fourier(u, u0)
-            wh, u, prev, done, code = mod.advance_etdrk4(
-                wh, u, n, cf["E"], cf["E2"], cf["Q"], cf["f1"], cf["f2"], cf["f3"], A, u0, prm, mult, dz
-            )
-            self.info["steps"] += done
-            if code:
-                t_bad = t_start + (done + 1) * dt
-                raise NonPhysicalState(describe_problem(model, u, code, t_bad), t_start + done * dt, prev)
+            ctl = control.current()
+            steps, left = 0, n
+            # calls of bounded wall time (control.chunks); w^ is carried from
+            # chunk to chunk, so the chunking does not change the result
+            for k in ctl.chunks(n):
+                wh, u, prev, done, code = mod.advance_etdrk4(
+                    wh, u, k, cf["E"], cf["E2"], cf["Q"], cf["f1"], cf["f2"], cf["f3"], A, u0, prm, mult, dz
+                )
+                steps += done
+                self.info["steps"] += done
+                left -= k
+                if code:
+                    t_bad = t_start + (steps + 1) * dt
+                    raise NonPhysicalState(describe_problem(model, u, code, t_bad), t_start + steps * dt, prev)
+                if left:
+                    ctl.poll(t_start + steps * dt)
             state.data[:] = u
             return t_start + n * dt
 

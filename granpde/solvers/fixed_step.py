@@ -13,11 +13,10 @@ from __future__ import annotations
 import numpy as np
 from pde.solvers.base import SolverBase
 
+from . import control
 from .checks import NonPhysicalState, describe_problem
 
 __all__ = ["METHODS", "CompiledFixedStepSolver"]
-
-
 
 #: fixed-step methods available in the generated module: name -> (function, order)
 METHODS = {"euler": ("advance_euler", 1), "rk4": ("advance_rk4", 4)}
@@ -40,6 +39,12 @@ class CompiledFixedStepSolver(SolverBase):
         self.method = method
         self.info["method"] = method
 
+    def warm_up(self, data, dt) -> None:
+        """Compile (or load from the cache) the stepping loop: zero steps from ``data``."""
+        model = self.pde
+        advance = getattr(model.kernels, METHODS[self.method][0])
+        advance(np.ascontiguousarray(data, dtype=float), float(dt), 0, model.prm, model.mult, model.dz)
+
     def make_stepper(self, state, dt=None):
         if dt is None:
             raise ValueError("CompiledFixedStepSolver needs a time step")
@@ -49,18 +54,26 @@ class CompiledFixedStepSolver(SolverBase):
         self.info.update(dt=float(dt), steps=0, dt_adaptive=False, stochastic=False)
 
         # Steps are counted from the first call, so that splitting an interval
-        # (e.g. by the progress tracker) never changes the number of steps.
+        # (e.g. by a tracker) never changes the number of steps.
         origin = {}
 
         def stepper(state, t_start, t_end):
             t0 = origin.setdefault("t0", t_start)
-            done_before = self.info["steps"]
-            n = max(1, round((t_end - t0) / dt) - done_before)
-            u, prev, done, code = advance(np.ascontiguousarray(state.data), dt, n, prm, mult, dz)
-            self.info["steps"] += done
-            if code:
-                t_bad = t0 + (done_before + done + 1) * dt
-                raise NonPhysicalState(describe_problem(model, u, code, t_bad), t0 + (done_before + done) * dt, prev)
+            n = max(1, round((t_end - t0) / dt) - self.info["steps"])
+            ctl = control.current()
+            u, left = np.ascontiguousarray(state.data), n
+            # calls of bounded wall time, so that a stop request is seen at any
+            # grid size; the state passes through, so the chunking does not
+            # change the result
+            for k in ctl.chunks(n):
+                u, prev, done, code = advance(u, dt, k, prm, mult, dz)
+                self.info["steps"] += done
+                left -= k
+                if code:
+                    t_good = t0 + self.info["steps"] * dt
+                    raise NonPhysicalState(describe_problem(model, u, code, t_good + dt), t_good, prev)
+                if left:
+                    ctl.poll(t0 + self.info["steps"] * dt)
             state.data[:] = u
             return t0 + self.info["steps"] * dt
 

@@ -56,6 +56,7 @@ from __future__ import annotations
 import numpy as np
 from pde.solvers.base import SolverBase
 
+from . import control
 from .checks import NonPhysicalState, describe_problem, state_summary
 from .sparsity import SparseJacobian
 
@@ -269,8 +270,10 @@ class RosenbrockSolver(SolverBase):
             t = t_start
             u = np.ascontiguousarray(state.data, dtype=float).ravel().copy()
             K = np.empty((len(tab["M"]), u.size))
+            ctl = control.current()
             # (a remainder of a few ulps left by summing steps is not a step)
             while t_end - t > 1e-12 * abs(t_end):
+                ctl.poll(t)  # a stop request (signal) or progress, once per step
                 f0, f_loc = kern.rhs_split(u.reshape(shape), prm, mult, dz)
                 f0 = f0.ravel()
                 # a fresh Jacobian every step: RODAS4 is not a W-method (with one
