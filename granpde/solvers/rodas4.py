@@ -56,7 +56,7 @@ from __future__ import annotations
 import numpy as np
 from pde.solvers.base import SolverBase
 
-from . import control
+from . import control as run_control
 from .checks import NonPhysicalState, describe_problem, state_summary
 from .sparsity import SparseJacobian
 
@@ -270,7 +270,7 @@ class RosenbrockSolver(SolverBase):
             t = t_start
             u = np.ascontiguousarray(state.data, dtype=float).ravel().copy()
             K = np.empty((len(tab["M"]), u.size))
-            ctl = control.current()
+            ctl = run_control.current()
             # (a remainder of a few ulps left by summing steps is not a step)
             while t_end - t > 1e-12 * abs(t_end):
                 ctl.poll(t)  # a stop request (signal) or progress, once per step
