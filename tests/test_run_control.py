@@ -1,0 +1,382 @@
+"""Run control: signals during compiled loops, resume safety, pre-flight refusals, progress."""
+
+import io
+import os
+import pty
+import select
+import signal
+import subprocess
+import sys
+import time
+
+import netCDF4
+import numpy as np
+import pytest
+
+from granpde import load_case
+from granpde.parameters import CaseError
+from granpde.run import Progress, RunStopped, find_run, resume, simulate
+from granpde.solvers import control
+
+from .conftest import CASES
+
+SMALL = {"domain.points": 64, "output.t_end": 0.02, "output.interval": 0.002}
+GRANPDE = [sys.executable, "-m", "granpde"]
+
+
+# ------------------------------------------------------------------ the control
+class FakeClock:
+    """perf_counter for control.chunks: each step of work costs `cost` s."""
+
+    def __init__(self, cost):
+        self.t, self.cost = 0.0, cost
+
+    def __call__(self):
+        return self.t
+
+    def work(self, steps):
+        self.t += steps * self.cost
+
+
+def test_chunks_cover_the_steps_and_grow_to_the_wall_time_target(monkeypatch):
+    clock = FakeClock(cost=1e-4)
+    monkeypatch.setattr(control.time, "perf_counter", clock)
+    ctl = control.RunControl(chunk_seconds=0.2)
+    sizes = []
+    for k in ctl.chunks(100_000):
+        clock.work(k)
+        sizes.append(k)
+    assert sum(sizes) == 100_000
+    assert sizes[0] == 1  # the first one may include compilation
+    assert all(b <= control.CHUNK_GROWTH * a for a, b in zip(sizes, sizes[1:]))
+    assert max(sizes) == 2000  # 0.2 s / 1e-4 s per step
+    assert all(s * clock.cost <= 0.2 + 1e-12 for s in sizes)
+
+
+def test_chunks_shrink_when_steps_get_slower(monkeypatch):
+    clock = FakeClock(cost=1e-4)
+    monkeypatch.setattr(control.time, "perf_counter", clock)
+    ctl = control.RunControl(chunk_seconds=0.2)
+    sizes = []
+    for k in ctl.chunks(50_000):
+        clock.work(k)
+        sizes.append(k)
+        if sum(sizes) > 20_000:
+            clock.cost = 1e-2  # e.g. the machine got loaded
+    assert sizes[-1] <= 20  # 0.2 s / 1e-2 s
+
+
+def test_poll_raises_once_a_stop_is_requested():
+    seen = []
+    ctl = control.RunControl(progress=seen.append)
+    with control.active(ctl):
+        control.poll(0.5)
+        ctl.request_stop("SIGTERM")
+        ctl.request_stop("SIGINT")  # the first request is the one reported
+        with pytest.raises(control.Interrupted, match="interrupted by SIGTERM at t = 1 s") as err:
+            control.poll(1.0)
+    assert err.value.signal == "SIGTERM"
+    assert control.current() is not ctl  # idle again outside the block
+    control.current().request_stop("SIGINT")
+    control.poll(2.0)  # the idle control never stops
+    assert list(control.current().chunks(7)) == [7]  # and does not chunk
+
+
+@pytest.mark.parametrize("solver", ["rk4", "etdrk4"])
+def test_chunking_does_not_change_the_result(solver):
+    """Chunks of one step (a 0 s wall-time target) against one call per output interval: bit-identical."""
+    from granpde.model import GranularFlowPDE
+    from granpde.solvers import make_solver
+
+    case = load_case(CASES / "default.toml", {**SMALL, "solver.name": solver})
+    model = GranularFlowPDE(case)
+    data = model.initial_data()
+    results = []
+    for ctl in (control.current(), control.RunControl(chunk_seconds=0.0)):
+        solver_obj, dt = make_solver(model, case, data)
+        state = model.state_from_data(data)
+        stepper = solver_obj.make_stepper(state, dt)
+        with control.active(ctl):
+            stepper(state, 0.0, case.output.interval)
+        results.append((solver_obj.info["steps"], state.data.copy()))
+    (steps_a, a), (steps_b, b) = results
+    assert steps_a == steps_b > 1
+    np.testing.assert_array_equal(a, b)
+
+
+# ------------------------------------------------------------------- signals
+def _wait_for_frames(path, n, proc, timeout=300):
+    """Until the run file at `path` holds n output times (or the process ended)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        if path.exists():
+            try:
+                with netCDF4.Dataset(path) as nc:
+                    if len(nc.dimensions["time"]) >= n:
+                        return
+            except OSError:  # being written
+                pass
+        time.sleep(0.1)
+    raise AssertionError(f"{path} did not reach {n} output times")
+
+
+@pytest.mark.slow
+def test_sigterm_during_a_long_compiled_interval_on_a_large_grid(tmp_path):
+    """4096 points, rk4: one output interval is ~10^4 compiled steps; SIGTERM still stops the run promptly."""
+    out = tmp_path / "big.nc"
+    part = tmp_path / "big.nc.part"
+    proc = subprocess.Popen(GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), "-q",
+                                       "--set", "domain.points=4096", "--set", "output.t_end=20"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for_frames(part, 1, proc)
+    time.sleep(2.0)  # inside the first interval's compiled steps
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)  # before the fix: ~20 s, then a segfault
+    assert proc.returncode == 143, err
+    assert "interrupted by SIGTERM" in err and "Traceback" not in err and "SystemError" not in err
+    assert not out.exists()
+    with netCDF4.Dataset(part) as nc:
+        assert nc.status == "interrupted" and nc.stop_reason == "interrupted by SIGTERM"
+        assert len(nc.dimensions["time"]) >= 1 and np.isfinite(nc["v"][:]).all()
+
+
+def _pty_run(argv, after: bytes, delay: float, timeout=300):
+    """Run argv in a pseudo-terminal, type Ctrl-C `delay` s after `after` appears; (exit status, output)."""
+    pid, fd = pty.fork()
+    if pid == 0:  # the child: the pty is its controlling terminal, its group the foreground one
+        os.execvp(argv[0], argv)
+    buf, pressed, deadline = b"", None, time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline:
+            r, _, _ = select.select([fd], [], [], 0.05)
+            if r:
+                try:
+                    data = os.read(fd, 65536)
+                except OSError:
+                    break
+                if not data:
+                    break
+                buf += data
+            if pressed is None and after in buf:
+                pressed = time.monotonic() + delay
+            if pressed is not None and time.monotonic() >= pressed:
+                os.write(fd, b"\x03")
+                pressed = float("inf")
+    finally:
+        os.close(fd)
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status), buf.decode(errors="replace")
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_a_terminal(tmp_path):
+    out = tmp_path / "tty.nc"
+    code, text = _pty_run(GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out),
+                                     "--set", "output.t_end=20"], after=b"t = ", delay=1.0)
+    assert code == 130, text
+    assert "interrupted by SIGINT" in text and "Traceback" not in text
+    assert "granpde run --resume" in text  # the message says how to continue
+    with netCDF4.Dataset(tmp_path / "tty.nc.part") as nc:
+        assert nc.status == "interrupted"
+
+
+def test_ignored_sigint_stays_ignored(tmp_path):
+    """A background job of a non-interactive shell starts with SIGINT ignored: the run keeps it so."""
+    code = ("import signal, os, granpde\n"
+            "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+            "from granpde.run import SignalGuard\n"
+            "from granpde.solvers import control\n"
+            "ctl = control.RunControl()\n"
+            "with SignalGuard(ctl):\n"
+            "    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN\n"
+            "    os.kill(os.getpid(), signal.SIGINT)\n"
+            "    assert ctl.stop is None\n"
+            "    assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL\n"
+            "print('ok')\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
+
+
+# -------------------------------------------------------------------- resume
+def _interrupted_run(tmp_path, overrides=None, frames=4):
+    """A run stopped by SIGTERM after `frames` output times (in-process); returns (final path, reference)."""
+    from granpde import run as runmod
+
+    case = load_case(CASES / "default.toml", {**SMALL, **(overrides or {})})
+    out = tmp_path / "run.nc"
+    store = runmod.StateRecorder.store
+
+    def store_then_signal(self, t, data):
+        store(self, t, data)
+        if len(self.times) == frames:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    runmod.StateRecorder.store = store_then_signal
+    try:
+        with pytest.raises(RunStopped) as err:
+            simulate(case, output=out)
+    finally:
+        runmod.StateRecorder.store = store
+    assert err.value.status == "interrupted" and err.value.signal == "SIGTERM"
+    assert err.value.path == tmp_path / "run.nc.part"
+    return out, case
+
+
+def test_find_run_names(tmp_path):
+    out = tmp_path / "r.nc"
+    part = tmp_path / "r.nc.part"
+    with pytest.raises(CaseError, match="no such run file"):
+        find_run(out)
+    part.write_bytes(b"x")
+    assert find_run(out) == (part, out)
+    assert find_run(part) == (part, out)
+    out.write_bytes(b"y")
+    with pytest.raises(CaseError, match="both"):
+        find_run(out)
+
+
+def test_failed_resume_leaves_the_file_byte_identical(tmp_path, granpde_cli):
+    out, case = _interrupted_run(tmp_path)
+    part = tmp_path / "run.nc.part"
+    before = part.read_bytes()
+    refusals = [
+        (["--set", "domain.points=128"], "domain.points: cannot be changed on --resume"),
+        (["--set", "output.t_end=0.001"], "output.t_end: must exceed the last stored time"),
+        (["--set", "output.t_end=1e9"], "solver.max_steps"),  # refused by the pre-flight check
+    ]
+    for extra, message in refusals:
+        r = granpde_cli("run", "--resume", out, *extra)
+        assert r.returncode == 2 and message in r.stderr, r.stderr
+        assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+        assert part.read_bytes() == before and not out.exists()
+    with netCDF4.Dataset(part, "a") as nc:  # a state the step cannot continue: refused before opening
+        nc.solver_dt = 1.0
+    before = part.read_bytes()
+    r = granpde_cli("run", "--resume", part)
+    assert r.returncode == 2 and "solver.dt" in r.stderr and "stability limit" in r.stderr, r.stderr
+    assert part.read_bytes() == before and not out.exists()
+    assert not (tmp_path / "run.nc.part.part").exists()
+
+
+def test_resume_of_a_complete_run_is_refused_unless_continued(tmp_path, granpde_cli):
+    out = tmp_path / "done.nc"
+    short = {**SMALL, "output.t_end": 0.01}
+    simulate(load_case(CASES / "default.toml", short), output=out)
+    before = out.read_bytes()
+    r = granpde_cli("run", "--resume", out)
+    assert r.returncode == 2 and "already complete" in r.stderr and "output.t_end" in r.stderr
+    assert out.read_bytes() == before
+    # continued further: the same numbers as one run to the later end (fixed step: bit-identical)
+    r = granpde_cli("run", "--resume", out, "-q", "--set", "output.t_end=0.02")
+    assert r.returncode == 0, r.stderr
+    reference = simulate(load_case(CASES / "default.toml", SMALL))
+    with netCDF4.Dataset(out) as nc:
+        assert nc.status == "complete"
+        assert "continued to t_end = 0.02 s" in nc.history
+        assert '"t_end": 0.02' in nc.case_json
+        np.testing.assert_allclose(nc["time"][:], reference.time.values, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(nc["v"][:], reference.v.values)
+
+
+@pytest.mark.slow
+def test_resume_after_sigkill_finds_the_part_file_and_ends_at_the_final_name(tmp_path, granpde_cli):
+    out = tmp_path / "k.nc"
+    part = tmp_path / "k.nc.part"
+    over = ["--set", "domain.points=64", "--set", "output.t_end=2.0", "--set", "output.interval=0.002"]
+    proc = subprocess.Popen(GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), "-q", *over],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _wait_for_frames(part, 3, proc)
+    proc.kill()
+    proc.communicate()
+    with netCDF4.Dataset(part) as nc:
+        assert nc.status == "running"  # what a killed run leaves
+        assert len(nc.dimensions["time"]) >= 3
+    r = granpde_cli("run", "--resume", out, "-q", timeout=900)
+    assert r.returncode == 0, r.stderr
+    assert out.exists() and not part.exists()
+    case = load_case(CASES / "default.toml", {"domain.points": 64, "output.t_end": 2.0, "output.interval": 0.002})
+    reference = simulate(case)
+    with netCDF4.Dataset(out) as nc:
+        assert nc.status == "complete" and "resumed at" in nc.history
+        np.testing.assert_array_equal(nc["v"][:], reference.v.values)
+
+
+def test_interrupted_run_resumes_to_the_final_name(tmp_path):
+    out, case = _interrupted_run(tmp_path, frames=3)
+    reference = simulate(case)
+    resume(out)
+    assert out.exists() and not (tmp_path / "run.nc.part").exists()
+    with netCDF4.Dataset(out) as nc:
+        np.testing.assert_array_equal(nc["p"][:], reference.p.values)
+
+
+def test_a_new_run_does_not_clobber_an_unfinished_one(tmp_path, granpde_cli):
+    out, _ = _interrupted_run(tmp_path, frames=2)
+    part = tmp_path / "run.nc.part"
+    before = part.read_bytes()
+    r = granpde_cli("run", CASES / "default.toml", "-o", out, "-q")
+    assert r.returncode == 2 and "unfinished run" in r.stderr and "--resume" in r.stderr
+    assert part.read_bytes() == before
+
+
+# ---------------------------------------------------------------- pre-flight
+@pytest.mark.parametrize("sets,key", [
+    (["physics.grain_diameter=0.1"], "physics.grain_diameter"),
+    (["physics.compactness=0.7"], "physics.compactness"),  # paper model, max_compactness 0.64
+    (["domain.points=100000000000"], "domain.points"),
+    (["domain.points=4096", "output.t_end=100"], "solver.max_steps"),
+    (["solver.max_memory=1e-9"], "domain.points"),
+])
+def test_preflight_refusals_exit_2_with_one_line_and_no_file(granpde_cli, tmp_path, sets, key):
+    args = sum((["--set", s] for s in sets), [])
+    r = granpde_cli("run", CASES / "default.toml", "-o", tmp_path / "x.nc", *args)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"granpde: error: {key}:"), r.stderr
+    assert not list(tmp_path.glob("x.nc*"))
+
+
+def test_force_runs_past_the_step_limit(tmp_path, granpde_cli):
+    args = ["--set", "domain.points=32", "--set", "output.t_end=0.004", "--set", "output.interval=0.002",
+            "--set", "solver.max_steps=1"]
+    r = granpde_cli("run", CASES / "default.toml", "-o", tmp_path / "f.nc", "-q", *args)
+    assert r.returncode == 2 and "solver.max_steps" in r.stderr and "--force" in r.stderr
+    r = granpde_cli("run", CASES / "default.toml", "-o", tmp_path / "f.nc", "-q", "--force", *args)
+    assert r.returncode == 0, r.stderr
+
+
+def test_empty_case_file_is_refused_by_run(tmp_path, granpde_cli):
+    case = tmp_path / "empty.toml"
+    case.write_text("\n   \n")
+    r = granpde_cli("run", case, "-o", tmp_path / "e.nc")
+    assert r.returncode == 2 and "empty case file" in r.stderr and r.stderr.count("\n") == 1
+
+
+# ------------------------------------------------------------------ progress
+def test_progress_in_a_log_file_is_lines_not_carriage_returns(tmp_path):
+    buf = io.StringIO()
+    report = Progress(stream=buf, tty=False, every=0.0)
+    case = load_case(CASES / "default.toml", {**SMALL, "output.t_end": 0.05})
+    simulate(case, output=tmp_path / "log.nc", progress=report)
+    text = buf.getvalue()
+    assert "\r" not in text and "\x1b" not in text
+    lines = text.splitlines()
+    assert all(line.startswith("granpde: ") for line in lines)
+    assert lines[0].startswith("granpde: pre-flight: ") or "compiling kernels (first run only)" in lines[0]
+    assert any("rk4 steps of" in line and "MiB" in line for line in lines)
+    assert lines[-1].startswith("granpde: complete: 26 stored states up to t = 0.05 s in ")
+
+
+def test_progress_line_format():
+    buf = io.StringIO()
+    report = Progress(0.0, 20.0, stream=buf, tty=False, every=0.0)
+    report.samples = [(100.0, 0.0)]
+    rate = report.rate(5.0, 110.0)
+    assert rate == pytest.approx(0.5)
+    assert report.line(5.0, rate) == "t = 5 s of 20 s (25.0 %), 0.5 simulated s per wall s, ETA 30 s"
+    tty = Progress(0.0, 20.0, stream=io.StringIO(), tty=True)
+    tty.update(1.0)
+    tty.update(2.0)
+    assert tty.stream.getvalue().count("\r") == 2 and "\n" not in tty.stream.getvalue()
+    tty.close()
+    assert tty.stream.getvalue().endswith("\n")
