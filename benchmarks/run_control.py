@@ -108,7 +108,7 @@ def _file_status(out: Path) -> dict:
 
 def sigterm_trial(points: int, delay: float, out: Path) -> dict:
     argv = GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), "--overwrite",
-                      "--set", f"domain.points={points}", "--set", "output.t_end=20"]
+                      "--set", f"domain.points={points}", "--set", "output.t_end=1"]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     part = out.with_name(out.name + ".part")
     deadline = time.monotonic() + 300

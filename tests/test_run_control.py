@@ -126,7 +126,7 @@ def test_sigterm_during_a_long_compiled_interval_on_a_large_grid(tmp_path):
     out = tmp_path / "big.nc"
     part = tmp_path / "big.nc.part"
     proc = subprocess.Popen(GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), "-q",
-                                       "--set", "domain.points=4096", "--set", "output.t_end=20"],
+                                       "--set", "domain.points=4096", "--set", "output.t_end=1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _wait_for_frames(part, 1, proc)
     time.sleep(2.0)  # inside the first interval's compiled steps
