@@ -114,6 +114,7 @@ def test_unstable_band_with_short_wave_cutoff(small):
     assert np.all(linear.dispersion(nov, kD[kD > 1] / D)[0][0].imag > 0)
 
 
+@pytest.mark.slow
 def test_growth_matches_semidiscrete_theory():
     """Small-amplitude nonlinear run (rk4) grows at the semi-discrete rate (< 1e-3)."""
     from granpde.analysis.verify import measure
@@ -223,6 +224,7 @@ def test_paper_family_unchanged():
     assert "face_" not in _rhs_source(model.family, model.scheme)
 
 
+@pytest.mark.slow
 def test_short_plug_train_saturates():
     """A small domain (two wavelengths of the fastest mode) saturates into two plugs:
     bounded, physical, stationary, flux held, mass conserved."""

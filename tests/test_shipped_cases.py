@@ -11,7 +11,12 @@ from .conftest import CASES
 SHIPPED = sorted(p for p in CASES.rglob("*.toml") if "hard" not in p.parts and "calibration" not in p.parts)
 
 
-@pytest.mark.parametrize("path", SHIPPED, ids=[str(p.relative_to(CASES)) for p in SHIPPED])
+# the ten Table 1 scenes share their kernels: one runs in the default suite, the rest in the slow set
+PARAMS = [pytest.param(p, marks=pytest.mark.slow) if p.parent.name == "table1" and p.name != "run01.toml" else p
+          for p in SHIPPED]
+
+
+@pytest.mark.parametrize("path", PARAMS, ids=[str(p.relative_to(CASES)) for p in SHIPPED])
 def test_case_runs_tiny(path):
     case = load_case(path)
     points = min(case.domain.points, 64)
