@@ -365,6 +365,53 @@ def _solver_notes(case, amplitude, scale_min) -> list[str]:
     return notes
 
 
+def run_seeded(model, case, group, amplitude: float, seed: int):
+    """One run from the basic state seeded with the eigenvectors of the modes ``group``.
+
+    Returns
+    -------
+    t : ndarray
+        Stored times, s.
+    amps : dict n -> complex ndarray (n_branches, n_times)
+        Relative branch amplitudes a_b(t) (:func:`branch_amplitudes`).
+    status, reason : str
+        How the run ended.
+    wall : float
+        Wall time of the run, s.
+    """
+    u0, bases = seed_state(model, group, amplitude, seed=seed)
+    status, reason = "complete", "reached t_end"
+    start = _time.perf_counter()
+    try:
+        ds = simulate(case, initial=u0)
+    except RunStopped as err:
+        ds, status, reason = err.dataset, "stopped", str(err)
+    wall = _time.perf_counter() - start
+    if ds is None or ds.sizes["time"] < MIN_POINTS:
+        raise RunStopped(f"verify: the run of modes {group} produced too few states ({reason})")
+    states = np.stack([ds[f].values for f in model.fields], axis=1)
+    return ds["time"].values, branch_amplitudes(model, states, bases), status, reason, wall
+
+
+def fit_modes(t, amps: dict, order: int, nonlinear_ratio: float, decay_floor: float) -> dict:
+    """``{(n, b): (omega, error, window samples)}``: each branch of one run fitted over its linear window.
+
+    The window (:func:`fit_window`) ends where the products of all the run's
+    waves, of relative size (summed amplitude)^order, could reach the mode.
+    """
+    total = np.sum([np.abs(a).sum(axis=0) for a in amps.values()], axis=0)
+    out = {}
+    for n, a_n in amps.items():
+        for b, a in enumerate(a_n):
+            m = fit_window(a, total, order, nonlinear_ratio, decay_floor)
+            if m >= MIN_POINTS:
+                omega, error = fit_exponential(t[:m], a[:m])
+            else:
+                omega = error = complex(math.nan, math.nan)
+            out[(n, b)] = (omega, error, m)
+    return out
+
+
 def measure(
     case,
     modes=None,
@@ -421,38 +468,22 @@ def measure(
 
     results, wall, status, reason = {}, 0.0, "complete", "reached t_end"
     for gi, group in enumerate(groups):
-        u0, bases = seed_state(model, group, amplitude, seed=seed + gi)
-        start = _time.perf_counter()
-        try:
-            ds = simulate(case, initial=u0)
-        except RunStopped as err:
-            ds, status, reason = err.dataset, "stopped", str(err)
-        wall += _time.perf_counter() - start
-        if ds is None or ds.sizes["time"] < MIN_POINTS:
-            raise RunStopped(f"verify: the run of modes {group} produced too few states ({reason})")
-        t = ds["time"].values
-        states = np.stack([ds[f].values for f in model.fields], axis=1)
-        amps = branch_amplitudes(model, states, bases)
-        total = np.sum([np.abs(a).sum(axis=0) for a in amps.values()], axis=0)
-        for n in group:
-            for b in range(amps[n].shape[0]):
-                a = amps[n][b]
-                m = fit_window(a, total, order, nonlinear_ratio, decay_floor)
-                if m >= MIN_POINTS:
-                    omega, error = fit_exponential(t[:m], a[:m])
-                else:
-                    omega = error = complex(math.nan, math.nan)
-                w_sd = complex(om_sd[b, n])
-                # continuous branches matched to the semi-discrete ones by nearest omega
-                ic = int(np.argmin([abs(c - w_sd) for c in cont[n]]))
-                w_c = complex(cont[n].pop(ic))
-                results[(n, b)] = ModeResult(
-                    n=n, k=float(k_grid[n]), branch=b, omega=omega, error=error,
-                    omega_semidiscrete=w_sd, omega_continuous=w_c,
-                    omega_fully_discrete=_fully_discrete(spec if spec.fixed_step else None, dt, w_sd),
-                    window=(float(t[0]), float(t[max(m - 1, 0)])), points=m,
-                    times=t, amplitude=a,
-                )
+        t, amps, run_status, run_reason, run_wall = run_seeded(model, case, group, amplitude, seed + gi)
+        wall += run_wall
+        if run_status != "complete":
+            status, reason = run_status, run_reason
+        for (n, b), (omega, error, m) in fit_modes(t, amps, order, nonlinear_ratio, decay_floor).items():
+            w_sd = complex(om_sd[b, n])
+            # continuous branches matched to the semi-discrete ones by nearest omega
+            ic = int(np.argmin([abs(c - w_sd) for c in cont[n]]))
+            w_c = complex(cont[n].pop(ic))
+            results[(n, b)] = ModeResult(
+                n=n, k=float(k_grid[n]), branch=b, omega=omega, error=error,
+                omega_semidiscrete=w_sd, omega_continuous=w_c,
+                omega_fully_discrete=_fully_discrete(spec if spec.fixed_step else None, dt, w_sd),
+                window=(float(t[0]), float(t[max(m - 1, 0)])), points=m,
+                times=t, amplitude=amps[n][b],
+            )
     ordered = [results[key] for key in sorted(results)]
     short = [f"n={m.n} branch {m.branch}" for m in ordered if m.points < MIN_POINTS]
     if short:
