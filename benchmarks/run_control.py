@@ -155,9 +155,14 @@ def input_trial(name, text, sets, key, tmp: Path) -> dict:
     argv = GRANPDE + ["run", str(case), "-o", str(out)] + sum((["--set", s] for s in sets), [])
     r = subprocess.run(argv, capture_output=True, text=True, timeout=300)
     lines = r.stderr.strip().splitlines()
+    # a cold numba cache adds the note "granpde: compiling kernels (first run only)" before a
+    # refusal that needs the compiled model (the pre-flight step count); -q would silence it
+    errors = [line for line in lines if line.startswith("granpde: error: ")]
+    notes = [line for line in lines if line.startswith("granpde: ") and line not in errors]
     files = sorted(p.name for p in tmp.iterdir() if p.name.startswith("broken"))
     return {"input": name, "exit": r.returncode, "stderr": lines, "files": files,
-            "ok": r.returncode == 2 and len(lines) == 1 and key in lines[0] and not files}
+            "ok": r.returncode == 2 and len(errors) == 1 and key in errors[0] and len(errors) + len(notes) == len(lines)
+            and "Traceback" not in r.stderr and not files}
 
 
 def main(argv=None) -> int:

@@ -184,8 +184,9 @@ class Progress:
         print(f"granpde: {text}", file=self.stream, flush=True)
 
     def start(self, t: float) -> None:
-        """Stepping starts at simulated time t."""
-        self.samples = [(_time.perf_counter(), float(t))]
+        """Stepping starts at simulated time t: the rate is measured from the first report on
+        (the first step may include compilation or a Jacobian's set-up)."""
+        self.samples = []
 
     def rate(self, t: float, now: float) -> float:
         """Simulated s per wall s over the last :attr:`window` s (nan before two samples)."""
@@ -204,8 +205,6 @@ class Progress:
 
     def update(self, t: float) -> None:
         now = _time.perf_counter()
-        if not self.samples:
-            self.start(t)
         rate = self.rate(float(t), now)
         if self.tty:
             print(f"\r{self.line(t, rate)}\x1b[K", end="", file=self.stream, flush=True)

@@ -231,6 +231,18 @@ class RosenbrockSolver(SolverBase):
         self.adaptive = bool(adaptive)
         self.tableau = RODAS4
 
+    def warm_up(self, data, dt) -> None:
+        """Compile (or load from numba's cache) what a step calls: the right-hand sides, the
+        Jacobian kernel and the linear solver (for the run layer's set-up, :mod:`granpde.solvers.control`)."""
+        model = self.pde
+        u = np.ascontiguousarray(data, dtype=float)
+        jac = SparseJacobian(model, central=self.jacobian == "central")
+        f0, f_loc = model.kernels.rhs_split(u, model.prm, model.mult, model.dz)
+        jac.evaluate(u)
+        g = jac.forcing_row(u.ravel(), None, f_loc)
+        jac.solver(1.0 / (1e-6 * self.tableau["gamma"]), g)(np.asarray(f0, dtype=float).ravel())
+        model.kernels.problem_code(u, model.prm)
+
     def make_stepper(self, state, dt=None):
         model = self.pde
         jac = SparseJacobian(model, central=self.jacobian == "central")
