@@ -251,3 +251,195 @@ def test_sweep_files_pass_the_cf_checkers(tmp_path, thread_client, tables):  # n
         ds = open_sweep(path)
         assert ds["name"].values.tolist() == ["rk4", "euler"]  # solver.name: a string axis
         assert ds["status"].sel(compactness=1.5).values.tolist() == ["invalid", "invalid"]
+
+
+# ------------------------------------------------- worker processes (slow)
+#: runs of about a second each: the paper's model on 128 points, 0.2 s
+LONG = f"""
+base = "{CASES / 'default.toml'}"
+[set]
+"domain.points" = 128
+"output.t_end" = 0.2
+"output.interval" = 0.01
+[run]
+linear_prediction = false
+"""
+
+
+def _sweep_file(tmp_path, text, name="s.toml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def _cli(*args, timeout=900, **kw):
+    import os
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "granpde", "sweep", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, "PYTHONWARNINGS": "ignore"}, **kw)
+
+
+@pytest.mark.slow
+def test_two_worker_local_cluster_from_the_command_line(tmp_path):
+    path = _sweep_file(tmp_path, SMALL + "[axes]\n'physics.mass_flow_rate' = [3e-3, 4e-3, 5e-3, 6e-3]\n")
+    r = _cli(path, "-o", tmp_path / "out", "--workers", "2", "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["counts"]["complete"] == 4 and summary["computed"] == 4
+    assert len(summary["warmup_s"]) == 1  # one code structure: compiled (or loaded) once
+    records = read_records(tmp_path / "out")
+    assert {rec["status"] for rec in records.values()} == {"complete"}
+    assert all(rec["worker"].startswith("tcp://127.0.0.1:") for rec in records.values())
+    assert "loading or compiling the kernels" in r.stderr and "4/4 runs finished" in r.stderr
+
+
+@pytest.fixture(scope="module")
+def dask_cluster(tmp_path_factory):
+    """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1, as a user starts them."""
+    import os
+    import subprocess
+    import sys
+
+    from distributed import Client
+
+    d = tmp_path_factory.mktemp("dask")
+    sched_file = d / "scheduler.json"
+    env = {**os.environ, "PYTHONWARNINGS": "ignore",
+           "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "2",
+           "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0"}
+    bindir = os.path.dirname(sys.executable)
+    dask = os.path.join(bindir, "dask")
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(sched_file)], env=env, cwd=d,
+                              stdout=subprocess.DEVNULL, stderr=open(d / "scheduler.log", "w"))]
+    try:
+        for _ in range(600):
+            if sched_file.exists() and sched_file.stat().st_size > 0:
+                break
+            import time
+
+            time.sleep(0.1)
+        for i in range(2):
+            procs.append(subprocess.Popen([dask, "worker", "--scheduler-file", str(sched_file), "--host", "127.0.0.1",
+                                           "--nthreads", "1", "--nworkers", "1", "--no-dashboard", "--name", f"w{i}"],
+                                          env=env, cwd=d, stdout=subprocess.DEVNULL,
+                                          stderr=open(d / f"worker{i}.log", "w")))
+        client = Client(scheduler_file=str(sched_file), timeout="60s")
+        client.wait_for_workers(2, timeout=120)
+        yield {"file": sched_file, "address": client.scheduler.address, "client": client}
+        client.close()
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+@pytest.mark.slow
+def test_sweep_on_a_separate_scheduler_and_workers(tmp_path, dask_cluster):
+    path = _sweep_file(tmp_path, SMALL + "[axes]\n'physics.mass_flow_rate' = [3e-3, 4e-3, 5e-3]\n'physics.compactness' = [0.6, 1.5]\n")
+    workers = set(dask_cluster["client"].scheduler_info()["workers"])
+    for how in (dask_cluster["address"], dask_cluster["file"]):  # tcp://127.0.0.1:PORT, or the scheduler file
+        out = tmp_path / f"out{len(str(how))}"
+        r = _cli(path, "-o", out, "--scheduler", how, "--json")
+        assert r.returncode == 1, r.stderr  # the invalid points
+        summary = json.loads(r.stdout)
+        assert summary["counts"] == {"complete": 3, "stopped": 0, "failed": 0, "invalid": 3, "pending": 0}
+        assert {rec["worker"] for rec in read_records(out).values()} <= workers
+    assert len(dask_cluster["client"].scheduler_info()["workers"]) == 2  # the cluster is left running
+
+
+@pytest.mark.slow
+def test_worker_killed_mid_run_has_its_run_retried(tmp_path, dask_cluster):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from granpde.sweep import open_sweep
+
+    client = dask_cluster["client"]
+    path = _sweep_file(tmp_path, LONG.replace('"output.t_end" = 0.2', '"output.t_end" = 0.5')
+                       + "[axes]\n'physics.mass_flow_rate' = [3e-3, 4e-3, 5e-3]\n")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "granpde", "sweep", str(path), "-o", str(out), "--scheduler",
+                             str(dask_cluster["file"]), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    killed = None
+    deadline = time.monotonic() + 600
+    while killed is None and time.monotonic() < deadline and proc.poll() is None:
+        for worker, keys in client.processing().items():
+            if any(str(k).startswith("granpde-run-") for k in keys):
+                pid = client.run(os.getpid, workers=[worker])[worker]
+                time.sleep(0.3)  # inside the run, not at its first line
+                os.kill(pid, signal.SIGKILL)
+                killed = worker
+                break
+        time.sleep(0.05)
+    stdout, stderr = proc.communicate(timeout=900)
+    assert killed is not None, "no run was seen running"
+    assert proc.returncode == 0, stderr
+    ds = open_sweep(out / "sweep.nc")
+    assert (ds["status"] == "complete").all()  # nothing lost
+    assert int(ds["retries"].max()) >= 1  # the killed worker's run ran again
+    again = [r for r in read_records(out).values() if r["retries"] >= 1]
+    assert again and all(r["worker"] != killed or r["retries"] >= 1 for r in again)
+    client.wait_for_workers(2, timeout=120)  # the nanny restarted the killed worker
+
+
+@pytest.mark.slow
+def test_ctrl_c_then_resume_recomputes_only_the_unfinished_runs(tmp_path):
+    """Ctrl-C in a real terminal (pty) on the default LocalCluster; --resume counts what it skips."""
+    import os
+    import pty
+    import select
+    import sys
+    import time
+
+    path = _sweep_file(tmp_path, LONG + "[axes]\n'physics.mass_flow_rate' = { start = 2e-3, stop = 7e-3, num = 6 }\n")
+    out = tmp_path / "out"
+    runs = out / "runs"
+    pid, fd = pty.fork()
+    if pid == 0:  # the child: granpde sweep in the terminal's foreground process group
+        os.execv(sys.executable, [sys.executable, "-m", "granpde", "sweep", str(path), "-o", str(out), "--workers", "2"])
+    text = b""
+    deadline = time.monotonic() + 600
+    sent = False
+    while time.monotonic() < deadline:
+        r, _, _ = select.select([fd], [], [], 0.2)
+        if r:
+            try:
+                chunk = os.read(fd, 4096)
+            except OSError:
+                break
+            if not chunk:
+                break
+            text += chunk
+        if not sent and runs.exists() and len(list(runs.glob("*.json"))) >= 2:
+            os.write(fd, b"\x03")  # Ctrl-C
+            sent = True
+    _, status = os.waitpid(pid, 0)
+    os.close(fd)
+    assert sent, text.decode(errors="replace")
+    assert os.waitstatus_to_exitcode(status) == 130, text.decode(errors="replace")
+    assert b"continue with --resume" in text
+    done = {rid for rid, rec in read_records(out).items() if rec["status"] == "complete"}
+    assert 2 <= len(done) < 6
+    before = {rid: (runs / f"{rid}.json").read_text() for rid in done}
+    from granpde.sweep import open_sweep
+
+    partial = open_sweep(out / "sweep.nc")
+    assert int((partial["status"] == "pending").sum()) == 6 - len(done) and partial.attrs["interrupted"] == 1
+
+    r = _cli(path, "-o", out, "--resume", "--workers", "2", "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["skipped"] == len(done) and summary["computed"] == 6 - len(done)
+    assert {rid: (runs / f"{rid}.json").read_text() for rid in done} == before  # not recomputed
+    assert summary["counts"]["complete"] == 6

@@ -133,7 +133,7 @@ def run_task(payload: dict) -> dict:
     import numpy as np
 
     t0 = time.perf_counter()
-    rec: dict[str, Any] = {"run_id": payload["run_id"], "started": _now(), "pid": os.getpid(),
+    rec: dict[str, Any] = {"run_id": payload["run_id"], "started": _now(), "t_started": time.time(), "pid": os.getpid(),
                            "host": socket.gethostname(), "diagnostics": {}, "timing": {}}
     try:
         from distributed import get_worker
@@ -178,7 +178,7 @@ def run_task(payload: dict) -> dict:
         rec["message"] = f"{type(err).__name__}: {err}"
         rec["traceback"] = traceback.format_exc(limit=8)
     rec["timing"]["total_s"] = time.perf_counter() - t0
-    rec["finished"] = _now()
+    rec["finished"], rec["t_finished"] = _now(), time.time()
     return rec
 
 
@@ -278,6 +278,7 @@ class Progress:
         self.done = self.failed = self.running = 0
         self.t0 = self.last = time.perf_counter()
         self.bar = None
+        self.printed = None
         if enabled and hasattr(self.stream, "isatty") and self.stream.isatty():
             from tqdm import tqdm
 
@@ -293,8 +294,9 @@ class Progress:
             self.bar.update(new)
             return
         now = time.perf_counter()
-        if force or now - self.last >= self.interval:
-            self.last = now
+        state = (done, failed, running)
+        if (force and state != self.printed) or now - self.last >= self.interval:
+            self.last, self.printed = now, state
             print(f"sweep: {done + failed}/{self.total} runs finished ({failed} failed), {running} running, "
                   f"{now - self.t0:.0f} s", file=self.stream, flush=True)
 
@@ -406,8 +408,10 @@ def run_sweep(spec: SweepSpec, out_dir, *, client=None, scheduler: str | None = 
             bar = Progress(len(todo), stream, interval, progress)
             n_ok = n_bad = 0
             pending = set(futures)
-            next_count = 0.0
-            running = 0
+            # the number running is at most the number of worker threads: asking the
+            # scheduler which task runs where costs a round trip that a loaded machine
+            # can stretch to minutes
+            threads = sum(client.nthreads().values()) or 1
             while pending:
                 try:
                     finished, pending = wait(pending, timeout=min(1.0, interval), return_when="FIRST_COMPLETED")
@@ -428,17 +432,7 @@ def run_sweep(spec: SweepSpec, out_dir, *, client=None, scheduler: str | None = 
                     if on_record is not None:
                         on_record(rec)
                     fut.release()
-                now = time.perf_counter()
-                if now >= next_count:  # the scheduler's view costs a round trip: once a second
-                    next_count = now + 1.0
-                    try:
-                        keys = {f.key for f in pending}
-                        threads = client.nthreads()
-                        running = sum(min(threads.get(w, 1), sum(k in keys for k in ks))
-                                      for w, ks in client.processing().items())
-                    except Exception:  # the count is cosmetic
-                        running = 0
-                bar.update(n_ok, n_bad, running)
+                bar.update(n_ok, n_bad, min(len(pending), threads))
             bar.update(n_ok, n_bad, 0, force=True)
     except KeyboardInterrupt:
         result.interrupted = True
@@ -451,16 +445,16 @@ def run_sweep(spec: SweepSpec, out_dir, *, client=None, scheduler: str | None = 
     finally:
         if bar is not None:
             bar.close()
+        if own and client is not None:
+            client.close()
+            if cluster is not None:
+                cluster.close()
         result.wall_s = time.perf_counter() - t_start
         result.dataset = sweep_dataset(spec, points, records, mode="full", wall_s=result.wall_s,
                                        interrupted=result.interrupted)
         write_dataset(result.dataset, result.path)
         result.counts = {s: int((result.dataset["status"].values == s).sum())
                          for s in ("complete", "stopped", "failed", "invalid", "pending")}
-        if own and client is not None:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     return result
 
 

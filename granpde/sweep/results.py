@@ -63,7 +63,7 @@ STATUSES = ("complete", "stopped", "failed", "invalid", "pending")
 def _coord_attrs(key: str) -> dict:
     section, name = split_key(key)
     par = PARAMETERS[section][name]
-    return {"long_name": par.description, "sweep_key": key, "units": par.unit if par.kind in ("float", "int") else "1"}
+    return {"long_name": par.description, "granpde_key": key, "units": par.unit if par.kind in ("float", "int") else "1"}
 
 
 def _array(values):
@@ -152,6 +152,8 @@ def sweep_dataset(spec, points, records: dict, mode: str = "full", wall_s: float
         "sweep_text": spec.text,
         "base_case_file": str(spec.base_path),
         "sweep_dims": " ".join(dims),
+        # the swept keys' variables, in sweep order (what granpde plot draws against)
+        "sweep_keys": " ".join(d.name if not d.zipped else " ".join(split_key(k)[1] for k in d.keys) for d in spec.dims),
         "interrupted": int(interrupted),
         **{f"n_{s}": n for s, n in counts.items()},
     })
@@ -178,11 +180,16 @@ def write_dataset(ds, path) -> Path:
                 out = out.assign_coords({name: (name, np.arange(len(values)), attrs)})
             else:
                 out = out.drop_vars(name).assign({name: (out[name].dims, np.asarray(values, dtype=object), attrs)})
+    import dask
+
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     for var in out.data_vars.values():
         if var.dtype == object:  # fixed-width characters: CF-1.8 has no variable-length strings
             var.encoding["dtype"] = "S1"
-    return write_cf(out, path)
+    # with a distributed client open, xarray would lock the file through the
+    # scheduler (a round trip per write, stuck when the scheduler is)
+    with dask.config.set(scheduler="synchronous"):
+        return write_cf(out, path)
 
 
 def open_sweep(path):
