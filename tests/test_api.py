@@ -7,7 +7,7 @@ import pytest
 
 from granpde.cli import COMMANDS, build_parser
 
-README_COMMANDS = ("run", "info", "dispersion", "verify", "plugs", "regime", "calibrate")
+README_COMMANDS = ("run", "info", "dispersion", "verify", "plugs", "regime", "calibrate", "sweep")
 
 
 def test_documented_python_api():

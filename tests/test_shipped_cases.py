@@ -7,8 +7,8 @@ from granpde.run import simulate
 
 from .conftest import CASES
 
-# cases/calibration holds calibration files and regime-map axes, not cases
-SHIPPED = sorted(p for p in CASES.rglob("*.toml") if "hard" not in p.parts and "calibration" not in p.parts)
+# cases/calibration holds calibration files and regime-map axes, cases/sweeps sweep files: not cases
+SHIPPED = sorted(p for p in CASES.rglob("*.toml") if not {"hard", "calibration", "sweeps"} & set(p.parts))
 
 
 # the ten Table 1 scenes share their kernels: one runs in the default suite, the rest in the slow set

@@ -443,3 +443,43 @@ def test_ctrl_c_then_resume_recomputes_only_the_unfinished_runs(tmp_path):
     assert summary["skipped"] == len(done) and summary["computed"] == 6 - len(done)
     assert {rid: (runs / f"{rid}.json").read_text() for rid in done} == before  # not recomputed
     assert summary["counts"]["complete"] == 6
+
+
+@pytest.mark.parametrize("name", ["table1", "flow_rate_map"])
+def test_shipped_sweeps_are_valid(name):
+    from granpde.sweep import load_sweep
+
+    spec = load_sweep(CASES / "sweeps" / f"{name}.toml")
+    points = spec.points()
+    assert all(p.case is not None for p in points)
+    if name == "table1":  # the ten runs of data/table1.csv, in order
+        import csv
+
+        rows = list(csv.reader(line for line in (CASES.parent / "data" / "table1.csv").open() if not line.startswith("#")))[1:]
+        assert spec.shape == (10,)
+        assert [p.case.physics.mass_flow_rate for p in points] == pytest.approx([float(r[5]) * 1e-3 for r in rows])
+        assert all(p.case.physics.tube_diameter == 3e-3 for p in points)
+    else:
+        W = spec.dims[1].values["physics.mass_flow_rate"]
+        assert W[0] == pytest.approx(0.3e-3) and W[-1] == pytest.approx(6e-3) and spec.shape == (2, 12)
+
+
+@pytest.mark.slow
+def test_dask_jobqueue_slurm_job_script():
+    """The SLURM cluster of docs/sweeps.md: its job script, written without a batch system."""
+    pytest.importorskip("dask_jobqueue")
+    from dask_jobqueue import SLURMCluster
+
+    cluster = SLURMCluster(cores=4, processes=4, memory="8GB", walltime="02:00:00", queue="normal",
+                           job_extra_directives=["--account=granular"],
+                           job_script_prologue=["export GRANPDE_CACHE_DIR=$HOME/.cache/granpde"],
+                           scheduler_options={"host": "127.0.0.1"}, worker_extra_args=["--nthreads", "1"])
+    try:
+        script = cluster.job_script()
+    finally:
+        cluster.close()
+    assert script.startswith("#!/usr/bin/env bash")
+    for line in ("#SBATCH -p normal", "#SBATCH -t 02:00:00", "#SBATCH --account=granular", "#SBATCH --cpus-per-task=4",
+                 "export GRANPDE_CACHE_DIR=$HOME/.cache/granpde"):
+        assert line in script, script
+    assert "distributed.cli.dask_worker tcp://127.0.0.1:" in script and "--nworkers 4" in script
