@@ -156,8 +156,7 @@ def run_task(payload: dict) -> dict:
             rec["status"], rec["message"] = "complete", "reached t_end"
         except RunStopped as err:
             ds = err.dataset
-            status = ds.attrs.get("status", "stopped") if ds is not None else "stopped"
-            rec["status"] = "interrupted" if status == "interrupted" else "stopped"
+            rec["status"] = "interrupted" if err.status == "interrupted" else "stopped"
             rec["message"] = str(err)
         t2 = time.perf_counter()
         rec["timing"]["run_s"] = t2 - t1

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from ..case import Case, load_case
+from ..case import SHIPPED_CASES, Case, load_case
 from ..parameters import CaseError, split_key
 
 __all__ = ["Dimension", "Point", "SweepSpec", "load_sweep", "parse_sweep", "run_hash", "resolve_base"]
@@ -170,12 +170,6 @@ def run_hash(case: Case) -> str:
 
 
 # -------------------------------------------------------------------- parsing
-def _shipped_cases_dir() -> Path:
-    from ..case import SHIPPED_CASES
-
-    return SHIPPED_CASES
-
-
 def resolve_base(base: str, sweep_path: Path | None) -> Path:
     """The base case file: a path (absolute, from the working directory, from the
     sweep file's folder or one of its parents), else a shipped case name
@@ -184,7 +178,7 @@ def resolve_base(base: str, sweep_path: Path | None) -> Path:
     candidates = [p] if p.is_absolute() else [Path.cwd() / p]
     if sweep_path is not None and not p.is_absolute():
         candidates += [parent / p for parent in sweep_path.resolve().parents]
-    shipped = _shipped_cases_dir()
+    shipped = SHIPPED_CASES
     candidates += [shipped / base, shipped / f"{base}.toml"]
     for c in candidates:
         if c.is_file():
