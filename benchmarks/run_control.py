@@ -58,6 +58,8 @@ def _read_all(fd, until: float, buf: bytearray, stop_on: bytes | None = None) ->
 def ctrlc_trial(case: str, extra: list[str], delay: float, out: Path) -> dict:
     """One run in a pty, Ctrl-C after `delay` s of stepping; what happened."""
     argv = GRANPDE + ["run", str(CASES / case), "-o", str(out), "--overwrite", *extra]
+    for old in (out, out.with_name(out.name + ".part")):
+        old.unlink(missing_ok=True)
     pid, fd = pty.fork()
     if pid == 0:  # child: the pty is its controlling terminal, it is the foreground group
         os.execvp(argv[0], argv)
@@ -109,8 +111,10 @@ def _file_status(out: Path) -> dict:
 def sigterm_trial(points: int, delay: float, out: Path) -> dict:
     argv = GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), "--overwrite",
                       "--set", f"domain.points={points}", "--set", "output.t_end=1"]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     part = out.with_name(out.name + ".part")
+    for old in (out, part):  # an interrupted trial leaves its .part: the next must not mistake it for its own
+        old.unlink(missing_ok=True)
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
     while not part.exists() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
@@ -187,7 +191,7 @@ def main(argv=None) -> int:
                 worst = max(t["stop_s"] for t in trials)
                 print(f"Ctrl-C {case}: {ok}/{len(trials)} ok, slowest stop {worst:.2f} s", flush=True)
         if "sigterm" in parts:
-            trials = [sigterm_trial(4096, d, tmp / "t.nc") for d in (1.0, 3.0, 6.0)]
+            trials = [sigterm_trial(4096, d, tmp / "t.nc") for d in (1.0, 2.0, 3.0, 4.5, 6.0)]
             res["sigterm 4096"] = trials
             ok = sum(t["ok"] for t in trials)
             print(f"SIGTERM 4096 points: {ok}/{len(trials)} ok, stop times {[t['stop_s'] for t in trials]} s", flush=True)
