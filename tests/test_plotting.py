@@ -202,3 +202,22 @@ def test_plugs_says_no_pattern_on_a_flat_run(tmp_path, capsys):
     assert main(["plugs", str(path)]) == 0
     out = capsys.readouterr().out
     assert "no pattern" in out and "plugs per profile" not in out
+
+
+@pytest.mark.slow
+# hard cases stop by design (tests/test_hard_cases.py); the open-tube scenes do not run on the tiny grid
+# (rodas4 fails at t = 0 with 64 points): their own tests run them
+@pytest.mark.parametrize("name", [n for n in __import__("granpde.case", fromlist=["x"]).shipped_cases()
+                                  if not n.startswith(("hard/", "open_tube"))])
+def test_plot_a_run_of_every_shipped_case(name, tmp_path):
+    from granpde import load_case
+    from granpde.run import simulate
+
+    case = load_case(name)
+    t_end = min(case.output.t_end, 2e-3)
+    tiny = case.with_overrides({"domain.points": min(case.domain.points, 64), "output.t_end": t_end,
+                                "output.interval": t_end / 4})
+    run = tmp_path / "run.nc"
+    simulate(tiny, output=run)
+    assert main(["plot", str(run), "-o", str(tmp_path / "fig.png")]) == 0
+    png_pixels(tmp_path / "fig.png")
