@@ -180,6 +180,7 @@ def test_ctrl_c_in_a_terminal(tmp_path):
         assert nc.status == "interrupted"
 
 
+@pytest.mark.slow
 def test_ignored_sigint_stays_ignored(tmp_path):
     """A background job of a non-interactive shell starts with SIGINT ignored: the run keeps it so."""
     code = ("import signal, os, granpde\n"
@@ -235,6 +236,7 @@ def test_find_run_names(tmp_path):
         find_run(out)
 
 
+@pytest.mark.slow
 def test_failed_resume_leaves_the_file_byte_identical(tmp_path, granpde_cli):
     out, case = _interrupted_run(tmp_path)
     part = tmp_path / "run.nc.part"
@@ -258,6 +260,7 @@ def test_failed_resume_leaves_the_file_byte_identical(tmp_path, granpde_cli):
     assert not (tmp_path / "run.nc.part.part").exists()
 
 
+@pytest.mark.slow
 def test_resume_of_a_complete_run_is_refused_unless_continued(tmp_path, granpde_cli):
     out = tmp_path / "done.nc"
     short = {**SMALL, "output.t_end": 0.01}
@@ -310,6 +313,7 @@ def test_interrupted_run_resumes_to_the_final_name(tmp_path):
         np.testing.assert_array_equal(nc["p"][:], reference.p.values)
 
 
+@pytest.mark.slow
 def test_a_new_run_does_not_clobber_an_unfinished_one(tmp_path, granpde_cli):
     out, _ = _interrupted_run(tmp_path, frames=2)
     part = tmp_path / "run.nc.part"
@@ -320,6 +324,19 @@ def test_a_new_run_does_not_clobber_an_unfinished_one(tmp_path, granpde_cli):
 
 
 # ---------------------------------------------------------------- pre-flight
+@pytest.mark.parametrize("over,key", [
+    ({"solver.max_steps": 10.0}, "solver.max_steps"),
+    ({"solver.max_memory": 1e-9}, "domain.points"),
+])
+def test_preflight_refuses_before_the_file(tmp_path, over, key):
+    case = load_case(CASES / "default.toml", {**SMALL, **over})
+    with pytest.raises(CaseError, match=f"^{key}: .*--force"):
+        simulate(case, output=tmp_path / "p.nc")
+    assert not list(tmp_path.iterdir())
+    assert simulate(case, force=True).sizes["time"] == 11
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("sets,key", [
     (["physics.grain_diameter=0.1"], "physics.grain_diameter"),
     (["physics.compactness=0.7"], "physics.compactness"),  # paper model, max_compactness 0.64
@@ -336,6 +353,7 @@ def test_preflight_refusals_exit_2_with_one_line_and_no_file(granpde_cli, tmp_pa
     assert not list(tmp_path.glob("x.nc*"))
 
 
+@pytest.mark.slow
 def test_force_runs_past_the_step_limit(tmp_path, granpde_cli):
     args = ["--set", "domain.points=32", "--set", "output.t_end=0.004", "--set", "output.interval=0.002",
             "--set", "solver.max_steps=1"]
@@ -345,6 +363,7 @@ def test_force_runs_past_the_step_limit(tmp_path, granpde_cli):
     assert r.returncode == 0, r.stderr
 
 
+@pytest.mark.slow
 def test_empty_case_file_is_refused_by_run(tmp_path, granpde_cli):
     case = tmp_path / "empty.toml"
     case.write_text("\n   \n")
