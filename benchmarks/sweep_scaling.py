@@ -12,8 +12,9 @@ points to ``--t-end`` s; the 8 runs differ only in ``initial.noise_seed``
 (``[run] linear_prediction = false``), so they cost the same and are
 separate runs.  Each sweep goes through :func:`granpde.sweep.run_sweep` as
 ``granpde sweep`` does: a LocalCluster of 1 or 2 worker processes is started,
-the kernels are loaded from the on-disk cache by one warm-up task (a first,
-unmeasured sweep fills the cache), the runs go, the cluster is closed.
+one warm-up task compiles the kernels into the on-disk cache (a first,
+unmeasured sweep has filled it, so it loads them), every worker then loads
+them, the runs go, the cluster is closed.
 
 - ``wall_s``: the whole sweep, cluster start and close included;
 - ``span_s``: first run started to last run finished (from the records);
@@ -77,6 +78,7 @@ def measure(text: str, workers: int, work: Path) -> dict:
         "run_s_mean": sum(r["timing"]["run_s"] for r in recs) / len(recs),
         "setup_s": [r["timing"]["setup_s"] for r in sorted(recs, key=lambda r: r["t_started"])],
         "warmup_s": [w["compile_s"] for w in res.warmup],
+        "worker_load_s": [w["compile_s"] for w in res.loads],
         "gap_s": (t1 - t0 - sum(tasks)) / max(len(recs) - 1, 1) if workers == 1 else None,
         "pids": sorted({r["pid"] for r in recs}),
     }

@@ -89,6 +89,7 @@ def cmd_sweep(args) -> int:
             summary = {"sweep": str(args.sweep), "mode": "full", "points": spec.size, "counts": counts,
                        "computed": len(res.computed), "skipped": len(res.skipped), "wall_s": res.wall_s,
                        "warmup_s": [w["compile_s"] for w in res.warmup],
+                       "worker_load_s": [w["compile_s"] for w in res.loads],
                        "setup_s_max": max(setup, default=math.nan), "run_s_mean": sum(runs) / len(runs) if runs else math.nan,
                        "output": str(res.path)}
     except KeyboardInterrupt:

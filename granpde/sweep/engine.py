@@ -264,6 +264,7 @@ class SweepRun:
     skipped: list[str] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
     warmup: list[dict] = field(default_factory=list)
+    loads: list[dict] = field(default_factory=list)
     wall_s: float = 0.0
     interrupted: bool = False
 
@@ -396,7 +397,16 @@ def run_sweep(spec: SweepSpec, out_dir, *, client=None, scheduler: str | None = 
                       f"loading or compiling the kernels ({len(warm)} structure(s))", file=stream or sys.stderr,
                       flush=True)
             wait(list(warm.values()))
+            # then every worker loads them (in parallel, from the cache) before the
+            # runs start, so that no run waits on a cold worker
+            payloads = {key: {"values": c.as_dict(), "text": c.text, "name": c.name}
+                        for key, c in ((_structure(c), c) for c in todo.values())}
+            load = [client.submit(warm_task, payload, key=f"granpde-load-{i}-{j}-{time.time_ns()}", pure=False,
+                                  workers=[address], allow_other_workers=False)
+                    for i, address in enumerate(client.nthreads()) for j, payload in enumerate(payloads.values())]
+            wait(load)
             result.warmup = [f.result() for f in warm.values() if f.status == "finished"]
+            result.loads = [f.result() for f in load if f.status == "finished"]
             for rid, case in todo.items():
                 payload = {"values": case.as_dict(), "text": case.text, "name": case.name, "run_id": rid,
                            "run_file": str((out_dir / "runs" / f"{rid}.nc").resolve()) if spec.keep_runs else None,
