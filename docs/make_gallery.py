@@ -31,15 +31,16 @@ class Gallery:
         work.mkdir(parents=True, exist_ok=True)
         self.images.mkdir(parents=True, exist_ok=True)
 
-    def rel(self, path: Path) -> str:
-        try:
-            return path.resolve().relative_to(Path.cwd().resolve()).as_posix()
-        except ValueError:
-            return str(path)
+    def show(self, arg) -> str:
+        """An argument as the page quotes it: the work folder as ``gallery_work``, images under ``docs/gallery``."""
+        text = str(arg)
+        for folder, name in ((self.images, "docs/gallery"), (self.work, "gallery_work")):
+            text = text.replace(str(folder), name)
+        return text
 
     def granpde(self, *args, reuse: Path | None = None) -> tuple[str, str]:
         """Run ``granpde ARGS`` (skipped if ``reuse`` exists); returns (command as quoted, its stdout)."""
-        shown = "granpde " + " ".join(shlex.quote(str(a)) for a in args)
+        shown = "granpde " + " ".join(shlex.quote(self.show(a)) for a in args)
         if reuse is not None and reuse.exists():
             print(f"reusing {reuse} ({shown})", flush=True)
             return shown, ""
@@ -138,7 +139,7 @@ def main(argv=None) -> int:
         movie.convert("RGB").save(I / "plug_movie_frame.png")
     g.figure("A movie frame", "plug_movie_frame.png",
              f"The last frame of the animated profiles (`--movie OUT.gif` with Pillow; OUT.mp4 with ffmpeg when "
-             f"it is installed). {out.strip()}", [c0, c4, "# frame: the GIF's last frame, saved as PNG with Pillow"])
+             f"it is installed); the command printed: {g.show(out.strip())}", [c0, c4, "# frame: the GIF's last frame, saved as PNG with Pillow"])
 
     # 5. speed against error: redrawn from the benchmark's stored measurements (the runs take ~30 min)
     stored = ROOT / "benchmarks" / "results" / "work_precision.json"
@@ -154,7 +155,7 @@ def main(argv=None) -> int:
                  "measurements stored in benchmarks/results/work_precision.json (docs/benchmarks.md: how they "
                  "were taken, on which machine and load).",
                  ["python benchmarks/work_precision.py --json --out benchmarks/results   # the measurements (~30 min)",
-                  f"python benchmarks/work_precision.py --plot-only {g.rel(copy)}"])
+                  f"python benchmarks/work_precision.py --plot-only {g.show(copy)}"])
     g.write()
     print(f"wrote {g.docs / 'gallery.md'} and {len(g.sections)} images in {I}")
     return 0

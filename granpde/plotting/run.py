@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 from matplotlib.colors import Normalize, SymLogNorm
-from matplotlib.ticker import LogLocator
+from matplotlib.ticker import LogLocator, NullFormatter
 
 from ..analysis import plugs as _plugs
 from .common import finite_range, label, new_figure, scene
@@ -230,6 +230,7 @@ def amplitude_history(view: RunView, ax=None, vertical: bool = False):
         ax.set_xlabel(f"amplitude of {view.symbol} [{view.units}]")
         ax.set_ylim(view.t[0], view.t[-1])
         ax.xaxis.set_major_locator(LogLocator(numticks=4))
+        ax.xaxis.set_minor_formatter(NullFormatter())  # minor labels of a narrow log range overlap
     else:
         ax.semilogy(view.t, np.maximum(rms, tiny), color="k", label="rms over z")
         ax.semilogy(view.t, np.maximum(half, tiny), color="tab:orange", ls="--", label="(max - min)/2")
