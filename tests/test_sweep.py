@@ -460,8 +460,8 @@ def test_shipped_sweeps_are_valid(name):
         assert [p.case.physics.mass_flow_rate for p in points] == pytest.approx([float(r[5]) * 1e-3 for r in rows])
         assert all(p.case.physics.tube_diameter == 3e-3 for p in points)
     else:
-        W = spec.dims[1].values["physics.mass_flow_rate"]
-        assert W[0] == pytest.approx(0.3e-3) and W[-1] == pytest.approx(6e-3) and spec.shape == (2, 12)
+        W = spec.dims[0].values["physics.mass_flow_rate"]
+        assert W[0] == pytest.approx(0.3e-3) and W[-1] == pytest.approx(6e-3) and spec.shape == (12, 2)
 
 
 @pytest.mark.slow
