@@ -8,9 +8,12 @@ through the ghosts, and what they compute in the ghosts is discarded.
 Boundary conditions (cell-centred grid, faces at z = 0 and z = L)
 -----------------------------------------------------------------
 inlet, z = 0 (the hopper):
-    p = p_in = 0 (P_atm), v = v_in, c = c_in (1 + a s(tau)) -- Dirichlet, by
-    odd reflection about the face (g_{-1} = 2 b - u_0, g_{-2} = 2 b - u_1),
-    second order.  ``s`` is the inlet signal: 0, a tone sin(2 pi f tau) or
+    p = p_in = 0 (P_atm), c = c_in (1 + a s(tau)) -- Dirichlet, by odd
+    reflection about the face (g_{-1} = 2 b - u_0, g_{-2} = 2 b - u_1), second
+    order; v = v_in = W/(rho_s c_in A) the same way (``inlet.speed = feed``:
+    the feeder imposes W) or v_z = 0 by even reflection (``free``: the grains
+    enter at the speed the column below takes them, so a plug arriving at the
+    top throttles the feed).  ``s`` is the inlet signal: 0, a tone sin(2 pi f tau) or
     band-limited white noise sqrt(2/M) sum_m sin(2 pi m f_max tau / M + phi_m).
 outlet, z = L:
     c, v: linear extrapolation (g_N = 2 u_{N-1} - u_{N-2}, g_{N+1} = 3 u_{N-1} -
@@ -50,8 +53,8 @@ SIGNALS = ("none", "tone", "noise")
 
 # indices of the boundary constants appended to the constants vector
 _B = len(closures.CONSTANTS)
-(K_CIN, K_VIN, K_PIN, K_OUTLET, K_POUT, K_ROUT, K_AMP, K_NMODES) = range(_B, _B + 8)
-K_MODES = _B + 8  # then n_modes frequencies (rad/s) and n_modes phases
+(K_CIN, K_VIN, K_PIN, K_OUTLET, K_POUT, K_ROUT, K_AMP, K_NMODES, K_VFREE) = range(_B, _B + 9)
+K_MODES = _B + 9  # then n_modes frequencies (rad/s) and n_modes phases
 
 
 def constants(case) -> np.ndarray:
@@ -76,7 +79,7 @@ def constants(case) -> np.ndarray:
     mode = OUTLETS.index(ob.condition)
     p_out = ob.pressure_drop / ph.p_atm if ob.condition == "pressure_drop" else 0.0
     r_out = ob.resistance / ph.p_atm if ob.condition == "porous_plug" else 0.0
-    head = [c_in, v_in, 0.0, float(mode), p_out, r_out, amp, float(omegas.size)]
+    head = [c_in, v_in, 0.0, float(mode), p_out, r_out, amp, float(omegas.size), float(inl.speed == "free")]
     return np.concatenate([np.array(head, dtype=float), omegas, phases])
 
 
@@ -123,6 +126,9 @@ def pad_open(u, prm, dz):
     for r in range(nf):
         w[r, 1] = 2.0 * inlet[r] - u[r, 0]
         w[r, 0] = 2.0 * inlet[r] - u[r, 1]
+        if r == I_V and prm[K_VFREE] > 0.0:
+            w[r, 1] = u[r, 0]
+            w[r, 0] = u[r, 1]
         w[r, n + 2] = 2.0 * u[r, n - 1] - u[r, n - 2]
         w[r, n + 3] = 3.0 * u[r, n - 1] - 2.0 * u[r, n - 2]
     pb = outlet_pressure(u, n, prm, dz)

@@ -178,6 +178,8 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "frequency": Param(None, "Hz", "tone frequency, or the upper edge of the noise band", check=_positive),
         "noise_modes": Param(64, "1", "number of equally spaced frequencies of the inlet noise", _I, check=_positive),
         "noise_seed": Param(0, "1", "seed of the inlet noise phases", _I, check=_nonneg),
+        "speed": Param("feed", "", "grain speed at z = 0: fed at W/(rho_s c_in A), or free (dv/dz = 0: the column sets the feed)",
+                       _C, ("feed", "free")),
     },
     "outlet": {
         "condition": Param("atmospheric", "", "air pressure at z = L: P_atm, P_atm + pressure_drop, or a porous plug (Moriyama's restriction)",

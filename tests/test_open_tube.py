@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from granpde import linear
+from granpde.analysis.open_tube import steady_ode
 from granpde.case import load_case
 from granpde.model import GranularFlowPDE
 from granpde.parameters import CaseError
@@ -124,41 +125,6 @@ def test_mass_is_conserved_with_the_boundary_fluxes(solver):
 
 
 # ------------------------------------------------------------ steady state
-def _steady_bvp(case, c_in):
-    """The steady open tube as an ODE in z (solved separately): c v = q, constant air flux m_a.
-
-    Unknowns v, w = v_z, p and the parameter m_a; v(0) = v_in, p(0) = p(L) = 0,
-    v_zz(L) = 0 (the outflow condition).
-    """
-    from scipy.integrate import solve_bvp
-
-    ph = case.physics
-    area = np.pi * case.D**2 / 4
-    v_in = ph.mass_flow_rate / (ph.grain_density * c_in * area)
-    q = c_in * v_in
-    g, P0, rho, eta, n = ph.gravity, ph.p_atm, ph.grain_density, ph.grain_viscosity, ph.wall_exponent
-    c0, v0, b, kap, gam = ph.compactness, case.v0, case.b, ph.redirection, ph.gamma
-    K0 = ph.grain_diameter**2 / (180 * ph.air_viscosity)
-    Pi0, cm = ph.granular_pressure, ph.max_compactness
-
-    def rhs(z, y, par):
-        v, w, p = y
-        c = q / v
-        pz = ((1 - c) * v - par[0] * (1 + p) ** (-1 / gam)) * c**2 / (K0 * P0 * (1 - c) ** 3)
-        cz = -q * w / v**2
-        wz = rho * c / eta * (v * w - g + P0 * pz / (rho * c) + Pi0 * cm / (cm - c) ** 2 * cz / (rho * c)
-                              + b * v * w / (kap * c) + g * (v / v0) ** 2 * (c / c0) ** n * c0 / c)
-        return np.vstack([w, wz, pz])
-
-    def bc(ya, yb, par):
-        return np.array([ya[0] - v_in, ya[2], yb[2], rhs(case.length, yb[:, None], par)[1, 0]])
-
-    z = np.linspace(0, case.length, 400)
-    sol = solve_bvp(rhs, bc, z, np.vstack([v_in + 0 * z, 0 * z, 0 * z]), p=[(1 - c0) * v0], tol=1e-9, max_nodes=100000)
-    assert sol.status == 0
-    return sol, q
-
-
 @pytest.mark.slow
 def test_steady_state_matches_its_ode_in_z():
     from granpde.run import simulate
@@ -168,7 +134,7 @@ def test_steady_state_matches_its_ode_in_z():
     for n in (100, 200):
         case = load_case(OPEN, {**DOWN, "inlet.compactness": c_in, "domain.points": n, "output.t_end": 2.0,
                                 "output.interval": 0.5})
-        sol, q = _steady_bvp(case, c_in)
+        sol, q = steady_ode(case, c_in)
         ds = simulate(case)
         y = sol.sol(ds.z.values)
         # steady: the last two outputs agree
@@ -227,3 +193,39 @@ def test_instability_character():
     assert linear.temporal_bound(stable) <= 0.0
     with pytest.raises(ValueError, match="flow_rate"):
         linear.polynomial_matrix(load_case(CASES / "plug_train.toml"))
+
+
+def test_resume_restores_the_boundary_columns(tmp_path):
+    """An open run resumed half-way (rk4) ends bit-identical to the uninterrupted one, budgets included."""
+    import json
+
+    import netCDF4
+
+    from granpde.io import open_run
+    from granpde.run import resume, simulate
+
+    over = {"domain.points": 32, "domain.length": 0.032, "inlet.amplitude": 1e-3, "inlet.frequency": 25.0,
+            "solver.name": "rk4", "output.interval": 0.01, "output.t_end": 0.04}
+    full = simulate(load_case(OPEN, over))
+    half = tmp_path / "half.nc"
+    simulate(load_case(OPEN, {**over, "output.t_end": 0.02}), output=half)
+    with netCDF4.Dataset(half, "a") as nc:  # as if interrupted at t = 0.02 of a 0.04 s run
+        values = json.loads(nc.getncattr("case_json"))
+        values["output"]["t_end"] = 0.04
+        nc.setncattr("case_json", json.dumps(values))
+        nc.setncattr("status", "interrupted")
+    resume(half)
+    ds = open_run(half)
+    for name in ("c", "v", "p", "grain_in", "grain_out", "air_in", "air_out", "inlet_clock"):
+        np.testing.assert_array_equal(ds[name].values[-1], full[name].values[-1])
+
+
+def test_free_inlet_speed_is_a_neumann_condition():
+    case = _case(domain__points=32, inlet__speed="free")
+    m = GranularFlowPDE(case)
+    u = m.uniform_state()
+    u[1, : m.n_cells] *= 1.01  # a faster column: the free inlet lets the feed follow it
+    f = m.rhs(u)
+    assert f[2, m.n_cells] == pytest.approx(case.physics.compactness * 1.01 * case.v0, rel=1e-12)
+    fed = GranularFlowPDE(_case(domain__points=32)).rhs(u)
+    assert fed[2, m.n_cells] == pytest.approx(case.physics.compactness * case.v0, rel=1e-12)  # W imposed

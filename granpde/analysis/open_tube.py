@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import linear
 
-__all__ = ["mass_budget", "tone_profile", "tone_growth", "weight_share"]
+__all__ = ["mass_budget", "steady_ode", "tone_growth", "tone_profile", "weight_share"]
 
 
 def mass_budget(ds, case) -> dict:
@@ -112,3 +112,47 @@ def weight_share(ds, case, t_from: float | None = None) -> dict:
     c_mean = float(ds.c.where(sel, drop=True).mean())
     weight = ph.grain_density * c_mean * ph.gravity
     return {"mean_pressure_gradient": grad, "weight": weight, "air_share": grad / weight, "mean_c": c_mean}
+
+
+def steady_ode(case, c_in: float):
+    """The steady open tube with a constant inlet, as an ODE in z solved on its own (scipy ``solve_bvp``).
+
+    Retyped from docs/plugs.md's equations, not from the kernels: with
+    d/dt = 0, c v = q = c_in v_in and the air-mass flux m_a is constant, so
+    p_z = ((1-c) v - m_a (1+p)^(-1/gamma)) c^2/(K_0 P_0 (1-c)^3) and the
+    momentum equation is a second-order ODE for v.  Unknowns v, w = v_z, p
+    and the parameter m_a; v(0) = v_in, p(0) = p(L) = 0 (atmospheric ends),
+    v_zz(L) = 0 (the outflow condition).  ``inlet.speed = feed``, gravity.
+
+    Returns
+    -------
+    (sol, q): scipy's solution (``sol.sol(z)`` -> v, w, p; ``sol.p[0]`` = m_a) and q, m/s
+    """
+    from scipy.integrate import solve_bvp
+
+    ph = case.physics
+    area = np.pi * case.D**2 / 4
+    v_in = ph.mass_flow_rate / (ph.grain_density * c_in * area)
+    q = c_in * v_in
+    g, P0, rho, eta, n = ph.gravity, ph.p_atm, ph.grain_density, ph.grain_viscosity, ph.wall_exponent
+    c0, v0, b, kap, gam = ph.compactness, case.v0, case.b, ph.redirection, ph.gamma
+    K0 = ph.grain_diameter**2 / (180 * ph.air_viscosity)
+    Pi0, cm = ph.granular_pressure, ph.max_compactness
+
+    def rhs(z, y, par):
+        v, w, p = y
+        c = q / v
+        pz = ((1 - c) * v - par[0] * (1 + p) ** (-1 / gam)) * c**2 / (K0 * P0 * (1 - c) ** 3)
+        cz = -q * w / v**2
+        wz = rho * c / eta * (v * w - g + P0 * pz / (rho * c) + Pi0 * cm / (cm - c) ** 2 * cz / (rho * c)
+                              + b * v * w / (kap * c) + g * (v / v0) ** 2 * (c / c0) ** n * c0 / c)
+        return np.vstack([w, wz, pz])
+
+    def bc(ya, yb, par):
+        return np.array([ya[0] - v_in, ya[2], yb[2], rhs(case.length, yb[:, None], par)[1, 0]])
+
+    z = np.linspace(0, case.length, 400)
+    sol = solve_bvp(rhs, bc, z, np.vstack([v_in + 0 * z, 0 * z, 0 * z]), p=[(1 - c0) * v0], tol=1e-9, max_nodes=100000)
+    if sol.status != 0:
+        raise RuntimeError(f"steady_ode: solve_bvp failed ({sol.message})")
+    return sol, q

@@ -18,6 +18,16 @@ def cmd_plugs(args) -> int:
         raise CaseError(f"{args.run}: needs at least 3 stored times, has {ds.sizes.get('time', 0)}")
     if not 0 < args.last <= 1:
         raise CaseError(f"--last: must lie in (0, 1], got {args.last}")
+    if args.window:
+        # a camera window on the tube (the open tube's experiments film a part of it); the
+        # statistics treat the window as one period, so they are estimates there
+        try:
+            z0, z1 = (float(x) for x in args.window.split(":"))
+        except ValueError:
+            raise CaseError(f"--window: expected Z0:Z1 in m, got {args.window!r}") from None
+        ds = ds.sel(z=slice(z0, z1))
+        if ds.sizes["z"] < 8:
+            raise CaseError(f"--window: {args.window} holds {ds.sizes['z']} cells, needs at least 8")
     try:
         result = summary(ds, args.field, args.last, args.threshold, args.min_amplitude)
     except KeyError as err:
@@ -85,4 +95,5 @@ def add_parser(sub):
     p.add_argument("--threshold", type=float, help="plug threshold (default: (min + max)/2 of each profile)")
     p.add_argument("--min-amplitude", type=float, default=PATTERN_THRESHOLD,
                    help=f"relative amplitude below which the run has no pattern (default {PATTERN_THRESHOLD:g})")
+    p.add_argument("--window", metavar="Z0:Z1", help="analyse only the cells with Z0 <= z <= Z1 (m), like a camera window")
     p.set_defaults(func=cmd_plugs)

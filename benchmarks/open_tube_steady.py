@@ -1,0 +1,39 @@
+"""The open tube's steady state with a constant inlet against its ODE in z, on three grids.
+
+    python benchmarks/open_tube_steady.py
+
+The scene of tests/test_open_tube.py::test_steady_state_matches_its_ode_in_z
+(cases/open_tube.toml at 5 g/s, wall exponent 5, 0.1 m, c_in = 0.58); prints
+max |c - c_ODE| and max |p - p_ODE| at t = 2 s for 100, 200 and 400 cells.
+"""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from granpde.analysis.open_tube import steady_ode
+from granpde.case import load_case
+from granpde.run import simulate
+
+OVER = {"inlet.perturbation": "none", "inlet.amplitude": 0.0, "inlet.frequency": None, "physics.wall_exponent": 5.0,
+        "physics.mass_flow_rate": 5e-3, "domain.length": 0.1, "inlet.compactness": 0.58, "output.t_end": 2.0,
+        "output.interval": 0.5}
+
+
+def main():
+    for n in (100, 200, 400):
+        case = load_case(ROOT / "cases" / "open_tube.toml", {**OVER, "domain.points": n})
+        sol, q = steady_ode(case, 0.58)
+        ds = simulate(case)
+        y = sol.sol(ds.z.values)
+        print(f"N = {n}: max|c - c_ode| = {np.abs(ds.c[-1].values - q / y[0]).max():.3g}, "
+              f"max|p - p_ode| = {np.abs(ds.p[-1].values - y[2]).max():.3g} (max |p_ode| = {np.abs(y[2]).max():.3g}), "
+              f"steady to {float(np.abs(ds.c[-1] - ds.c[-2]).max()):.2g}")
+
+
+if __name__ == "__main__":
+    main()
