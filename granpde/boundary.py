@@ -17,10 +17,12 @@ inlet, z = 0 (the hopper):
     band-limited white noise sqrt(2/M) sum_m sin(2 pi m f_max tau / M + phi_m).
 outlet, z = L:
     c, v: linear extrapolation (g_N = 2 u_{N-1} - u_{N-2}, g_{N+1} = 3 u_{N-1} -
-    2 u_{N-2}): the grains leave at their own speed (v > 0, every grain
-    characteristic points out); u_zz = 0 on the last cell is the
-    outflow condition of least reflection among local ones for the
-    viscous term (second order, no imposed value).
+    2 u_{N-2}): the grains leave at their own speed, no value is imposed;
+    u_zz = 0 on the last cell is exact for every linear profile, so a smooth
+    outgoing wave is reflected only at second order in k dz.  Every
+    compactness ghost (both ends) is kept in [c_b/2, (c_b + c_max)/2], c_b
+    the adjacent cell, so that no ghost reaches close packing, where the
+    granular pressure is singular.
     p: Dirichlet p = p_out: ``atmospheric`` (0), ``pressure_drop``
     (Delta P/P_0 imposed) or ``porous_plug``: P_b - P_atm = R u_a, u_a the
     air superficial velocity through the outlet face (Darcy through a plug of
@@ -131,6 +133,17 @@ def pad_open(u, prm, dz):
             w[r, 0] = u[r, 1]
         w[r, n + 2] = 2.0 * u[r, n - 1] - u[r, n - 2]
         w[r, n + 3] = 3.0 * u[r, n - 1] - 2.0 * u[r, n - 2]
+    if nf > I_C:
+        # the granular pressure Pi0 c/(c_max - c) is singular at c_max: an extrapolated ghost
+        # must not reach it (a plug at an end would otherwise be pushed into the tube by a
+        # ghost past close packing); inactive for moderate gradients, so the linear theory holds
+        cmax = prm[closures.K_CMAX]
+        for g, ref in ((0, u[I_C, 0]), (1, u[I_C, 0]), (n + 2, u[I_C, n - 1]), (n + 3, u[I_C, n - 1])):
+            hi = 0.5 * (cmax + ref)
+            if w[I_C, g] > hi:
+                w[I_C, g] = hi
+            elif w[I_C, g] < 0.5 * ref:
+                w[I_C, g] = 0.5 * ref
     pb = outlet_pressure(u, n, prm, dz)
     w[I_P, n + 2] = 2.0 * pb - u[I_P, n - 1]
     w[I_P, n + 3] = 2.0 * pb - u[I_P, n - 2]
