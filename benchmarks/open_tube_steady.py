@@ -19,7 +19,7 @@ from granpde.analysis.open_tube import steady_ode
 from granpde.case import load_case
 from granpde.run import simulate
 
-OVER = {"inlet.perturbation": "none", "inlet.amplitude": 0.0, "inlet.frequency": None, "physics.wall_exponent": 5.0,
+OVER = {"inlet.speed": "feed", "inlet.perturbation": "none", "inlet.amplitude": 0.0, "inlet.frequency": None, "physics.wall_exponent": 5.0,
         "physics.mass_flow_rate": 5e-3, "domain.length": 0.1, "inlet.compactness": 0.58, "output.t_end": 2.0,
         "output.interval": 0.5}
 

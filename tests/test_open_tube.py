@@ -15,7 +15,7 @@ OPEN = CASES / "open_tube.toml"
 QUIET = {"inlet.perturbation": "none", "inlet.amplitude": 0.0, "inlet.frequency": None}
 # a short tube at 5 g/s with wall exponent 5: every grain characteristic points down,
 # linearly convectively unstable only (growth <= 0.92 1/s, far slower than the transit)
-DOWN = {**QUIET, "physics.wall_exponent": 5.0, "physics.mass_flow_rate": 5e-3, "domain.length": 0.1}
+DOWN = {**QUIET, "inlet.speed": "feed", "physics.wall_exponent": 5.0, "physics.mass_flow_rate": 5e-3, "domain.length": 0.1}
 
 
 def _case(**over):
@@ -227,5 +227,5 @@ def test_free_inlet_speed_is_a_neumann_condition():
     u[1, : m.n_cells] *= 1.01  # a faster column: the free inlet lets the feed follow it
     f = m.rhs(u)
     assert f[2, m.n_cells] == pytest.approx(case.physics.compactness * 1.01 * case.v0, rel=1e-12)
-    fed = GranularFlowPDE(_case(domain__points=32)).rhs(u)
+    fed = GranularFlowPDE(_case(domain__points=32, inlet__speed="feed")).rhs(u)
     assert fed[2, m.n_cells] == pytest.approx(case.physics.compactness * case.v0, rel=1e-12)  # W imposed
