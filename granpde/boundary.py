@@ -85,7 +85,7 @@ def constants(case) -> np.ndarray:
     return np.concatenate([np.array(head, dtype=float), omegas, phases])
 
 
-@njit(cache=True)
+@njit(cache=False)  # the indices depend on closures.CONSTANTS (another file): cached inside the kernels only
 def inlet_signal(tau, prm):
     """s(tau): sum of amp sin(omega_m tau + phi_m) over the inlet modes."""
     m = int(prm[K_NMODES])
@@ -95,7 +95,7 @@ def inlet_signal(tau, prm):
     return prm[K_AMP] * s
 
 
-@njit(cache=True)
+@njit(cache=False)  # the indices depend on closures.CONSTANTS (another file): cached inside the kernels only
 def outlet_pressure(u, n, prm, dz):
     """p at the outlet face z = L."""
     mode = int(prm[K_OUTLET])
@@ -112,7 +112,7 @@ def outlet_pressure(u, n, prm, dz):
     return r * (phi * v_b + 2.0 * kap * u[I_P, n - 1] / dz) / (1.0 + 2.0 * r * kap / dz)
 
 
-@njit(cache=True)
+@njit(cache=False)  # the indices depend on closures.CONSTANTS (another file): cached inside the kernels only
 def pad_open(u, prm, dz):
     """The cells of ``u`` (n_fields, N + N_EXTRA) with two ghost cells at each end: (n_fields, N + 4)."""
     nf = u.shape[0]
