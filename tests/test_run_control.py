@@ -105,19 +105,17 @@ def test_chunking_does_not_change_the_result(solver):
 
 
 # ------------------------------------------------------------------- signals
-def _wait_for_frames(path, n, proc, timeout=300):
-    """Until the run file at `path` holds n output times (or the process ended)."""
+def _wait_for_file(path, proc, settle: float, timeout=300):
+    """Until the run file exists (the run is stepping), then `settle` s more.
+
+    The file cannot be read while the run holds it open for writing (HDF5's
+    file lock), so its content is checked after the run ended.
+    """
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and proc.poll() is None:
-        if path.exists():
-            try:
-                with netCDF4.Dataset(path) as nc:
-                    if len(nc.dimensions["time"]) >= n:
-                        return
-            except OSError:  # being written
-                pass
+    while not path.exists() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.1)
-    raise AssertionError(f"{path} did not reach {n} output times")
+    assert path.exists() and proc.poll() is None, f"{path} did not appear"
+    time.sleep(settle)
 
 
 @pytest.mark.slow
@@ -128,8 +126,7 @@ def test_sigterm_during_a_long_compiled_interval_on_a_large_grid(tmp_path):
     proc = subprocess.Popen(GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), "-q",
                                        "--set", "domain.points=4096", "--set", "output.t_end=1"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _wait_for_frames(part, 1, proc)
-    time.sleep(2.0)  # inside the first interval's compiled steps
+    _wait_for_file(part, proc, settle=2.0)  # inside the first interval's compiled steps
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)  # before the fix: ~20 s, then a segfault
     assert proc.returncode == 143, err
@@ -288,7 +285,7 @@ def test_resume_after_sigkill_finds_the_part_file_and_ends_at_the_final_name(tmp
     over = ["--set", "domain.points=64", "--set", "output.t_end=2.0", "--set", "output.interval=0.002"]
     proc = subprocess.Popen(GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), "-q", *over],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    _wait_for_frames(part, 3, proc)
+    _wait_for_file(part, proc, settle=3.0)  # many 2 ms intervals of 64 points
     proc.kill()
     proc.communicate()
     with netCDF4.Dataset(part) as nc:
