@@ -114,7 +114,9 @@ def _wait_for_file(path, proc, settle: float, timeout=300):
     deadline = time.monotonic() + timeout
     while not path.exists() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.1)
-    assert path.exists() and proc.poll() is None, f"{path} did not appear"
+    if not path.exists() or proc.poll() is not None:
+        proc.kill()  # leave no run behind
+        raise AssertionError(f"{path} did not appear ({proc.communicate()[1]!r})")
     time.sleep(settle)
 
 
