@@ -156,7 +156,8 @@ def test_nan_and_inf_are_refused(where, value):
     assert_names(message, f"{section}.{key}", "must be finite")
 
 
-POSITIVE = [(s, k) for s, k, p in KEYS if p.check is not None and p.check(-1.0) == "must be > 0"]
+# real-valued keys (an integer key refuses -0.5 as "expected an integer" first)
+POSITIVE = [(s, k) for s, k, p in KEYS if p.kind != "int" and p.check is not None and p.check(-1.0) == "must be > 0"]
 
 
 @SETTINGS
