@@ -228,26 +228,27 @@ class ETDRK4Solver(SolverBase):
             cache[key] = {name: np.ascontiguousarray(c) for name, c in coef.items()}
         return cache["A"], cache[key]
 
-    def warm_up(self, data, dt) -> None:
-        """Coefficients for ``dt`` and the compiled loop (zero steps from ``data``)."""
+    def _setup(self, dt):
+        """(dt, compiled module, A, coefficients, basic state) for a step dt (default: :func:`default_dt`)."""
         if dt is None:
             dt = default_dt(self.pde, self.pde.case)
         model = self.pde
-        mod = compile_etd(model)
         A, cf = self.coefficients(dt)
         u0 = np.ascontiguousarray(model.family.basic_state(model.case), dtype=float)
+        return dt, compile_etd(model), A, cf, u0
+
+    def warm_up(self, data, dt) -> None:
+        """Coefficients for ``dt`` and the compiled loop (zero steps from ``data``)."""
+        model = self.pde
+        dt, mod, A, cf, u0 = self._setup(dt)
         u = np.ascontiguousarray(data, dtype=float)
         wh = mod.to_fourier(u, u0)
         mod.advance_etdrk4(wh, u, 0, cf["E"], cf["E2"], cf["Q"], cf["f1"], cf["f2"], cf["f3"], A, u0,
                            model.prm, model.mult, model.dz)
 
     def make_stepper(self, state, dt=None):
-        if dt is None:
-            dt = default_dt(self.pde, self.pde.case)
         model = self.pde
-        mod = compile_etd(model)
-        A, cf = self.coefficients(dt)
-        u0 = np.ascontiguousarray(model.family.basic_state(model.case), dtype=float)
+        dt, mod, A, cf, u0 = self._setup(dt)
         prm, mult, dz = model.prm, model.mult, model.dz
         self.info.update(dt=float(dt), steps=0, dt_adaptive=False, stochastic=False, method="etdrk4")
 
