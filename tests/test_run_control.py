@@ -284,10 +284,13 @@ def test_resume_of_a_complete_run_is_refused_unless_continued(tmp_path, granpde_
 def test_resume_after_sigkill_finds_the_part_file_and_ends_at_the_final_name(tmp_path, granpde_cli):
     out = tmp_path / "k.nc"
     part = tmp_path / "k.nc.part"
-    over = ["--set", "domain.points=64", "--set", "output.t_end=2.0", "--set", "output.interval=0.002"]
+    # ~10 s of stepping on an idle machine (64 points, 5000 intervals of 2 ms), so that the
+    # kill lands mid-run even on a fast machine (a 2 s run once finished before the kill).
+    over = ["--set", "domain.points=64", "--set", "output.t_end=10.0", "--set", "output.interval=0.002"]
     proc = subprocess.Popen(GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), "-q", *over],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    _wait_for_file(part, proc, settle=3.0)  # many 2 ms intervals of 64 points
+    _wait_for_file(part, proc, settle=1.0)
+    assert proc.poll() is None, "the run ended before it could be killed: lengthen output.t_end"
     proc.kill()
     proc.communicate()
     with netCDF4.Dataset(part) as nc:
@@ -296,7 +299,7 @@ def test_resume_after_sigkill_finds_the_part_file_and_ends_at_the_final_name(tmp
     r = granpde_cli("run", "--resume", out, "-q", timeout=900)
     assert r.returncode == 0, r.stderr
     assert out.exists() and not part.exists()
-    case = load_case(CASES / "default.toml", {"domain.points": 64, "output.t_end": 2.0, "output.interval": 0.002})
+    case = load_case(CASES / "default.toml", {"domain.points": 64, "output.t_end": 10.0, "output.interval": 0.002})
     reference = simulate(case)
     with netCDF4.Dataset(out) as nc:
         assert nc.status == "complete" and "resumed at" in nc.history
