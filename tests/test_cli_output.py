@@ -92,3 +92,46 @@ def test_info_prints_derived_quantities(granpde_cli):
 def test_python_m_granpde_version(granpde_cli):
     r = granpde_cli("--version")
     assert r.returncode == 0 and r.stdout.strip()
+
+
+
+def test_entry_ends_quietly_on_a_closed_pipe(monkeypatch):
+    """In-process: standard output is a pipe whose reader is gone; entry() returns 141, raises nothing."""
+    import os
+    import sys
+
+    from granpde.cli import EXIT_BROKEN_PIPE, entry
+
+    r, w = os.pipe()
+    os.close(r)
+    out = os.fdopen(w, "w")
+    monkeypatch.setattr(sys, "stdout", out)
+    monkeypatch.setattr(sys, "argv", ["granpde", "info", "default"])
+    try:
+        assert entry() == EXIT_BROKEN_PIPE == 141
+    finally:
+        monkeypatch.undo()
+        try:
+            out.close()
+        except OSError:  # the buffer still holds text for the closed pipe
+            pass
+
+
+@pytest.mark.slow
+def test_a_closed_pipe_ends_quietly(tmp_path):
+    """``granpde info CASE | head`` as a user runs it: the reader is gone before the first write (no race), the command
+    ends with 141 (128 + SIGPIPE) and no BrokenPipeError traceback; with the reader there, exit 0."""
+    import subprocess
+    import sys
+
+    from granpde.cli import EXIT_BROKEN_PIPE
+
+    cmd = [sys.executable, "-m", "granpde", "info", "default"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the only read end: every write of the child now fails with EPIPE
+    err = proc.stderr.read().decode()
+    proc.stderr.close()
+    assert proc.wait(timeout=300) == EXIT_BROKEN_PIPE == 141, err
+    assert "Traceback" not in err and "BrokenPipeError" not in err, err
+    full = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert full.returncode == 0 and "basic grain speed v_0" in full.stdout, full.stderr

@@ -3,7 +3,8 @@
 Exit status: 0 success, 1 a run that stopped early (the file keeps what was
 computed, with the reason), 2 invalid input or a run refused by the
 pre-flight check (one line naming the key), 130 / 143 a run interrupted by
-SIGINT / SIGTERM (:mod:`granpde.cli.run`).
+SIGINT / SIGTERM (:mod:`granpde.cli.run`), 141 standard output closed by its
+reader (``granpde info CASE | head``: no traceback).
 
 Each sub-command is a module of this package with ``add_parser(subparsers)``
 (which sets ``func``, returning the exit status) and is listed in
@@ -19,7 +20,7 @@ from .._version import __version__, record_command
 from ..parameters import CaseError
 from . import calibrate, cases, dispersion, growth, info, plot, plugs, regime, run, sweep, verify
 
-__all__ = ["COMMANDS", "build_parser", "entry", "main"]
+__all__ = ["COMMANDS", "EXIT_BROKEN_PIPE", "build_parser", "entry", "main"]
 
 #: sub-commands, in the order ``granpde --help`` lists them
 COMMANDS = (run, info, dispersion, verify, plugs, regime, calibrate, sweep, plot, growth, cases)
@@ -34,12 +35,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: exit status when the reader of standard output went away (``granpde info CASE | head``): 128 + SIGPIPE,
+#: what a shell reports for a tool that SIGPIPE ended
+EXIT_BROKEN_PIPE = 141
+
+
 def entry() -> int:
     """Console entry point: :func:`main`, then, once ``granpde run`` has closed its file, an exit
-    without the interpreter's teardown (which took 1-3 s on a loaded machine, after a Ctrl-C too)."""
+    without the interpreter's teardown (which took 1-3 s on a loaded machine, after a Ctrl-C too).
+
+    A closed pipe on standard output ends the command quietly with :data:`EXIT_BROKEN_PIPE`
+    (the handling the Python docs give for SIGPIPE: Python ignores the signal, so a write
+    raises BrokenPipeError; stdout is pointed at /dev/null so the final flush cannot raise again).
+    """
     import os
 
-    code = main()
+    try:
+        code = main()
+        sys.stdout.flush()
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
     if run.FINISHED["closed"]:
         sys.stdout.flush()
         sys.stderr.flush()
