@@ -140,6 +140,33 @@ def test_movie_gif_has_every_frame(granpde_files, tmp_path):
         plotting.movie(plotting.RunView(ds), tmp_path / "m.avi")
 
 
+
+@pytest.mark.slow
+def test_movie_mp4_is_a_valid_h264_file_without_a_system_ffmpeg(tmp_path, monkeypatch, capsys):
+    """``granpde plot RUN --movie m.mp4`` with no ffmpeg on the PATH: the imageio-ffmpeg binary writes it;
+    the file is an MP4 (ftyp, moov, avc1) whose decoded frames are the movie's, non-blank, and move."""
+    import imageio_ffmpeg
+
+    monkeypatch.setenv("PATH", str(tmp_path / "empty"))  # no system ffmpeg
+    assert plotting.ffmpeg_executable() == imageio_ffmpeg.get_ffmpeg_exe()
+    c = 0.05
+    ds = synthetic(np.linspace(0, 1, 12), lambda t, z: 1e-3 * np.cos(2 * np.pi * 2 * (z - c * t) / L))
+    run = tmp_path / "wave.nc"
+    ds.to_netcdf(run)
+    out = tmp_path / "m.mp4"
+    assert main(["plot", str(run), "--movie", str(out), "--fps", "6"]) == 0
+    assert "(12 frames)" in capsys.readouterr().out
+    data = out.read_bytes()
+    assert data[4:8] == b"ftyp" and b"moov" in data and b"avc1" in data
+    assert imageio_ffmpeg.count_frames_and_secs(str(out)) == (12, pytest.approx(2.0))
+    reader = imageio_ffmpeg.read_frames(str(out))
+    meta = next(reader)
+    w, h = meta["size"]
+    frames = [np.frombuffer(f, dtype=np.uint8).reshape(h, w, 3).astype(float) for f in reader]
+    assert len(frames) == 12
+    assert frames[0].std() > 5  # not blank
+    assert np.abs(frames[-1] - frames[0]).mean() > 0.1  # the profile moved between the first and last frame
+
 def test_dispersion_figure_limits_follow_the_data(granpde_files, tmp_path):
     ds = plotting.open_file(granpde_files["dispersion"])
     fig = plotting.plot(ds)

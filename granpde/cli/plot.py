@@ -104,6 +104,6 @@ def add_parser(sub):
     g.add_argument("--profiles", metavar="T1,T2,...", help="times (s) of the profile panel (default: start, middle, end)")
     g.add_argument("--no-plugs", action="store_true", help="do not mark the detected plugs")
     g.add_argument("--spectrum", action="store_true", help="mode amplitudes |c_m(t)| against t and the k-omega diagram")
-    g.add_argument("--movie", metavar="OUT.gif|OUT.mp4", help="animate the profiles (Pillow for .gif, ffmpeg for .mp4)")
+    g.add_argument("--movie", metavar="OUT.gif|OUT.mp4", help="animate the profiles (Pillow for .gif; .mp4: ffmpeg on the PATH or from imageio-ffmpeg, granpde[movies])")
     g.add_argument("--fps", type=int, default=15, help="frames per second of --movie (default 15)")
     p.set_defaults(func=cmd_plot)

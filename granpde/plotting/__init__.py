@@ -10,7 +10,18 @@ from __future__ import annotations
 
 from .common import FORMATS, case_values, file_kind, open_file, save, scene
 from .dispersion import dispersion
-from .run import RunView, amplitude_history, k_omega, mode_amplitudes, movie, overview, profiles, spacetime, spectrum
+from .run import (
+    RunView,
+    amplitude_history,
+    ffmpeg_executable,
+    k_omega,
+    mode_amplitudes,
+    movie,
+    overview,
+    profiles,
+    spacetime,
+    spectrum,
+)
 from .sweep import sweep
 from .verify import fits, verify
 
@@ -31,6 +42,7 @@ __all__ = [
     "k_omega",
     "spectrum",
     "movie",
+    "ffmpeg_executable",
     "dispersion",
     "verify",
     "fits",

@@ -29,6 +29,7 @@ __all__ = [
     "k_omega",
     "spectrum",
     "movie",
+    "ffmpeg_executable",
 ]
 
 #: colour-scale choices of the space-time diagram
@@ -355,25 +356,54 @@ def spectrum(view: RunView, modes: int = 6):
 
 
 # ----------------------------------------------------------------- movies
+def ffmpeg_executable() -> str | None:
+    """The ffmpeg that writes .mp4 movies: matplotlib's ``animation.ffmpeg_path`` if it runs (``ffmpeg`` on
+    the PATH by default), else the binary the imageio-ffmpeg wheel ships (``pip install granpde[movies]``,
+    part of ``[test]``), else None."""
+    import shutil
+
+    from matplotlib import rcParams
+
+    found = shutil.which(rcParams["animation.ffmpeg_path"])
+    if found:
+        return found
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return None
+    try:
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    except RuntimeError:  # the wheel has no binary for this platform
+        return None
+
+
 def movie(view: RunView, path, fps: int = 15, max_frames: int = 300):
-    """Animate the profiles of the window into ``path`` (.gif with Pillow, .mp4 with ffmpeg).
+    """Animate the profiles of the window into ``path`` (.gif with Pillow, .mp4 with ffmpeg: H.264, yuv420p).
+
+    The ffmpeg is :func:`ffmpeg_executable`'s: on the PATH, or the one the
+    imageio-ffmpeg wheel ships, so a plain ``pip install granpde[movies]``
+    writes mp4 on a machine without a system ffmpeg.
 
     Raises
     ------
     ValueError
-        Unknown extension, or .mp4 without ffmpeg on the PATH.
+        Unknown extension, or .mp4 with no ffmpeg found.
     """
     from pathlib import Path
 
-    from matplotlib import animation
+    from matplotlib import animation, rc_context
 
     path = Path(path)
     ext = path.suffix.lower()
+    settings = {}
     if ext == ".gif":
         writer = animation.PillowWriter(fps=fps)
     elif ext in (".mp4", ".m4v", ".mov"):
-        if not animation.writers.is_available("ffmpeg"):
-            raise ValueError(f"{path}: writing {ext} needs ffmpeg on the PATH (not found); write a .gif instead (Pillow)")
+        exe = ffmpeg_executable()
+        if exe is None:
+            raise ValueError(f"{path}: writing {ext} needs ffmpeg: pip install 'granpde[movies]' (imageio-ffmpeg "
+                             f"ships one) or put ffmpeg on the PATH; or write a .gif (Pillow)")
+        settings["animation.ffmpeg_path"] = exe
         writer = animation.FFMpegWriter(fps=fps, codec="h264", extra_args=["-pix_fmt", "yuv420p"])
     else:
         raise ValueError(f"{path}: movie format from the extension: .gif (Pillow) or .mp4 (ffmpeg), got {ext!r}")
@@ -399,5 +429,6 @@ def movie(view: RunView, path, fps: int = 15, max_frames: int = 300):
 
     anim = animation.FuncAnimation(fig, draw, frames=frames, blit=False)
     path.parent.mkdir(parents=True, exist_ok=True)
-    anim.save(str(path), writer=writer, dpi=100)
+    with rc_context(settings):  # FFMpegWriter runs rcParams["animation.ffmpeg_path"]
+        anim.save(str(path), writer=writer, dpi=100)
     return path, len(frames)
