@@ -55,8 +55,8 @@ SIGNALS = ("none", "tone", "noise")
 
 # indices of the boundary constants appended to the constants vector
 _B = len(closures.CONSTANTS)
-(K_CIN, K_VIN, K_PIN, K_OUTLET, K_POUT, K_ROUT, K_AMP, K_NMODES, K_VFREE) = range(_B, _B + 9)
-K_MODES = _B + 9  # then n_modes frequencies (rad/s) and n_modes phases
+(K_CIN, K_VIN, K_PIN, K_OUTLET, K_POUT, K_ROUT, K_AMP, K_NMODES, K_VFREE, K_FREE_EXIT) = range(_B, _B + 10)
+K_MODES = _B + 10  # then n_modes frequencies (rad/s) and n_modes phases
 
 
 def constants(case) -> np.ndarray:
@@ -81,7 +81,8 @@ def constants(case) -> np.ndarray:
     mode = OUTLETS.index(ob.condition)
     p_out = ob.pressure_drop / ph.p_atm if ob.condition == "pressure_drop" else 0.0
     r_out = ob.resistance / ph.p_atm if ob.condition == "porous_plug" else 0.0
-    head = [c_in, v_in, 0.0, float(mode), p_out, r_out, amp, float(omegas.size), float(inl.speed == "free")]
+    head = [c_in, v_in, 0.0, float(mode), p_out, r_out, amp, float(omegas.size), float(inl.speed == "free"),
+            float(ob.grains == "free_exit")]
     return np.concatenate([np.array(head, dtype=float), omegas, phases])
 
 
@@ -133,12 +134,19 @@ def pad_open(u, prm, dz):
             w[r, 0] = u[r, 1]
         w[r, n + 2] = 2.0 * u[r, n - 1] - u[r, n - 2]
         w[r, n + 3] = 3.0 * u[r, n - 1] - 2.0 * u[r, n - 2]
+    if nf > I_C and prm[K_FREE_EXIT] > 0.0:
+        # free exit: c even about the last cell's centre, so that the granular pressure puts
+        # no force on the last cell (v_zz = 0 there already: no viscous force either)
+        w[I_C, n + 2] = u[I_C, n - 2]
+        w[I_C, n + 3] = u[I_C, n - 3]
     if nf > I_C:
         # the granular pressure Pi0 c/(c_max - c) is singular at c_max: an extrapolated ghost
         # must not reach it (a plug at an end would otherwise be pushed into the tube by a
         # ghost past close packing); inactive for moderate gradients, so the linear theory holds
         cmax = prm[closures.K_CMAX]
         for g, ref in ((0, u[I_C, 0]), (1, u[I_C, 0]), (n + 2, u[I_C, n - 1]), (n + 3, u[I_C, n - 1])):
+            if g > 1 and prm[K_FREE_EXIT] > 0.0:
+                continue  # the free exit's ghosts are cell values: no limit
             hi = 0.5 * (cmax + ref)
             if w[I_C, g] > hi:
                 w[I_C, g] = hi
@@ -148,6 +156,32 @@ def pad_open(u, prm, dz):
     w[I_P, n + 2] = 2.0 * pb - u[I_P, n - 1]
     w[I_P, n + 3] = 2.0 * pb - u[I_P, n - 2]
     return w
+
+
+@njit(cache=False)  # the indices depend on closures.CONSTANTS (another file): cached inside the kernels only
+def outlet_faces(uf, w, prm, rows):
+    """Free exit: the upwinded rows' values on the outlet face from the cells only.
+
+    ``uf`` holds the face values of the padded state ``w``; the outlet face
+    is padded face n + 1.  Its grains come from the tube, so with v >= 0 the
+    face value is the linear extrapolation 3/2 u_{N-1} - 1/2 u_{N-2} (second
+    order, clipped to [0, 2 u_{N-1}] as in the interior) instead of the
+    reconstruction through the reflected ghost (first order).
+    """
+    if prm[K_FREE_EXIT] <= 0.0:
+        return
+    n = w.shape[1] - 4
+    j = n + 1
+    if uf[I_V, j] < 0.0:
+        return
+    for r in rows:
+        last = w[r, n + 1]
+        f = 1.5 * last - 0.5 * w[r, n]
+        if f < 0.0:
+            f = 0.0
+        elif f > 2.0 * last:
+            f = 2.0 * last
+        uf[r, j] = f
 
 
 def conserved_fluxes(family) -> tuple[tuple[str, ...], tuple[str, ...]]:

@@ -99,7 +99,7 @@ def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic"
             expr = f"_c.{term.weight.__name__}(u, prm) * {expr}"
         lines.append(f"    out[{term.field}] += {expr}  # {term.name}")
     if family.flux_terms:
-        lines.extend(_flux_source(family))
+        lines.extend(_flux_source(family, is_open))
     if is_open:
         lines.extend(_open_source(family))
         force = f"    _c.{family.forcing.__name__}(u[:, :n], out[:, :n], prm)" if family.forcing is not None else "    pass"
@@ -115,7 +115,7 @@ def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic"
     return "\n".join(lines) + "\n"
 
 
-def _flux_source(family: closures.Family) -> list[str]:
+def _flux_source(family: closures.Family, is_open: bool = False) -> list[str]:
     """Lines of the flux-form terms: face states, fluxes, conservative differences.
 
     Face j + 1/2: rows in ``family.upwind_faces`` are reconstructed upwind of
@@ -130,6 +130,8 @@ def _flux_source(family: closures.Family) -> list[str]:
             lines.append(f"    uf[{row}] = _s.face_average(u[{row}])")
     for row in family.upwind_faces:
         lines.append(f"    uf[{row}] = _s.face_upwind3(u[{row}], uf[{I_V}])")
+    if is_open and family.upwind_faces:
+        lines.append(f"    _b.outlet_faces(uf, u, prm, {tuple(family.upwind_faces)!r})")
     for row in range(nf):
         lines.append(f"    gf[{row}] = _s.face_gradient(u[{row}], dz)")
     done = set()

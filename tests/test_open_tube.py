@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from granpde import linear
+from granpde import closures, linear
 from granpde.analysis.open_tube import steady_ode
 from granpde.case import load_case
 from granpde.model import GranularFlowPDE
@@ -38,6 +38,7 @@ def _case(**over):
         ({"outlet.condition": "pressure_drop", "outlet.pressure_drop": -2e5}, "outlet.pressure_drop"),
         ({"inlet.compactness": 1.2}, "inlet.compactness"),
         ({"inlet.perturbation": "chirp"}, "inlet.perturbation"),
+        ({"outlet.grains": "sealed"}, "outlet.grains"),
     ],
 )
 def test_open_keys_are_validated(over, key):
@@ -100,6 +101,51 @@ def test_jacobian_pattern_holds_every_entry():
     assert np.abs(J - ref).max() <= 1e-6 * np.abs(ref).max()
 
 
+def test_free_exit_puts_no_contact_force_on_the_last_cell():
+    """outlet.grains = free_exit: the last cell's momentum has no granular-pressure or viscous force,
+    and the grains leave with the outlet-face value 3/2 c_{N-1} - 1/2 c_{N-2} (exact for linear c)."""
+    case = _case(domain__points=32, **{k.replace(".", "__"): v for k, v in QUIET.items()})
+    m = GranularFlowPDE(case)
+    n = m.n_cells
+    u = m.uniform_state()
+    u[2, :n] = 0.6 + 0.02 * (m.z / case.length) ** 2  # c rising towards the outlet (a plug arriving)
+    u[1, :n] = case.v0 * (1 + 0.1 * m.z / case.length)
+    f = m.rhs(u)
+    c_face = 1.5 * u[2, n - 1] - 0.5 * u[2, n - 2]
+    v_face = 1.5 * u[1, n - 1] - 0.5 * u[1, n - 2]
+    np.testing.assert_allclose(f[2, n + 1], c_face * v_face, rtol=1e-13)  # grain volume leaving
+    # the contact forces scale with Pi_0 and eta: triple both (same kernels, other constants)
+    stiffer = GranularFlowPDE(case)
+    stiffer.prm[closures.K_PI0] *= 3.0
+    stiffer.prm[closures.K_ETA] *= 3.0
+    f3 = stiffer.rhs(u)
+    assert abs(f3[1, n - 1] - f[1, n - 1]) < 1e-12 * abs(f[1, n - 1])  # the last cell: no contact force
+    assert abs(f3[1, n - 2] - f[1, n - 2]) > 1e-3 * abs(f[1, n - 2])  # the cell above feels them
+    ext = GranularFlowPDE(case.with_overrides({"outlet.grains": "extrapolated"}))
+    e1 = ext.rhs(u)
+    ext.prm[closures.K_PI0] *= 3.0
+    assert abs(ext.rhs(u)[1, n - 1] - e1[1, n - 1]) > 1e-3 * abs(e1[1, n - 1])  # extrapolated: it does
+
+
+@pytest.mark.slow
+def test_shipped_open_tube_runs_20_s_with_plugs_through_the_outlet():
+    """cases/open_tube.toml as shipped: 20 s complete, plugs reach the outlet, budgets to 1e-8.
+
+    With outlet.grains = extrapolated the same run stopped at t = 10.66 s (a plug jammed at z = L)."""
+    from granpde.analysis.open_tube import mass_budget
+    from granpde.run import simulate
+
+    case = load_case(OPEN)
+    assert case.output.t_end >= 20.0 and case.outlet.grains == "free_exit"
+    ds = simulate(case)
+    assert ds.attrs["status"] == "complete" and float(ds.attrs["t_final"]) == case.output.t_end
+    assert float(ds.c.max()) > 0.63  # plugs formed (c_0 = 0.6, c_max = 0.64)
+    assert float(ds.c.isel(z=-1).max()) > 0.62  # and left through the outlet (measured 0.629)
+    budget = mass_budget(ds, case)
+    assert budget["grain"] < 1e-8 and budget["air"] < 1e-8  # measured 3.0e-15 and 3.3e-10
+    assert budget["grain_through"] > 0.5  # most of a tube's content passed through
+
+
 # ----------------------------------------------------------- conservation
 def _budget(ds, case):
     dz, g = case.dz, case.physics.gamma
@@ -144,8 +190,10 @@ def test_steady_state_matches_its_ode_in_z():
     (ec1, ep1), (ec2, ep2) = errors
     p_scale = np.abs(sol.sol(np.linspace(0, case.length, 50))[2]).max()
     assert p_scale > 1e-5  # the inlet compactness drives a real pressure profile
-    assert ec1 < 1e-7 and ep1 < 1e-3 * p_scale  # measured 4.8e-8 (c_0 - c_in = 0.02) and 1.2e-4 p_scale
-    assert ec2 < 0.6 * ec1  # first order in c (the outlet extrapolation)
+    # free exit (outlet.grains default), benchmarks/open_tube_steady.py: c 3.7e-8, 1.17e-8 (c_0 - c_in = 0.02),
+    # p 5.3e-9, 1.33e-9 = 1.2e-4, 2.9e-5 p_scale on 100, 200 cells
+    assert ec1 < 1e-7 and ep1 < 1e-3 * p_scale
+    assert ec2 < 0.5 * ec1  # at least first order in c (measured ratio 0.32)
     assert ep2 < 0.3 * ep1  # second order in p
 
 
@@ -165,7 +213,7 @@ def test_a_pulse_leaves_through_the_outlet_without_reflection():
     pulse = np.abs(out[0.2] - 0.6).max()
     reflected = np.abs(out[0.1] - out[0.2][:, :200]).max()
     assert pulse > 5e-5
-    assert reflected < 1e-2 * pulse  # measured: 0.59 %
+    assert reflected < 1e-2 * pulse  # measured 0.81 % (free exit; 0.79 % extrapolated)
 
 
 # ---------------------------------------------------------- spatial theory

@@ -122,7 +122,9 @@ def steady_ode(case, c_in: float):
     p_z = ((1-c) v - m_a (1+p)^(-1/gamma)) c^2/(K_0 P_0 (1-c)^3) and the
     momentum equation is a second-order ODE for v.  Unknowns v, w = v_z, p
     and the parameter m_a; v(0) = v_in, p(0) = p(L) = 0 (atmospheric ends),
-    v_zz(L) = 0 (the outflow condition).  ``inlet.speed = feed``, gravity.
+    and the grains' outflow condition (``outlet.grains``): ``free_exit``
+    eta v_zz = Pi'(c) c_z at z = L (no contact-stress gradient),
+    ``extrapolated`` v_zz(L) = 0.  ``inlet.speed = feed``, gravity.
 
     Returns
     -------
@@ -149,7 +151,14 @@ def steady_ode(case, c_in: float):
         return np.vstack([w, wz, pz])
 
     def bc(ya, yb, par):
-        return np.array([ya[0] - v_in, ya[2], yb[2], rhs(case.length, yb[:, None], par)[1, 0]])
+        v_zz = rhs(case.length, yb[:, None], par)[1, 0]
+        if case.outlet.grains == "free_exit":
+            # no contact-stress gradient at z = L: eta v_zz - Pi'(c) c_z = 0, c_z = -q v_z/v^2
+            c = q / yb[0]
+            outlet = eta * v_zz + Pi0 * cm / (cm - c) ** 2 * q * yb[1] / yb[0] ** 2
+        else:
+            outlet = v_zz
+        return np.array([ya[0] - v_in, ya[2], yb[2], outlet])
 
     z = np.linspace(0, case.length, 400)
     sol = solve_bvp(rhs, bc, z, np.vstack([v_in + 0 * z, 0 * z, 0 * z]), p=[(1 - c0) * v0], tol=1e-9, max_nodes=100000)
