@@ -16,13 +16,19 @@ inlet, z = 0 (the hopper):
     top throttles the feed).  ``s`` is the inlet signal: 0, a tone sin(2 pi f tau) or
     band-limited white noise sqrt(2/M) sum_m sin(2 pi m f_max tau / M + phi_m).
 outlet, z = L:
-    c, v: linear extrapolation (g_N = 2 u_{N-1} - u_{N-2}, g_{N+1} = 3 u_{N-1} -
-    2 u_{N-2}): the grains leave at their own speed, no value is imposed;
-    u_zz = 0 on the last cell is exact for every linear profile, so a smooth
-    outgoing wave is reflected only at second order in k dz.  Every
-    compactness ghost (both ends) is kept in [c_b/2, (c_b + c_max)/2], c_b
-    the adjacent cell, so that no ghost reaches close packing, where the
-    granular pressure is singular.
+    c, v (``outlet.grains``): ``free_exit`` (default) puts no contact force
+    on the last cell -- c even about its centre (g_N = u_{N-2}, g_{N+1} =
+    u_{N-3}: no granular-pressure gradient there) and v linearly extrapolated
+    (v_zz = 0: no viscous force) -- so the contact stress Pi(c) - eta v_z of
+    the column passes through the exit unchanged, and the compactness on the
+    outlet face is taken from the tube, 3/2 c_{N-1} - 1/2 c_{N-2}
+    (:func:`outlet_faces`, second order).  ``extrapolated``: c and v linear
+    (g_N = 2 u_{N-1} - u_{N-2}, g_{N+1} = 3 u_{N-1} - 2 u_{N-2}); with it a
+    plug reaching the outlet pushes the last cell back through its own
+    granular-pressure gradient and compacts there to c_max.  The compactness
+    ghosts that are extrapolated (inlet; outlet with ``extrapolated``) are
+    kept in [c_b/2, (c_b + c_max)/2], c_b the adjacent cell, so that none
+    reaches close packing, where the granular pressure is singular.
     p: Dirichlet p = p_out: ``atmospheric`` (0), ``pressure_drop``
     (Delta P/P_0 imposed) or ``porous_plug``: P_b - P_atm = R u_a, u_a the
     air superficial velocity through the outlet face (Darcy through a plug of
