@@ -244,6 +244,35 @@ def test_instability_character():
         linear.polynomial_matrix(load_case(CASES / "plug_train.toml"))
 
 
+@pytest.mark.slow
+def test_inlet_tone_grows_at_the_complex_k_rate():
+    """cases/open_tube_convective.toml: an inlet tone's growth along the tube against -Im k(omega).
+
+    Lock-in over the last second (4 periods), log-linear fit over 0.1-0.3 m; measured 10.0097 1/m
+    against 9.99487 (semi-discrete) and 10.0127 (continuous), Re k 56.45 against 56.36 1/m."""
+    from granpde.analysis.open_tube import tone_growth
+    from granpde.run import simulate
+
+    case = load_case(CASES / "open_tube_convective.toml")
+    ds = simulate(case)
+    res = tone_growth(ds, case, case.inlet.frequency, 1.0, (0.1, 0.3))
+    assert res["discrete"]["growth"] > 5.0  # a real spatial amplification (e^4 over the tube)
+    assert res["rel_error_discrete"] < 1e-2 and res["rel_error_continuous"] < 1e-2
+    assert abs(res["measured_k"] - res["discrete"]["k"].real) < 1e-2 * res["discrete"]["k"].real
+    assert res["fit_residual"] < 0.05  # log|a| is a straight line (0.0096 measured)
+
+
+@pytest.mark.slow
+def test_the_fed_convective_tube_has_a_growing_global_mode():
+    """With the feeder imposing v at z = 0 the convective tube has a real growing global mode; free, none."""
+    from granpde.analysis.open_tube import global_modes
+
+    fed = global_modes(load_case(CASES / "open_tube_convective.toml", {"inlet.speed": "feed", "domain.points": 200}), 1)
+    free = global_modes(load_case(CASES / "open_tube_convective.toml", {"domain.points": 200}), 1)
+    assert fed[0].real > 1.0 and abs(fed[0].imag) < 1e-6  # 2.769 1/s
+    assert free[0].real < -1.0  # -8.00 1/s
+
+
 def test_resume_restores_the_boundary_columns(tmp_path):
     """An open run resumed half-way (rk4) ends bit-identical to the uninterrupted one, budgets included."""
     import json

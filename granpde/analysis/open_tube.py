@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import linear
 
-__all__ = ["mass_budget", "steady_ode", "tone_growth", "tone_profile", "weight_share"]
+__all__ = ["global_modes", "mass_budget", "steady_ode", "tone_growth", "tone_profile", "weight_share"]
 
 
 def mass_budget(ds, case) -> dict:
@@ -92,6 +92,38 @@ def tone_growth(ds, case, frequency: float, window: float, z_range: tuple[float,
         out[name] = {"growth": float(br["spatial_growth"][0]), "k": complex(br["k_growing"][0])}
         out[f"rel_error_{name}"] = abs(slope - out[name]["growth"]) / abs(out[name]["growth"])
     return out
+
+
+def global_modes(case, count: int = 4) -> np.ndarray:
+    """The least stable eigenvalues (1/s) of the open tube's discrete Jacobian at the uniform state.
+
+    Central differences of the compiled right-hand side (with its boundary
+    ghosts) in each cell value, step 1e-6 of the field's scale; the extra
+    columns (flux integrals, inlet clock) are left out.  A growing global
+    mode (Re > 0) of a convectively unstable tube is a feedback through its
+    two ends, not the local instability: it swamps an inlet tone.
+
+    Returns
+    -------
+    ndarray (count,), complex, sorted by decreasing real part
+    """
+    from ..model import GranularFlowPDE
+
+    model = GranularFlowPDE(case)
+    u0 = model.uniform_state()
+    n = model.n_cells
+    nf = u0.shape[0]
+    scale = np.abs(model.basic_state_scale())
+    J = np.empty((nf * n, nf * n))
+    for a in range(nf):
+        h = 1e-6 * scale[a]
+        for i in range(n):
+            up, um = u0.copy(), u0.copy()
+            up[a, i] += h
+            um[a, i] -= h
+            J[:, a * n + i] = ((model.rhs(up) - model.rhs(um))[:, :n] / (2.0 * h)).ravel()
+    lam = np.linalg.eigvals(J)
+    return lam[np.argsort(-lam.real)][:count]
 
 
 def weight_share(ds, case, t_from: float | None = None) -> dict:
