@@ -41,8 +41,11 @@ __all__ = [
     "file_attributes",
     "global_attributes",
     "granpde_version",
+    "key_coordinate",
     "open_run",
+    "table_variables",
     "time_units",
+    "variable_attrs",
     "versions",
     "write_dataset",
 ]
@@ -220,6 +223,47 @@ def global_attributes(case, solver_info: dict, now: datetime.datetime | None = N
     return attrs
 
 
+def variable_attrs(table: dict, name: str) -> dict:
+    """CF attributes of ``name`` from a metadata table ``name -> (units, long_name[, standard_name])``.
+
+    Every table of variables a granpde file holds (:data:`VARIABLES`,
+    :data:`BOUNDARY_VARIABLES`, the regime map's and the sweep's) goes
+    through here, so each variable gets ``units`` and ``long_name`` the same way.
+    """
+    units, long_name, *rest = table[name]
+    attrs = {"units": units, "long_name": long_name}
+    if rest and rest[0]:
+        attrs["standard_name"] = rest[0]
+    return attrs
+
+
+def table_variables(table: dict, dims, data: dict) -> dict:
+    """``{name: (dims, data[name], attrs)}`` for every name of ``table`` (:func:`variable_attrs`): Dataset variables."""
+    return {name: (tuple(dims), data[name], variable_attrs(table, name)) for name in table}
+
+
+def key_coordinate(key: str, values) -> tuple[np.ndarray, dict]:
+    """A case key's values as a coordinate (regime maps, sweeps): ``(array, attrs)``.
+
+    ``units`` and ``long_name`` come from the parameter table
+    (:data:`granpde.parameters.PARAMETERS`; ``"1"`` for dimensionless,
+    boolean and text keys), ``granpde_key`` names the key; booleans are
+    stored as 0/1 (int8), text as Python strings (:func:`write_dataset` and
+    the sweep writer keep strings off coordinates).
+    """
+    from .parameters import PARAMETERS, split_key
+
+    section, name = split_key(key)
+    par = PARAMETERS[section][name]
+    arr = np.asarray(list(values))
+    if arr.dtype.kind == "b":
+        arr = arr.astype(np.int8)
+    elif arr.dtype.kind in "US":
+        arr = arr.astype(object)
+    units = (par.unit or "1") if par.kind in ("float", "int") else "1"
+    return arr, {"units": units, "long_name": par.description, "granpde_key": key}
+
+
 def write_dataset(ds, path) -> Path:
     """Write a Dataset (dispersion, verify, sweep) as CF netCDF, via ``path.part`` moved into place.
 
@@ -287,9 +331,9 @@ class NetCDFWriter:
             var = ds.createVariable(name, "f8", ("time", "z"), zlib=True, complevel=1)
             self._describe(var, name)
         if self.boundary:
-            for name, (units, long_name) in BOUNDARY_VARIABLES.items():
+            for name in BOUNDARY_VARIABLES:
                 var = ds.createVariable(name, "f8", ("time",))
-                var.units, var.long_name = units, long_name
+                var.setncatts(variable_attrs(BOUNDARY_VARIABLES, name))
         for key, value in attrs.items():
             setattr(ds, key, value)
         self.ds = ds
@@ -297,11 +341,8 @@ class NetCDFWriter:
 
     @staticmethod
     def _describe(var, name):
-        units, long_name, standard = VARIABLES[name]
-        var.units = units
-        var.long_name = long_name
-        if standard:
-            var.standard_name = standard
+        for key, value in variable_attrs(VARIABLES, name).items():
+            setattr(var, key, value)
 
     @property
     def n_times(self) -> int:
@@ -409,13 +450,7 @@ def dataset_from_arrays(times, states, z, fields, attrs, P0, records=None):
             data_vars[name] = (("time",), np.array([r[name] for r in records], dtype=float))
     ds = xr.Dataset(data_vars, coords=coords, attrs=attrs)
     for name in list(ds.variables):
-        if name in BOUNDARY_VARIABLES:
-            ds[name].attrs.update(units=BOUNDARY_VARIABLES[name][0], long_name=BOUNDARY_VARIABLES[name][1])
-            continue
-        units, long_name, standard = VARIABLES[name]
-        ds[name].attrs.update(units=units, long_name=long_name)
-        if standard:
-            ds[name].attrs["standard_name"] = standard
+        ds[name].attrs.update(variable_attrs(BOUNDARY_VARIABLES if name in BOUNDARY_VARIABLES else VARIABLES, name))
     ds["time"].attrs.update(units=run_time_units(attrs), calendar="proleptic_gregorian", axis="T")
     ds["z"].attrs.update(positive="down", axis="Z")
     return ds

@@ -33,15 +33,36 @@ TINY_PLUGS = ["--set", "domain.points=32", "--set", "domain.length_over_D=12.5",
 TINY_VERIFY = ["--modes", "1,3", "--set", "domain.points=70", "--set", "output.t_end=0.05"]
 
 
+#: axes of a tiny regime map (granpde regime --map) and a tiny linear sweep (granpde sweep --linear)
+TINY_MAP = """[axes]
+"physics.grain_diameter" = [159e-6, 256e-6]
+"physics.mass_flow_rate" = [4e-4, 1e-3, 2.5e-3]
+"""
+TINY_SWEEP = f"""base = "{CASES / 'table1' / 'run01.toml'}"
+[axes]
+"physics.mass_flow_rate" = [4e-4, 1e-3, 2.5e-3]
+"physics.grain_diameter" = [159e-6, 256e-6]
+[linear]
+kD = {{ start = 0.05, stop = 8.0, num = 60 }}
+"""
+
+
 @pytest.fixture(scope="session")
 def granpde_files(tmp_path_factory):
-    """``{"run", "plug_run", "dispersion", "verify"}`` -> path of a tiny file written by the commands."""
+    """``{"run", "plug_run", "dispersion", "verify", "regime", "sweep"}`` -> path of a tiny file written by the
+    commands (the sweep: a linear one, in this process)."""
     from granpde.cli import main
 
     d = tmp_path_factory.mktemp("granpde_files")
-    files = {k: d / f"{k}.nc" for k in ("run", "plug_run", "dispersion", "verify")}
+    files = {k: d / f"{k}.nc" for k in ("run", "plug_run", "dispersion", "verify", "regime")}
     assert main(["run", str(CASES / "default.toml"), "-o", str(files["run"]), "-q", *TINY_RUN]) == 0
     assert main(["run", str(CASES / "plug_train.toml"), "-o", str(files["plug_run"]), "-q", *TINY_PLUGS]) == 0
     assert main(["dispersion", str(CASES / "paper_fig3.toml"), "--kD", "0:1:41", "-o", str(files["dispersion"])]) == 0
     assert main(["verify", str(CASES / "growth_check.toml"), *TINY_VERIFY, "-o", str(files["verify"])]) in (0, 1)
+    (d / "axes.toml").write_text(TINY_MAP)
+    assert main(["regime", str(CASES / "table1" / "run01.toml"), "--map", str(d / "axes.toml"),
+                 "-o", str(files["regime"])]) == 0
+    (d / "tiny_sweep.toml").write_text(TINY_SWEEP)
+    assert main(["sweep", str(d / "tiny_sweep.toml"), "--linear", "-o", str(d / "sweep"), "-q"]) == 0
+    files["sweep"] = d / "sweep" / "sweep.nc"
     return files

@@ -20,7 +20,8 @@ import pytest
 
 from .conftest import CASES, TINY_RUN
 
-KINDS = ("run", "plug_run", "dispersion", "verify")
+#: every kind of file granpde writes (the full sweep file: tests/test_sweep.py, with a dask client)
+KINDS = ("run", "plug_run", "dispersion", "verify", "regime", "sweep")
 BIN = Path(sys.executable).parent
 
 

@@ -64,6 +64,8 @@ MAP_VARIABLES = {
     "Lambda": ("s-1", "Darcy drag rate mu_a/(rho_s c_0 K(c_0)) of the air on the grains"),
     "c_kin_over_v0": ("1", "kinematic-wave speed over v_0, with the Darcy drag (air slaved)"),
 }
+#: over the axes other than the flow rate's, when the flow rate is an axis
+W_C = {"W_c": ("kg s-1", "flow rate where the fastest mode's celerity turns non-negative")}
 
 
 def kinematic_speed(case, m: float = 2.0) -> dict:
@@ -248,26 +250,15 @@ def regime_map(base, axes: dict, kD=DEFAULT_KD, progress=None):
             data[name][idx] = float(res[name])
         if progress is not None:
             progress(done, total)
-    coords = {}
-    for key, name, vals in zip(keys, names, values):
-        section, k = key.split(".")
-        from ..parameters import PARAMETERS
-
-        par = PARAMETERS[section][k]
-        arr = np.array([int(v) if isinstance(v, bool) else v for v in vals])
-        coords[name] = (name, arr, {"units": par.unit or "1", "long_name": par.description, "case_key": key})
-    dims = tuple(names)
-    ds = xr.Dataset(
-        {name: (dims, data[name], {"units": u, "long_name": ln}) for name, (u, ln) in MAP_VARIABLES.items()},
-        coords=coords,
-    )
+    coords = {name: (name, *io.key_coordinate(key, vals)) for key, name, vals in zip(keys, names, values)}
+    ds = xr.Dataset(io.table_variables(MAP_VARIABLES, names, data), coords=coords)
     if "physics.mass_flow_rate" in keys:
         w_dim = names[keys.index("physics.mass_flow_rate")]
         W = ds[w_dim].values
         wc = xr.apply_ufunc(
             lambda c: _crossings(W, c), ds["celerity"], input_core_dims=[[w_dim]], vectorize=True
         )
-        wc.attrs = {"units": "kg s-1", "long_name": "flow rate where the fastest mode's celerity turns non-negative"}
+        wc.attrs = io.variable_attrs(W_C, "W_c")
         ds["W_c"] = wc
     ds.attrs.update(
         io.file_attributes(

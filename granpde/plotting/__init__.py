@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from .common import FORMATS, case_values, file_kind, open_file, save, scene
 from .dispersion import dispersion
+from .regime import regime
 from .run import (
     RunView,
     amplitude_history,
@@ -47,6 +48,7 @@ __all__ = [
     "verify",
     "fits",
     "sweep",
+    "regime",
 ]
 
 
@@ -56,8 +58,8 @@ def plot(datasets, spectrum_view: bool = False, **run_options):
     Parameters
     ----------
     datasets : Dataset or list of Dataset
-        Several dispersion files or verify reports share one figure; runs
-        and sweeps take one.
+        Several dispersion files or verify reports share one figure; runs,
+        sweeps and regime maps take one.
     spectrum_view : bool
         Runs: mode amplitudes and the k-omega diagram instead of the space-time overview.
     **run_options
@@ -79,6 +81,8 @@ def plot(datasets, spectrum_view: bool = False, **run_options):
     ds = datasets[0]
     if kind == "sweep":
         return sweep(ds)
+    if kind == "regime":
+        return regime(ds)
     if kind != "run":
         raise ValueError(f"unknown granpde file kind {kind!r}")
     view_keys = ("field", "t", "frame", "celerity")

@@ -18,6 +18,7 @@ _SIGNATURES = {
     "run": ("time", "z"),
     "dispersion": ("omega_i_td",),
     "verify": ("omega_i_measured",),
+    "regime": ("celerity_over_v0", "c_kin_over_v0"),
 }
 
 
@@ -29,7 +30,7 @@ def open_file(path):
 
 
 def file_kind(ds) -> str:
-    """``"run"``, ``"dispersion"``, ``"verify"`` or ``"sweep"``: what wrote the Dataset.
+    """``"run"``, ``"dispersion"``, ``"verify"``, ``"sweep"`` or ``"regime"``: what wrote the Dataset.
 
     Raises
     ------

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..parameters import PARAMETERS, split_key
+from ..parameters import split_key
 
 __all__ = ["DIAGNOSTICS", "LINEAR_DIAGNOSTICS", "open_sweep", "sweep_dataset", "write_dataset"]
 
@@ -58,21 +58,13 @@ _TIMING = {
     "task_time": ("total_s", "s", "wall time of the whole task"),
 }
 STATUSES = ("complete", "stopped", "failed", "invalid", "pending")
-
-
-def _coord_attrs(key: str) -> dict:
-    section, name = split_key(key)
-    par = PARAMETERS[section][name]
-    return {"long_name": par.description, "granpde_key": key, "units": par.unit if par.kind in ("float", "int") else "1"}
-
-
-def _array(values):
-    arr = np.asarray(values)
-    if arr.dtype.kind == "b":
-        return arr.astype(np.int8)
-    if arr.dtype.kind in "US":
-        return arr.astype(object)
-    return arr
+#: every sweep: name -> (units, long name)
+_RECORD = {
+    "status": ("1", "outcome of the run"),
+    "message": ("1", "why the run ended (or the validation error)"),
+    "run_id": ("1", "SHA-256 (16 hex digits) of the validated case; runs/ID.json"),
+}
+_RETRIES = {"retries": ("1", "reschedules after a worker died (-1: unknown)")}
 
 
 def sweep_dataset(spec, points, records: dict, mode: str = "full", wall_s: float | None = None,
@@ -91,7 +83,7 @@ def sweep_dataset(spec, points, records: dict, mode: str = "full", wall_s: float
     """
     import xarray as xr
 
-    from ..io import file_attributes
+    from ..io import file_attributes, key_coordinate, table_variables
 
     dims = [d.name for d in spec.dims]
     shape = spec.shape
@@ -126,23 +118,16 @@ def sweep_dataset(spec, points, records: dict, mode: str = "full", wall_s: float
         if d.zipped:
             coords[d.name] = (d.name, np.arange(d.size), {"long_name": f"index along the zip group {d.name}"})
             for key, values in d.values.items():
-                coords[split_key(key)[1]] = (d.name, _array(values), _coord_attrs(key))
+                coords[split_key(key)[1]] = (d.name, *key_coordinate(key, values))
         else:
             key, values = next(iter(d.values.items()))
-            coords[d.name] = (d.name, _array(values), _coord_attrs(key))
-    variables = {
-        "status": (dims, status, {"long_name": "outcome of the run", "units": "1"}),
-        "message": (dims, message, {"long_name": "why the run ended (or the validation error)", "units": "1"}),
-        "run_id": (dims, run_id, {"long_name": "SHA-256 (16 hex digits) of the validated case; runs/ID.json",
-                                  "units": "1"}),
-    }
-    for name, (units, long_name) in table.items():
-        variables[name] = (dims, data[name], {"units": units, "long_name": long_name})
+            coords[d.name] = (d.name, *key_coordinate(key, values))
+    variables = table_variables(_RECORD, dims, {"status": status, "message": message, "run_id": run_id})
+    variables.update(table_variables(table, dims, data))
     if mode == "full":
-        variables["retries"] = (dims, retries, {"long_name": "reschedules after a worker died (-1: unknown)",
-                                                "units": "1"})
-        for name, (_, units, long_name) in _TIMING.items():
-            variables[name] = (dims, timing[name], {"units": units, "long_name": long_name})
+        variables.update(table_variables(_RETRIES, dims, {"retries": retries}))
+        variables.update(table_variables({name: (units, long_name) for name, (_, units, long_name) in _TIMING.items()},
+                                         dims, timing))
     counts = {s: int((status == s).sum()) for s in STATUSES}
     attrs = file_attributes(spec.base, "sweep")
     attrs.update({
