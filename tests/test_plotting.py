@@ -167,6 +167,7 @@ def test_movie_mp4_is_a_valid_h264_file_without_a_system_ffmpeg(tmp_path, monkey
     assert frames[0].std() > 5  # not blank
     assert np.abs(frames[-1] - frames[0]).mean() > 0.1  # the profile moved between the first and last frame
 
+
 def test_dispersion_figure_limits_follow_the_data(granpde_files, tmp_path):
     ds = plotting.open_file(granpde_files["dispersion"])
     fig = plotting.plot(ds)
@@ -194,6 +195,47 @@ def test_verify_figure_shows_the_fits(granpde_files, tmp_path):
         assert (y1 - y0) / (t1 - t0) == pytest.approx(wi, rel=1e-9)
     png_pixels(plotting.save(fig, tmp_path / "verify.png"))
 
+
+
+def test_regime_map_figure_draws_the_file(granpde_files, tmp_path):
+    """granpde regime --map file: celerity/v_0 (with c_kin/v_0 dashed), lambda/D and growth against W, one line
+    per grain diameter, W_c marked; every line is the file's data."""
+    ds = plotting.open_file(granpde_files["regime"])
+    assert plotting.file_kind(ds) == "regime"
+    fig = plotting.plot(ds)
+    cel, lam, growth = fig.axes[:3]
+    W = ds["mass_flow_rate"].values
+    assert "kg/s" in cel.get_xlabel() and "[1]" in cel.get_ylabel() and "s-1" in growth.get_ylabel()
+    for ax, name in ((cel, "celerity_over_v0"), (lam, "lambda_over_D"), (growth, "growth")):
+        solid = [line for line in ax.get_lines() if line.get_linestyle() == "-" and len(line.get_xdata()) == W.size]
+        assert len(solid) == ds.sizes["grain_diameter"]
+        for line, d in zip(solid, ds["grain_diameter"].values):
+            np.testing.assert_array_equal(line.get_xdata(), W)
+            np.testing.assert_array_equal(line.get_ydata(), ds[name].sel(grain_diameter=d).values)
+            assert f"{d:.4g}" in line.get_label()
+    dashed = [line.get_ydata() for line in cel.get_lines() if line.get_linestyle() == "--" and len(line.get_xdata())]
+    np.testing.assert_array_equal(dashed, ds["c_kin_over_v0"].values)
+    marks = sorted(line.get_xdata()[0] for line in cel.get_lines() if line.get_linestyle() == ":" and len(line.get_xdata()))
+    assert marks == sorted(v for v in ds["W_c"].values if np.isfinite(v))
+    out = tmp_path / "map.png"
+    assert main(["plot", str(granpde_files["regime"]), "-o", str(out)]) == 0
+    png_pixels(out)
+
+
+@pytest.mark.slow  # nine panels: ~4 s of drawing
+def test_linear_sweep_figure_draws_the_file(granpde_files, tmp_path):
+    ds = plotting.open_file(granpde_files["sweep"])
+    fig = plotting.plot(ds)
+    growth = next(ax for ax in fig.axes if ax.get_ylabel().startswith("growth rate of the fastest mode"))
+    W = ds["mass_flow_rate"].values
+    lines = growth.get_lines()
+    assert len(lines) == ds.sizes["grain_diameter"]
+    for line, j in zip(lines, range(ds.sizes["grain_diameter"])):
+        np.testing.assert_array_equal(line.get_xdata(), W)
+        np.testing.assert_array_equal(line.get_ydata(), ds["growth_rate"].isel(grain_diameter=j).values)
+    out = tmp_path / "sweep.png"
+    assert main(["plot", str(granpde_files["sweep"]), "-o", str(out)]) == 0
+    png_pixels(out)
 
 # ------------------------------------------------------------ the command
 @pytest.mark.slow
@@ -232,10 +274,10 @@ def test_plugs_says_no_pattern_on_a_flat_run(tmp_path, capsys):
 
 
 @pytest.mark.slow
-# hard cases stop by design (tests/test_hard_cases.py); the open-tube scenes do not run on the tiny grid
-# (rodas4 fails at t = 0 with 64 points): their own tests run them
+# hard cases stop by design (tests/test_hard_cases.py); the open-tube scenes run on the tiny grid too (what stopped
+# them at t = 0 in the last session was a stale numba cache of boundary.py, fixed in c4eb7ca)
 @pytest.mark.parametrize("name", [n for n in __import__("granpde.case", fromlist=["x"]).shipped_cases()
-                                  if not n.startswith(("hard/", "open_tube"))])
+                                  if not n.startswith("hard/")])
 def test_plot_a_run_of_every_shipped_case(name, tmp_path):
     from granpde import load_case
     from granpde.run import simulate
@@ -245,6 +287,77 @@ def test_plot_a_run_of_every_shipped_case(name, tmp_path):
     tiny = case.with_overrides({"domain.points": min(case.domain.points, 64), "output.t_end": t_end,
                                 "output.interval": t_end / 4})
     run = tmp_path / "run.nc"
-    simulate(tiny, output=run)
+    ds = simulate(tiny, output=run)
+    assert ds.attrs["status"] == "complete" and float(ds.time[-1]) == pytest.approx(t_end)  # it stepped
     assert main(["plot", str(run), "-o", str(tmp_path / "fig.png")]) == 0
     png_pixels(tmp_path / "fig.png")
+
+
+# ------------------------------------------------------------ open tube
+#: a short open tube at 5 g/s, wall exponent 5 (every characteristic points down, tests/test_open_tube.py), quiet
+#: feed, 64 cells; a compactness bump starts at z = 2 cm and is carried down through a camera window 3-8 cm
+OPEN_TINY = {"inlet.perturbation": "none", "inlet.amplitude": 0.0, "inlet.frequency": None, "inlet.speed": "feed",
+             "physics.wall_exponent": 5.0, "physics.mass_flow_rate": 5e-3, "domain.length": 0.1,
+             "domain.points": 64, "output.t_end": 0.1, "output.interval": 0.01}
+WINDOW = (0.03, 0.08)
+
+
+@pytest.fixture(scope="module")
+def open_run(tmp_path_factory):
+    from granpde import load_case
+    from granpde.model import GranularFlowPDE
+    from granpde.run import simulate
+
+    from .conftest import CASES
+
+    case = load_case(CASES / "open_tube.toml", OPEN_TINY)
+    model = GranularFlowPDE(case)
+    u = model.initial_data()
+    u[2, : case.domain.points] *= 1 + 0.04 * np.exp(-(((model.z - 0.02) / 0.005) ** 2))
+    path = tmp_path_factory.mktemp("open") / "open.nc"
+    ds = simulate(case, initial=u, output=path)
+    assert ds.attrs["status"] == "complete" and ds.sizes["time"] == 11  # it steps to t_end
+    return path
+
+
+@pytest.mark.slow
+def test_open_tube_space_time_over_a_camera_window(open_run, tmp_path):
+    """The window's cells only, its edges as the z/D limits, the colour range = the window's data range, the
+    detected plug = the bump (on its maximum, inside the window, moving down); co-moving, the bump stands still."""
+    ds = plotting.open_file(open_run)
+    D = float(ds.attrs["D"])
+    view = plotting.RunView(ds, z=WINDOW)
+    assert not view.periodic and view.boundary == "open"
+    z = ds.z.values
+    inside = (z >= WINDOW[0]) & (z <= WINDOW[1])
+    np.testing.assert_array_equal(view.z, z[inside])
+    fig = plotting.spacetime(view)
+    ax = fig.axes[0]
+    dz = z[1] - z[0]
+    assert ax.get_xlim() == pytest.approx(((z[inside][0] - dz / 2) / D, (z[inside][-1] + dz / 2) / D))
+    c = ds.c.values[:, inside]
+    norm = ax.collections[0].norm
+    assert (norm.vmin, norm.vmax) == (c.min(), c.max())
+    tp, zp = view.plug_centres()
+    assert tp.size >= 5  # the bump is seen in the window at several times
+    assert np.all((zp > WINDOW[0] - dz) & (zp < WINDOW[1] + dz))
+    for ti, zi in zip(tp, zp):  # on the bump's maximum within two cells
+        i = int(np.argmin(np.abs(ds.time.values - ti)))
+        assert abs(zi - z[inside][np.argmax(c[i])]) < 2 * dz
+    assert np.all(np.diff(zp[np.argsort(tp)]) > 0)  # carried down the tube
+    # co-moving from t = 0.04 s, when the bump is inside the window (the celerity is measured there)
+    moving = plotting.RunView(ds, t=(0.04, None), z=WINDOW, frame="comoving")
+    speed = np.polyfit(tp, zp, 1)[0]
+    assert moving.celerity == pytest.approx(speed, rel=0.02)
+    peaks = [moving.z[np.nanargmax(row)] for row in moving.values if np.isfinite(row).sum() > 10]
+    assert np.ptp(peaks) <= 2 * dz  # stands still co-moving; nothing wraps around (NaN where unseen)
+    assert np.isnan(moving.values[-1]).any()
+    rms = next(line for line in plotting.amplitude_history(moving).axes[0].get_lines() if line.get_label() == "rms over z")
+    np.testing.assert_allclose(rms.get_ydata(), np.nanstd(moving.values, axis=1))  # unseen cells left out
+    assert np.isfinite(rms.get_ydata()).all()
+    for extra in ([], ["--frame", "comoving"], ["--spectrum"]):
+        out = tmp_path / f"open{len(extra)}.png"
+        assert main(["plot", str(open_run), "--window", "0.03:0.08", "--t", "0.04:", *extra, "-o", str(out)]) == 0
+        png_pixels(out)
+    assert main(["plot", str(open_run), "--window", "0.08:0.03"]) == 2
+    assert main(["plugs", str(open_run), "--window", "0.03:0.08"]) == 0

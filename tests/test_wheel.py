@@ -1,18 +1,18 @@
-"""A wheel install has everything: the shipped cases, the plotting code, the commands.
+"""A wheel install has everything: the shipped cases, the plotting code, the commands, the dependencies.
 
-The wheel is built from this checkout and installed (without its
-dependencies) into a fresh virtual environment in a temporary folder; the
-dependencies come from the test environment through a ``.pth`` line, so the
-test checks what the wheel itself holds (package data, entry point) without
-downloading anything.  Then, from an empty folder, as the issue's acceptance
-lists: ``granpde cases``, ``granpde run default``, ``granpde plot default.nc``,
-``granpde dispersion paper_fig3 --plot``.
+The wheel is built from this checkout and installed with its dependencies
+(``pip install granpde-*.whl[movies]``, as a user would; pip takes them from
+its configured indexes, find-links and cache) into a fresh virtual
+environment in a temporary folder, with nothing of the test environment on
+its path.  Then, from an empty folder, as the issue's acceptance lists:
+``granpde cases``, ``granpde run default``, ``granpde plot default.nc``,
+``granpde dispersion paper_fig3 --plot``, and an mp4 movie with no ffmpeg on
+the PATH (the imageio-ffmpeg wheel's binary).
 """
 
 import os
 import subprocess
 import sys
-import sysconfig
 import zipfile
 
 import pytest
@@ -38,17 +38,19 @@ def test_wheel_install_has_everything(tmp_path):
     venv = tmp_path / "venv"
     sh(sys.executable, "-m", "venv", venv)
     py = venv / "bin" / "python"
-    sh(py, "-m", "pip", "install", "--no-deps", "--quiet", wheel)
-    site = sh(py, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])").strip()
-    with open(os.path.join(site, "granpde_test_deps.pth"), "w") as f:
-        f.write(sysconfig.get_paths()["purelib"] + "\n")  # appended after the venv's own granpde
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    sh(py, "-m", "pip", "install", "--quiet", f"{wheel}[movies]", env=env)  # with every dependency
+    sh(py, "-m", "pip", "check", env=env)
 
     empty = tmp_path / "empty"
     empty.mkdir()
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env["GRANPDE_CACHE_DIR"] = str(tmp_path / "kernels")  # the fresh install compiles its own kernels
     granpde = venv / "bin" / "granpde"
-    where = sh(py, "-c", "import granpde; print(granpde.__file__)", cwd=empty, env=env)
-    assert where.startswith(str(venv)), where
+    # nothing from the test environment: granpde and its dependencies are the venv's own
+    where = sh(py, "-c", "import granpde, numba, pde, matplotlib, xarray, imageio_ffmpeg as f; "
+               "print(granpde.__file__, numba.__file__, pde.__file__, matplotlib.__file__, xarray.__file__, f.__file__)",
+               cwd=empty, env=env).split()
+    assert len(where) == 6 and all(w.startswith(str(venv)) for w in where), where
     listing = sh(granpde, "cases", cwd=empty, env=env)
     assert "default" in listing and "table1/run01" in listing and "calibration" not in listing
     sh(granpde, "run", "default", "-q", *TINY_RUN, cwd=empty, env=env)
@@ -57,6 +59,10 @@ def test_wheel_install_has_everything(tmp_path):
     sh(granpde, "dispersion", "paper_fig3", "--plot", "f.png", "--rows", "0", cwd=empty, env=env)
     for name in ("d.png", "f.png"):
         assert (empty / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bare = {**env, "PATH": str(tmp_path / "no_ffmpeg")}  # no system ffmpeg
+    out = sh(granpde.resolve(), "plot", "default.nc", "--movie", "m.mp4", cwd=empty, env=bare)
+    assert "(3 frames)" in out
+    assert (empty / "m.mp4").read_bytes()[4:8] == b"ftyp"
     sh(granpde, "cases", "--copy", "mine", cwd=empty, env=env)
     assert (empty / "mine" / "plug_train.toml").exists()
 

@@ -4,7 +4,7 @@ A run gets a space-time diagram of its compactness (plug train) or pressure
 perturbation (paper model) with the amplitude history and profiles; a
 dispersion file the growth rate of every branch; a verify report the
 measured growth rates on the theory and the fits; a sweep file its results
-against the swept key.  ``--spectrum`` and ``--movie`` are for runs.
+against the swept key; a regime map the fastest mode against the flow rate.  ``--spectrum`` and ``--movie`` are for runs.
 """
 
 from __future__ import annotations
@@ -26,6 +26,18 @@ def _window(text: str | None):
         raise CaseError(f"--t: expected START:END in s (either may be empty), got {text!r}") from None
     if lo is not None and hi is not None and hi <= lo:
         raise CaseError(f"--t: END must exceed START, got {text!r}")
+    return lo, hi
+
+
+def _zwindow(text: str | None):
+    if not text:
+        return None
+    try:
+        lo, hi = (float(x) if x.strip() else None for x in text.split(":"))
+    except ValueError:
+        raise CaseError(f"--window: expected Z0:Z1 in m (either may be empty), got {text!r}") from None
+    if lo is not None and hi is not None and hi <= lo:
+        raise CaseError(f"--window: Z1 must exceed Z0, got {text!r}")
     return lo, hi
 
 
@@ -60,7 +72,8 @@ def cmd_plot(args) -> int:
         datasets.append(ds)
     kind = plotting.file_kind(datasets[0])
     run_only = [flag for flag, given in (("--spectrum", args.spectrum), ("--movie", args.movie), ("--t", args.t),
-                                         ("--field", args.field), ("--frame", args.frame != "lab")) if given]
+                                         ("--field", args.field), ("--frame", args.frame != "lab"),
+                                         ("--window", args.window)) if given]
     if kind != "run" and run_only:
         raise CaseError(f"{run_only[0]}: only for run files ({args.files[0]} is a {kind} file)")
     out = args.output or f"{Path(args.files[0]).stem}{'_spectrum' if args.spectrum else ''}.png"
@@ -69,7 +82,7 @@ def cmd_plot(args) -> int:
             if len(datasets) > 1:
                 raise ValueError("run files: give one file per figure")
             view = plotting.RunView(datasets[0], field=args.field, t=_window(args.t), frame=args.frame,
-                                    celerity=_celerity(args.celerity))
+                                    celerity=_celerity(args.celerity), z=_zwindow(args.window))
             if args.movie:
                 path, frames = plotting.movie(view, args.movie, fps=args.fps)
                 print(f"wrote {path} ({frames} frames)")
@@ -89,13 +102,15 @@ def cmd_plot(args) -> int:
 
 
 def add_parser(sub):
-    p = sub.add_parser("plot", help="figure of a run, dispersion, verify or sweep file (space-time, spectrum, movie)",
+    p = sub.add_parser("plot", help="figure of a run, dispersion, verify, sweep or regime-map file (space-time, spectrum, movie)",
                        description=__doc__.split("\n\n")[1].replace("\n", " "))
     p.add_argument("files", nargs="+", metavar="FILE", help="netCDF written by granpde (several dispersion or verify files share a figure)")
     p.add_argument("-o", "--output", metavar="FIG", help="image; format from the extension: .png, .pdf, .svg (default FILE.png)")
     g = p.add_argument_group("runs")
     g.add_argument("--field", choices=("c", "p", "v", "P"), help="field to draw (default: c if the run has it, else p)")
     g.add_argument("--t", metavar="START:END", help="time window in s (either end may be left empty)")
+    g.add_argument("--window", metavar="Z0:Z1", help="only the cells with Z0 <= z <= Z1 (m), a camera window "
+                   "(as granpde plugs --window; e.g. a part of an open tube)")
     g.add_argument("--frame", choices=("lab", "comoving"), default="lab",
                    help="comoving: z - c t with the measured celerity (or --celerity)")
     g.add_argument("--celerity", metavar="C|v0", help="speed of the co-moving frame in m/s (+ down), or v0")

@@ -2,7 +2,11 @@
 
 Conventions: z points down the tube (grains fall with v > 0); the horizontal
 axis is z/D, time runs upwards; in the co-moving frame the coordinate is
-(z - c t) mod L, so a pattern travelling at the celerity c stands still.
+(z - c t) mod L, so a pattern travelling at the celerity c stands still.  On
+an open tube (``domain.boundary = "open"``) or in a camera window (``z`` =
+(Z0, Z1): only those cells, as ``granpde plugs --window``) nothing wraps
+around: the co-moving frame leaves blank (NaN) what it has not seen, and the
+spectra taper the window in z (Hann) before the Fourier transform.
 Signed fields are drawn as perturbations about the basic state (p, v - v_0,
 P - P_0) with a diverging colour map centred on zero; the compactness c with a
 sequential one.
@@ -17,7 +21,7 @@ from matplotlib.colors import Normalize, SymLogNorm
 from matplotlib.ticker import LogLocator, NullFormatter
 
 from ..analysis import plugs as _plugs
-from .common import finite_range, label, new_figure, scene
+from .common import case_values, finite_range, label, new_figure, scene
 
 __all__ = [
     "RunView",
@@ -60,9 +64,12 @@ class RunView:
     celerity : float or "v0" or None
         Speed of the co-moving frame, m/s (+ down); None: measured from the
         field (cross-correlation of successive profiles), or v_0 when it is flat.
+    z : (float or None, float or None), optional
+        Camera window: the cells with Z0 <= z <= Z1, m (None: the tube's end).
     """
 
-    def __init__(self, ds, field=None, t=None, frame="lab", celerity=None):
+    def __init__(self, ds, field=None, t=None, frame="lab", celerity=None, z=None):
+        z_window = z
         if field is None:
             field = "c" if "c" in ds else "p"
         if field not in ds:
@@ -84,10 +91,21 @@ class RunView:
         self.D = float(ds.attrs["D"])
         z = np.asarray(ds["z"].values, dtype=float)
         self.dz = float(z[1] - z[0])
-        self.L = z.size * self.dz
-        self.z = z
+        zlo, zhi = (None, None) if z_window is None else z_window
+        cells = np.nonzero((z >= (z[0] if zlo is None else zlo)) & (z <= (z[-1] if zhi is None else zhi)))[0]
+        if cells.size < 2:
+            raise ValueError(f"z window {zlo}:{zhi} m holds {cells.size} cells (the tube covers {z[0] - self.dz / 2:g}.."
+                             f"{z[-1] + self.dz / 2:g} m)")
+        self.cells = cells
+        self.z = z[cells]
+        #: edges of the view, m, and its length (the period of a whole periodic tube)
+        self.z_lo, self.z_hi = float(self.z[0] - self.dz / 2), float(self.z[-1] + self.dz / 2)
+        self.L = self.z_hi - self.z_lo
+        self.boundary = case_values(ds).get("domain", {}).get("boundary", "periodic")
+        self.whole = cells.size == z.size
+        self.periodic = self.boundary == "periodic" and self.whole
         attrs = ds[field].attrs
-        raw = np.asarray(ds[field].values, dtype=float)[sel]
+        raw = np.asarray(ds[field].values, dtype=float)[sel][:, cells]
         units = attrs.get("units", "")
         long_name = attrs.get("long_name", field)
         self.signed = field != "c"
@@ -113,14 +131,30 @@ class RunView:
             return v0
         if celerity is not None:
             return float(celerity)
-        return measured_celerity(self.ds.isel(time=self.index), self.field, v0)
+        return measured_celerity(self.selection(), self.field, v0)
+
+    def selection(self):
+        """The Dataset of the view's times and cells."""
+        return self.ds.isel(time=self.index, z=self.cells)
 
     def _shift(self, x, t, c):
-        """Rows sampled at z + c (t - t_0): the pattern in the frame moving at c."""
+        """Rows sampled at z + c (t - t_0): the pattern in the frame moving at c (NaN where an open view has no data)."""
         out = np.empty_like(x)
         for i, ti in enumerate(t):
-            out[i] = np.interp(self.z + c * (ti - t[0]), self.z, x[i], period=self.L)
+            if self.periodic:
+                out[i] = np.interp(self.z + c * (ti - t[0]), self.z, x[i], period=self.L)
+            else:
+                out[i] = np.interp(self.z + c * (ti - t[0]), self.z, x[i], left=np.nan, right=np.nan)
         return out
+
+    @property
+    def zlim(self) -> tuple[float, float]:
+        """Limits of the z/D axis: the edges of the view."""
+        return self.z_lo / self.D, self.z_hi / self.D
+
+    def taper(self) -> np.ndarray:
+        """Weights in z before a Fourier transform: 1 on a whole periodic tube, else a Hann window."""
+        return np.ones(self.z.size) if self.periodic else np.hanning(self.z.size)
 
     @property
     def zlabel(self) -> str:
@@ -133,16 +167,28 @@ class RunView:
         return label(self.long_name, self.units)
 
     def plug_centres(self):
-        """(t, z) of the plugs detected in each profile that carries a pattern (z in the view's frame)."""
+        """(t, z) of the plugs detected in each profile that carries a pattern (z in the view's frame, m).
+
+        On an open view a plug cut by both ends (one run of cells wrapping
+        around) is not a plug of the view and is left out.
+        """
         x, _ = _plugs.indicator(self.ds, "c" if "c" in self.ds else "v")
-        x = x[self.index]
+        x = x[self.index][:, self.cells]
+        n = self.cells.size
         ts, zs = [], []
         for i, ti in enumerate(self.t):
             if not _plugs.profile_has_pattern(x[i], self.ds):
                 continue
             for p in _plugs.detect_plugs(x[i], self.dz):
+                if not self.periodic and p["stop"] > n:
+                    continue
+                centre = p["centre"] - self.celerity * (ti - self.t[0])
+                if self.periodic:
+                    centre %= self.L
+                elif not 0 <= centre <= self.L:
+                    continue
                 ts.append(ti)
-                zs.append((p["centre"] - self.celerity * (ti - self.t[0])) % self.L)
+                zs.append(self.z_lo + centre)
         return np.array(ts), np.array(zs)
 
 
@@ -190,7 +236,7 @@ def spacetime(view: RunView, ax=None, scale: str = "linear", mark_plugs: bool = 
             ax.legend(loc="upper right", fontsize=7, markerscale=4)
     ax.set_xlabel(view.zlabel)
     ax.set_ylabel("t [s]")
-    ax.set_xlim(0, view.L / view.D)
+    ax.set_xlim(*view.zlim)
     ax.set_ylim(view.t[0], view.t[-1])
     return ax.figure
 
@@ -210,7 +256,7 @@ def profiles(view: RunView, times=None, ax=None):
         ax.axhline(0.0, color="0.6", lw=0.6)
     ax.set_xlabel(view.zlabel)
     ax.set_ylabel(f"{view.symbol} [{view.units}]")
-    ax.set_xlim(0, view.L / view.D)
+    ax.set_xlim(*view.zlim)
     ax.legend(fontsize=7, loc="best")
     ax.set_title(f"profiles of {view.long_name}", fontsize=9)
     return ax.figure
@@ -221,9 +267,9 @@ def amplitude_history(view: RunView, ax=None, vertical: bool = False):
     if ax is None:
         fig = new_figure((6, 3.5))
         ax = fig.add_subplot()
-    x = view.values
-    rms = np.std(x, axis=1)
-    half = 0.5 * (x.max(axis=1) - x.min(axis=1))
+    x = view.values  # NaN where an open view co-moving has no data
+    rms = np.nanstd(x, axis=1)
+    half = 0.5 * (np.nanmax(x, axis=1) - np.nanmin(x, axis=1))
     tiny = 1e-300
     if vertical:
         ax.semilogx(np.maximum(rms, tiny), view.t, color="k", label="rms over z")
@@ -246,7 +292,11 @@ def _suptitle(fig, view: RunView, what: str):
     ds = view.ds
     name = ds.attrs.get("case_name", "")
     top = f"{what}: {name}" if name else what
-    fig.suptitle(f"{top}\n{scene(ds)}; L = {view.L / view.D:.4g} D, N = {view.z.size}", fontsize=9)
+    n = ds.sizes["z"]
+    where = f"L = {n * view.dz / view.D:.4g} D, N = {n}" + ("" if view.boundary == "periodic" else f", {view.boundary} tube")
+    if not view.whole:
+        where += f"; window z/D = {view.zlim[0]:.4g}..{view.zlim[1]:.4g} ({view.z.size} cells)"
+    fig.suptitle(f"{top}\n{scene(ds)}; {where}", fontsize=9)
 
 
 def overview(view: RunView, scale: str = "linear", times=None, mark_plugs: bool = True):
@@ -268,10 +318,12 @@ def mode_amplitudes(view: RunView):
     """|c^_m(t)|: amplitude of each Fourier mode m (k = 2 pi m/L) at every time, field units.
 
     Returns ``(m, amp)`` with ``amp`` of shape (n_times, N/2 + 1); the
-    amplitude of a wave A cos(kz) is A.
+    amplitude of a wave A cos(kz) is A (on an open view: of the Hann-tapered
+    window, L its length, so a mode leaks into its neighbours).
     """
-    x = view.values - view.values.mean(axis=1, keepdims=True)
-    amp = 2.0 * np.abs(np.fft.rfft(x, axis=1)) / x.shape[1]
+    w = view.taper()
+    x = np.nan_to_num(view.values - np.nanmean(view.values, axis=1, keepdims=True))  # unseen (NaN): no signal
+    amp = 2.0 * np.abs(np.fft.rfft(x * w, axis=1)) / w.sum()
     return np.arange(amp.shape[1]), amp
 
 
@@ -299,9 +351,10 @@ def k_omega(view: RunView, ax=None):
         raise ValueError("k-omega diagram: needs at least 4 equally spaced stored times in the window")
     t = view.t[idx]
     x = view.values[idx]
-    x = x - x.mean(axis=1, keepdims=True)
+    x = np.nan_to_num(x - np.nanmean(x, axis=1, keepdims=True))
     dt = float(t[1] - t[0])
-    xk = np.fft.rfft(x, axis=1) / x.shape[1]
+    w = view.taper()
+    xk = np.fft.rfft(x * w, axis=1) / w.sum()
     win = np.hanning(t.size)[:, None]
     # ifft over t: exp(-i omega0 t) lands at +omega0 (the sign of the convention above)
     spec = np.fft.fftshift(np.fft.ifft(xk * win, axis=0) * t.size, axes=0)
@@ -318,7 +371,7 @@ def k_omega(view: RunView, ax=None):
     k = kD / view.D
     lines = [(v0, "omega = v_0 k", "w--")]
     if view.frame == "lab":
-        c = measured_celerity(view.ds.isel(time=view.index), view.field, math.nan)
+        c = measured_celerity(view.selection(), view.field, math.nan)
         if math.isfinite(c):
             lines.append((c, f"omega = c k (measured c = {c:.3g} m/s)", "c:"))
     for speed, text, style in lines:
@@ -414,7 +467,7 @@ def movie(view: RunView, path, fps: int = 15, max_frames: int = 300):
     lo, hi = finite_range(view.values, symmetric=view.signed)
     pad = 0.05 * (hi - lo)
     (line,) = ax.plot(view.z / view.D, view.values[0], color="tab:blue", lw=1.2)
-    ax.set_xlim(0, view.L / view.D)
+    ax.set_xlim(*view.zlim)
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlabel(view.zlabel)
     ax.set_ylabel(f"{view.symbol} [{view.units}]")
