@@ -205,8 +205,9 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "atol": Param(1e-9, "1", "absolute tolerance of adaptive solvers (state units: p, m/s, 1)", check=_positive),
         "max_steps": Param(1e8, "1", "pre-flight: refuse a fixed-step run needing more steps (granpde run --force runs it)", check=_positive),
         "max_memory": Param(0.8, "1", "pre-flight: refuse a run needing more than this fraction of the available memory (--force)", check=_fraction),
-        "jacobian": Param("forward", "", "differences for rodas4's Jacobian: forward (1 rhs per colour, ~1e-8) or central (2, ~1e-11)",
-                          _C, ("forward", "central")),
+        "jacobian": Param("auto", "", "rodas4's Jacobian: analytic (the kernels' symbolic derivatives, exact), forward or central "
+                          "differences (1 or 2 rhs per colour, ~1e-8 or ~1e-11); auto: analytic where it exists (periodic, "
+                          "non-spectral, no filter), else forward", _C, ("auto", "analytic", "forward", "central")),
     },
     "output": {
         "t_end": Param(0.05, "s", "end time of the run", check=_positive),

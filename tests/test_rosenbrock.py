@@ -74,6 +74,63 @@ def test_jacobian_matches_the_numerical_jacobian(which):
         # the held flow rate couples the domain: the local part alone is not the Jacobian
         local = SparseJacobian(model).local(u).toarray()
         assert np.abs(local - want).max() > 1e3 * miss
+    # the analytic Jacobian (the kernels' symbolic derivatives through the stencils)
+    analytic = SparseJacobian(model, method="analytic")
+    assert np.abs(analytic.dense(u) - want).max() < 1e-6 * np.abs(want).max()
+    assert analytic.outside == 0.0
+
+
+def analytic_against_central(model, u):
+    """max |J_analytic - J_central| / max |J| of J_loc, and what fell outside the pattern."""
+    analytic = SparseJacobian(model, method="analytic")
+    got = analytic.local(u).toarray()
+    want = SparseJacobian(model, method="central").local(u).toarray()
+    return np.abs(got - want).max() / np.abs(want).max(), analytic.outside
+
+
+@pytest.mark.parametrize("which", ["paper", "plug_train"])
+def test_analytic_jacobian_is_the_differences_limit(which):
+    """Analytic J_loc against central differences of rhs_local at a generic state (error ~h^2 ~ 1e-10)."""
+    case = paper_case() if which == "paper" else plug_case(points=24)
+    model = GranularFlowPDE(case)
+    u = model.initial_data()
+    rng = np.random.default_rng(7)
+    u = u * (1.0 + 1e-3 * rng.standard_normal(u.shape)) + 1e-4 * rng.standard_normal(u.shape) * model.basic_state_scale()[:, None]
+    miss, outside = analytic_against_central(model, u)
+    assert miss < 1e-8
+    assert outside == 0.0
+    # forward differences, the former default, are ~sqrt(eps) off: the comparison can tell
+    forward = SparseJacobian(model, method="forward").local(u).toarray()
+    exact = SparseJacobian(model, method="analytic").local(u).toarray()
+    assert np.abs(forward - exact).max() / np.abs(exact).max() > 10 * miss
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scheme", ["upwind1", "centred"])
+@pytest.mark.parametrize("which", ["paper", "plug_train"])
+def test_analytic_jacobian_other_schemes_and_reversed_flow(which, scheme):
+    """Every non-spectral scheme, at a state where the grains rise in part of the tube (both upwind branches)."""
+    case = paper_case() if which == "paper" else plug_case(points=24)
+    model = GranularFlowPDE(case.with_overrides({"numerics.scheme": scheme}))
+    u = model.initial_data()
+    u[1] = model.case.v0 * (0.3 + np.cos(2 * np.pi * np.arange(u.shape[1]) / u.shape[1] + 0.1))
+    assert (u[1] < 0).any() and (u[1] > 0).any()
+    miss, outside = analytic_against_central(model, u)
+    assert miss < 1e-8
+    assert outside == 0.0
+
+
+def test_auto_jacobian_falls_back_where_there_is_no_analytic_one():
+    """auto: analytic on a periodic finite-difference scene, forward differences on the spectral scheme; analytic refuses."""
+    from granpde.jacobian import supported
+
+    model = GranularFlowPDE(paper_case())
+    assert supported(model.family, "spectral") is not None
+    assert supported(model.family, model.scheme) is None
+    with pytest.raises(ValueError, match="analytic"):
+        from granpde.jacobian import compile_jacobian_kernels
+
+        compile_jacobian_kernels(model.family, "spectral")
 
 
 def run_fixed(case, dt, model=None):

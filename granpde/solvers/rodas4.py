@@ -18,10 +18,12 @@ The Jacobian
 ``f = f_loc + e_v F(u, f_loc)``: the local terms (a band of half-width two
 cells per field pair for the finite-difference and finite-volume schemes)
 plus, when the flow rate is held, a uniform force F in the momentum
-equation that depends on means over the whole domain.  ``J_loc`` is
-computed by forward (default) or central differences of the compiled
-``rhs_local`` with coloured columns (one evaluation, or a pair, per colour:
-18-20 colours for the plug train's band, however large N is); the forcing contributes the rank-one term ``e_v g^T`` with
+equation that depends on means over the whole domain.  ``J_loc`` comes
+from the kernels' symbolic derivatives (:mod:`granpde.jacobian`, exact to
+rounding; the default wherever it exists) or from forward or central
+differences of the compiled ``rhs_local`` with coloured columns (one
+evaluation, or a pair, per colour: 13 colours for the plug train's band,
+however large N is); the forcing contributes the rank-one term ``e_v g^T`` with
 ``g = J_loc^T a + b`` from the closure's ``forcing_gradient`` (a = dF/df,
 b = dF/du).  The systems ``(M0 - e_v g^T) x = r``, ``M0 = I/(h gamma) -
 J_loc``, are solved by one LU of M0 per step and the Sherman-Morrison
@@ -202,9 +204,12 @@ class RosenbrockSolver(SolverBase):
     pde : GranularFlowPDE
     rtol, atol : float
         Tolerances of the step control (relative; absolute in state units).
-    jacobian : {"forward", "central"}
-        Differences for the Jacobian (:class:`SparseJacobian`).  Forward
-        ones cost half and were seen to change the error of the saturated
+    jacobian : {"auto", "analytic", "forward", "central"}
+        How J_loc is computed (:class:`SparseJacobian`): from the kernels'
+        symbolic derivatives (``analytic``, :mod:`granpde.jacobian`), or by
+        coloured forward or central differences; ``auto`` (default):
+        analytic where :func:`granpde.jacobian.supported`, else forward.
+        Forward differences were seen to change the error of the saturated
         plug-train benchmark by < 10 % at rtol >= 1e-7.
     adaptive : bool
         Step control (default); ``False``: fixed steps of the ``dt`` given to
@@ -222,10 +227,10 @@ class RosenbrockSolver(SolverBase):
     name = "rodas4"
 
     def __init__(self, pde, rtol: float = 1e-6, atol: float = 1e-9, adaptive: bool = True,
-                 jacobian: str = "forward", **kwargs):
+                 jacobian: str = "auto", **kwargs):
         super().__init__(pde, backend="numba")
-        if jacobian not in ("forward", "central"):
-            raise ValueError(f"jacobian must be 'forward' or 'central', not {jacobian!r}")
+        if jacobian not in ("auto", "analytic", "forward", "central"):
+            raise ValueError(f"jacobian must be 'auto', 'analytic', 'forward' or 'central', not {jacobian!r}")
         self.rtol, self.atol = float(rtol), float(atol)
         self.jacobian = jacobian
         self.adaptive = bool(adaptive)
@@ -236,7 +241,7 @@ class RosenbrockSolver(SolverBase):
         Jacobian kernel and the linear solver (for the run layer's set-up, :mod:`granpde.solvers.control`)."""
         model = self.pde
         u = np.ascontiguousarray(data, dtype=float)
-        jac = SparseJacobian(model, central=self.jacobian == "central")
+        jac = SparseJacobian(model, method=self.jacobian)
         f0, f_loc = model.kernels.rhs_split(u, model.prm, model.mult, model.dz)
         jac.evaluate(u)
         g = jac.forcing_row(u.ravel(), None, f_loc)
@@ -245,14 +250,14 @@ class RosenbrockSolver(SolverBase):
 
     def make_stepper(self, state, dt=None):
         model = self.pde
-        jac = SparseJacobian(model, central=self.jacobian == "central")
+        jac = SparseJacobian(model, method=self.jacobian)
         tab = self.tableau
         gam = tab["gamma"]
         kern = model.kernels
         prm, mult, dz = model.prm, model.mult, model.dz
         shape = jac.shape
         self.info.update(steps=0, rejected=0, jacobians=0, factorisations=0, dt_adaptive=self.adaptive,
-                         stochastic=False, method="rodas4", rtol=self.rtol, atol=self.atol, jacobian=self.jacobian,
+                         stochastic=False, method="rodas4", rtol=self.rtol, atol=self.atol, jacobian=jac.method,
                          jacobian_colours=jac.n_colours, linear_solver="banded" if jac.banded is not None else "superlu")
         if not self.adaptive and dt is None:
             raise ValueError("RosenbrockSolver(adaptive=False) needs a time step")

@@ -15,6 +15,7 @@ from numba import njit
 from scipy.sparse.linalg import splu
 
 from ..closures import I_V
+from ..jacobian import compile_jacobian_kernels, position_table, supported
 from ..kernels import load_companion
 from .banded import BandedSystem
 
@@ -260,10 +261,19 @@ def compile_jacobian(model):
 
 
 _LAYOUTS: dict = {}
+_POSITIONS: dict = {}
+
+
+def _positions(model, shape, pattern):
+    """:func:`granpde.jacobian.position_table` of a model's pattern, kept per process."""
+    key = (model.kernels.__name__, shape)
+    if key not in _POSITIONS:
+        _POSITIONS[key] = position_table(pattern, shape)
+    return _POSITIONS[key]
 
 
 def _layout(model, shape):
-    """(pattern, colours, banded layout or None, SuperLU layout or None) of a model's J_loc, kept per process.
+    """(pattern, banded layout or None, SuperLU layout or None) of a model's J_loc, kept per process.
 
     The structure depends only on the generated kernel module (the enabled
     terms and the scheme) and the grid, so repeated solves of one scene
@@ -275,7 +285,6 @@ def _layout(model, shape):
     nf, n = shape
     pattern = sp.csc_matrix(jacobian_sparsity(model, forcing=False) + sp.identity(nf * n))
     pattern.sort_indices()
-    colour = stencil_colouring(pattern, shape)
     # The LU works on the cell-major ordering (all fields of cell 0, then
     # cell 1, ...), where a stencil of w cells is a band of half-width
     # (w + 1) n_fields - 1 apart from a few entries (the periodic corners):
@@ -292,8 +301,19 @@ def _layout(model, shape):
         cell.sort_indices()
         col = np.repeat(np.arange(nf * n), np.diff(cell.indptr))
         lu = (cell.data.astype(np.int64) - 1, cell.indices, cell.indptr, np.flatnonzero(cell.indices == col))
-    _LAYOUTS[key] = (pattern, colour, banded, lu)
+    _LAYOUTS[key] = (pattern, banded, lu)
     return _LAYOUTS[key]
+
+
+_COLOURS: dict = {}
+
+
+def _colours(model, shape, pattern):
+    """:func:`stencil_colouring` of a model's pattern (finite differences only), kept per process."""
+    key = (model.kernels.__name__, shape)
+    if key not in _COLOURS:
+        _COLOURS[key] = stencil_colouring(pattern, shape)
+    return _COLOURS[key]
 
 
 class SparseJacobian:
@@ -307,24 +327,52 @@ class SparseJacobian:
     central : bool
         Central differences (error ~1e-11 relative; two evaluations per
         colour) or forward ones (~1e-8; one per colour).
+    method : {"analytic", "forward", "central", "auto"}, optional
+        Overrides ``central``: ``"analytic"`` fills J_loc from the kernels'
+        symbolic derivatives (:mod:`granpde.jacobian`, exact to rounding,
+        a few rhs evaluations); ``"auto"``: analytic where
+        :func:`granpde.jacobian.supported`, else forward differences.
+
+    Attributes
+    ----------
+    method : str
+        The method in use (``"analytic"``, ``"forward"`` or ``"central"``).
     """
 
-    def __init__(self, model, central: bool = True):
+    def __init__(self, model, central: bool = True, method: str | None = None):
         self.model = model
-        self.central = bool(central)
+        if method is None:
+            method = "central" if central else "forward"
         nf = len(model.fields)
         # the state's columns (an open tube carries extra unknowns after the cells)
         n = int(getattr(model, "n_state", model.case.domain.points))
+        if method in ("auto", "analytic"):
+            why = supported(model.family, model.scheme, getattr(model, "boundary", "periodic"), n)
+            if why and method == "analytic":
+                raise ValueError(f"solver.jacobian = 'analytic': {why}")
+            method = "forward" if why else "analytic"
+        if method not in ("analytic", "forward", "central"):
+            raise ValueError(f"unknown Jacobian method {method!r}")
+        self.method = method
+        self.central = method == "central"
         self.shape = (nf, n)
         layout = _layout(model, self.shape)
-        self.pattern, self.colour, banded, lu = layout
-        self.n_colours = int(self.colour.max()) + 1
+        self.pattern, banded, lu = layout
         self.typical = np.repeat(np.abs(model.basic_state_scale()), n).astype(float)
-        self.module = compile_jacobian(model)
+        if method == "analytic":
+            self.colour, self.n_colours = None, 0
+            self.module = compile_jacobian_kernels(model.family, model.scheme)
+            self.positions = _positions(model, self.shape, self.pattern)
+        else:
+            self.colour = _colours(model, self.shape, self.pattern)
+            self.n_colours = int(self.colour.max()) + 1
+            self.module = compile_jacobian(model)
         self.gradient = model.family.forcing_gradient
         self.e_v = np.zeros(nf * n)
         self.e_v[I_V * n : (I_V + 1) * n] = 1.0
         self.data = np.zeros(self.pattern.nnz)
+        #: analytic: the largest magnitude that fell outside the pattern (0 when the pattern is complete)
+        self.outside = 0.0
         self.banded = banded.copy() if banded is not None else None
         self.perm = np.arange(nf * n).reshape(nf, n).T.ravel()
         self.iperm = np.argsort(self.perm)
@@ -334,8 +382,12 @@ class SparseJacobian:
     def evaluate(self, u: np.ndarray) -> np.ndarray:
         """Fill :attr:`data` (J_loc's CSC values) at state u (n_fields, N); returns it."""
         m = self.model
+        u = np.ascontiguousarray(u, dtype=float)
+        if self.method == "analytic":
+            self.outside = max(self.outside, abs(self.module.jacobian_local(u, m.prm, m.mult, m.dz, self.positions, self.data)))
+            return self.data
         self.module.jacobian_data(
-            np.ascontiguousarray(u, dtype=float), m.prm, m.mult, m.dz, self.colour, self.n_colours,
+            u, m.prm, m.mult, m.dz, self.colour, self.n_colours,
             self.pattern.indices, self.pattern.indptr, self.typical, self.data, self.central,
         )
         return self.data

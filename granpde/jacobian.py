@@ -1,0 +1,413 @@
+"""The analytic Jacobian of ``rhs_local``, generated from the closures' own kernels.
+
+Every term of :mod:`granpde.closures` is a pointwise function of the state
+and of a few difference-operator outputs (``d1``, ``du``, ``d2``; for flux
+terms the face values ``uf`` and gradients ``gf``) times an optional local
+weight.  Its Jacobian on the grid is therefore, by the chain rule,
+
+    dT_j/du_r(l) = dT/du_r|_j delta_jl + sum_ops dT/d(op_r)|_j d(op_r)_j/du_r(l),
+    flux terms:  d[-w_j (F_j - F_{j-1})/dz]/du_r(l)
+               = -(dw/du_r)_j (div F)_j delta_jl - (w_j/dz) (dF_j/du_r(l) - dF_{j-1}/du_r(l)),
+    dF_j/du_r(l) = dF/d(uf_r)|_j d(uf_r)_j/du_r(l) + dF/d(gf_r)|_j d(gf_r)_j/du_r(l).
+
+The pointwise partials are exact: each kernel's Python source (``py_func``)
+is evaluated on sympy symbols (the kernels use array arithmetic only, the
+property the linear module's complex step relies on too), differentiated
+symbolically, and printed as scalar numba code; the operators' weights are
+those of :mod:`granpde.stencils` (upwind switches and the clip of
+``face_upwind3`` are piecewise, so their own derivative is zero).  The
+generated ``jacobian_local(u, prm, mult, dz, pos, data)`` fills the CSC
+values of the pattern (:func:`granpde.solvers.sparsity.jacobian_sparsity`)
+in two passes over the cells (pointwise terms, then faces) and costs a few
+right-hand-side evaluations, against one per colour (13 for the plug train)
+for coloured finite differences.
+
+Not covered (:func:`supported` says why): the spectral scheme and filtered
+terms (non-local operators) and the open tube (ghost cells).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import types
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from . import closures
+from .closures import I_V
+from .kernels import cache_dir, load_generated
+
+__all__ = ["compile_jacobian_kernels", "position_table", "supported"]
+
+_HERE = Path(__file__).parent
+#: ``put_du``'s scheme argument
+_DU_SCHEME = {"centred": 0, "upwind1": 1, "upwind2": 2}
+
+
+def supported(family: closures.Family, scheme: str, boundary: str = "periodic", n: int = 5) -> str | None:
+    """None when the analytic Jacobian covers the scene, else the reason it does not."""
+    if boundary != "periodic":
+        return "the open tube's ghost cells are not differentiated"
+    if scheme not in _DU_SCHEME:
+        return f"numerics.scheme = {scheme!r} has non-local derivatives"
+    if any(term.filtered for term in family.terms):
+        return "a filtered term (plug_length = spectral) is non-local"
+    if n < 5:
+        return "fewer than 5 cells: stencil offsets -2 .. 2 alias"
+    return None
+
+
+# ------------------------------------------------------------ symbolic kernels
+def _symbolic():
+    import sympy
+
+    shim = types.SimpleNamespace(sqrt=sympy.sqrt, exp=sympy.exp, log=sympy.log, abs=sympy.Abs)
+    return sympy, shim
+
+
+class _Rows:
+    """Stands in for an (n_fields, N) array: row r is one symbol."""
+
+    def __init__(self, symbols):
+        self.symbols = symbols
+
+    def __getitem__(self, r):
+        return self.symbols[r]
+
+
+def _traced(fn, shim):
+    """The kernel's Python source with ``np`` bound to sympy's functions."""
+    f = fn.py_func
+    return types.FunctionType(f.__code__, {**f.__globals__, "np": shim}, f.__name__, f.__defaults__, f.__closure__)
+
+
+def _names(prefix, count):
+    return [f"{prefix}{r}" for r in range(count)]
+
+
+class _Symbols:
+    def __init__(self, nf):
+        sympy, self.shim = _symbolic()
+        self.sympy = sympy
+        mk = lambda names: [sympy.Symbol(s, real=True) for s in names]  # noqa: E731
+        self.u, self.d1, self.du, self.d2 = (mk(_names(p, nf)) for p in ("u", "d1_", "du_", "d2_"))
+        self.uf, self.gf = mk(_names("uf", nf)), mk(_names("gf", nf))
+        self.prm = mk(_names("prm_", len(closures.CONSTANTS) + 64))
+
+    def term(self, term):
+        args = [_Rows(self.u), _Rows(self.d1), _Rows(self.du), _Rows(self.d2), _Rows(self.prm)]
+        expr = _traced(term.kernel, self.shim)(*args)
+        if term.weight is not None:
+            expr = _traced(term.weight, self.shim)(_Rows(self.u), _Rows(self.prm)) * expr
+        return expr
+
+    def flux(self, flux):
+        return _traced(flux, self.shim)(_Rows(self.uf), _Rows(self.gf), _Rows(self.prm))
+
+    def weight(self, weight):
+        return _traced(weight, self.shim)(_Rows(self.u), _Rows(self.prm))
+
+
+def _code(sympy, exprs):
+    """(lines, printed) for a list of expressions with common subexpressions shared."""
+    from sympy.printing.pycode import pycode
+
+    subs, reduced = sympy.cse(exprs, symbols=sympy.numbered_symbols("t_"))
+    lines = [f"{name} = {pycode(value, fully_qualified_modules=True)}" for name, value in subs]
+    return lines, [pycode(e, fully_qualified_modules=True) for e in reduced]
+
+
+def _used_prm(text: str, count: int) -> list[str]:
+    return [f"prm_{k} = prm[{k}]" for k in range(count) if f"prm_{k}" in text]
+
+
+# ------------------------------------------------------------------ generation
+#: operator codes of the cell items (:func:`scatter`)
+OP_LOCAL, OP_D1, OP_DU, OP_D2, OP_WEIGHT = range(5)
+
+
+def _items(family: closures.Family, sym):
+    """The nonzero partial derivatives, as ``(cell, face)`` item lists.
+
+    cell: ``(op, i, r, flux_index, expr)`` (``OP_WEIGHT``: the flux term's
+    weight derivative, times -div F of flux ``flux_index``); face:
+    ``(i, r, weight_index, dF/duf_r, dF/dgf_r)`` (weight_index -1: no weight).
+    """
+    sympy = sym.sympy
+    nf = len(family.fields)
+    flux_names = list(dict.fromkeys(term.flux.__name__ for term in family.flux_terms))
+    weight_names = list(dict.fromkeys(t.weight.__name__ for t in family.flux_terms if t.weight is not None))
+    cell, face = [], []
+    for term in family.terms:
+        expr = sym.term(term)
+        for r in range(nf):
+            d = sympy.diff(expr, sym.u[r])
+            if d != 0:
+                cell.append((OP_LOCAL, term.field, r, -1, d))
+        for arr, r in term.needs:
+            d = sympy.diff(expr, {"d1": sym.d1, "du": sym.du, "d2": sym.d2}[arr][r])
+            if d != 0:
+                cell.append(({"d1": OP_D1, "du": OP_DU, "d2": OP_D2}[arr], term.field, r, -1, d))
+    for term in family.flux_terms:
+        f = flux_names.index(term.flux.__name__)
+        if term.weight is not None:
+            w = sym.weight(term.weight)
+            for r in range(nf):
+                d = sympy.diff(w, sym.u[r])
+                if d != 0:
+                    cell.append((OP_WEIGHT, term.field, r, f, d))
+        F = sym.flux(getattr(closures, term.flux.__name__))
+        k = weight_names.index(term.weight.__name__) if term.weight is not None else -1
+        for r in range(nf):
+            a, b = sympy.diff(F, sym.uf[r]), sympy.diff(F, sym.gf[r])
+            if a != 0 or b != 0:
+                face.append((term.field, r, k, a, b))
+    return cell, face, flux_names, weight_names
+
+
+def _jacobian_source(family: closures.Family, scheme: str) -> str:
+    """Source of ``jacobian_local(u, prm, mult, dz, pos, data)`` for the family's enabled terms.
+
+    Generated: the operator outputs (as ``rhs_local`` computes them) and one
+    loop per pass writing the partial derivatives into arrays; the scatter
+    through the operators is the static :func:`scatter`.
+    """
+    nf = len(family.fields)
+    sym = _Symbols(nf)
+    sympy = sym.sympy
+    cell, face, flux_names, weight_names = _items(family, sym)
+    needs = sorted({need for term in family.terms for need in term.needs})
+    cell_lines, cell_vals = _code(sympy, [it[-1] for it in cell])
+    face_exprs = [e for it in face for e in it[3:]]
+    face_lines, face_vals = _code(sympy, face_exprs) if face_exprs else ([], [])
+    body_text = "\n".join(cell_lines + cell_vals + face_lines + face_vals)
+    table = lambda rows: "np.array([" + ", ".join(f"[{', '.join(map(str, r))}]" for r in rows) + "], dtype=np.int64)"  # noqa: E731
+    L = [
+        "import math",
+        "import numpy as np",
+        "from numba import njit",
+        "from granpde import closures as _c, stencils as _s",
+        "from granpde.jacobian import scatter",
+        "",
+        f"CELL = {table([it[:4] for it in cell] or [[0, 0, 0, -1]])}  # op, i, r, flux",
+        f"FACE = {table([it[:3] for it in face] or [[0, 0, -1]])}  # i, r, weight",
+        f"UPWIND = np.array({[int(r in family.upwind_faces) for r in range(nf)]}, dtype=np.int64)",
+        "",
+        "",
+        "@njit(cache=True)",
+        "def jacobian_local(u, prm, mult, dz, pos, data):",
+        '    """CSC values of d(rhs_local)/du at u (analytic, granpde.jacobian); returns what fell outside the pattern."""',
+        "    n = u.shape[1]",
+    ]
+    L += ["    " + line for line in _used_prm(body_text, len(sym.prm))]
+    for arr in ("d1", "du", "d2"):
+        L.append(f"    {arr} = np.zeros(({nf}, n))")
+    for arr, row in needs:
+        if arr == "d1" or (arr == "du" and scheme == "centred"):
+            L.append(f"    {arr}[{row}] = _s.d1_centred(u[{row}], dz)")
+        elif arr == "du":
+            L.append(f"    {arr}[{row}] = _s.d1_{scheme}(u[{row}], u[{I_V}], dz)")
+        else:
+            L.append(f"    {arr}[{row}] = _s.d2_centred(u[{row}], dz)")
+    L += [f"    uf = np.zeros(({nf}, n))", f"    gf = np.zeros(({nf}, n))",
+          f"    divs = np.zeros(({max(len(flux_names), 1)}, n))", f"    weights = np.ones(({max(len(weight_names), 1)}, n))"]
+    if family.flux_terms:
+        for row in range(nf):
+            if row not in family.upwind_faces:
+                L.append(f"    uf[{row}] = _s.face_average(u[{row}])")
+        for row in family.upwind_faces:
+            L.append(f"    uf[{row}] = _s.face_upwind3(u[{row}], uf[{I_V}])")
+        for row in range(nf):
+            L.append(f"    gf[{row}] = _s.face_gradient(u[{row}], dz)")
+        for k, name in enumerate(flux_names):
+            L.append(f"    divs[{k}] = _s.face_divergence(_c.{name}(uf, gf, prm), dz)")
+        for k, name in enumerate(weight_names):
+            L.append(f"    weights[{k}] = _c.{name}(u, prm)")
+    L += [f"    cv = np.empty(({max(len(cell), 1)}, n))", f"    fv = np.empty(({max(2 * len(face), 1)}, n))"]
+    L.append("    for j in range(n):")
+    L += [f"        u{r} = u[{r}, j]" for r in range(nf)]
+    L += [f"        {a}_{r} = {a}[{r}, j]" for a, r in needs]
+    L += ["        " + line for line in cell_lines]
+    L += [f"        cv[{k}, j] = {val}" for k, val in enumerate(cell_vals)]
+    if face:
+        L.append("    for j in range(n):")
+        L += [f"        uf{r} = uf[{r}, j]" for r in range(nf)]
+        L += [f"        gf{r} = gf[{r}, j]" for r in range(nf)]
+        L += ["        " + line for line in face_lines]
+        L += [f"        fv[{k}, j] = {val}" for k, val in enumerate(face_vals)]
+    L += [f"    return scatter(u, uf[{I_V}], dz, pos, data, CELL[:{len(cell)}], cv, divs, FACE[:{len(face)}], fv, weights, "
+          f"UPWIND, {_DU_SCHEME[scheme]})"]
+    return "\n".join(L) + "\n"
+
+
+# ----------------------------------------------- the scatter, compiled once
+@njit(cache=True)
+def _put(acc, pos, i, r, j, off, val):
+    """J[(i, j), (r, j + off)] += val."""
+    acc[pos[i, r, off + 2, j]] += val
+
+
+@njit(cache=True)
+def _face_weights(u, j, vel, upwind, offs, ws):
+    """d(face value on face j + 1/2)/d(cells j + offs[k]) = ws[k]; returns the number of entries.
+
+    ``upwind = False``: face_average; ``True``: face_upwind3 (upwind of vel),
+    with its clip to [0, 2 u_i]: a clipped value is 0 (no derivative) or
+    2 u_i (derivative 2 on the upwind cell).
+    """
+    if not upwind:
+        offs[0], ws[0], offs[1], ws[1] = 0, 0.5, 1, 0.5
+        return 2
+    n = u.size
+    if vel >= 0.0:
+        ui, ci = u[j], 0
+        f = (-u[j - 1] + 5.0 * ui + 2.0 * u[(j + 1) % n]) / 6.0
+    else:
+        ui, ci = u[(j + 1) % n], 1
+        f = (2.0 * u[j] + 5.0 * ui - u[(j + 2) % n]) / 6.0
+    hi = 2.0 * ui if ui > 0.0 else 0.0
+    if f < 0.0:
+        return 0
+    if f > hi:
+        if ui > 0.0:
+            offs[0], ws[0] = ci, 2.0
+            return 1
+        return 0
+    if vel >= 0.0:
+        offs[0], ws[0], offs[1], ws[1], offs[2], ws[2] = -1, -1.0 / 6.0, 0, 5.0 / 6.0, 1, 2.0 / 6.0
+    else:
+        offs[0], ws[0], offs[1], ws[1], offs[2], ws[2] = 0, 2.0 / 6.0, 1, 5.0 / 6.0, 2, -1.0 / 6.0
+    return 3
+
+
+@njit(cache=True)
+def scatter(u, face_vel, dz, pos, data, cell, cv, divs, face, fv, weights, upwind, du_scheme):
+    """Chain rule through the difference operators of :mod:`granpde.stencils`; fills ``data``.
+
+    ``cell[k] = (op, i, r, flux)`` with the partial ``cv[k]`` (per cell):
+    ``OP_LOCAL`` d/du_r, ``OP_D1``/``OP_DU``/``OP_D2`` d/d(op u_r) through
+    d1_centred, the advective derivative (``du_scheme`` 0 centred, 1
+    d1_upwind1, 2 d1_upwind2, upwind of v; the switch is piecewise constant)
+    and d2_centred, ``OP_WEIGHT`` a flux term's d(weight)/du_r times
+    ``-divs[flux]``.  ``face[k] = (i, r, weight)`` with dF/d(uf_r) =
+    ``fv[2k]``, dF/d(gf_r) = ``fv[2k+1]`` on face j + 1/2, in the cell
+    update ``-w (F_j - F_{j-1})/dz`` (``weights[weight]``, or 1 for -1).
+    Returns the largest magnitude of what fell outside the pattern.
+    """
+    nf, n = u.shape
+    acc = np.zeros(data.size + 1)
+    inv, half, inv2 = 1.0 / dz, 0.5 / dz, 1.0 / (dz * dz)
+    vel = u[I_V]
+    for k in range(cell.shape[0]):
+        op, i, r, fl = cell[k, 0], cell[k, 1], cell[k, 2], cell[k, 3]
+        for j in range(n):
+            val = cv[k, j]
+            if op == 0:
+                _put(acc, pos, i, r, j, 0, val)
+            elif op == 4:
+                _put(acc, pos, i, r, j, 0, -divs[fl, j] * val)
+            elif op == 3:
+                h = val * inv2
+                _put(acc, pos, i, r, j, 1, h)
+                _put(acc, pos, i, r, j, 0, -2.0 * h)
+                _put(acc, pos, i, r, j, -1, h)
+            elif op == 1 or du_scheme == 0:
+                h = val * half
+                _put(acc, pos, i, r, j, 1, h)
+                _put(acc, pos, i, r, j, -1, -h)
+            elif du_scheme == 1:
+                h = val * inv
+                if vel[j] >= 0.0:
+                    _put(acc, pos, i, r, j, 0, h)
+                    _put(acc, pos, i, r, j, -1, -h)
+                else:
+                    _put(acc, pos, i, r, j, 1, h)
+                    _put(acc, pos, i, r, j, 0, -h)
+            else:
+                h = val * half
+                if vel[j] >= 0.0:
+                    _put(acc, pos, i, r, j, 0, 3.0 * h)
+                    _put(acc, pos, i, r, j, -1, -4.0 * h)
+                    _put(acc, pos, i, r, j, -2, h)
+                else:
+                    _put(acc, pos, i, r, j, 0, -3.0 * h)
+                    _put(acc, pos, i, r, j, 1, 4.0 * h)
+                    _put(acc, pos, i, r, j, 2, -h)
+    if face.shape[0]:
+        cnt = np.zeros(nf, dtype=np.int64)
+        offs = np.zeros((nf, 3), dtype=np.int64)
+        ws = np.zeros((nf, 3))
+        for j in range(n):
+            j1 = (j + 1) % n
+            for r in range(nf):
+                cnt[r] = _face_weights(u[r], j, face_vel[j], upwind[r] != 0, offs[r], ws[r])
+            for k in range(face.shape[0]):
+                i, r, w = face[k, 0], face[k, 1], face[k, 2]
+                alpha, beta = fv[2 * k, j], fv[2 * k + 1, j]
+                wj, wj1 = (weights[w, j], weights[w, j1]) if w >= 0 else (1.0, 1.0)
+                a, b = -wj * inv, wj1 * inv
+                # row j: -w_j/dz dF_j; row j + 1: +w_{j+1}/dz dF_j
+                for q in range(cnt[r]):
+                    c = alpha * ws[r, q]
+                    _put(acc, pos, i, r, j, offs[r, q], a * c)
+                    _put(acc, pos, i, r, j1, offs[r, q] - 1, b * c)
+                if beta != 0.0:
+                    g = beta * inv
+                    _put(acc, pos, i, r, j, 1, a * g)
+                    _put(acc, pos, i, r, j, 0, -a * g)
+                    _put(acc, pos, i, r, j1, 0, b * g)
+                    _put(acc, pos, i, r, j1, -1, -b * g)
+    data[:] = acc[: data.size]
+    return abs(acc[data.size])
+
+
+def _source_hash() -> str:
+    h = hashlib.sha1()
+    for mod in ("closures.py", "stencils.py", "jacobian.py"):
+        h.update((_HERE / mod).read_bytes())
+    return h.hexdigest()[:12]
+
+
+def compile_jacobian_kernels(family: closures.Family, scheme: str):
+    """The generated analytic-Jacobian module of a family and scheme (compiled once, cached on disk).
+
+    The module is named by a hash of what the source depends on (the
+    enabled terms' kernels, fluxes and weights, the scheme, and the sources
+    of the physics and of this generator), so that a process finding it in
+    the cache loads it without running sympy (~4 s).
+    """
+    why = supported(family, scheme)
+    if why:
+        raise ValueError(f"no analytic Jacobian: {why}")
+    name = lambda fn: None if fn is None else fn.__name__  # noqa: E731
+    key = repr((family.fields, [(t.field, name(t.kernel), t.needs, name(t.weight)) for t in family.terms],
+                [(t.field, name(t.flux), name(t.weight)) for t in family.flux_terms], family.upwind_faces, scheme))
+    digest = hashlib.sha1((key + _source_hash()).encode()).hexdigest()[:16]
+    module = f"granpde_ajac_{digest}"
+    path = cache_dir() / f"{module}.py"
+    src = path.read_text() if path.exists() else _jacobian_source(family, scheme)
+    return load_generated(module, src)
+
+
+def position_table(pattern, shape) -> np.ndarray:
+    """``pos[i, r, off + 2, j]``: CSC index of the entry (field i, cell j; field r, cell j + off), off = -2 .. 2.
+
+    Entries not in the pattern point at the slot ``nnz`` past the values
+    (:func:`jacobian_local` returns what accumulated there).
+    """
+    import scipy.sparse as sp
+
+    nf, n = shape
+    csc = sp.csc_matrix(pattern)
+    csc.sort_indices()
+    rows = csc.indices.astype(np.int64)
+    cols = np.repeat(np.arange(nf * n), np.diff(csc.indptr))
+    i, j = rows // n, rows % n
+    r, col_cell = cols // n, cols % n
+    off = (col_cell - j + n // 2) % n - n // 2
+    pos = np.full((nf, nf, 5, n), csc.nnz, dtype=np.int64)
+    keep = np.abs(off) <= 2
+    pos[i[keep], r[keep], off[keep] + 2, j[keep]] = np.flatnonzero(keep)
+    return pos
