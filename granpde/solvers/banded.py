@@ -92,6 +92,36 @@ def band_solve(ab, kl, ku, ipiv, b):
 
 
 @njit(cache=True)
+def band_solve_many(ab, kl, ku, ipiv, b):
+    """:func:`band_solve` for the columns of b (m, k) at once (one pass over the factors)."""
+    m = ab.shape[0]
+    kv = kl + ku
+    k = b.shape[1]
+    for j in range(m - 1):
+        lm = min(kl, m - 1 - j)
+        p = ipiv[j]
+        if p != j:
+            for c in range(k):
+                t = b[p, c]
+                b[p, c] = b[j, c]
+                b[j, c] = t
+        for i in range(1, lm + 1):
+            a = ab[j, kv + i]
+            if a != 0.0:
+                for c in range(k):
+                    b[j + i, c] -= a * b[j, c]
+    for j in range(m - 1, -1, -1):
+        inv = 1.0 / ab[j, kv]
+        for c in range(k):
+            b[j, c] *= inv
+        for i in range(max(0, j - kv), j):
+            a = ab[j, kv + i - j]
+            if a != 0.0:
+                for c in range(k):
+                    b[i, c] -= a * b[j, c]
+
+
+@njit(cache=True)
 def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_row, E_col, F_row, F_col, kl, ku):
     """Scatter ``shift I - J`` (J's CSC values ``data``) into B, E, F, G; LU of B; Schur complement.
 
@@ -124,15 +154,15 @@ def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_
     if bad >= 0 or s == 0:
         return bad
     S = G.copy()
+    cols = np.zeros((nb, s))
+    for e in range(E_row.size):
+        cols[E_row[e], E_col[e]] = E_val[e]
+    band_solve_many(ab, kl, ku, ipiv, cols)  # B^{-1} E, all columns in one pass
     for k in range(s):
-        col = np.zeros(nb)
-        for e in range(E_row.size):
-            if E_col[e] == k:
-                col[E_row[e]] = E_val[e]
-        band_solve(ab, kl, ku, ipiv, col)
-        Z[k] = col
-        for e in range(F_row.size):
-            S[F_row[e], k] -= F_val[e] * col[F_col[e]]
+        Z[k] = cols[:, k]
+    for e in range(F_row.size):
+        for k in range(s):
+            S[F_row[e], k] -= F_val[e] * cols[F_col[e], k]
     Sinv[:] = np.linalg.inv(S)
     return -1
 
