@@ -26,6 +26,42 @@ def granpde_cli(tmp_path):
     return run
 
 
+@pytest.fixture
+def granpde_inproc(tmp_path, capsys, monkeypatch):
+    """``granpde.cli.main(ARGS)`` in this process, as :func:`granpde_cli` returns it.
+
+    For the many checks of exit status and message that need no process of
+    their own (a subprocess costs ~3 s of imports); each such test keeps its
+    subprocess twin in the slow set.
+    """
+    import subprocess
+
+    from granpde.cli import main
+
+    def run(*args, cwd=tmp_path, timeout=None):
+        monkeypatch.chdir(cwd)
+        capsys.readouterr()
+        code = main([str(a) for a in args])
+        out, err = capsys.readouterr()
+        return subprocess.CompletedProcess(args, code, out, err)
+
+    return run
+
+
+def slow_except(values, keep):
+    """``values`` for ``parametrize``, each outside ``keep`` moved to the slow set.
+
+    For parameters that each compile a kernel variant of their own (10-30 s of
+    CPU on a cold cache): the default set keeps the variants the rest of the
+    suite compiles anyway.
+    """
+    return [v if v in keep else pytest.param(v, marks=pytest.mark.slow) for v in values]
+
+
+#: how a CLI test starts granpde: in this process (default set) or as its own process (slow set)
+RUNNERS = ["granpde_inproc", pytest.param("granpde_cli", marks=pytest.mark.slow)]
+
+
 #: tiny files of every kind granpde writes (CF checkers, plots); cheap once the kernels are cached
 TINY_RUN = ["--set", "domain.points=32", "--set", "output.t_end=0.004", "--set", "output.interval=0.002"]
 TINY_PLUGS = ["--set", "domain.points=32", "--set", "domain.length_over_D=12.5", "--set", "output.t_end=1.0",

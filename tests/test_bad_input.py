@@ -30,7 +30,7 @@ from granpde import CaseError, load_case
 from granpde.cli import main
 from granpde.parameters import PARAMETERS, parse_override
 
-from .conftest import CASES
+from .conftest import CASES, RUNNERS
 
 BASE_TEXT = (CASES / "default.toml").read_text()
 BASE = tomllib.loads(BASE_TEXT)
@@ -385,11 +385,12 @@ SUBPROCESS_EXAMPLES = [
 ]
 
 
+@pytest.mark.parametrize("runner", RUNNERS)
 @pytest.mark.parametrize("text,expected", SUBPROCESS_EXAMPLES, ids=[e.split(":")[0] for _, e in SUBPROCESS_EXAMPLES])
-def test_granpde_run_subprocess(granpde_cli, tmp_path, text, expected):
+def test_granpde_run_subprocess(request, runner, tmp_path, text, expected):
     case = tmp_path / "bad.toml"
     case.write_text(text)
-    r = granpde_cli("run", case, "-o", tmp_path / "out.nc")
+    r = request.getfixturevalue(runner)("run", case, "-o", tmp_path / "out.nc")
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
     assert r.stderr.count("\n") == 1 and expected in r.stderr, r.stderr

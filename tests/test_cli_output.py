@@ -7,7 +7,7 @@ import xarray as xr
 import granpde
 from granpde import load_case
 
-from .conftest import CASES
+from .conftest import CASES, RUNNERS
 
 TINY = ["--set", "domain.points=32", "--set", "output.t_end=0.004", "--set", "output.interval=0.002"]
 
@@ -54,8 +54,9 @@ def test_existing_output_is_not_overwritten(granpde_cli, tmp_path):
     (["--set", "domain.points=3"], "domain.points"),
     (["--set", "physics.tube_diameter=0"], "physics.tube_diameter"),
 ])
-def test_bad_input_exits_2_without_traceback(granpde_cli, tmp_path, args, key):
-    r = granpde_cli("run", CASES / "default.toml", "-o", tmp_path / "x.nc", *args)
+@pytest.mark.parametrize("runner", RUNNERS)
+def test_bad_input_exits_2_without_traceback(request, runner, tmp_path, args, key):
+    r = request.getfixturevalue(runner)("run", CASES / "default.toml", "-o", tmp_path / "x.nc", *args)
     assert r.returncode == 2
     assert key in r.stderr
     assert "Traceback" not in r.stderr

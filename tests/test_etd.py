@@ -11,6 +11,8 @@ from granpde.run import RunStopped, simulate
 from granpde.solvers import SOLVERS, NonPhysicalState
 from granpde.solvers import etdrk4 as etd
 
+from .conftest import slow_except
+
 # a short, clearly nonlinear scene (30 % speed wave) on a small spectral grid
 BASE = {
     "domain": {"points": 32, "length_over_D": 32.0},
@@ -80,7 +82,7 @@ def test_block_coefficients_match_expm_route():
 
 
 # ------------------------------------------------------- exact linear part
-@pytest.mark.parametrize("scheme", ["spectral", "upwind2"])
+@pytest.mark.parametrize("scheme", slow_except(["spectral", "upwind2"], {"upwind2"}))
 def test_linear_problem_step_is_exp_A_dt(scheme):
     """With every nonlinear term off, one step of any length is exp(A dt) to round-off.
 

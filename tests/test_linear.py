@@ -20,7 +20,7 @@ from granpde.analysis import dispersion as linear_results
 from granpde.analysis import paper
 from granpde.model import GranularFlowPDE
 
-from .conftest import CASES
+from .conftest import CASES, slow_except
 
 ALL_TERMS = linear_results._PAPER_TERMS
 
@@ -181,7 +181,7 @@ JACOBIAN_CASES = {
 }
 
 
-@pytest.mark.parametrize("name", list(JACOBIAN_CASES))
+@pytest.mark.parametrize("name", slow_except(list(JACOBIAN_CASES), {"upwind2-flow_rate", "upwind2-fixed-a-gravity"}))
 def test_semidiscrete_theory_is_the_jacobian_of_the_compiled_rhs(fig3, name):
     """A(k) on the grid == finite-difference Jacobian of model.rhs (matrix and spectrum)."""
     case = fig3.with_overrides({"domain.points": 32, "domain.length_over_D": 64.0, **JACOBIAN_CASES[name]})
@@ -232,7 +232,7 @@ def _hand_matrix(case, k, on):
     return A
 
 
-@pytest.mark.parametrize("name", list(COMBOS))
+@pytest.mark.parametrize("name", slow_except(list(COMBOS), {"all"}))
 def test_term_switches(fig3, name):
     case = fig3.with_overrides({"domain.points": 24, "physics.plug_length_a": 1e-3, **COMBOS[name]})
     on = {t: case.get(f"terms.{t}") for t in ALL_TERMS}

@@ -9,6 +9,8 @@ from granpde import Case, closures
 from granpde.model import GranularFlowPDE
 from granpde.run import simulate
 
+from .conftest import slow_except
+
 
 def small_case(**sections):
     values = {"domain": {"points": 64, "length_over_D": 32.0}, "output": {"t_end": 2e-3, "interval": 1e-3}}
@@ -47,7 +49,7 @@ def test_flow_rate_forcing_holds_the_mean_speed():
     np.testing.assert_allclose(ds.v.mean("z").values, case.v0, rtol=1e-13)
 
 
-@pytest.mark.parametrize("scheme", ["upwind2", "spectral"])
+@pytest.mark.parametrize("scheme", slow_except(["upwind2", "spectral"], {"upwind2"}))
 def test_translation_invariance(scheme):
     modes = [{"field": "v", "n": 2, "amplitude": 0.2, "phase": 0.3}, {"field": "p", "n": 5, "amplitude": 1e-3}]
     case = small_case(initial={"modes": modes}, numerics={"scheme": scheme})
@@ -74,7 +76,7 @@ def exact_rhs(case, z, p, pz, pzz, v, vz):
     return np.array([dpdt, dvdt])
 
 
-@pytest.mark.parametrize("scheme,order", [("upwind2", 2), ("centred", 2), ("upwind1", 1)])
+@pytest.mark.parametrize("scheme,order", slow_except([("upwind2", 2), ("centred", 2), ("upwind1", 1)], {("upwind2", 2)}))
 def test_rhs_converges_at_scheme_order(scheme, order):
     """Manufactured smooth state: discrete RHS error against the exact one falls as dz^order."""
     errors = []
@@ -108,6 +110,7 @@ def test_spectral_rhs_is_exact_for_resolved_modes():
     np.testing.assert_allclose(got, exact, rtol=1e-9, atol=1e-9 * np.abs(exact).max())
 
 
+@pytest.mark.slow  # a kernel variant of its own
 def test_linear_solution_converges_in_time_domain():
     """A decaying linear travelling wave (diffusion + advection only) against its exact solution."""
     errors = []
@@ -143,7 +146,7 @@ def switch_state():
     return case, model, u
 
 
-@pytest.mark.parametrize("name", TERMS)
+@pytest.mark.parametrize("name", slow_except(TERMS, {"wall_stress"}))
 def test_switching_off_a_term_removes_exactly_that_term(switch_state, name):
     from granpde import stencils
 

@@ -154,7 +154,8 @@ def _budget(ds, case):
     return (float(np.abs(grain - grain[0]).max() / grain[0]), float(np.abs(air - air[0]).max() / air[0]))
 
 
-@pytest.mark.parametrize("solver", ["rodas4", "rk4"])
+# rk4 needs ~10^5 explicit steps here (~100 s of CPU): slow set
+@pytest.mark.parametrize("solver", ["rodas4", pytest.param("rk4", marks=pytest.mark.slow)])
 def test_mass_is_conserved_with_the_boundary_fluxes(solver):
     from granpde.run import simulate
 
@@ -273,6 +274,7 @@ def test_the_fed_convective_tube_has_a_growing_global_mode():
     assert free[0].real < -1.0  # -8.00 1/s
 
 
+@pytest.mark.slow  # ~20 s of CPU (three rk4 runs)
 def test_resume_restores_the_boundary_columns(tmp_path):
     """An open run resumed half-way (rk4) ends bit-identical to the uninterrupted one, budgets included."""
     import json

@@ -10,7 +10,7 @@ from granpde.analysis import plugs as diagnostics
 from granpde.model import GranularFlowPDE
 from granpde.run import simulate
 
-from .conftest import CASES
+from .conftest import CASES, slow_except
 
 CASE = CASES / "plug_train.toml"
 
@@ -44,7 +44,7 @@ def test_family_fields_and_terms(small):
     assert fam.holds_mean and fam.forcing is closures.force_grain_flux
 
 
-@pytest.mark.parametrize("which", ["small", "filtered"])
+@pytest.mark.parametrize("which", slow_except(["small", "filtered"], {"small"}))
 def test_linearisation_matches_numerical_jacobian(which, request):
     """The three-field A(k) (complex step + symbols, flux terms included) equals
     the finite-difference Jacobian of the compiled rhs, block by block.
@@ -95,6 +95,7 @@ def test_continuous_matrix_matches_hand_derivation(small):
     assert np.abs(A - H).max() <= 1e-9 * np.abs(H).max()
 
 
+@pytest.mark.slow  # a kernel variant of its own
 def test_unstable_band_with_short_wave_cutoff(small):
     """A finite band grows (kinematic-wave instability); short waves are cut off by
     eta, the longest waves are stabilised by the air's acoustic coupling."""

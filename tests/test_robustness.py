@@ -100,7 +100,8 @@ def test_blow_up_stops_with_diagnosis_and_keeps_the_last_good_state(tmp_path, gr
 
 
 # rk4 and etdrk4 need ~4000 small steps to reach c_max (tens of seconds): slow set
-@pytest.mark.parametrize("solver", [pytest.param("rk4", marks=pytest.mark.slow), pytest.param("etdrk4", marks=pytest.mark.slow), "rodas4"])
+@pytest.mark.parametrize("solver", [pytest.param("rk4", marks=pytest.mark.slow), pytest.param("etdrk4", marks=pytest.mark.slow),
+                                    pytest.param("rodas4", marks=pytest.mark.slow)])
 def test_compactness_past_c_max_stops_the_run(solver):
     """No granular pressure to hold the packing, c_max just above c_0: the first overshoot stops the run."""
     case = load_case(CASES / "plug_train.toml", {

@@ -13,6 +13,8 @@ from granpde.run import simulate
 from granpde.solvers.rodas4 import RODAS4, RosenbrockSolver
 from granpde.solvers.sparsity import SparseJacobian, colour_columns
 
+from .conftest import slow_except
+
 CASES = Path(__file__).resolve().parents[1] / "cases"
 
 
@@ -56,7 +58,8 @@ def test_colouring_separates_columns_sharing_a_row():
     assert colour_columns(sp.kron(np.ones((3, 3)), band)).max() + 1 <= 15
 
 
-@pytest.mark.parametrize("which", ["paper-flow_rate", "paper-balanced", "plug_train-flow_rate", "plug_train-gravity"])
+@pytest.mark.parametrize("which", slow_except(["paper-flow_rate", "paper-balanced", "plug_train-flow_rate", "plug_train-gravity"],
+                                            {"paper-flow_rate", "paper-balanced", "plug_train-flow_rate"}))
 def test_jacobian_matches_the_numerical_jacobian(which):
     """Coloured differences of rhs_local plus the forcing's rank one equal the full Jacobian."""
     family, forcing = which.split("-")

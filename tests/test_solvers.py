@@ -44,7 +44,14 @@ def rel_err(ds, ref):
     return num / den
 
 
-@pytest.mark.parametrize("name", sorted(SOLVERS))
+#: py-pde's steppers are compiled anew for every solve (no disk cache): 8-50 s
+#: of CPU each, so they run in the slow set
+EXPENSIVE = {name for name in SOLVERS if name.startswith("pypde-")}
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in EXPENSIVE else n for n in sorted(SOLVERS)]
+)
 def test_solver_agrees_with_reference(name, reference):
     ds = simulate(case_for(name))
     np.testing.assert_allclose(ds.time.values, reference.time.values, rtol=0, atol=1e-12)
@@ -89,6 +96,7 @@ def test_jacobian_sparsity_covers_the_numerical_jacobian():
     assert pattern.sum() < 0.5 * n * n  # and it is sparse
 
 
+@pytest.mark.slow  # a kernel variant of its own
 def test_euler_is_refused_when_no_step_is_stable():
     """Centred differences without diffusion: eigenvalues on the imaginary axis, forward Euler never stable."""
     case = case_for("euler").with_overrides({"terms.pressure_diffusion": False, "numerics.scheme": "centred",

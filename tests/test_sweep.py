@@ -160,6 +160,7 @@ def thread_client():
     client.close()
 
 
+@pytest.mark.slow  # ~50 s of CPU on a cold cache
 def test_sweep_records_failures_and_resumes(tmp_path, thread_client):
     spec = spec_of("""
         [axes]
@@ -207,6 +208,7 @@ def test_sweep_records_failures_and_resumes(tmp_path, thread_client):
     assert third.dataset.sizes["mass_flow_rate"] == 3 and third.counts["complete"] == 6
 
 
+@pytest.mark.slow  # a kernel variant of its own
 def test_blown_up_point_is_stopped_while_the_other_completes(tmp_path, thread_client):
     # cases/hard/hyperbolic_blowup.toml: without Darcy diffusion the 5 % wave drives P <= 0 near t = 10 ms
     spec = parse_sweep(f"""

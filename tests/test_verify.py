@@ -108,6 +108,7 @@ def test_decaying_scene(stable_case):
         assert abs(m.omega - m.omega_fully_discrete) < 1e-6 * abs(m.omega.imag)
 
 
+@pytest.mark.slow  # a kernel variant of its own
 def test_spectral_scheme_matches_continuous(growth_case):
     case = growth_case.with_overrides({"numerics.scheme": "spectral", "output.t_end": 0.02})
     meas = measure(case, modes=[1, 3], amplitude=1e-6)
@@ -148,8 +149,9 @@ def test_cli_rejects_unresolved_sampling(capsys):
 
 # ----------------------------------------------------------------- solvers
 #: py-pde builds and numba-compiles a new stepper per run (tens of seconds for
-#: two runs, docs/verification.md): these run in the slow set
-EXPENSIVE = {name for name in SOLVERS if name.startswith("pypde-")}
+#: two runs, docs/verification.md), and etdrk4 compiles its stepper for this
+#: scene alone (~13 s of CPU on a cold cache): these run in the slow set
+EXPENSIVE = {name for name in SOLVERS if name.startswith("pypde-")} | {"etdrk4"}
 
 
 @pytest.mark.parametrize(
