@@ -55,7 +55,8 @@ def slow_except(values, keep):
     CPU on a cold cache): the default set keeps the variants the rest of the
     suite compiles anyway.
     """
-    return [v if v in keep else pytest.param(v, marks=pytest.mark.slow) for v in values]
+    slow = pytest.mark.slow
+    return [v if v in keep else pytest.param(*(v if isinstance(v, tuple) else (v,)), marks=slow) for v in values]
 
 
 #: how a CLI test starts granpde: in this process (default set) or as its own process (slow set)
