@@ -393,5 +393,8 @@ def test_granpde_run_subprocess(request, runner, tmp_path, text, expected):
     r = request.getfixturevalue(runner)("run", case, "-o", tmp_path / "out.nc")
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
-    assert r.stderr.count("\n") == 1 and expected in r.stderr, r.stderr
+    # the step-limit check needs the compiled model: on a cold kernel cache the
+    # note that it is being compiled comes first
+    lines = [line for line in r.stderr.splitlines() if line != "granpde: compiling kernels (first run only)"]
+    assert len(lines) == 1 and expected in lines[0], r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
