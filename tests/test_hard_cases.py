@@ -26,6 +26,8 @@ import scipy.linalg as sla
 from granpde import linear, load_case, stencils
 from granpde.run import RunStopped, simulate
 
+from .conftest import slow_except
+
 HARD = Path(__file__).resolve().parents[1] / "cases" / "hard"
 
 #: the diagnosis line of a run stopped by a non-physical state
@@ -300,13 +302,17 @@ def test_every_hard_case_has_a_test():
         load_case(HARD / f"{name}.toml")  # and the full case is valid
 
 
-@pytest.mark.parametrize("name", [n for n, s in HARD_CASES.items() if s.stop is None])
+#: the hyperbolic scenes compile a kernel variant of their own: slow set
+OWN_KERNELS = {"hyperbolic", "hyperbolic_blowup"}
+
+
+@pytest.mark.parametrize("name", slow_except([n for n, s in HARD_CASES.items() if s.stop is None], set(HARD_CASES) - OWN_KERNELS))
 def test_hard_case_passes_its_check(name):
     case, ds, message = run_hard(name)
     verify(name, case, ds, message)
 
 
-@pytest.mark.parametrize("name", [n for n, s in HARD_CASES.items() if s.stop is not None])
+@pytest.mark.parametrize("name", slow_except([n for n, s in HARD_CASES.items() if s.stop is not None], set(HARD_CASES) - OWN_KERNELS))
 def test_hard_case_stops_with_its_diagnosis(name, tmp_path):
     import xarray as xr
 
@@ -320,6 +326,7 @@ def test_hard_case_stops_with_its_diagnosis(name, tmp_path):
         assert np.isfinite(f.v.values).all() and (f.pressure.values > 0).all()
 
 
+@pytest.mark.slow  # hyperbolic_blowup: a kernel variant of its own
 def test_hard_blowup_from_the_command_line(granpde_cli, tmp_path):
     out = tmp_path / "b.nc"
     r = granpde_cli("run", HARD / "hyperbolic_blowup.toml", "-o", out, "-q")

@@ -146,7 +146,7 @@ def switch_state():
     return case, model, u
 
 
-@pytest.mark.parametrize("name", slow_except(TERMS, {"wall_stress"}))
+@pytest.mark.parametrize("name", slow_except(TERMS, set()))  # each a kernel variant of its own
 def test_switching_off_a_term_removes_exactly_that_term(switch_state, name):
     from granpde import stencils
 
