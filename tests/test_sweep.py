@@ -225,6 +225,19 @@ def test_blown_up_point_is_stopped_while_the_other_completes(tmp_path, thread_cl
     assert "<= 0" in str(stopped["message"].values) and 0.005 < float(stopped["t_final"]) < 0.015
 
 
+def test_dominant_mode_diagnostics_are_exact_on_a_growing_train():
+    """c = c_0 + 1e-4 e^{2 t} f(z - c t), 5 plugs: the strongest mode is m = 5, growing at 2 1/s, moving at c."""
+    from granpde.sweep.engine import run_diagnostics
+
+    from .test_diagnostics import synthetic
+
+    out = run_diagnostics(synthetic(n_plugs=5, celerity=-0.03, growth=2.0), last=0.25)
+    assert out["dominant_mode"] == 5
+    assert out["dominant_mode_growth_rate"] == pytest.approx(2.0, rel=1e-9)
+    assert out["dominant_mode_celerity"] == pytest.approx(-0.03, rel=1e-9)
+    assert math.isnan(out["dominant_mode_linear_growth_rate"])  # the synthetic file holds no case
+
+
 def test_keep_runs_writes_each_run_file(tmp_path, thread_client):
     from granpde.io import open_run
 

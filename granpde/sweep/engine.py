@@ -106,6 +106,14 @@ def run_diagnostics(ds, last: float) -> dict:
     out["saturated"] = bool(s["saturated"])
     out["celerity_over_v0"] = s.get("celerity_over_v0", float("nan"))
     out["growth_rate"] = plugs.growth_rate(ds)
+    try:  # the strongest Fourier mode's own exponential fit, in the linear regime
+        dominant = plugs.mode_growth(ds, modes=1)["modes"][0]
+    except ValueError:  # fewer than 4 stored times
+        return out
+    out["dominant_mode"] = dominant["m"]
+    out["dominant_mode_growth_rate"] = dominant["growth"]
+    out["dominant_mode_celerity"] = dominant["celerity"]
+    out["dominant_mode_linear_growth_rate"] = dominant.get("growth_semidiscrete", float("nan"))
     return out
 
 
