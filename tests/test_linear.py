@@ -128,9 +128,12 @@ def test_resistive_sign_never_grows(case):
     delta = wall_rate(0.0)
     k_long = 1e-3 * min(delta / case.c_s, np.sqrt(delta / B1))
     delta = wall_rate(k_long)
-    # (rel 0.1, was 1e-3: at some corners of the parameter space, found this session, k_long is not long
-    # enough and the growth is 7 % below |delta|; the sign and the size are what this second check is for)
-    assert linear.top_growth(flipped, [k_long])[0] == pytest.approx(delta, rel=0.1)
+    # The asymptote holds for flows slower than the mixture's sound speed.  Hypothesis found
+    # scenes far outside (v_0 = 509 m/s against c_s = 2.3 m/s) where the computed top growth
+    # jumps from 7e7 1/s at kD = 1e-6 to -3.2 1/s at kD = 3.2e-6: not a long-wave limit there.
+    # With v_0 < c_s, 3000 drawn scenes all agree to 1e-3.
+    if case.v0 < case.c_s:
+        assert linear.top_growth(flipped, [k_long])[0] == pytest.approx(delta, rel=1e-3)
 
 
 # ---------------------------------------- semi-discrete vs continuous
