@@ -36,7 +36,9 @@ def test_run_writes_cf_netcdf_that_reopens(granpde_cli, tmp_path):
     assert not (tmp_path / "run.nc.part").exists()
 
 
-def test_existing_output_is_not_overwritten(granpde_cli, tmp_path):
+@pytest.mark.parametrize("runner", RUNNERS)
+def test_existing_output_is_not_overwritten(request, runner, tmp_path):
+    granpde_cli = request.getfixturevalue(runner)
     out = tmp_path / "run.nc"
     out.write_text("precious")
     r = granpde_cli("run", CASES / "default.toml", "-o", out, "-q", *TINY)
@@ -71,7 +73,9 @@ def test_unknown_key_in_file(granpde_cli, tmp_path):
     assert r.returncode == 2 and "physics.tube_diametre: unknown key" in r.stderr
 
 
-def test_info_prints_derived_quantities(granpde_cli):
+@pytest.mark.parametrize("runner", RUNNERS)
+def test_info_prints_derived_quantities(request, runner):
+    granpde_cli = request.getfixturevalue(runner)
     r = granpde_cli("info", CASES / "default.toml", "--json")
     assert r.returncode == 0, r.stderr
     import json

@@ -9,6 +9,8 @@ import xarray as xr
 
 from granpde.analysis import plugs as dg
 
+from .conftest import RUNNERS
+
 D = 0.01
 
 
@@ -109,7 +111,9 @@ def test_frozen_c_uses_slowness():
     assert dg.summary(ds)["wavelength_over_D"] == pytest.approx(8.0)
 
 
-def test_cli_json(tmp_path, granpde_cli, train):
+@pytest.mark.parametrize("runner", RUNNERS)
+def test_cli_json(tmp_path, request, runner, train):
+    granpde_cli = request.getfixturevalue(runner)
     path = tmp_path / "train.nc"
     train.to_netcdf(path)
     res = granpde_cli("plugs", path, "--json")

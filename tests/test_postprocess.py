@@ -1,5 +1,8 @@
 """Every postprocess script runs, as a user runs it, on tiny inputs made by granpde's commands."""
 
+import contextlib
+import io
+import runpy
 import subprocess
 import sys
 
@@ -14,6 +17,21 @@ SCRIPTS = sorted(p.name for p in POST.glob("*.py"))
 def script(name, *args, cwd):
     return subprocess.run([sys.executable, str(POST / name), *map(str, args)], cwd=cwd,
                           capture_output=True, text=True, timeout=600)
+
+
+def script_inproc(name, *args, cwd):
+    """The script as ``__main__`` in this process (``python SCRIPT ARGS`` without the new interpreter)."""
+    argv, err = sys.argv, io.StringIO()
+    sys.argv = [str(POST / name), *map(str, args)]
+    try:
+        with contextlib.chdir(cwd), contextlib.redirect_stderr(err):
+            runpy.run_path(str(POST / name), run_name="__main__")
+        code = 0
+    except SystemExit as stop:
+        code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+    finally:
+        sys.argv = argv
+    return subprocess.CompletedProcess(sys.argv, code, "", err.getvalue())
 
 
 @pytest.fixture(scope="module")
@@ -43,11 +61,16 @@ def test_every_script_has_an_input():
     assert SCRIPTS, "no postprocess scripts found"
 
 
+#: in this process (default set) or, as a user runs it, with its own interpreter (slow set)
+HOW = {"inproc": script_inproc, "subprocess": script}
+
+
+@pytest.mark.parametrize("how", ["inproc", pytest.param("subprocess", marks=pytest.mark.slow)])
 @pytest.mark.parametrize("name", SCRIPTS)
-def test_script_runs(name, inputs, tmp_path):
+def test_script_runs(name, how, inputs, tmp_path):
     assert name in inputs, f"{name}: add its tiny input to tests/test_postprocess.py"
     out = tmp_path / "fig.png"
-    r = script(name, *inputs[name], "-o", out, cwd=tmp_path)
+    r = HOW[how](name, *inputs[name], "-o", out, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert out.exists() and out.stat().st_size > 10_000  # a real figure, not an empty file
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -14,7 +14,7 @@ from granpde import load_case
 from granpde import run as runmod
 from granpde.run import RunStopped, resume, simulate
 
-from .conftest import CASES
+from .conftest import CASES, RUNNERS
 
 OVR = {"domain.points": 64, "output.t_end": 0.02, "output.interval": 0.002}
 
@@ -51,7 +51,9 @@ def test_sigterm_then_resume_is_bit_identical(tmp_path, monkeypatch, solver):
     np.testing.assert_array_equal(full.p.values, reference.p.values)
 
 
-def test_resume_refuses_a_complete_run(tmp_path, granpde_cli):
+@pytest.mark.parametrize("runner", RUNNERS)
+def test_resume_refuses_a_complete_run(tmp_path, request, runner):
+    granpde_cli = request.getfixturevalue(runner)
     out = tmp_path / "done.nc"
     simulate(load_case(CASES / "default.toml", {**OVR, "output.t_end": 0.004}), output=out)
     r = granpde_cli("run", "--resume", out)
@@ -60,6 +62,7 @@ def test_resume_refuses_a_complete_run(tmp_path, granpde_cli):
     assert r.returncode == 2 and "--resume" in r.stderr
 
 
+@pytest.mark.slow  # a process of its own, signalled: ~6 s of CPU
 def test_external_sigterm_leaves_a_valid_file(tmp_path):
     out = tmp_path / "long.nc"
     args = [sys.executable, "-m", "granpde", "run", str(CASES / "default.toml"), "-o", str(out), "-q",
