@@ -428,9 +428,9 @@ def rosenbrock_cost_per_step(points=(256, 512, 1024, 2048, 4096, 8192), steps=10
 
     Set-up (colouring, band layout: once per solve) is excluded.  The floor is
     what one step cannot avoid, each part timed alone: six evaluations of
-    the right-hand side (one per stage), the coloured forward-difference
-    Jacobian as the solver uses it (one ``rhs_local`` per colour plus one,
-    inside one compiled call), the forcing's rank-one row, one banded LU of
+    the right-hand side (one per stage), the Jacobian as the solver computes
+    it (``solver.jacobian``: analytic, or one ``rhs_local`` per colour plus
+    one), the forcing's rank-one row, one banded LU of
     ``I/(h gamma) - J`` at the stencil's bandwidth with its bordered block
     (the periodic corners) and seven solves (six stages and the
     Sherman-Morrison vector).  Above the floor is the Python glue of the
@@ -444,7 +444,7 @@ def rosenbrock_cost_per_step(points=(256, 512, 1024, 2048, 4096, 8192), steps=10
         case = load_case(ROOT / "cases" / "plug_train.toml").with_overrides({"domain.points": n})
         model = GranularFlowPDE(case)
         u = model.initial_data()
-        jac = SparseJacobian(model, central=False)
+        jac = SparseJacobian(model, method=case.solver.jacobian)  # as the solver computes it
         jac.evaluate(u)
         g = jac.forcing_row(u)
         lu_solve = jac.factor(4e3)
@@ -473,7 +473,7 @@ def rosenbrock_cost_per_step(points=(256, 512, 1024, 2048, 4096, 8192), steps=10
         floor = 6 * best["rhs"] + best["jacobian"] + best["forcing_row"] + best["lu"] + 7 * best["solve"]
         rows.append({"N": n, "rodas4_s": t_step, "floor_s": floor, "rhs_s": best["rhs"], "jacobian_s": best["jacobian"],
                      "forcing_row_s": best["forcing_row"], "lu_s": best["lu"], "solve_s": best["solve"],
-                     "colours": jac.n_colours, "linear_solver": "banded" if jac.banded is not None else "superlu",
+                     "colours": jac.n_colours, "jacobian_method": jac.method, "linear_solver": "banded" if jac.banded is not None else "superlu",
                      "bandwidth": getattr(jac.banded, "kl", None), "border": getattr(jac.banded, "rank", None),
                      "rodas4_over_floor": t_step / floor, "forcing": g is not None})
         log(f"  N = {n:5d}: rodas4 {t_step * 1e6:8.1f} us/step, floor {floor * 1e6:8.1f} us "
