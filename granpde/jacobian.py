@@ -39,7 +39,7 @@ from . import closures
 from .closures import I_V
 from .kernels import cache_dir, load_generated
 
-__all__ = ["compile_jacobian_kernels", "position_table", "supported"]
+__all__ = ["compile_jacobian_kernels", "module_name", "position_table", "scatter", "supported"]
 
 _HERE = Path(__file__).parent
 #: ``put_du``'s scheme argument
@@ -370,6 +370,14 @@ def _source_hash() -> str:
     return h.hexdigest()[:12]
 
 
+def module_name(family: closures.Family, scheme: str) -> str:
+    """Name of the generated module of a family and scheme: a hash of what its source depends on."""
+    name = lambda fn: None if fn is None else fn.__name__  # noqa: E731
+    key = repr((family.fields, [(t.field, name(t.kernel), t.needs, name(t.weight)) for t in family.terms],
+                [(t.field, name(t.flux), name(t.weight)) for t in family.flux_terms], family.upwind_faces, scheme))
+    return "granpde_ajac_" + hashlib.sha1((key + _source_hash()).encode()).hexdigest()[:16]
+
+
 def compile_jacobian_kernels(family: closures.Family, scheme: str):
     """The generated analytic-Jacobian module of a family and scheme (compiled once, cached on disk).
 
@@ -381,11 +389,7 @@ def compile_jacobian_kernels(family: closures.Family, scheme: str):
     why = supported(family, scheme)
     if why:
         raise ValueError(f"no analytic Jacobian: {why}")
-    name = lambda fn: None if fn is None else fn.__name__  # noqa: E731
-    key = repr((family.fields, [(t.field, name(t.kernel), t.needs, name(t.weight)) for t in family.terms],
-                [(t.field, name(t.flux), name(t.weight)) for t in family.flux_terms], family.upwind_faces, scheme))
-    digest = hashlib.sha1((key + _source_hash()).encode()).hexdigest()[:16]
-    module = f"granpde_ajac_{digest}"
+    module = module_name(family, scheme)
     path = cache_dir() / f"{module}.py"
     src = path.read_text() if path.exists() else _jacobian_source(family, scheme)
     return load_generated(module, src)

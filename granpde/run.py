@@ -53,7 +53,7 @@ from .parameters import CaseError
 from .solvers import SOLVERS, NonPhysicalState, control, make_solver
 from .solvers.checks import check_state
 
-__all__ = ["simulate", "resume", "RunStopped", "StateRecorder", "SignalGuard", "Progress", "preflight",
+__all__ = ["simulate", "resume", "warm_up", "kernels_cached", "RunStopped", "StateRecorder", "SignalGuard", "Progress", "preflight",
            "Estimate", "EXIT_STATUS", "find_run"]
 
 #: exit status of ``granpde run`` for a run stopped by a signal (128 + signal number, the shell's convention)
@@ -414,15 +414,38 @@ def kernels_cached(case) -> bool:
     """Whether numba's on-disk cache holds the machine code of a case's kernels (and of its
     solver's generated loops); else the first call compiles them (seconds to minutes)."""
     from .closures import family
+    from .jacobian import module_name, supported
     from .kernels import compile_kernels
 
-    module = compile_kernels(family(case), case.numerics.scheme)  # writes and imports; compiles nothing
+    fam = family(case)
+    module = compile_kernels(fam, case.numerics.scheme)  # writes and imports; compiles nothing
     cache = Path(module.__file__).parent / "__pycache__"
     found = any(cache.glob(f"{module.__name__}.rhs-*.nbi"))
     prefix = COMPANIONS.get(case.solver.name)
+    if case.solver.name == "rodas4" and case.solver.jacobian in ("auto", "analytic") and not supported(
+            fam, case.numerics.scheme, case.domain.boundary, case.domain.points):
+        # the analytic Jacobian (granpde.jacobian) instead of the coloured-difference companion
+        return found and any(cache.glob(f"{module_name(fam, case.numerics.scheme)}.jacobian_local-*.nbi"))
     if prefix is not None:
         found = found and any(cache.glob(f"{prefix}_{module.__name__.rsplit('_', 1)[-1]}_*.nbi"))
     return found
+
+
+def warm_up(case) -> dict:
+    """Compile (or load from the on-disk caches) everything a run of ``case`` calls, by one tiny step.
+
+    numba compiles at the first call, so this is a run of 1e-9 t_end without
+    output; it writes nothing outside the kernel and numba caches.  Returns
+    ``{"cached_before": bool, "seconds": float}``.
+    """
+    cached = kernels_cached(case)
+    start = _time.perf_counter()
+    tau = 1e-9 * case.output.t_end
+    try:
+        simulate(case.with_overrides({"output.t_end": tau, "output.interval": tau}))
+    except RunStopped:  # a first step that fails is the real run's business
+        pass
+    return {"cached_before": bool(cached), "seconds": _time.perf_counter() - start}
 
 
 # ------------------------------------------------------------------ simulate

@@ -18,12 +18,12 @@ import sys
 
 from .._version import __version__, record_command
 from ..parameters import CaseError
-from . import calibrate, cases, dispersion, growth, info, plot, plugs, regime, run, sweep, verify
+from . import calibrate, cases, dispersion, growth, info, plot, plugs, regime, run, sweep, verify, warmup
 
 __all__ = ["COMMANDS", "EXIT_BROKEN_PIPE", "build_parser", "entry", "main"]
 
 #: sub-commands, in the order ``granpde --help`` lists them
-COMMANDS = (run, info, dispersion, verify, plugs, regime, calibrate, sweep, plot, growth, cases)
+COMMANDS = (run, info, dispersion, verify, plugs, regime, calibrate, sweep, plot, growth, cases, warmup)
 
 
 def build_parser() -> argparse.ArgumentParser:
