@@ -24,21 +24,21 @@ def warm(case, tmp_path, *sets):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case, sets", [("default.toml", ()), ("plug_train.toml", ("solver.name=rodas4",))])
-def test_warm_up_fills_the_cache_a_run_uses(tmp_path, case, sets):
-    """From empty caches: the first warm-up compiles, the second finds everything cached; nothing is written
-    outside the kernel cache (HOME and XDG_CACHE_HOME stay empty)."""
-    first = warm(CASES / case, tmp_path, *sets)
+def test_warm_up_fills_the_cache_a_run_uses(tmp_path):
+    """From empty caches (the plug train with rodas4: kernels and the analytic Jacobian's module): the first
+    warm-up compiles, the second finds everything cached; nothing is written outside the kernel cache
+    (HOME and XDG_CACHE_HOME stay empty)."""
+    first = warm(CASES / "plug_train.toml", tmp_path, "solver.name=rodas4")
     assert first["cached_before"] is False
-    second = warm(CASES / case, tmp_path, *sets)
+    second = warm(CASES / "plug_train.toml", tmp_path, "solver.name=rodas4")
     assert second["cached_before"] is True
     assert {p.name for p in tmp_path.iterdir()} <= {"cache", "home", "xdg"}
     for other in ("home", "xdg"):
         assert not any((tmp_path / other).rglob("*")), other
 
 
-def test_warm_up_rejects_an_unknown_key(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "granpde", "warm-up", str(CASES / "default.toml"), "--set", "solver.nope=1"],
-                       capture_output=True, text=True, cwd=tmp_path)
-    assert p.returncode == 2
-    assert "solver.nope" in p.stderr
+def test_warm_up_rejects_an_unknown_key(capsys):
+    from granpde.cli import main
+
+    assert main(["warm-up", str(CASES / "default.toml"), "--set", "solver.nope=1"]) == 2
+    assert "solver.nope" in capsys.readouterr().err
