@@ -6,7 +6,8 @@ Usage::
 
 Runs, from ``work_precision.py``: the saturated plug-train scene with the
 quick settings (rodas4 at rtol 1e-6, 3e-7, 1e-7; scipy BDF at 1e-6, 1e-8;
-py-pde RK45 at 1e-8; reference rodas4 at rtol 1e-10), rodas4's cost per step
+py-pde RK45 at 1e-8 unless ``--no-rk45``; reference rodas4 at rtol 1e-10),
+rodas4's cost per step
 against its floor at N = 256 ... 8192, and ``granpde run`` of the shipped
 default and plug-train cases (warm caches); ``--startup``: also the cold and
 warm start-up of ``cases/default.toml`` (etdrk4, rk4 and rodas4 on the
@@ -32,7 +33,11 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--points", default="256,1024,4096,8192", help="N of the cost-per-step table")
     ap.add_argument("--startup", action="store_true", help="also cold and warm start-up")
+    ap.add_argument("--no-rk45", action="store_true", help="leave out py-pde's RK45 (~450 s of CPU here)")
     args = ap.parse_args(argv)
+    if args.no_rk45:
+        sweeps = wp.sweeps
+        wp.sweeps = lambda *a, **k: [(name, s) for name, s in sweeps(*a, **k) if name != "pypde-rk45"]
     t0 = time.perf_counter()
     rec = {"load_start": os.getloadavg()[0]}
     sat = wp.scene_saturated(True, 3, None, with_dedalus=False)["plug_train_saturated"]
