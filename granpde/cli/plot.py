@@ -14,7 +14,8 @@ from pathlib import Path
 from ..parameters import CaseError
 
 
-def _window(text: str | None):
+def _window(text: str | None, flag: str = "--t", ends: tuple[str, str] = ("START", "END"), unit: str = "s"):
+    """``LO:HI`` (either may be empty) -> (lo or None, hi or None); None when not given."""
     if not text:
         return None
     parts = text.split(":")
@@ -23,21 +24,9 @@ def _window(text: str | None):
             raise ValueError
         lo, hi = (float(p) if p.strip() else None for p in parts)
     except ValueError:
-        raise CaseError(f"--t: expected START:END in s (either may be empty), got {text!r}") from None
+        raise CaseError(f"{flag}: expected {ends[0]}:{ends[1]} in {unit} (either may be empty), got {text!r}") from None
     if lo is not None and hi is not None and hi <= lo:
-        raise CaseError(f"--t: END must exceed START, got {text!r}")
-    return lo, hi
-
-
-def _zwindow(text: str | None):
-    if not text:
-        return None
-    try:
-        lo, hi = (float(x) if x.strip() else None for x in text.split(":"))
-    except ValueError:
-        raise CaseError(f"--window: expected Z0:Z1 in m (either may be empty), got {text!r}") from None
-    if lo is not None and hi is not None and hi <= lo:
-        raise CaseError(f"--window: Z1 must exceed Z0, got {text!r}")
+        raise CaseError(f"{flag}: {ends[1]} must exceed {ends[0]}, got {text!r}")
     return lo, hi
 
 
@@ -82,7 +71,7 @@ def cmd_plot(args) -> int:
             if len(datasets) > 1:
                 raise ValueError("run files: give one file per figure")
             view = plotting.RunView(datasets[0], field=args.field, t=_window(args.t), frame=args.frame,
-                                    celerity=_celerity(args.celerity), z=_zwindow(args.window))
+                                    celerity=_celerity(args.celerity), z=_window(args.window, "--window", ("Z0", "Z1"), "m"))
             if args.movie:
                 path, frames = plotting.movie(view, args.movie, fps=args.fps)
                 print(f"wrote {path} ({frames} frames)")
