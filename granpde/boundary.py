@@ -56,6 +56,8 @@ from .closures import I_C, I_P, I_V
 N_EXTRA = 2
 #: outlet pressure conditions
 OUTLETS = ("atmospheric", "pressure_drop", "porous_plug")
+#: grain conditions at the outlet (their index is the constant K_FREE_EXIT)
+GRAINS = ("extrapolated", "free_exit", "basic_stress")
 #: inlet signals
 SIGNALS = ("none", "tone", "noise")
 
@@ -88,7 +90,7 @@ def constants(case) -> np.ndarray:
     p_out = ob.pressure_drop / ph.p_atm if ob.condition == "pressure_drop" else 0.0
     r_out = ob.resistance / ph.p_atm if ob.condition == "porous_plug" else 0.0
     head = [c_in, v_in, 0.0, float(mode), p_out, r_out, amp, float(omegas.size), float(inl.speed == "free"),
-            float(ob.grains == "free_exit")]
+            float(GRAINS.index(ob.grains))]
     return np.concatenate([np.array(head, dtype=float), omegas, phases])
 
 
@@ -140,7 +142,7 @@ def pad_open(u, prm, dz):
             w[r, 0] = u[r, 1]
         w[r, n + 2] = 2.0 * u[r, n - 1] - u[r, n - 2]
         w[r, n + 3] = 3.0 * u[r, n - 1] - 2.0 * u[r, n - 2]
-    if nf > I_C and prm[K_FREE_EXIT] > 0.0:
+    if nf > I_C and prm[K_FREE_EXIT] == 1.0:
         # free exit: c even about the last cell's centre, so that the granular pressure puts
         # no force on the last cell (v_zz = 0 there already: no viscous force either)
         w[I_C, n + 2] = u[I_C, n - 2]
@@ -151,13 +153,24 @@ def pad_open(u, prm, dz):
         # ghost past close packing); inactive for moderate gradients, so the linear theory holds
         cmax = prm[closures.K_CMAX]
         for g, ref in ((0, u[I_C, 0]), (1, u[I_C, 0]), (n + 2, u[I_C, n - 1]), (n + 3, u[I_C, n - 1])):
-            if g > 1 and prm[K_FREE_EXIT] > 0.0:
+            if g > 1 and prm[K_FREE_EXIT] == 1.0:
                 continue  # the free exit's ghosts are cell values: no limit
             hi = 0.5 * (cmax + ref)
             if w[I_C, g] > hi:
                 w[I_C, g] = hi
             elif w[I_C, g] < 0.5 * ref:
                 w[I_C, g] = 0.5 * ref
+    if nf > I_C and prm[K_FREE_EXIT] == 2.0:
+        # basic stress: the contact stress Pi(c) - eta v_z on the outlet face is the basic
+        # state's Pi(c_0) (the column continued below by the undisturbed one): v_z there from
+        # the face compactness 3/2 c_{N-1} - 1/2 c_{N-2} (= the face value of the limited
+        # linear c ghosts); a plug at the exit is pushed out, a bubble held back
+        c_f = 1.5 * u[I_C, n - 1] - 0.5 * u[I_C, n - 2]
+        if c_f > 0.5 * (prm[closures.K_CMAX] + u[I_C, n - 1]):
+            c_f = 0.5 * (prm[closures.K_CMAX] + u[I_C, n - 1])
+        v_z = (closures.granular_stress(c_f, prm) - closures.granular_stress(prm[closures.K_C0], prm)) / prm[closures.K_ETA]
+        w[I_V, n + 2] = u[I_V, n - 1] + dz * v_z
+        w[I_V, n + 3] = u[I_V, n - 1] + 2.0 * dz * v_z
     pb = outlet_pressure(u, n, prm, dz)
     w[I_P, n + 2] = 2.0 * pb - u[I_P, n - 1]
     w[I_P, n + 3] = 2.0 * pb - u[I_P, n - 2]
@@ -174,7 +187,7 @@ def outlet_faces(uf, w, prm, rows):
     order, clipped to [0, 2 u_{N-1}] as in the interior) instead of the
     reconstruction through the reflected ghost (first order).
     """
-    if prm[K_FREE_EXIT] <= 0.0:
+    if prm[K_FREE_EXIT] != 1.0:
         return
     n = w.shape[1] - 4
     j = n + 1

@@ -396,6 +396,12 @@ def pressure_gradient_variable(u, d1, du, d2, prm):
 
 
 @njit(cache=True)
+def granular_stress(c, prm):
+    """Pi(c) = Pi_0 c/(c_max - c), Pa: the contact pressure of the grains."""
+    return prm[K_PI0] * c / (prm[K_CMAX] - c)
+
+
+@njit(cache=True)
 def granular_pressure(u, d1, du, d2, prm):
     """-Pi'(c) c_z/(rho_s c), Pi = Pi_0 c/(c_max - c), Pi' = Pi_0 c_max/(c_max - c)^2."""
     gap = prm[K_CMAX] - u[I_C]

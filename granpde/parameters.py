@@ -187,7 +187,8 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "pressure_drop": Param(0.0, "Pa", "P(z = L) - P_atm for condition = pressure_drop"),
         "resistance": Param(0.0, "Pa s/m", "porous plug: P(z = L) - P_atm per unit air superficial velocity leaving", check=_nonneg),
         "grains": Param("free_exit", "", "grains at z = L: free_exit (no contact-stress gradient across the last cell), "
-                        "or extrapolated (c, v linear: jams when a plug reaches the outlet)", _C, ("free_exit", "extrapolated")),
+                        "extrapolated (c, v linear: jams when a plug reaches the outlet), or basic_stress (the exit's contact stress is Pi(c_0))",
+                        _C, ("free_exit", "extrapolated", "basic_stress")),
     },
     "numerics": {
         "scheme": Param("upwind2", "", "spatial scheme: centred 2nd order with 1st/2nd-order upwind advection, all centred, or pseudo-spectral", _C, SCHEMES),

@@ -127,6 +127,21 @@ def test_free_exit_puts_no_contact_force_on_the_last_cell():
     assert abs(ext.rhs(u)[1, n - 1] - e1[1, n - 1]) > 1e-3 * abs(e1[1, n - 1])  # extrapolated: it does
 
 
+def test_basic_stress_exit_pushes_a_dense_end_out():
+    """outlet.grains = basic_stress: the uniform state stays steady; a compactness rising to the exit is
+    pushed out (its contact stress above Pi(c_0)), where the free exit puts no force on the last cell."""
+    quiet = {k.replace(".", "__"): v for k, v in QUIET.items()}
+    case = _case(domain__points=32, outlet__grains="basic_stress", **quiet)
+    m = GranularFlowPDE(case)
+    n = m.n_cells
+    u = m.uniform_state()
+    assert np.abs(m.cells(m.rhs(u)) / m.basic_state_scale()[:, None]).max() < 1e-12
+    u[2, :n] = 0.6 + 0.02 * (m.z / case.length) ** 2
+    pushed = m.rhs(u)[1, n - 1]
+    free = GranularFlowPDE(case.with_overrides({"outlet.grains": "free_exit"})).rhs(u)[1, n - 1]
+    assert pushed > free + 1e-3 * abs(free)
+
+
 @pytest.mark.slow
 def test_shipped_open_tube_runs_20_s_with_plugs_through_the_outlet():
     """cases/open_tube.toml as shipped: 20 s complete, plugs reach the outlet, budgets to 1e-8.

@@ -156,7 +156,8 @@ def steady_ode(case, c_in: float):
     and the parameter m_a; v(0) = v_in, p(0) = p(L) = 0 (atmospheric ends),
     and the grains' outflow condition (``outlet.grains``): ``free_exit``
     eta v_zz = Pi'(c) c_z at z = L (no contact-stress gradient),
-    ``extrapolated`` v_zz(L) = 0.  ``inlet.speed = feed``, gravity.
+    ``extrapolated`` v_zz(L) = 0, ``basic_stress`` Pi(c) - eta v_z = Pi(c_0).
+    ``inlet.speed = feed``, gravity.
 
     Returns
     -------
@@ -188,6 +189,10 @@ def steady_ode(case, c_in: float):
             # no contact-stress gradient at z = L: eta v_zz - Pi'(c) c_z = 0, c_z = -q v_z/v^2
             c = q / yb[0]
             outlet = eta * v_zz + Pi0 * cm / (cm - c) ** 2 * q * yb[1] / yb[0] ** 2
+        elif case.outlet.grains == "basic_stress":
+            # the exit's contact stress is the basic state's: Pi(c) - eta v_z = Pi(c_0) at z = L
+            c = q / yb[0]
+            outlet = eta * yb[1] - Pi0 * (c / (cm - c) - c0 / (cm - c0))
         else:
             outlet = v_zz
         return np.array([ya[0] - v_in, ya[2], yb[2], outlet])
