@@ -274,10 +274,10 @@ def test_plugs_says_no_pattern_on_a_flat_run(tmp_path, capsys):
 
 
 @pytest.mark.slow
-# hard cases stop by design (tests/test_hard_cases.py); the open-tube scenes run on the tiny grid too (what stopped
-# them at t = 0 in the last session was a stale numba cache of boundary.py, fixed in c4eb7ca)
-@pytest.mark.parametrize("name", [n for n in __import__("granpde.case", fromlist=["x"]).shipped_cases()
-                                  if not n.startswith("hard/")])
+# every shipped case, hard/ and the open tubes included: on this tiny grid and time all of them complete (the hard
+# ones' stops need their full runs, tests/test_hard_cases.py); what stopped the open tubes at t = 0 in the last
+# session was a stale numba cache of boundary.py, fixed in c4eb7ca
+@pytest.mark.parametrize("name", list(__import__("granpde.case", fromlist=["x"]).shipped_cases()))
 def test_plot_a_run_of_every_shipped_case(name, tmp_path):
     from granpde import load_case
     from granpde.run import simulate
