@@ -2,8 +2,8 @@
 
 Usage::
 
-    python benchmarks/sweep_scaling.py --json                 # the acceptance measurement
-    python benchmarks/sweep_scaling.py --t-end 0.1 --json     # shorter runs
+    python benchmarks/sweep_scaling.py --json                 # the acceptance measurement (runs to t = 4 s)
+    python benchmarks/sweep_scaling.py --t-end 0.5 --json     # ~1 s runs: the fixed costs dominate
 
 How the numbers are taken
 -------------------------
@@ -87,7 +87,9 @@ def measure(text: str, workers: int, work: Path) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=128)
-    ap.add_argument("--t-end", type=float, default=0.5, help="s of simulated time per run (default 0.5)")
+    # 4 s: runs of ~8 s on an idle machine, a sweep's runs rather than its fixed costs (a second
+    # worker's start and kernel load, ~4 s); --t-end 0.5 (~1 s runs) measures those costs
+    ap.add_argument("--t-end", type=float, default=4.0, help="s of simulated time per run (default 4)")
     ap.add_argument("--runs", type=int, default=8)
     ap.add_argument("--tiny", type=int, default=16, help="runs in the overhead sweep")
     ap.add_argument("--json", action="store_true")
