@@ -143,6 +143,9 @@ def _pty_run(argv, after: bytes, delay: float, timeout=300):
     """Run argv in a pseudo-terminal, type Ctrl-C `delay` s after `after` appears; (exit status, output)."""
     pid, fd = pty.fork()
     if pid == 0:  # the child: the pty is its controlling terminal, its group the foreground one
+        # a terminal's shell gives its job the default SIGINT; this test's runner may have
+        # inherited it ignored (a background job), which the run would then rightly keep
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
         os.execvp(argv[0], argv)
     buf, pressed, deadline = b"", None, time.monotonic() + timeout
     try:

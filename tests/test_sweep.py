@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import textwrap
 
 import numpy as np
@@ -290,7 +291,8 @@ def _sweep_file(tmp_path, text, name="s.toml"):
 def _cli(*args, timeout=900, **kw):
     import os
     import subprocess
-    import sys
+    import signal
+import sys
 
     return subprocess.run([sys.executable, "-m", "granpde", "sweep", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, env={**os.environ, "PYTHONWARNINGS": "ignore"}, **kw)
@@ -422,6 +424,9 @@ def test_ctrl_c_then_resume_recomputes_only_the_unfinished_runs(tmp_path):
     runs = out / "runs"
     pid, fd = pty.fork()
     if pid == 0:  # the child: granpde sweep in the terminal's foreground process group
+        # a terminal's shell gives its job the default SIGINT; this test's runner may have
+        # inherited it ignored (a background job), which the run would then rightly keep
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
         os.execv(sys.executable, [sys.executable, "-m", "granpde", "sweep", str(path), "-o", str(out), "--workers", "2"])
     text = b""
     deadline = time.monotonic() + 600
