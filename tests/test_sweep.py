@@ -291,8 +291,7 @@ def _sweep_file(tmp_path, text, name="s.toml"):
 def _cli(*args, timeout=900, **kw):
     import os
     import subprocess
-    import signal
-import sys
+    import sys
 
     return subprocess.run([sys.executable, "-m", "granpde", "sweep", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, env={**os.environ, "PYTHONWARNINGS": "ignore"}, **kw)
