@@ -264,12 +264,17 @@ _LAYOUTS: dict = {}
 _POSITIONS: dict = {}
 
 
+def _per_model(memo: dict, model, shape, make):
+    """``make()`` once per process for each (kernel module, state shape)."""
+    key = (model.kernels.__name__, shape)
+    if key not in memo:
+        memo[key] = make()
+    return memo[key]
+
+
 def _positions(model, shape, pattern):
     """:func:`granpde.jacobian.position_table` of a model's pattern, kept per process."""
-    key = (model.kernels.__name__, shape)
-    if key not in _POSITIONS:
-        _POSITIONS[key] = position_table(pattern, shape)
-    return _POSITIONS[key]
+    return _per_model(_POSITIONS, model, shape, lambda: position_table(pattern, shape))
 
 
 def _layout(model, shape):
@@ -310,10 +315,7 @@ _COLOURS: dict = {}
 
 def _colours(model, shape, pattern):
     """:func:`stencil_colouring` of a model's pattern (finite differences only), kept per process."""
-    key = (model.kernels.__name__, shape)
-    if key not in _COLOURS:
-        _COLOURS[key] = stencil_colouring(pattern, shape)
-    return _COLOURS[key]
+    return _per_model(_COLOURS, model, shape, lambda: stencil_colouring(pattern, shape))
 
 
 class SparseJacobian:
