@@ -250,3 +250,22 @@ def test_linear_problem_step_is_the_stability_function():
     scale = np.abs(expected).max()
     assert np.abs(got - expected).max() < 1e-9 * scale
     assert np.abs(expected - w).max() > 1e-2 * scale  # the step really evolved the state
+
+
+@pytest.mark.parametrize("which", ["plug_train", pytest.param("paper-balanced", marks=pytest.mark.slow)])
+def test_compiled_step_is_the_python_step(which):
+    """The compiled try (banded LU, stages, error norm in one call) gives the Python reference's steps to round-off."""
+    if which == "plug_train":
+        case = plug_case(points=48, **{"output.t_end": 0.05, "output.interval": 0.05})
+    else:
+        case = paper_case("balanced").with_overrides({"output.t_end": 0.05, "output.interval": 0.05})
+    model = GranularFlowPDE(case)
+    out = {}
+    for compiled in (True, False):
+        solver = RosenbrockSolver(model, rtol=1e-7, atol=1e-10, compiled=compiled)
+        res = pde.Controller(solver, t_range=(0.0, case.output.t_end), tracker=None).run(model.initial_state(), dt=1.0)
+        out[compiled] = (np.array(res.data), dict(solver.info))
+    (u1, i1), (u0, i0) = out[True], out[False]
+    assert i1["compiled_step"] and not i0["compiled_step"]
+    assert (i1["steps"], i1["rejected"]) == (i0["steps"], i0["rejected"]) and i1["rejected"] >= 1
+    assert np.abs(u1 - u0).max() <= 1e-12 * np.abs(u0).max()

@@ -55,14 +55,17 @@ E. Hairer and G. Wanner, "Solving Ordinary Differential Equations II",
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 from pde.solvers.base import SolverBase
 
+from ..kernels import load_generated, template
 from . import control as run_control
 from .checks import NonPhysicalState, describe_problem, state_summary
 from .sparsity import SparseJacobian
 
-__all__ = ["RODAS4", "RosenbrockSolver", "StepController", "rodas4_step"]
+__all__ = ["RODAS4", "CompiledStep", "RosenbrockSolver", "StepController", "compiled_step_module", "rodas4_step"]
 
 #: RODAS4 in the transformed form (Hairer & Wanner, ``rodas.f``): stage
 #: matrices A and C (strictly lower), weights M, error weights E, gamma.
@@ -139,6 +142,58 @@ def rodas4_step(rhs, solve, u, f0, h, tab, K, inadmissible):
     if not (np.all(np.isfinite(u_new)) and np.all(np.isfinite(err))) or inadmissible(u_new):
         return None, None, u_new
     return u_new, err, None
+
+
+def compiled_step_module(model):
+    """The cached module of ``templates/rodas4.py`` (``rodas4_try``) for a model's kernel module.
+
+    Like :func:`granpde.kernels.load_companion`, with the banded system's
+    compiled factorisation and solve imported next to the kernels.
+    """
+    kernel = model.kernels.__name__
+    src = ("import numpy as np\nfrom numba import njit\n"
+           f"from {kernel} import rhs, problem_code\n"
+           "from granpde.solvers.banded import factor_system, solve_system\n" + template("rodas4"))
+    key = hashlib.sha1(src.encode()).hexdigest()[:12]
+    return load_generated(f"granpde_ros_{kernel.rsplit('_', 1)[-1]}_{key}", src)
+
+
+class CompiledStep:
+    """:func:`rodas4_step` and the controller's error norm as one compiled call (banded systems only).
+
+    ``step(u, f0, h, g) -> (u_new, err, u_bad)``: as :func:`rodas4_step` but
+    with ``err`` already the norm of :meth:`StepController.error_norm`, and
+    the factorisation of ``I/(h gamma) - J`` inside (J: the last
+    :meth:`SparseJacobian.evaluate`).
+    """
+
+    def __init__(self, model, jac: SparseJacobian, tab: dict, rtol: float, atol: float):
+        if jac.banded is None:
+            raise ValueError("the compiled RODAS4 step needs the banded linear system")
+        self.fn = compiled_step_module(model).rodas4_try
+        self.model, self.jac, self.tab = model, jac, tab
+        self.rtol, self.atol = float(rtol), float(atol)
+        self.K = np.empty((len(tab["M"]), int(np.prod(jac.shape))))
+        self.empty = np.zeros(0)
+
+    def __call__(self, u, f0, h, g):
+        b, m, tab, jac = self.jac.banded, self.model, self.tab, self.jac
+        u2 = u.reshape(jac.shape)
+        u_new = np.empty(jac.shape)
+        if g is None:
+            g_arr = ev = self.empty
+        else:
+            g_arr, ev = g, jac.e_v
+        status, err = self.fn(
+            u2, f0, float(h), tab["A"], tab["C"], tab["M"], tab["E"], tab["gamma"], self.rtol, self.atol, jac.data,
+            b.pos, b.kind, b.ab, b.ipiv, b.E_val, b.F_val, b.G, b.Z, b.Sinv, b.E_row, b.E_col, b.F_row, b.F_col,
+            b.kl, b.ku, b.band_index, b.sep_index, g_arr, ev, self.K, u_new, m.prm, m.mult, m.dz,
+        )
+        if status == 2:
+            raise np.linalg.LinAlgError("singular matrix: zero pivot in the banded LU of I/(h gamma) - J")
+        if status == 1:
+            return None, None, u_new.ravel()
+        return u_new.ravel(), err, None
 
 
 # ------------------------------------------------------- step-size control
@@ -227,13 +282,14 @@ class RosenbrockSolver(SolverBase):
     name = "rodas4"
 
     def __init__(self, pde, rtol: float = 1e-6, atol: float = 1e-9, adaptive: bool = True,
-                 jacobian: str = "auto", **kwargs):
+                 jacobian: str = "auto", compiled: bool = True, **kwargs):
         super().__init__(pde, backend="numba")
         if jacobian not in ("auto", "analytic", "forward", "central"):
             raise ValueError(f"jacobian must be 'auto', 'analytic', 'forward' or 'central', not {jacobian!r}")
         self.rtol, self.atol = float(rtol), float(atol)
         self.jacobian = jacobian
         self.adaptive = bool(adaptive)
+        self.compiled = bool(compiled)
         self.tableau = RODAS4
 
     def warm_up(self, data, dt) -> None:
@@ -247,6 +303,8 @@ class RosenbrockSolver(SolverBase):
         g = jac.forcing_row(u.ravel(), None, f_loc)
         jac.solver(1.0 / (1e-6 * self.tableau["gamma"]), g)(np.asarray(f0, dtype=float).ravel())
         model.kernels.problem_code(u, model.prm)
+        if self.compiled and jac.banded is not None:
+            CompiledStep(model, jac, self.tableau, self.rtol, self.atol)(u.ravel(), np.asarray(f0).ravel(), 1e-9, g)
 
     def make_stepper(self, state, dt=None):
         model = self.pde
@@ -259,6 +317,9 @@ class RosenbrockSolver(SolverBase):
         self.info.update(steps=0, rejected=0, jacobians=0, factorisations=0, dt_adaptive=self.adaptive,
                          stochastic=False, method="rodas4", rtol=self.rtol, atol=self.atol, jacobian=jac.method,
                          jacobian_colours=jac.n_colours, linear_solver="banded" if jac.banded is not None else "superlu")
+        # the compiled try (factorisation, stages, error norm in one call) where the system is banded
+        fast = CompiledStep(model, jac, tab, self.rtol, self.atol) if self.compiled and jac.banded is not None else None
+        self.info["compiled_step"] = fast is not None
         if not self.adaptive and dt is None:
             raise ValueError("RosenbrockSolver(adaptive=False) needs a time step")
         control = StepController(self.rtol, self.atol, min(tab["order"], tab["error_order"]), self.adaptive,
@@ -306,16 +367,21 @@ class RosenbrockSolver(SolverBase):
                     h_try = min(control.h, t_end - t)
                     if h_try < 1e-14 * (1.0 + abs(t)):
                         raise stop(t, u, u_bad)
-                    solve = jac.solver(1.0 / (h_try * gam), g)
                     info["factorisations"] += 1
-                    u_new, err, u_bad = rodas4_step(rhs, solve, u, f0, h_try, tab, K, inadmissible)
+                    if fast is not None:
+                        u_new, err, u_bad = fast(u, f0, h_try, g)
+                    else:
+                        solve = jac.solver(1.0 / (h_try * gam), g)
+                        u_new, err, u_bad = rodas4_step(rhs, solve, u, f0, h_try, tab, K, inadmissible)
+                        if u_new is not None:
+                            err = control.error_norm(u, u_new, err)
                     if u_new is None:
                         if not self.adaptive:
                             code = kern.problem_code(u_bad.reshape(shape), prm) or 1
                             raise NonPhysicalState(describe_problem(model, u_bad.reshape(shape), code, t + h_try), t,
                                                    u.reshape(shape).copy())
                         control.failed(h_try)
-                    elif control.judge(h_try, control.error_norm(u, u_new, err)):
+                    elif control.judge(h_try, err):
                         t += h_try
                         u = u_new
                         info["steps"] += 1

@@ -1,0 +1,96 @@
+"""One RODAS4 try (factorisation, six stages, error norm) in compiled code, next to a model's kernel module.
+
+Template: :func:`granpde.kernels.template` uses the text after the marker
+line, prefixed (:func:`granpde.solvers.rodas4.compiled_step_module`) with the
+imports of ``rhs`` and ``problem_code`` from the model's kernel module and of
+the banded system's ``factor_system`` and ``solve_system``
+(:mod:`granpde.solvers.banded`).  The lines above the marker only name, for
+linters and editors, what the generated module provides.
+
+The scheme is that of :func:`granpde.solvers.rodas4.rodas4_step` (the
+reference, in Python, used with SuperLU); this version exists because at a few
+hundred unknowns the Python glue of a step (about 40 calls into compiled code
+and numpy per step) cost as much as the arithmetic.
+"""
+
+import numpy as np
+from numba import njit
+
+rhs = problem_code = factor_system = solve_system = None  # generated: the imports named above
+
+# --- template ---
+@njit(cache=True)
+def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv,
+               E_row, E_col, F_row, F_col, kl, ku, band_index, sep_index, g, ev, K, u_new, prm, mult, dz):
+    """One RODAS4 try of size h from u (n_fields, N) with J's CSC values ``data`` (banded layout).
+
+    ``(I/(h gamma) - J_loc - e_v g^T) K_i = f(u + sum_j a_ij K_j) + sum_j (c_ij/h) K_j``
+    (the rank one by Sherman-Morrison when ``g.size``), ``u_new = u + sum_j m_j K_j``.
+
+    Returns ``(status, err)``: status 0 with u_new (n_fields, N) the new state and err the
+    embedded error norm ``||E K / (atol + rtol max(|u|, |u_new|))||_rms``; 1 when a stage value
+    or the result is not a physical state (``problem_code``) or its rhs is not finite (u_new then
+    holds that state); 2 when the banded LU met a zero pivot.
+    """
+    nf, n = u.shape
+    m = nf * n
+    x0 = u.reshape(m)
+    out = u_new.reshape(m)
+    bad = factor_system(data, 1.0 / (h * gam), pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_row, E_col,
+                        F_row, F_col, kl, ku)
+    if bad >= 0:
+        return 2, 0.0
+    held = g.size > 0
+    z = np.zeros(0)
+    denom = 1.0
+    if held:
+        z = solve_system(ab, kl, ku, ipiv, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, ev)
+        denom = 1.0 - np.dot(g, z)
+    s = Mw.size
+    Y = np.empty(m)
+    r = np.empty(m)
+    for i in range(s):
+        if i == 0:
+            r[:] = f0.reshape(m)
+        else:
+            Y[:] = x0
+            for j in range(i):
+                a = A[i, j]
+                if a != 0.0:
+                    for q in range(m):
+                        Y[q] += a * K[j, q]
+            Y2 = Y.reshape(nf, n)
+            if problem_code(Y2, prm):
+                out[:] = Y
+                return 1, 0.0
+            fi = rhs(Y2, prm, mult, dz).reshape(m)
+            for q in range(m):
+                r[q] = fi[q]
+            if not np.all(np.isfinite(fi)):
+                out[:] = Y
+                return 1, 0.0
+            for j in range(i):
+                c = C[i, j] / h
+                if c != 0.0:
+                    for q in range(m):
+                        r[q] += c * K[j, q]
+        xs = solve_system(ab, kl, ku, ipiv, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r)
+        if held:
+            w = np.dot(g, xs) / denom
+            for q in range(m):
+                xs[q] += z[q] * w
+        K[i] = xs
+    out[:] = x0
+    acc = 0.0
+    for q in range(m):
+        v = x0[q]
+        e = 0.0
+        for j in range(s):
+            v += Mw[j] * K[j, q]
+            e += E[j] * K[j, q]
+        out[q] = v
+        sc = atol + rtol * max(abs(x0[q]), abs(v))
+        acc += (e / sc) ** 2
+    if not np.isfinite(acc) or problem_code(u_new, prm):
+        return 1, 0.0
+    return 0, np.sqrt(acc / m)
