@@ -120,6 +120,17 @@ class Case:
             raise CaseError(
                 f"physics.compactness: must be below physics.max_compactness = {cmax}, got {self.physics.compactness}"
             )
+        if self.physics.capillary_b is not None and self.physics.capillary_law != "gamma_over_D":
+            raise CaseError(
+                f"physics.capillary_b: sets b directly; physics.capillary_law = {self.physics.capillary_law!r} computes it "
+                "from Gamma (give one of them)"
+            )
+        law, number = self.physics.viscosity_law, self.physics.grain_viscosity_number
+        if law == "inertial" and number is None:
+            raise CaseError("physics.grain_viscosity_number: needed for physics.viscosity_law = \"inertial\"")
+        if law == "constant" and number is not None:
+            raise CaseError("physics.grain_viscosity_number: applies to physics.viscosity_law = \"inertial\" only "
+                            "(constant uses physics.grain_viscosity)")
         d, D = self.physics.grain_diameter, self.physics.tube_diameter
         if not d <= MAX_GRAIN_TO_TUBE * D:
             raise CaseError(
@@ -213,10 +224,32 @@ class Case:
 
     @property
     def b(self) -> float:
-        """Capillary factor b of the closures (b = Gamma/D unless given)."""
-        if self.physics.capillary_b is not None:
-            return self.physics.capillary_b
-        return self.physics.surface_tension / self.D
+        """Capillary factor b of the closures (``physics.capillary_b`` if given, else by ``physics.capillary_law``).
+
+        ``gamma_over_D``: b = Gamma/D, the paper's (its SI value, a stress in Pa, used as the number);
+        ``weber``: b = Gamma/(rho_s v_0^2 D), the inverse Weber number of the basic flow (a pure number).
+        """
+        ph = self.physics
+        if ph.capillary_b is not None:
+            return ph.capillary_b
+        if ph.capillary_law == "weber":
+            return ph.surface_tension / (ph.grain_density * self.v0**2 * self.D)
+        if ph.capillary_law == "weber_bond":
+            return ph.surface_tension / (ph.grain_density * self.D * (self.v0**2 + ph.gravity * ph.grain_diameter))
+        return ph.surface_tension / self.D
+
+    @property
+    def eta(self) -> float:
+        """Grain viscosity of the plug-train closure, Pa s (by ``physics.viscosity_law``).
+
+        ``constant``: ``physics.grain_viscosity``; ``inertial``: eta* rho_s d (g d)^(1/2), eta* =
+        ``physics.grain_viscosity_number``.
+        """
+        ph = self.physics
+        if ph.viscosity_law == "inertial":
+            d = ph.grain_diameter
+            return ph.grain_viscosity_number * ph.grain_density * d * math.sqrt(ph.gravity * d)
+        return ph.grain_viscosity
 
     @property
     def v0(self) -> float:

@@ -104,7 +104,7 @@ def constants(case) -> np.ndarray:
         "n_wall": ph.wall_exponent,
         "Pi0": ph.granular_pressure,
         "c_max": ph.max_compactness,
-        "eta": ph.grain_viscosity,
+        "eta": case.eta,  # physics.viscosity_law (Case.eta)
         "K0": ph.grain_diameter**2 / (180.0 * ph.air_viscosity),
         "G_air": ph.air_weight_share * ph.grain_density * ph.compactness * ph.gravity / ph.p_atm,
         "wall_share": 1.0 - ph.air_weight_share,
@@ -533,7 +533,7 @@ def plug_train_family(case) -> Family:
     terms = [term for term in catalogue if getattr(t, term.name)]
     if ph.granular_pressure > 0:
         terms.append(Term("granular_pressure", I_V, granular_pressure, (("d1", I_C),)))
-    if ph.grain_viscosity > 0:
+    if case.eta > 0:
         terms.append(Term("grain_viscosity", I_V, grain_viscosity, (("d2", I_V),)))
     flux = []
     if t.compression:

@@ -127,6 +127,12 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "friction_angle_deg": Param(32.0, "degree", "grain friction angle; mu_s = tan(angle)", check=_angle),
         "surface_tension": Param(0.072, "N/m", "air-water surface tension Gamma; b = Gamma/D", check=_nonneg),
         "capillary_b": Param(None, "1", "capillary factor b of the closures as a pure number, as eq. 6 needs (overrides Gamma/D, whose SI value in Pa is used as that number)", check=_nonneg),
+        "capillary_law": Param("gamma_over_D", "", "how b follows from Gamma: gamma_over_D (the paper's b = Gamma/D, its SI value in Pa used as a number) "
+                               "or weber (b = Gamma/(rho_s v_0^2 D), the inverse Weber number of the basic flow: a pure number, "
+                               "and the basic grain stress rho_s b v_0^2/(2 kappa) is the capillary stress Gamma/(2 kappa D)), "
+                               "or weber_bond (b = Gamma/(rho_s D (v_0^2 + g d)) = 1/(We + Bo): the capillary stress over the grains' "
+                               "dynamic pressure plus their weight per grain layer)",
+                               _C, ("gamma_over_D", "weber", "weber_bond")),
         "plug_length_a": Param(0.0, "m", "plug-length constant a of the factor exp(-a k)", check=_nonneg),
         "p_atm": Param(1.0e5, "Pa", "basic-state (atmospheric) pressure P_0", check=_positive),
         "gamma": Param(1.4, "1", "ratio of specific heats of the air (isentropic)", check=_gamma),
@@ -136,7 +142,11 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "wall_exponent": Param(20.0, "1", "plug-train wall stress exponent n in (c/c_0)^n", check=_nonneg),
         "granular_pressure": Param(0.2, "Pa", "plug-train granular pressure scale Pi_0", check=_nonneg),
         "max_compactness": Param(0.64, "1", "random close packing c_max of the plug-train closure", check=_cmax),
-        "grain_viscosity": Param(100.0, "Pa s", "plug-train grain viscosity eta", check=_nonneg),
+        "grain_viscosity": Param(100.0, "Pa s", "plug-train grain viscosity eta (viscosity_law = constant)", check=_nonneg),
+        "viscosity_law": Param("constant", "", "plug-train grain viscosity: constant (eta = grain_viscosity) or inertial "
+                               "(eta = grain_viscosity_number rho_s d (g d)^(1/2), the grain-inertia scale of dense granular flow)",
+                               _C, ("constant", "inertial")),
+        "grain_viscosity_number": Param(None, "1", "eta/(rho_s d (g d)^(1/2)) for viscosity_law = inertial", check=_nonneg),
         "air_weight_share": Param(0.0, "1", "plug train: share phi of the grains' weight carried in the basic state by a mean air-pressure gradient (the wall carries 1 - phi)",
                                   check=lambda x: None if 0 <= x < 1 else "must lie in [0, 1)"),
     },
