@@ -74,9 +74,7 @@ def test_stability_limit_is_sharp():
     limit = explicit_dt_limit(model, SOLVERS["euler"].stability)
     u0 = model.uniform_state() + 1e-6 * np.random.default_rng(0).standard_normal(model.uniform_state().shape)
     for factor, grows in ((0.98, False), (1.05, True)):
-        u = u0.copy()
-        for _ in range(4000):
-            u = model.kernels.step_euler(u, factor * limit, model.prm, model.mult, model.dz)
+        u = model.kernels.advance_euler(u0.copy(), factor * limit, 4000, model.prm, model.mult, model.dz)[0]
         growth = np.abs(u - model.uniform_state()).max() / 1e-6
         assert (growth > 1e3) == grows, (factor, growth)
 

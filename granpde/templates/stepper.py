@@ -34,28 +34,22 @@ def problem_code(u, prm):
     return 0
 
 
-@njit(cache=True)
-def step_euler(u, dt, prm, mult, dz):
-    return u + dt * rhs(u, prm, mult, dz)
-
-
-@njit(cache=True)
-def step_rk4(u, dt, prm, mult, dz):
-    k1 = rhs(u, prm, mult, dz)
-    k2 = rhs(u + (0.5 * dt) * k1, prm, mult, dz)
-    k3 = rhs(u + (0.5 * dt) * k2, prm, mult, dz)
-    k4 = rhs(u + dt * k3, prm, mult, dz)
-    return u + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-
-# One loop per method, not a loop taking the step function as an argument:
-# numba cannot cache a function that receives a dispatcher.
+# One loop per method with its step written in it, not a loop taking the
+# step function as an argument: numba cannot cache a function that receives a
+# dispatcher.  Not a separate step function either: numba re-optimises the
+# whole linked right-hand side for every compiled entry point, so each extra
+# one costs a second or two of compilation per kernel variant.
 @njit(cache=True)
 def advance_euler(u, dt, n, prm, mult, dz):
+    """``n`` forward-Euler steps of ``dt``; stops at the first inadmissible state.
+
+    Returns (u, prev, steps, code): the last state, the one before it, the
+    steps taken and :func:`problem_code` of the last state (0: all admissible).
+    """
     prev = u.copy()
     for i in range(n):
         prev[:] = u
-        u = step_euler(u, dt, prm, mult, dz)
+        u = u + dt * rhs(u, prm, mult, dz)
         code = problem_code(u, prm)
         if code:
             return u, prev, i, code
@@ -64,10 +58,15 @@ def advance_euler(u, dt, n, prm, mult, dz):
 
 @njit(cache=True)
 def advance_rk4(u, dt, n, prm, mult, dz):
+    """``n`` classical Runge-Kutta steps of ``dt``; returns as :func:`advance_euler`."""
     prev = u.copy()
     for i in range(n):
         prev[:] = u
-        u = step_rk4(u, dt, prm, mult, dz)
+        k1 = rhs(u, prm, mult, dz)
+        k2 = rhs(u + (0.5 * dt) * k1, prm, mult, dz)
+        k3 = rhs(u + (0.5 * dt) * k2, prm, mult, dz)
+        k4 = rhs(u + dt * k3, prm, mult, dz)
+        u = u + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         code = problem_code(u, prm)
         if code:
             return u, prev, i, code
