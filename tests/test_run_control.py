@@ -404,3 +404,18 @@ def test_progress_line_format():
     assert tty.stream.getvalue().count("\r") == 2 and "\n" not in tty.stream.getvalue()
     tty.close()
     assert tty.stream.getvalue().endswith("\n")
+
+
+def test_the_end_of_run_hint_opens_the_file(tmp_path, granpde_inproc):
+    """The command ``granpde run`` prints to look at its file works as printed."""
+    from .conftest import TINY_RUN
+
+    out = tmp_path / "hint.nc"
+    res = granpde_inproc("run", CASES / "default.toml", "-o", out, *TINY_RUN)
+    assert res.returncode == 0, res.stderr
+    command = res.stdout.split("look at it: ", 1)[1].strip()
+    assert command.startswith('python -c "') and command.endswith('"')
+    shown = subprocess.run([sys.executable, "-c", command[len('python -c "') : -1]], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=120)
+    assert shown.returncode == 0, shown.stderr
+    assert "xarray.Dataset" in shown.stdout and "pressure" in shown.stdout

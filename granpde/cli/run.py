@@ -22,7 +22,7 @@ FINISHED = {"closed": False}
 
 def _look_command(path) -> str:
     """What to type to look at a run file."""
-    return f'python -c "import granpde; print(granpde.open_run(\'{path}\'))"'
+    return f'python -c "from granpde.io import open_run; print(open_run(\'{path}\'))"'
 
 
 def _resume_t_end(items) -> float | None:
