@@ -406,8 +406,8 @@ def test_progress_line_format():
     assert tty.stream.getvalue().endswith("\n")
 
 
-def test_the_end_of_run_hint_opens_the_file(tmp_path, granpde_inproc):
-    """The command ``granpde run`` prints to look at its file works as printed."""
+def test_the_end_of_run_hint_opens_the_file(tmp_path, granpde_inproc, capsys, monkeypatch):
+    """The command ``granpde run`` prints to look at its file works as printed (its code run here)."""
     from .conftest import TINY_RUN
 
     out = tmp_path / "hint.nc"
@@ -415,7 +415,7 @@ def test_the_end_of_run_hint_opens_the_file(tmp_path, granpde_inproc):
     assert res.returncode == 0, res.stderr
     command = res.stdout.split("look at it: ", 1)[1].strip()
     assert command.startswith('python -c "') and command.endswith('"')
-    shown = subprocess.run([sys.executable, "-c", command[len('python -c "') : -1]], cwd=tmp_path,
-                           capture_output=True, text=True, timeout=120)
-    assert shown.returncode == 0, shown.stderr
-    assert "xarray.Dataset" in shown.stdout and "pressure" in shown.stdout
+    monkeypatch.chdir(tmp_path)
+    exec(compile(command[len('python -c "') : -1], "<hint>", "exec"), {})
+    shown = capsys.readouterr().out
+    assert "xarray.Dataset" in shown and "pressure" in shown
