@@ -57,14 +57,14 @@ N_EXTRA = 2
 #: outlet pressure conditions
 OUTLETS = ("atmospheric", "pressure_drop", "porous_plug")
 #: grain conditions at the outlet (their index is the constant K_FREE_EXIT)
-GRAINS = ("extrapolated", "free_exit", "basic_stress")
+GRAINS = ("extrapolated", "free_exit", "basic_stress", "relaxed")
 #: inlet signals
 SIGNALS = ("none", "tone", "noise")
 
 # indices of the boundary constants appended to the constants vector
 _B = len(closures.CONSTANTS)
-(K_CIN, K_VIN, K_PIN, K_OUTLET, K_POUT, K_ROUT, K_AMP, K_NMODES, K_VFREE, K_FREE_EXIT) = range(_B, _B + 10)
-K_MODES = _B + 10  # then n_modes frequencies (rad/s) and n_modes phases
+(K_CIN, K_VIN, K_PIN, K_OUTLET, K_POUT, K_ROUT, K_AMP, K_NMODES, K_VFREE, K_FREE_EXIT, K_RELAX) = range(_B, _B + 11)
+K_MODES = _B + 11  # then n_modes frequencies (rad/s) and n_modes phases
 
 
 def constants(case) -> np.ndarray:
@@ -90,7 +90,7 @@ def constants(case) -> np.ndarray:
     p_out = ob.pressure_drop / ph.p_atm if ob.condition == "pressure_drop" else 0.0
     r_out = ob.resistance / ph.p_atm if ob.condition == "porous_plug" else 0.0
     head = [c_in, v_in, 0.0, float(mode), p_out, r_out, amp, float(omegas.size), float(inl.speed == "free"),
-            float(GRAINS.index(ob.grains))]
+            float(GRAINS.index(ob.grains)), ob.relaxation_length]
     return np.concatenate([np.array(head, dtype=float), omegas, phases])
 
 
@@ -142,7 +142,8 @@ def pad_open(u, prm, dz):
             w[r, 0] = u[r, 1]
         w[r, n + 2] = 2.0 * u[r, n - 1] - u[r, n - 2]
         w[r, n + 3] = 3.0 * u[r, n - 1] - 2.0 * u[r, n - 2]
-    if nf > I_C and prm[K_FREE_EXIT] == 1.0:
+    free = prm[K_FREE_EXIT] == 1.0 or prm[K_FREE_EXIT] == 3.0
+    if nf > I_C and free:
         # free exit: c even about the last cell's centre, so that the granular pressure puts
         # no force on the last cell (v_zz = 0 there already: no viscous force either)
         w[I_C, n + 2] = u[I_C, n - 2]
@@ -153,7 +154,7 @@ def pad_open(u, prm, dz):
         # ghost past close packing); inactive for moderate gradients, so the linear theory holds
         cmax = prm[closures.K_CMAX]
         for g, ref in ((0, u[I_C, 0]), (1, u[I_C, 0]), (n + 2, u[I_C, n - 1]), (n + 3, u[I_C, n - 1])):
-            if g > 1 and prm[K_FREE_EXIT] == 1.0:
+            if g > 1 and free:
                 continue  # the free exit's ghosts are cell values: no limit
             hi = 0.5 * (cmax + ref)
             if w[I_C, g] > hi:
@@ -171,6 +172,19 @@ def pad_open(u, prm, dz):
         v_z = (closures.granular_stress(c_f, prm) - closures.granular_stress(prm[closures.K_C0], prm)) / prm[closures.K_ETA]
         w[I_V, n + 2] = u[I_V, n - 1] + dz * v_z
         w[I_V, n + 3] = u[I_V, n - 1] + 2.0 * dz * v_z
+    if nf > I_C and prm[K_FREE_EXIT] == 3.0:
+        # relaxed: the free exit's ghosts, and the outlet face's contact stress sigma_b pulled
+        # towards the basic Pi(c_0) by the Robin condition ell S_z = Pi(c_0) - S at z = L (the
+        # undisturbed column's stress reached ell below the exit): with S_z ~ (sigma_b - S_in)/dz,
+        # S_in the stress on the last interior face, sigma_b = S_in + alpha (Pi(c_0) - S_in),
+        # alpha = dz/(ell + dz); the last cell then feels the force (S_in - sigma_b)/dz through
+        # its v ghost (v_zz), on top of the free exit's zero
+        c_in = 0.5 * (u[I_C, n - 1] + u[I_C, n - 2])
+        s_in = closures.granular_stress(c_in, prm) - prm[closures.K_ETA] * (u[I_V, n - 1] - u[I_V, n - 2]) / dz
+        alpha = dz / (prm[K_RELAX] + dz)
+        push = alpha * (s_in - closures.granular_stress(prm[closures.K_C0], prm)) * dz / prm[closures.K_ETA]
+        w[I_V, n + 2] += push
+        w[I_V, n + 3] += 2.0 * push
     pb = outlet_pressure(u, n, prm, dz)
     w[I_P, n + 2] = 2.0 * pb - u[I_P, n - 1]
     w[I_P, n + 3] = 2.0 * pb - u[I_P, n - 2]
@@ -187,7 +201,7 @@ def outlet_faces(uf, w, prm, rows):
     order, clipped to [0, 2 u_{N-1}] as in the interior) instead of the
     reconstruction through the reflected ghost (first order).
     """
-    if prm[K_FREE_EXIT] != 1.0:
+    if prm[K_FREE_EXIT] != 1.0 and prm[K_FREE_EXIT] != 3.0:
         return
     n = w.shape[1] - 4
     j = n + 1

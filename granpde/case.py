@@ -196,6 +196,8 @@ class Case:
             raise CaseError("outlet.resistance: applies to outlet.condition = porous_plug only")
         if out.condition == "porous_plug" and out.resistance <= 0:
             raise CaseError("outlet.resistance: must be > 0 for outlet.condition = porous_plug")
+        if out.grains != "relaxed" and out.relaxation_length != table["outlet"]["relaxation_length"].default:
+            raise CaseError("outlet.relaxation_length: applies to outlet.grains = relaxed only")
         if out.pressure_drop <= -self.physics.p_atm:
             raise CaseError(f"outlet.pressure_drop: P(z = L) would be <= 0, got {out.pressure_drop}")
 

@@ -188,17 +188,21 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "frequency": Param(None, "Hz", "tone frequency, or the upper edge of the noise band", check=_positive),
         "noise_modes": Param(64, "1", "number of equally spaced frequencies of the inlet noise", _I, check=_positive),
         "noise_seed": Param(0, "1", "seed of the inlet noise phases", _I, check=_nonneg),
-        "speed": Param("feed", "", "grain speed at z = 0: fed at W/(rho_s c_in A), or free (dv/dz = 0: the column sets the feed)",
-                       _C, ("feed", "free")),
+        "speed": Param("free", "", "grain speed at z = 0: free (dv/dz = 0: the column sets the feed, as a hopper), or fed at "
+                       "W/(rho_s c_in A) (a feeder that keeps pushing W: jams at Table 1's flow rate)", _C, ("free", "feed")),
     },
     "outlet": {
         "condition": Param("atmospheric", "", "air pressure at z = L: P_atm, P_atm + pressure_drop, or a porous plug (Moriyama's restriction)",
                            _C, ("atmospheric", "pressure_drop", "porous_plug")),
         "pressure_drop": Param(0.0, "Pa", "P(z = L) - P_atm for condition = pressure_drop"),
         "resistance": Param(0.0, "Pa s/m", "porous plug: P(z = L) - P_atm per unit air superficial velocity leaving", check=_nonneg),
-        "grains": Param("free_exit", "", "grains at z = L: free_exit (no contact-stress gradient across the last cell), "
-                        "extrapolated (c, v linear: jams when a plug reaches the outlet), or basic_stress (the exit's contact stress is Pi(c_0))",
-                        _C, ("free_exit", "extrapolated", "basic_stress")),
+        "grains": Param("relaxed", "", "grains at z = L: relaxed (the free exit with the exit's contact stress relaxed to Pi(c_0) "
+                        "over relaxation_length), free_exit (no contact-stress gradient across the last cell: a dense front can grow "
+                        "up from the exit), extrapolated (c, v linear: jams when a plug reaches the outlet) or basic_stress (the exit's "
+                        "contact stress is Pi(c_0): reflects 2 %)",
+                        _C, ("relaxed", "free_exit", "extrapolated", "basic_stress")),
+        "relaxation_length": Param(0.03, "m", "grains = relaxed: l in the Robin condition l dS/dz = Pi(c_0) - S at z = L "
+                                   "(S = Pi - eta v_z: the basic stress reached l below the exit)", check=_positive),
     },
     "numerics": {
         "scheme": Param("upwind2", "", "spatial scheme: centred 2nd order with 1st/2nd-order upwind advection, all centred, or pseudo-spectral", _C, SCHEMES),

@@ -418,7 +418,7 @@ def kernels_cached(case) -> bool:
     from .kernels import compile_kernels
 
     fam = family(case)
-    module = compile_kernels(fam, case.numerics.scheme)  # writes and imports; compiles nothing
+    module = compile_kernels(fam, case.numerics.scheme, case.domain.boundary)  # writes and imports; compiles nothing
     cache = Path(module.__file__).parent / "__pycache__"
     found = any(cache.glob(f"{module.__name__}.rhs-*.nbi"))
     prefix = COMPANIONS.get(case.solver.name)

@@ -39,6 +39,8 @@ def _case(**over):
         ({"inlet.compactness": 1.2}, "inlet.compactness"),
         ({"inlet.perturbation": "chirp"}, "inlet.perturbation"),
         ({"outlet.grains": "sealed"}, "outlet.grains"),
+        ({"outlet.grains": "free_exit", "outlet.relaxation_length": 0.05}, "outlet.relaxation_length"),
+        ({"outlet.relaxation_length": -0.01}, "outlet.relaxation_length"),
     ],
 )
 def test_open_keys_are_validated(over, key):
@@ -104,7 +106,7 @@ def test_jacobian_pattern_holds_every_entry():
 def test_free_exit_puts_no_contact_force_on_the_last_cell():
     """outlet.grains = free_exit: the last cell's momentum has no granular-pressure or viscous force,
     and the grains leave with the outlet-face value 3/2 c_{N-1} - 1/2 c_{N-2} (exact for linear c)."""
-    case = _case(domain__points=32, **{k.replace(".", "__"): v for k, v in QUIET.items()})
+    case = _case(domain__points=32, outlet__grains="free_exit", **{k.replace(".", "__"): v for k, v in QUIET.items()})
     m = GranularFlowPDE(case)
     n = m.n_cells
     u = m.uniform_state()
@@ -142,22 +144,73 @@ def test_basic_stress_exit_pushes_a_dense_end_out():
     assert pushed > free + 1e-3 * abs(free)
 
 
+def test_relaxed_exit_is_the_free_exit_loaded_towards_the_basic_stress():
+    """outlet.grains = relaxed: uniform state steady; l -> infinity is the free exit; a dense end is pushed
+    out with the force alpha (S_in - Pi(c_0))/dz, alpha = dz/(l + dz), on the last cell only."""
+    quiet = {k.replace(".", "__"): v for k, v in QUIET.items()}
+    case = _case(domain__points=32, outlet__grains="relaxed", **quiet)
+    m = GranularFlowPDE(case)
+    n = m.n_cells
+    u = m.uniform_state()
+    assert np.abs(m.cells(m.rhs(u)) / m.basic_state_scale()[:, None]).max() < 1e-12
+    u[2, :n] = 0.6 + 0.02 * (m.z / case.length) ** 2  # a dense end
+    relaxed = m.rhs(u)
+    free = GranularFlowPDE(case.with_overrides({"outlet.grains": "free_exit"})).rhs(u)
+    far = GranularFlowPDE(case.with_overrides({"outlet.relaxation_length": 1e12})).rhs(u)
+    np.testing.assert_allclose(far, free, rtol=1e-9, atol=1e-12)
+    assert np.array_equal(relaxed[:, : n - 1], free[:, : n - 1])  # only the last cell is touched...
+    ph, dz, ell = case.physics, case.dz, case.outlet.relaxation_length
+    c_in = 0.5 * (u[2, n - 1] + u[2, n - 2])
+
+    def stress(c):
+        return ph.granular_pressure * c / (ph.max_compactness - c)
+
+    s_in = stress(c_in) - ph.grain_viscosity * (u[1, n - 1] - u[1, n - 2]) / dz
+    force = dz / (ell + dz) * (s_in - stress(ph.compactness)) / dz  # ... by this push (N/m^3), downwards
+    assert force > 0
+    np.testing.assert_allclose(relaxed[1, n - 1] - free[1, n - 1], force / (ph.grain_density * u[2, n - 1]), rtol=1e-6)
+
+
+def test_kernels_cached_looks_at_the_open_module(monkeypatch):
+    """run.kernels_cached asks for the open tube's kernel module, not the periodic one."""
+    from granpde import kernels
+    from granpde.run import kernels_cached
+
+    seen = []
+    real = kernels.compile_kernels
+
+    def spy(family, scheme, boundary="periodic"):
+        seen.append(boundary)
+        return real(family, scheme, boundary)
+
+    monkeypatch.setattr(kernels, "compile_kernels", spy)
+    kernels_cached(_case(domain__points=32))
+    assert seen == ["open"]
+
+
 @pytest.mark.slow
 def test_shipped_open_tube_runs_20_s_with_plugs_through_the_outlet():
-    """cases/open_tube.toml as shipped: 20 s complete, plugs reach the outlet, budgets to 1e-8.
+    """cases/open_tube.toml as shipped: 20 s complete, a train to the end, plugs through the outlet, budgets to 1e-8.
 
-    With outlet.grains = extrapolated the same run stopped at t = 10.66 s (a plug jammed at z = L)."""
+    With outlet.grains = extrapolated the same run stopped at t = 10.66 s (a plug jammed at z = L); with
+    free_exit it completed, but a dense front grew up from the exit from 10.5 s and filled the tube
+    (c = 0.628 carrying 0.35 g/s); with relaxed (shipped) the train lasts the 20 s."""
     from granpde.analysis.open_tube import mass_budget
     from granpde.run import simulate
 
     case = load_case(OPEN)
-    assert case.output.t_end >= 20.0 and case.outlet.grains == "free_exit"
+    assert case.output.t_end >= 20.0 and case.outlet.grains == "relaxed"
     ds = simulate(case)
     assert ds.attrs["status"] == "complete" and float(ds.attrs["t_final"]) == case.output.t_end
     assert float(ds.c.max()) > 0.63  # plugs formed (c_0 = 0.6, c_max = 0.64)
-    assert float(ds.c.isel(z=-1).max()) > 0.62  # and left through the outlet (measured 0.629)
+    assert float(ds.c.isel(z=-1).max()) > 0.62  # and left through the outlet
+    late = ds.sel(time=slice(15.0, None))
+    assert float(late.c.max()) > 0.63 and float(late.c.min()) < 0.57  # still a train over t >= 15 s
+    assert abs(float(late.c.mean()) - 0.6) < 5e-3  # no dense column (free exit: 0.628)
+    W = case.physics.mass_flow_rate
+    assert abs(float(late.grain_flux_out.mean()) - W) < 0.1 * W  # (free exit: 0.35 g/s of 0.52)
     budget = mass_budget(ds, case)
-    assert budget["grain"] < 1e-8 and budget["air"] < 1e-8  # measured 3.0e-15 and 3.3e-10
+    assert budget["grain"] < 1e-8 and budget["air"] < 1e-8
     assert budget["grain_through"] > 0.5  # most of a tube's content passed through
 
 
@@ -187,15 +240,21 @@ def test_mass_is_conserved_with_the_boundary_fluxes(solver):
 
 
 # ------------------------------------------------------------ steady state
+# benchmarks/open_tube_steady.py: max |c - c_ODE| on 100 cells, and the error ratios 200/100 cells in c and p
+STEADY = {"free_exit": (1e-7, 0.5, 0.3),  # 3.7e-8; ratios 0.32, 0.25 (second order in p)
+          "relaxed": (2e-5, 0.6, 0.6)}  # 7.08e-6; ratios 0.41, 0.37 (first order: the one-sided dS/dz)
+
+
 @pytest.mark.slow
-def test_steady_state_matches_its_ode_in_z():
+@pytest.mark.parametrize("grains", sorted(STEADY))
+def test_steady_state_matches_its_ode_in_z(grains):
     from granpde.run import simulate
 
     c_in = 0.58
     errors = []
     for n in (100, 200):
         case = load_case(OPEN, {**DOWN, "inlet.compactness": c_in, "domain.points": n, "output.t_end": 2.0,
-                                "output.interval": 0.5})
+                                "output.interval": 0.5, "outlet.grains": grains})
         sol, q = steady_ode(case, c_in)
         ds = simulate(case)
         y = sol.sol(ds.z.values)
@@ -206,22 +265,25 @@ def test_steady_state_matches_its_ode_in_z():
     (ec1, ep1), (ec2, ep2) = errors
     p_scale = np.abs(sol.sol(np.linspace(0, case.length, 50))[2]).max()
     assert p_scale > 1e-5  # the inlet compactness drives a real pressure profile
-    # free exit (outlet.grains default), benchmarks/open_tube_steady.py: c 3.7e-8, 1.17e-8 (c_0 - c_in = 0.02),
-    # p 5.3e-9, 1.33e-9 = 1.2e-4, 2.9e-5 p_scale on 100, 200 cells
-    assert ec1 < 1e-7 and ep1 < 1e-3 * p_scale
-    assert ec2 < 0.5 * ec1  # at least first order in c (measured ratio 0.32)
-    assert ep2 < 0.3 * ep1  # second order in p
+    # free exit: c 3.7e-8, 1.17e-8 (c_0 - c_in = 0.02), p 5.3e-9, 1.33e-9 = 1.2e-4, 2.9e-5 p_scale on 100, 200 cells;
+    # relaxed (l = 0.03 m): c 7.08e-6, 2.87e-6, p 2.48e-8, 9.08e-9 = 5.4e-4, 2.0e-4 p_scale
+    bound, ratio_c, ratio_p = STEADY[grains]
+    assert ec1 < bound and ep1 < 1e-3 * p_scale
+    assert ec2 < ratio_c * ec1  # converges in c
+    assert ep2 < ratio_p * ep1  # and in p
 
 
 # ---------------------------------------------------------------- outlet
 @pytest.mark.slow
-def test_a_pulse_leaves_through_the_outlet_without_reflection():
+@pytest.mark.parametrize("grains", ["relaxed", "free_exit"])
+def test_a_pulse_leaves_through_the_outlet_without_reflection(grains):
     """A compactness pulse advected out: the open tube against the same run on a tube twice as long."""
     from granpde.run import simulate
 
     out = {}
     for length, n in ((0.1, 200), (0.2, 400)):
-        case = load_case(OPEN, {**DOWN, "domain.length": length, "domain.points": n, "output.t_end": 0.3, "output.interval": 0.01})
+        case = load_case(OPEN, {**DOWN, "domain.length": length, "domain.points": n, "output.t_end": 0.3, "output.interval": 0.01,
+                                "outlet.grains": grains})
         m = GranularFlowPDE(case)
         u = m.initial_data()
         u[2, :n] *= 1 + 1e-4 * np.exp(-(((m.z - 0.05) / 0.005) ** 2))
@@ -229,7 +291,8 @@ def test_a_pulse_leaves_through_the_outlet_without_reflection():
     pulse = np.abs(out[0.2] - 0.6).max()
     reflected = np.abs(out[0.1] - out[0.2][:, :200]).max()
     assert pulse > 5e-5
-    assert reflected < 1e-2 * pulse  # measured 0.81 % (free exit; 0.79 % extrapolated)
+    # measured: relaxed (l = 0.03 m) 0.797 %, free exit 0.806 %, extrapolated 0.793 %, basic_stress 2.245 %
+    assert reflected < 1e-2 * pulse
 
 
 # ---------------------------------------------------------- spatial theory

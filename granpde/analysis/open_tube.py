@@ -156,7 +156,8 @@ def steady_ode(case, c_in: float):
     and the parameter m_a; v(0) = v_in, p(0) = p(L) = 0 (atmospheric ends),
     and the grains' outflow condition (``outlet.grains``): ``free_exit``
     eta v_zz = Pi'(c) c_z at z = L (no contact-stress gradient),
-    ``extrapolated`` v_zz(L) = 0, ``basic_stress`` Pi(c) - eta v_z = Pi(c_0).
+    ``extrapolated`` v_zz(L) = 0, ``basic_stress`` Pi(c) - eta v_z = Pi(c_0), ``relaxed``
+    l dS/dz = Pi(c_0) - S with S = Pi(c) - eta v_z (l = ``outlet.relaxation_length``).
     ``inlet.speed = feed``, gravity.
 
     Returns
@@ -189,6 +190,12 @@ def steady_ode(case, c_in: float):
             # no contact-stress gradient at z = L: eta v_zz - Pi'(c) c_z = 0, c_z = -q v_z/v^2
             c = q / yb[0]
             outlet = eta * v_zz + Pi0 * cm / (cm - c) ** 2 * q * yb[1] / yb[0] ** 2
+        elif case.outlet.grains == "relaxed":
+            # Robin: l dS/dz = Pi(c_0) - S at z = L, S = Pi(c) - eta v_z, dS/dz = Pi'(c) c_z - eta v_zz
+            c = q / yb[0]
+            s_z = -Pi0 * cm / (cm - c) ** 2 * q * yb[1] / yb[0] ** 2 - eta * v_zz
+            s_b = Pi0 * c / (cm - c) - eta * yb[1]
+            outlet = case.outlet.relaxation_length * s_z - (Pi0 * c0 / (cm - c0) - s_b)
         elif case.outlet.grains == "basic_stress":
             # the exit's contact stress is the basic state's: Pi(c) - eta v_z = Pi(c_0) at z = L
             c = q / yb[0]
