@@ -71,10 +71,21 @@ def band_lu(ab, kl, ku, ipiv):
 
 
 @njit(cache=True)
+def upper_width(kl, ku, ipiv):
+    """Band width of U above the diagonal: ku when no row was swapped (U is then the LU without
+    pivoting, whose band is A's), else kl + ku (the pivoting's fill-in)."""
+    for j in range(ipiv.size):
+        if ipiv[j] != j:
+            return kl + ku
+    return ku
+
+
+@njit(cache=True)
 def band_solve(ab, kl, ku, ipiv, b):
     """Solve with the factors of :func:`band_lu`, in place on b (m,) ."""
     m = ab.shape[0]
     kv = kl + ku
+    uw = upper_width(kl, ku, ipiv)
     for j in range(m - 1):
         lm = min(kl, m - 1 - j)
         p = ipiv[j]
@@ -87,7 +98,7 @@ def band_solve(ab, kl, ku, ipiv, b):
     for j in range(m - 1, -1, -1):
         bj = b[j] / ab[j, kv]
         b[j] = bj
-        for i in range(max(0, j - kv), j):
+        for i in range(max(0, j - uw), j):
             b[i] -= ab[j, kv + i - j] * bj
 
 
@@ -96,6 +107,7 @@ def band_solve_many(ab, kl, ku, ipiv, b):
     """:func:`band_solve` for the columns of b (m, k) at once (one pass over the factors)."""
     m = ab.shape[0]
     kv = kl + ku
+    uw = upper_width(kl, ku, ipiv)
     k = b.shape[1]
     for j in range(m - 1):
         lm = min(kl, m - 1 - j)
@@ -114,7 +126,7 @@ def band_solve_many(ab, kl, ku, ipiv, b):
         inv = 1.0 / ab[j, kv]
         for c in range(k):
             b[j, c] *= inv
-        for i in range(max(0, j - kv), j):
+        for i in range(max(0, j - uw), j):
             a = ab[j, kv + i - j]
             if a != 0.0:
                 for c in range(k):
