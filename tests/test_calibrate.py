@@ -133,3 +133,12 @@ def test_cli_bad_train(train, capsys):
     assert main(["calibrate", str(CASES / "calibration" / "table1.toml"), "--train", train]) == 2
     err = capsys.readouterr().err
     assert "--train" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("path", sorted((CASES / "calibration").glob("table1*.toml")), ids=lambda p: p.stem)
+def test_shipped_calibration_files_load(path):
+    """Every shipped calibration file is valid: its fixed laws and free keys pass the parameter table."""
+    calib = cal.load_calibration(path)
+    assert calib.free and calib.runs
+    case = calib.case_for(calib.runs[0], {f.key: f.low for f in calib.free})
+    assert case.closure.model == "plug_train"

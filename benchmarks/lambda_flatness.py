@@ -1,0 +1,220 @@
+"""Why the fastest linear lambda/D hardly moves across Table 1, and what each closure law can change.
+
+Part 1 (``conditions``): at the seven distinct Table 1 conditions (D = 3 mm, c_0 = 0.6) the grain
+speed's relaxation rate R = 2g/v_0 + Lambda (wall stress plus the air's Darcy drag, Lambda =
+mu_a/(rho_s c_0 K(c_0))), the viscous length 2 pi (eta/(rho_s c_0 R))^(1/2)/D at eta = 1 Pa s, and
+the eta that this length would need to give the measured lambda/D (lambda^2 R, relative to run 1's).
+
+Part 2 (``laws``): for each capillary law x viscosity law, over a grid of the free constants
+(n, Pi_0, eta or eta*, c_0, Gamma), the fastest linear mode at the seven conditions; reported: the
+range of the ratios r159 = lambda(159 um, 0.80 g/s)/lambda(159 um, 0.60 g/s) (measured 2.18) and
+r256 = lambda(256 um, 0.67 g/s)/lambda(256 um, 0.52 g/s) (measured 0.39), over all grid points and
+over those with celerity >= 0 at all seven; and the spread (max/min over the conditions) of
+lambda/(viscous length), whose median near 1 says that lambda follows (eta/R)^(1/2).
+
+Part 3 (``--optimise``): for each capillary law (constant viscosity, eta = 10 Pa s: the ratios do not
+depend on eta's scale), Nelder-Mead over (log n, log Pi_0, log Gamma, c_0) from 12 starts, minimising
+(ln(r159/2.18))^2 + (ln(r256/0.39))^2: how close any constants come to the measured trends.
+
+Usage::
+
+    python benchmarks/lambda_flatness.py -o benchmarks/results/lambda_flatness.json
+    python benchmarks/lambda_flatness.py --optimise -o benchmarks/results/lambda_flatness_optimised.json
+    python benchmarks/lambda_flatness.py --table benchmarks/results/lambda_flatness.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+#: the distinct Table 1 conditions (d mid-range m, W kg/s) and their measured mean lambda/D
+CONDITIONS = [
+    (256e-6, 0.39e-3, 8.3), (256e-6, 0.52e-3, 8.0), (256e-6, 0.55e-3, 4.5), (256e-6, 0.67e-3, 3.1),
+    (159e-6, 0.60e-3, 4.45), (159e-6, 0.74e-3, 6.5), (159e-6, 0.80e-3, 9.7),
+]
+MEASURED = {"r159": 9.7 / 4.45, "r256": 3.1 / 8.0}
+GRID = {
+    "n": [2.0, 3.0, 5.0, 8.0, 12.0, 20.0],
+    "Pi0": [0.01, 0.1, 1.0, 5.0],
+    "eta": [1.0, 10.0, 100.0],  # Pa s (constant); eta* = 10x these (inertial: 0.016-0.032 Pa s per unit eta*)
+    "c0": [0.5, 0.6],
+    "Gamma": [0.01, 0.072, 0.5],
+}
+LAWS = [(cap, visc) for cap in ("gamma_over_D", "weber", "weber_bond") for visc in ("constant", "inertial")]
+
+
+def _base():
+    from granpde import load_case
+
+    return load_case(ROOT / "cases" / "table1" / "run01.toml")
+
+
+def conditions() -> list[dict]:
+    base = _base()
+    ph = base.physics
+    rows = []
+    for d, W, meas in CONDITIONS:
+        case = base.with_overrides({"physics.grain_diameter": d, "physics.mass_flow_rate": W})
+        c0, v0 = ph.compactness, case.v0
+        lam = ph.air_viscosity / (ph.grain_density * c0 * (1 - c0) ** 3 * d * d / (180 * c0 * c0))
+        R = 2 * ph.gravity / v0 + lam
+        rows.append({"d_um": d * 1e6, "W_g_s": W * 1e3, "v0": v0, "2g_over_v0": 2 * ph.gravity / v0, "Lambda": lam, "R": R,
+                     "viscous_length_over_D_eta1": 2 * math.pi * math.sqrt(1.0 / (ph.grain_density * c0 * R)) / case.D,
+                     "measured_lambda_over_D": meas, "needed_eta_rel": meas * meas * R})
+    ref = rows[1]["needed_eta_rel"]
+    for r in rows:
+        r["needed_eta_rel"] /= ref
+    return rows
+
+
+def law_scan(cap: str, visc: str) -> dict:
+    from granpde.analysis import regime
+
+    base = _base()
+    kD = np.geomspace(0.01, 40.0, 240)
+    r159, r256, r159_ok, r256_ok, spread = [], [], [], [], []
+    for n, Pi0, eta, c0, gam in itertools.product(*GRID.values()):
+        over = {"physics.wall_exponent": n, "physics.granular_pressure": Pi0, "physics.compactness": c0,
+                "physics.surface_tension": gam, "physics.capillary_law": cap, "physics.viscosity_law": visc}
+        if visc == "inertial":
+            over["physics.grain_viscosity_number"] = 10.0 * eta
+        else:
+            over["physics.grain_viscosity"] = eta
+        lam, cel, est = [], [], []
+        for d, W, _ in CONDITIONS:
+            case = base.with_overrides({**over, "physics.grain_diameter": d, "physics.mass_flow_rate": W})
+            f = regime.fastest(case, kD)
+            lam.append(f["lambda_over_D"])
+            cel.append(f["celerity_over_v0"])
+            ph = case.physics
+            K = (1 - c0) ** 3 * d * d / (180 * c0 * c0)
+            R = 2 * ph.gravity / case.v0 + ph.air_viscosity / (ph.grain_density * c0 * K)
+            est.append(2 * math.pi * math.sqrt(case.eta / (ph.grain_density * c0 * R)) / case.D)
+        if not all(math.isfinite(x) for x in lam):
+            continue
+        a, b = lam[6] / lam[4], lam[3] / lam[1]
+        r159.append(a)
+        r256.append(b)
+        if all(x >= 0 for x in cel):
+            r159_ok.append(a)
+            r256_ok.append(b)
+        q = np.array(lam) / np.array(est)
+        spread.append(float(q.max() / q.min()))
+
+    def rng(x):
+        return [float(min(x)), float(max(x))] if x else [math.nan, math.nan]
+
+    return {"capillary_law": cap, "viscosity_law": visc, "points": int(np.prod([len(v) for v in GRID.values()])),
+            "growing_everywhere": len(r159), "celerity_ok": len(r159_ok),
+            "r159_range": rng(r159), "r256_range": rng(r256), "r159_range_celerity_ok": rng(r159_ok),
+            "r256_range_celerity_ok": rng(r256_ok), "spread_lambda_over_estimate_median": float(np.median(spread)) if spread else math.nan}
+
+
+def optimise(cap: str, starts=None) -> list[dict]:
+    from scipy.optimize import minimize
+
+    from granpde.analysis import regime
+
+    base = _base()
+    kD = np.geomspace(0.01, 40.0, 240)
+    conds = [CONDITIONS[1], CONDITIONS[3], CONDITIONS[4], CONDITIONS[6]]  # 256/0.52, 256/0.67, 159/0.60, 159/0.80
+
+    def modes(x):
+        n, Pi0, gam, c0 = math.exp(x[0]), math.exp(x[1]), math.exp(x[2]), float(x[3])
+        if not (0.3 < c0 < 0.63 and 1.0 < n < 60.0):
+            return None
+        over = {"physics.wall_exponent": n, "physics.granular_pressure": Pi0, "physics.surface_tension": gam,
+                "physics.compactness": c0, "physics.capillary_law": cap, "physics.grain_viscosity": 10.0}
+        return [regime.fastest(base.with_overrides({**over, "physics.grain_diameter": d, "physics.mass_flow_rate": W}), kD)
+                for d, W, _ in conds]
+
+    def objective(x):
+        m = modes(x)
+        if m is None or not all(math.isfinite(f["lambda_over_D"]) for f in m):
+            return 100.0
+        r256, r159 = m[1]["lambda_over_D"] / m[0]["lambda_over_D"], m[3]["lambda_over_D"] / m[2]["lambda_over_D"]
+        return math.log(r159 / MEASURED["r159"]) ** 2 + math.log(r256 / MEASURED["r256"]) ** 2
+
+    gams = [0.02, 0.3]
+    starts = starts or [(math.log(n), math.log(p), math.log(g), c) for n, p, g, c in
+                        itertools.product([2.5, 6.0, 15.0], [0.03, 0.5], gams, [0.5, 0.6])]
+    out = []
+    for x0 in starts:
+        res = minimize(objective, x0, method="Nelder-Mead", options={"maxfev": 120, "xatol": 1e-3, "fatol": 1e-5})
+        m = modes(res.x)
+        ok = m is not None and all(math.isfinite(f["lambda_over_D"]) for f in m)
+        out.append({"capillary_law": cap, "objective": float(res.fun), "n": math.exp(res.x[0]), "Pi0": math.exp(res.x[1]),
+                    "Gamma": math.exp(res.x[2]), "c0": float(res.x[3]),
+                    "lambda_over_D_eta10": [f["lambda_over_D"] for f in m] if ok else None,
+                    "celerity_over_v0": [f["celerity_over_v0"] for f in m] if ok else None,
+                    "r256": m[1]["lambda_over_D"] / m[0]["lambda_over_D"] if ok else math.nan,
+                    "r159": m[3]["lambda_over_D"] / m[2]["lambda_over_D"] if ok else math.nan})
+    return sorted(out, key=lambda r: r["objective"])
+
+
+def optimised_table(res: dict) -> str:
+    lines = ["| capillary law | n | Π_0 (Pa) | Γ (N/m) | c_0 | r159 (meas. 2.18) | r256 (meas. 0.39) | λ/D at η = 10 Pa s (256: 0.52, 0.67; 159: 0.60, 0.80 g/s) | celerity/v_0 |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for cap, rows in res["optimised"].items():
+        r = rows[0]
+        lam = ", ".join(f"{x:.1f}" for x in r["lambda_over_D_eta10"])
+        cel = ", ".join(f"{x:.2f}" for x in r["celerity_over_v0"])
+        lines.append(f"| {cap} | {r['n']:.3g} | {r['Pi0']:.3g} | {r['Gamma']:.3g} | {r['c0']:.3f} | {r['r159']:.2f} | {r['r256']:.2f} | {lam} | {cel} |")
+    return "\n".join(lines)
+
+
+def table(res: dict) -> str:
+    if "optimised" in res:
+        return optimised_table(res)
+    lines = ["| d (µm) | W (g/s) | v_0 (m/s) | 2g/v_0 (1/s) | Λ (1/s) | R (1/s) | measured λ/D | η needed, rel. to run 1 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in res["conditions"]:
+        lines.append(f"| {r['d_um']:.0f} | {r['W_g_s']:.2f} | {r['v0']:.4f} | {r['2g_over_v0']:.0f} | {r['Lambda']:.0f} | {r['R']:.0f} | "
+                     f"{r['measured_lambda_over_D']:g} | {r['needed_eta_rel']:.2f} |")
+    lines += ["", "| capillary law | viscosity law | growing at all 7 | of which celerity ≥ 0 | r159 (meas. 2.18) | r256 (meas. 0.39) | "
+              "r159, celerity ≥ 0 | r256, celerity ≥ 0 | median spread of λ/viscous length |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in res["laws"]:
+        f = "{:.2f}–{:.2f}".format
+        lines.append(f"| {r['capillary_law']} | {r['viscosity_law']} | {r['growing_everywhere']}/{r['points']} | {r['celerity_ok']} | "
+                     f"{f(*r['r159_range'])} | {f(*r['r256_range'])} | {f(*r['r159_range_celerity_ok'])} | {f(*r['r256_range_celerity_ok'])} | "
+                     f"{r['spread_lambda_over_estimate_median']:.3f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("-o", "--output")
+    ap.add_argument("--table", metavar="RESULTS.json")
+    ap.add_argument("--optimise", action="store_true", help="part 3 only")
+    args = ap.parse_args(argv)
+    if args.table:
+        print(table(json.loads(Path(args.table).read_text())))
+        return
+    t0 = time.process_time()
+    if args.optimise:
+        res = {"optimised": {cap: optimise(cap) for cap in ("gamma_over_D", "weber", "weber_bond")}, "measured": MEASURED}
+        res["cpu_s"] = time.process_time() - t0
+        if args.output:
+            Path(args.output).write_text(json.dumps(res, indent=1))
+        print(optimised_table(res))
+        print(f"cpu {res['cpu_s']:.1f} s")
+        return
+    res = {"conditions": conditions(), "laws": [law_scan(c, v) for c, v in LAWS], "grid": GRID, "measured": MEASURED}
+    res["cpu_s"] = time.process_time() - t0
+    text = json.dumps(res, indent=1)
+    if args.output:
+        Path(args.output).write_text(text)
+    print(table(res))
+    print(f"cpu {res['cpu_s']:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
