@@ -38,6 +38,12 @@ Notes
 -----
 One step is :func:`rodas4_step` (new state and its error vector); the step
 size is :class:`StepController`'s; :class:`RosenbrockSolver` drives both.
+On the banded systems a try is one compiled call instead
+(:class:`CompiledStep`, ``granpde/templates/rodas4.py``: factorisation, the
+six stages, Sherman-Morrison and the error norm): at N = 256 the Python
+glue of :func:`rodas4_step` (about 40 calls into numpy and compiled code per
+step) cost ~20 % of the step (docs/benchmarks.md); ``compiled=False`` keeps
+the Python step (tests compare the two).
 RODAS4 (Hairer & Wanner): 6 stages, order 4, embedded order 3, L-stable and
 stiffly accurate (u_new is the last stage value), coefficients in the
 transformed form of ``rodas.f``.  Step control: ``err = ||K_6 / (atol + rtol
