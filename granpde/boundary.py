@@ -11,12 +11,18 @@ inlet, z = 0 (the hopper):
     p = p_in = 0 (P_atm), c = c_in (1 + a s(tau)) -- Dirichlet, by odd
     reflection about the face (g_{-1} = 2 b - u_0, g_{-2} = 2 b - u_1), second
     order; v = v_in = W/(rho_s c_in A) the same way (``inlet.speed = feed``:
-    the feeder imposes W) or v_z = 0 by even reflection (``free``: the grains
+    the feeder imposes W) or v_z = 0 by even reflection (``free``, the default: the grains
     enter at the speed the column below takes them, so a plug arriving at the
     top throttles the feed).  ``s`` is the inlet signal: 0, a tone sin(2 pi f tau) or
-    band-limited white noise sqrt(2/M) sum_m sin(2 pi m f_max tau / M + phi_m).
+    band-limited white noise sqrt(2/M) sum_m sin(2 pi m f_max tau / M + phi_m), times
+    1 - exp(-(tau/T)^2) with T = ``inlet.ramp`` > 0 (a smooth switch-on).
 outlet, z = L:
-    c, v (``outlet.grains``): ``free_exit`` (default) puts no contact force
+    c, v (``outlet.grains``): ``relaxed`` (default) is the free exit below with
+    the outlet face's contact stress S = Pi(c) - eta v_z pulled towards the basic
+    Pi(c_0) by the Robin condition l S_z = Pi(c_0) - S (l = ``outlet.relaxation_length``:
+    the undisturbed column's stress is reached l below the exit), through the last
+    cell's v ghost; as l -> infinity it is the free exit, as l -> 0 ``basic_stress``.
+    ``free_exit`` puts no contact force
     on the last cell -- c even about its centre (g_N = u_{N-2}, g_{N+1} =
     u_{N-3}: no granular-pressure gradient there) and v linearly extrapolated
     (v_zz = 0: no viscous force) -- so the contact stress Pi(c) - eta v_z of
@@ -63,8 +69,8 @@ SIGNALS = ("none", "tone", "noise")
 
 # indices of the boundary constants appended to the constants vector
 _B = len(closures.CONSTANTS)
-(K_CIN, K_VIN, K_PIN, K_OUTLET, K_POUT, K_ROUT, K_AMP, K_NMODES, K_VFREE, K_FREE_EXIT, K_RELAX) = range(_B, _B + 11)
-K_MODES = _B + 11  # then n_modes frequencies (rad/s) and n_modes phases
+(K_CIN, K_VIN, K_PIN, K_OUTLET, K_POUT, K_ROUT, K_AMP, K_NMODES, K_VFREE, K_FREE_EXIT, K_RELAX, K_RAMP) = range(_B, _B + 12)
+K_MODES = _B + 12  # then n_modes frequencies (rad/s) and n_modes phases
 
 
 def constants(case) -> np.ndarray:
@@ -90,17 +96,20 @@ def constants(case) -> np.ndarray:
     p_out = ob.pressure_drop / ph.p_atm if ob.condition == "pressure_drop" else 0.0
     r_out = ob.resistance / ph.p_atm if ob.condition == "porous_plug" else 0.0
     head = [c_in, v_in, 0.0, float(mode), p_out, r_out, amp, float(omegas.size), float(inl.speed == "free"),
-            float(GRAINS.index(ob.grains)), ob.relaxation_length]
+            float(GRAINS.index(ob.grains)), ob.relaxation_length, inl.ramp]
     return np.concatenate([np.array(head, dtype=float), omegas, phases])
 
 
 @njit(cache=False)  # the indices depend on closures.CONSTANTS (another file): cached inside the kernels only
 def inlet_signal(tau, prm):
-    """s(tau): sum of amp sin(omega_m tau + phi_m) over the inlet modes."""
+    """s(tau): sum of amp sin(omega_m tau + phi_m) over the inlet modes, times the switch-on 1 - exp(-(tau/T)^2)."""
     m = int(prm[K_NMODES])
     s = 0.0
     for j in range(m):
         s += math.sin(prm[K_MODES + j] * tau + prm[K_MODES + m + j])
+    if prm[K_RAMP] > 0.0:
+        x = tau / prm[K_RAMP]
+        s *= 1.0 - math.exp(-x * x)
     return prm[K_AMP] * s
 
 

@@ -186,6 +186,8 @@ class Case:
                 raise CaseError(f"inlet.amplitude: must be > 0 for inlet.perturbation = {inl.perturbation!r}")
         elif inl.amplitude > 0:
             raise CaseError("inlet.amplitude: set inlet.perturbation = tone or noise, or leave the amplitude at 0")
+        elif inl.ramp > 0:
+            raise CaseError("inlet.ramp: switches on an inlet signal; inlet.perturbation is none")
         c_in = inl.compactness if inl.compactness is not None else self.physics.compactness
         if c_in * (1 + inl.amplitude * (1.0 if inl.perturbation == "tone" else 4.0)) >= self.physics.max_compactness:
             raise CaseError(f"inlet.amplitude: the inlet compactness would reach physics.max_compactness = {self.physics.max_compactness}")

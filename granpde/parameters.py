@@ -188,6 +188,8 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "frequency": Param(None, "Hz", "tone frequency, or the upper edge of the noise band", check=_positive),
         "noise_modes": Param(64, "1", "number of equally spaced frequencies of the inlet noise", _I, check=_positive),
         "noise_seed": Param(0, "1", "seed of the inlet noise phases", _I, check=_nonneg),
+        "ramp": Param(0.0, "s", "time scale T of a smooth switch-on of the inlet signal, s(t) (1 - exp(-(t/T)^2)); 0: switched on at t = 0",
+                      check=_nonneg),
         "speed": Param("free", "", "grain speed at z = 0: free (dv/dz = 0: the column sets the feed, as a hopper), or fed at "
                        "W/(rho_s c_in A) (a feeder that keeps pushing W: jams at Table 1's flow rate)", _C, ("free", "feed")),
     },

@@ -342,6 +342,40 @@ def test_inlet_tone_grows_at_the_complex_k_rate():
 
 
 @pytest.mark.slow
+def test_inlet_tone_on_the_absolutely_unstable_tube_in_its_linear_window():
+    """cases/open_tube.toml (absolute): a 4 Hz tone switched on smoothly, measured before the absolute mode.
+
+    The most amplified downstream root at 4 Hz is the air's diffusion wave, k+ = 2.6153 + 2.6134i 1/m
+    (it decays down the tube); P(L) = P_atm reflects it, so p is fitted with two waves over 0.3-0.9 m
+    at t = 1-2 s (benchmarks/open_tube_tone.py --absolute: 2.61208, rel. 5.4e-4)."""
+    from granpde.analysis.open_tube import tone_growth
+    from granpde.run import simulate
+
+    over = {"inlet.frequency": 4.0, "inlet.ramp": 0.5, "output.t_end": 2.0, "output.interval": 0.015625}
+    case = load_case(OPEN, over)
+    assert linear.pinch_point(case)["character"] == "absolute"
+    ds = simulate(case)
+    res = tone_growth(ds, case, 4.0, 1.0, (0.3, 0.9), field="p", waves=2)
+    assert res["rel_error_discrete"] < 1e-2 and res["rel_error_continuous"] < 1e-2
+    assert abs(res["measured_k"] - res["discrete"]["k"].real) < 1e-2 * res["discrete"]["k"].real
+    assert res["fit_residual"] < 1e-3  # 1.7e-5 measured
+    assert float(np.abs(ds.c - case.physics.compactness).max()) < 1e-4  # still linear
+
+
+def test_inlet_ramp_switches_the_signal_on_smoothly():
+    from granpde.boundary import K_RAMP, inlet_signal
+
+    m = GranularFlowPDE(_case(domain__points=32, inlet__ramp=0.5))
+    step = GranularFlowPDE(_case(domain__points=32))
+    assert m.prm[K_RAMP] == 0.5 and step.prm[K_RAMP] == 0.0
+    for tau in (0.05, 0.3, 2.0):
+        ratio = inlet_signal(tau, m.prm) / inlet_signal(tau, step.prm)
+        assert ratio == pytest.approx(1 - np.exp(-((tau / 0.5) ** 2)), rel=1e-12)
+    with pytest.raises(CaseError, match=r"inlet\.ramp"):
+        _case(domain__points=32, inlet__ramp=0.5, **{k.replace(".", "__"): v for k, v in QUIET.items()})
+
+
+@pytest.mark.slow
 def test_the_fed_convective_tube_has_a_growing_global_mode():
     """With the feeder imposing v at z = 0 the convective tube has a real growing global mode; free, none."""
     from granpde.analysis.open_tube import global_modes

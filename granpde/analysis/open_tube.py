@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import linear
 
-__all__ = ["global_modes", "mass_budget", "steady_ode", "tone_growth", "tone_profile", "weight_share"]
+__all__ = ["global_modes", "mass_budget", "steady_ode", "tone_growth", "tone_profile", "two_waves", "weight_share"]
 
 
 def mass_budget(ds, case) -> dict:
@@ -62,35 +62,67 @@ def tone_profile(ds, frequency: float, window: float, field: str = "c"):
     return ds.z.values, a
 
 
-def tone_growth(ds, case, frequency: float, window: float, z_range: tuple[float, float], field: str = "c") -> dict:
+def two_waves(z, a):
+    """Fit a(z) = A exp(i k_1 z) + B exp(i k_2 z) on a uniform grid (Prony's method, least squares).
+
+    a_{j+2} = alpha_1 a_{j+1} + alpha_0 a_j; the roots e of e^2 - alpha_1 e - alpha_0
+    are exp(i k dz).  Returns the two k (1/m), their amplitudes and the relative
+    residual of the fit.
+    """
+    rows = np.array([a[:-2], a[1:-1]]).T
+    alpha = np.linalg.lstsq(rows, a[2:], rcond=None)[0]
+    k = np.log(np.roots([1.0, -alpha[1], -alpha[0]]).astype(complex)) / (1j * (z[1] - z[0]))
+    basis = np.exp(1j * np.outer(z - z[0], k))
+    amp = np.linalg.lstsq(basis, a, rcond=None)[0]
+    return k, amp, float(np.linalg.norm(basis @ amp - a) / np.linalg.norm(a))
+
+
+def tone_growth(ds, case, frequency: float, window: float, z_range: tuple[float, float], field: str = "c",
+                waves: int = 1) -> dict:
     """Measured spatial growth of an inlet tone against the complex-k theory.
 
-    Fits log|a(z)| and arg a(z) linearly over ``z_range``: a ~ exp(i k z)
-    gives -Im k (growth, 1/m) and Re k.  Theory: the most amplified
-    downstream root (:func:`granpde.linear.spatial_branches`), continuous and
-    semi-discrete.
+    ``waves = 1``: fits log|a(z)| and arg a(z) linearly over ``z_range``:
+    a ~ exp(i k z) gives -Im k (growth, 1/m) and Re k.  ``waves = 2``: fits
+    a downstream and an upstream wave (:func:`two_waves`; for a tone whose
+    branch the outlet reflects, e.g. the air's diffusion wave against
+    P(L) = P_atm) and keeps the fitted k nearest the semi-discrete
+    prediction.  Theory: the most amplified downstream root
+    (:func:`granpde.linear.spatial_branches`), continuous and semi-discrete.
 
     Returns
     -------
     dict
         ``measured_growth``, ``measured_k`` (Re k), ``continuous`` and
         ``discrete`` (growth, k), ``rel_error_continuous``,
-        ``rel_error_discrete``, ``fit_residual`` (rms of log|a| about the fit).
+        ``rel_error_discrete``, ``fit_residual`` (rms of log|a| about the fit;
+        with two waves the relative residual of the complex fit), and with
+        two waves ``fitted_k`` (both roots).
     """
     z, a = tone_profile(ds, frequency, window, field)
     m = (z >= z_range[0]) & (z <= z_range[1])
-    logamp = np.log(np.abs(a[m]))
-    phase = np.unwrap(np.angle(a[m]))
-    slope, icpt = np.polyfit(z[m], logamp, 1)
-    kr = np.polyfit(z[m], phase, 1)[0]
-    resid = float(np.sqrt(np.mean((logamp - (slope * z[m] + icpt)) ** 2)))
     omega = 2.0 * np.pi * frequency
-    out = {"measured_growth": float(slope), "measured_k": float(kr), "fit_residual": resid,
-           "omega": omega, "z_range": tuple(z_range)}
+    theory = {}
     for name, discrete in (("continuous", False), ("discrete", True)):
         br = linear.spatial_branches(case, [omega], discrete=discrete)
-        out[name] = {"growth": float(br["spatial_growth"][0]), "k": complex(br["k_growing"][0])}
-        out[f"rel_error_{name}"] = abs(slope - out[name]["growth"]) / abs(out[name]["growth"])
+        theory[name] = {"growth": float(br["spatial_growth"][0]), "k": complex(br["k_growing"][0])}
+    out = {"omega": omega, "z_range": tuple(z_range), "field": field, "waves": waves}
+    if waves == 2:
+        k, _, resid = two_waves(z[m], a[m])
+        best = complex(k[np.argmin(np.abs(k - theory["discrete"]["k"]))])
+        slope, kr = -best.imag, best.real
+        out["fitted_k"] = [complex(x) for x in k]
+    elif waves == 1:
+        logamp = np.log(np.abs(a[m]))
+        phase = np.unwrap(np.angle(a[m]))
+        slope, icpt = np.polyfit(z[m], logamp, 1)
+        kr = np.polyfit(z[m], phase, 1)[0]
+        resid = float(np.sqrt(np.mean((logamp - (slope * z[m] + icpt)) ** 2)))
+    else:
+        raise ValueError(f"tone_growth: waves is 1 or 2, got {waves}")
+    out.update({"measured_growth": float(slope), "measured_k": float(kr), "fit_residual": resid})
+    for name in ("continuous", "discrete"):
+        out[name] = theory[name]
+        out[f"rel_error_{name}"] = abs(slope - theory[name]["growth"]) / abs(theory[name]["growth"])
     return out
 
 
