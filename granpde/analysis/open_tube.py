@@ -202,7 +202,7 @@ def steady_ode(case, c_in: float):
     area = np.pi * case.D**2 / 4
     v_in = ph.mass_flow_rate / (ph.grain_density * c_in * area)
     q = c_in * v_in
-    g, P0, rho, eta, n = ph.gravity, ph.p_atm, ph.grain_density, ph.grain_viscosity, ph.wall_exponent
+    g, P0, rho, eta, n = ph.gravity, ph.p_atm, ph.grain_density, case.eta, ph.wall_exponent
     c0, v0, b, kap, gam = ph.compactness, case.v0, case.b, ph.redirection, ph.gamma
     K0 = ph.grain_diameter**2 / (180 * ph.air_viscosity)
     Pi0, cm = ph.granular_pressure, ph.max_compactness
