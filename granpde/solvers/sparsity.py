@@ -429,11 +429,12 @@ class SparseJacobian:
         if g is None:
             return lu_solve
         z = lu_solve(self.e_v)
-        denom = 1.0 - g @ z
+        # (not g @ z: BLAS's threads cost more than they give at these sizes on a busy machine)
+        denom = 1.0 - float(np.sum(g * z))
 
         def solve(r):
             x = lu_solve(r)
-            x += z * ((g @ x) / denom)
+            x += z * (float(np.sum(g * x)) / denom)
             return x
 
         return solve

@@ -20,6 +20,16 @@ rhs = problem_code = factor_system = solve_system = None  # generated: the impor
 
 # --- template ---
 @njit(cache=True)
+def _dot(a, b):
+    """a . b as a loop: numba's np.dot calls BLAS, whose threads (OpenBLAS, above ~10^4 entries)
+    made a try at N = 4096 twice as slow as its parts on a busy machine."""
+    acc = 0.0
+    for q in range(a.size):
+        acc += a[q] * b[q]
+    return acc
+
+
+@njit(cache=True)
 def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv,
                E_row, E_col, F_row, F_col, kl, ku, band_index, sep_index, g, ev, K, u_new, prm, mult, dz):
     """One RODAS4 try of size h from u (n_fields, N) with J's CSC values ``data`` (banded layout).
@@ -45,7 +55,7 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
     denom = 1.0
     if held:
         z = solve_system(ab, kl, ku, ipiv, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, ev)
-        denom = 1.0 - np.dot(g, z)
+        denom = 1.0 - _dot(g, z)
     s = Mw.size
     Y = np.empty(m)
     r = np.empty(m)
@@ -76,7 +86,7 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
                         r[q] += c * K[j, q]
         xs = solve_system(ab, kl, ku, ipiv, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r)
         if held:
-            w = np.dot(g, xs) / denom
+            w = _dot(g, xs) / denom
             for q in range(m):
                 xs[q] += z[q] * w
         K[i] = xs
