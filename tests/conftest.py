@@ -4,6 +4,11 @@ from pathlib import Path
 
 import pytest
 
+# Two xdist workers share two cores: OpenBLAS's own threads only contend with the
+# other worker (warm suite, idle machine: 26.3 s with them, 24.7 s without).
+# Set before the workers start, so they inherit it; a user's setting is kept.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ROOT / "cases"
 
