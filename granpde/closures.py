@@ -225,21 +225,30 @@ def wall_stress_frozen(u, d1, du, d2, prm):
 
 # ----------------------------------------------------------------- forcing
 @njit(cache=True)
+def _add_to_row(out, row, f):
+    """out[row, :] += f for a scalar f, as a loop: numba compiles, for a slice
+    assignment from an array (out[row] += f is out[row] = out[row] + f), an
+    error path that formats shapes, seconds of every cold first run."""
+    for i in range(out.shape[1]):
+        out[row, i] += f
+
+
+@njit(cache=True)
 def force_constant(u, out, prm):
     """Balanced: F/(rho_s c_0) = constant (the basic state's negative term sum)."""
-    out[I_V] += prm[K_FORCE]
+    _add_to_row(out, I_V, prm[K_FORCE])
 
 
 @njit(cache=True)
 def force_gravity(u, out, prm):
     """Gravity: F/(rho_s c_0) = g."""
-    out[I_V] += prm[K_G]
+    _add_to_row(out, I_V, prm[K_G])
 
 
 @njit(cache=True)
 def force_flow_rate(u, out, prm):
     """Constant flow rate: F(t) chosen so that d<v>/dt = 0 (frozen c: <v> = v_0)."""
-    out[I_V] -= np.mean(out[I_V])
+    _add_to_row(out, I_V, -np.mean(out[I_V]))
 
 
 @njit(cache=True)
@@ -463,7 +472,7 @@ def force_grain_flux(u, out, prm):
     d<cv>/dt = <c_t v> + <c (v_t + F)> = 0 gives F = -(<c_t v> + <c v_t>)/<c>.
     """
     f = -(np.mean(out[I_C] * u[I_V]) + np.mean(u[I_C] * out[I_V])) / np.mean(u[I_C])
-    out[I_V] += f
+    _add_to_row(out, I_V, f)
 
 
 @njit(cache=True)

@@ -80,24 +80,24 @@ def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic"
         if scheme == "spectral":
             kind = "d2" if arr == "d2" else "d1"
             if (kind, row) in done:
-                lines.append(f"    {arr}[{row}] = {done[kind, row]}[{row}]")
+                lines.append(f"    _s.row_set({arr}, {row}, {done[kind, row]}[{row}])")
                 continue
             done[kind, row] = arr
             op = "_s.spectral_d2_hat" if kind == "d2" else "_s.spectral_d1_hat"
-            lines.append(f"    {arr}[{row}] = {op}(uh{row}, n, dz)")
+            lines.append(f"    _s.row_set({arr}, {row}, {op}(uh{row}, n, dz))")
         elif arr == "d1" or (arr == "du" and scheme == "centred"):
-            lines.append(f"    {arr}[{row}] = _s.d1_centred(u[{row}], dz)")
+            lines.append(f"    _s.row_set({arr}, {row}, _s.d1_centred(u[{row}], dz))")
         elif arr == "du":
-            lines.append(f"    {arr}[{row}] = _s.d1_{scheme}(u[{row}], u[{I_V}], dz)")
+            lines.append(f"    _s.row_set({arr}, {row}, _s.d1_{scheme}(u[{row}], u[{I_V}], dz))")
         else:
-            lines.append(f"    {arr}[{row}] = _s.d2_centred(u[{row}], dz)")
+            lines.append(f"    _s.row_set({arr}, {row}, _s.d2_centred(u[{row}], dz))")
     for term in family.terms:
         expr = f"_c.{term.kernel.__name__}(u, d1, du, d2, prm)"
         if term.filtered:
             expr = f"_s.apply_multiplier({expr}, mult)"
         if term.weight is not None:
             expr = f"_c.{term.weight.__name__}(u, prm) * {expr}"
-        lines.append(f"    out[{term.field}] += {expr}  # {term.name}")
+        lines.append(f"    _s.row_add(out, {term.field}, {expr}, 1.0)  # {term.name}")
     if family.flux_terms:
         lines.extend(_flux_source(family, is_open))
     if is_open:
@@ -127,13 +127,13 @@ def _flux_source(family: closures.Family, is_open: bool = False) -> list[str]:
     lines = [f"    uf = np.empty(({nf}, n))", f"    gf = np.empty(({nf}, n))"]
     for row in range(nf):
         if row not in family.upwind_faces:
-            lines.append(f"    uf[{row}] = _s.face_average(u[{row}])")
+            lines.append(f"    _s.row_set(uf, {row}, _s.face_average(u[{row}]))")
     for row in family.upwind_faces:
-        lines.append(f"    uf[{row}] = _s.face_upwind3(u[{row}], uf[{I_V}])")
+        lines.append(f"    _s.row_set(uf, {row}, _s.face_upwind3(u[{row}], uf[{I_V}]))")
     if is_open and family.upwind_faces:
         lines.append(f"    _b.outlet_faces(uf, u, prm, {tuple(family.upwind_faces)!r})")
     for row in range(nf):
-        lines.append(f"    gf[{row}] = _s.face_gradient(u[{row}], dz)")
+        lines.append(f"    _s.row_set(gf, {row}, _s.face_gradient(u[{row}], dz))")
     done = set()
     for term in family.flux_terms:
         name = term.flux.__name__
@@ -144,7 +144,7 @@ def _flux_source(family: closures.Family, is_open: bool = False) -> list[str]:
         expr = f"div_{name}"
         if term.weight is not None:
             expr = f"_c.{term.weight.__name__}(u, prm) * {expr}"
-        lines.append(f"    out[{term.field}] -= {expr}  # {term.name} (flux form)")
+        lines.append(f"    _s.row_add(out, {term.field}, {expr}, -1.0)  # {term.name} (flux form)")
     return lines
 
 

@@ -137,6 +137,31 @@ def symbol(op: str, scheme: str, k, dz: float | None, upwind_sign: float = 1.0):
 
 # ------------------------------------------------ finite-volume face operators
 # Face j is the interface j + 1/2 between cells j and j + 1 (periodic).  The
+# Row updates as loops, not slice assignments: numba compiles, for every
+# array-to-slice assignment, an error path that formats the shapes (its string
+# machinery cost 2-4 s of every cold first run); element assignment has none.
+@njit(cache=True)
+def row_set(out, row, x):
+    """out[row, :] = x."""
+    for i in range(x.size):
+        out[row, i] = x[i]
+
+
+@njit(cache=True)
+def row_add(out, row, x, sign):
+    """out[row, :] += sign x (sign = +-1: exact, as out[row] += x or -= x)."""
+    for i in range(x.size):
+        out[row, i] += sign * x[i]
+
+
+@njit(cache=True)
+def copy_into(dst, src):
+    """dst[:, :] = src for two 2-D arrays of the same shape."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
 # flux-form terms of :mod:`granpde.closures` evaluate a flux on the faces from
 # these face values and :func:`face_divergence` differences it, so that the
 # sum over cells of the update vanishes to round-off (conservation).

@@ -474,7 +474,8 @@ def test_shipped_sweeps_are_valid(name):
     if name == "table1":  # the ten runs of data/table1.csv, in order
         import csv
 
-        rows = list(csv.reader(line for line in (CASES.parent / "data" / "table1.csv").open() if not line.startswith("#")))[1:]
+        text = (CASES.parent / "data" / "table1.csv").read_text().splitlines()
+        rows = list(csv.reader(line for line in text if not line.startswith("#")))[1:]
         assert spec.shape == (10,)
         assert [p.case.physics.mass_flow_rate for p in points] == pytest.approx([float(r[5]) * 1e-3 for r in rows])
         assert all(p.case.physics.tube_diameter == 3e-3 for p in points)

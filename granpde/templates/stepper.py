@@ -9,6 +9,7 @@ import numpy as np
 from numba import njit
 
 from granpde import closures as _c
+from granpde import stencils as _s
 
 rhs = None  # generated: du/dt of the enabled terms
 N_EXTRA = 0  # generated: state columns after the cells (the open tube's boundary-flux integrals)
@@ -48,7 +49,7 @@ def advance_euler(u, dt, n, prm, mult, dz):
     """
     prev = u.copy()
     for i in range(n):
-        prev[:] = u
+        _s.copy_into(prev, u)
         u = u + dt * rhs(u, prm, mult, dz)
         code = problem_code(u, prm)
         if code:
@@ -61,7 +62,7 @@ def advance_rk4(u, dt, n, prm, mult, dz):
     """``n`` classical Runge-Kutta steps of ``dt``; returns as :func:`advance_euler`."""
     prev = u.copy()
     for i in range(n):
-        prev[:] = u
+        _s.copy_into(prev, u)
         k1 = rhs(u, prm, mult, dz)
         k2 = rhs(u + (0.5 * dt) * k1, prm, mult, dz)
         k3 = rhs(u + (0.5 * dt) * k2, prm, mult, dz)
