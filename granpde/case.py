@@ -131,6 +131,9 @@ class Case:
         if law == "constant" and number is not None:
             raise CaseError("physics.grain_viscosity_number: applies to physics.viscosity_law = \"inertial\" only "
                             "(constant uses physics.grain_viscosity)")
+        if law == "inertial" and self.physics.grain_viscosity != PARAMETERS["physics"]["grain_viscosity"].default:
+            raise CaseError("physics.grain_viscosity: not used with physics.viscosity_law = \"inertial\" (eta = "
+                            "grain_viscosity_number rho_s d (g d)^(1/2)); give one of them")
         d, D = self.physics.grain_diameter, self.physics.tube_diameter
         if not d <= MAX_GRAIN_TO_TUBE * D:
             raise CaseError(
@@ -200,6 +203,10 @@ class Case:
             raise CaseError("outlet.resistance: must be > 0 for outlet.condition = porous_plug")
         if out.grains != "relaxed" and out.relaxation_length != table["outlet"]["relaxation_length"].default:
             raise CaseError("outlet.relaxation_length: applies to outlet.grains = relaxed only")
+        if out.grains in ("relaxed", "basic_stress") and not self.eta > 0:
+            key = "grain_viscosity_number" if self.physics.viscosity_law == "inertial" else "grain_viscosity"
+            raise CaseError(f"physics.{key}: outlet.grains = {out.grains} sets the exit's viscous stress and needs a grain "
+                            f"viscosity > 0 (eta = {self.eta:g} Pa s); use outlet.grains = free_exit or extrapolated")
         if out.pressure_drop <= -self.physics.p_atm:
             raise CaseError(f"outlet.pressure_drop: P(z = L) would be <= 0, got {out.pressure_drop}")
 

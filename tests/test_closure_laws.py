@@ -97,6 +97,8 @@ def test_laws_equal_their_constants():
         ({"physics.capillary_law": "weber_number"}, "physics.capillary_law"),
         ({"physics.viscosity_law": "bagnold"}, "physics.viscosity_law"),
         ({"physics.viscosity_law": "inertial", "physics.grain_viscosity_number": -1.0}, "physics.grain_viscosity_number"),
+        ({"physics.viscosity_law": "inertial", "physics.grain_viscosity_number": 3.0, "physics.grain_viscosity": 50.0},
+         "physics.grain_viscosity"),
     ],
 )
 def test_law_validation_names_the_key(over, key):

@@ -41,6 +41,9 @@ def _case(**over):
         ({"outlet.grains": "sealed"}, "outlet.grains"),
         ({"outlet.grains": "free_exit", "outlet.relaxation_length": 0.05}, "outlet.relaxation_length"),
         ({"outlet.relaxation_length": -0.01}, "outlet.relaxation_length"),
+        ({"physics.grain_viscosity": 0.0}, "physics.grain_viscosity"),  # relaxed exit: divides by eta
+        ({"physics.grain_viscosity": 0.0, "outlet.grains": "basic_stress"}, "physics.grain_viscosity"),
+        ({"physics.viscosity_law": "inertial", "physics.grain_viscosity_number": 0.0}, "physics.grain_viscosity_number"),
     ],
 )
 def test_open_keys_are_validated(over, key):
@@ -421,3 +424,9 @@ def test_free_inlet_speed_is_a_neumann_condition():
     assert f[2, m.n_cells] == pytest.approx(case.physics.compactness * 1.01 * case.v0, rel=1e-12)
     fed = GranularFlowPDE(_case(domain__points=32, inlet__speed="feed")).rhs(u)
     assert fed[2, m.n_cells] == pytest.approx(case.physics.compactness * case.v0, rel=1e-12)  # W imposed
+
+
+def test_steady_ode_refuses_the_free_inlet():
+    """steady_ode imposes the fed inlet's speed; a free-inlet case is refused, naming the key."""
+    with pytest.raises(ValueError, match=r"inlet\.speed"):
+        steady_ode(_case(inlet__speed="free"), 0.58)

@@ -196,6 +196,9 @@ def steady_ode(case, c_in: float):
     -------
     (sol, q): scipy's solution (``sol.sol(z)`` -> v, w, p; ``sol.p[0]`` = m_a) and q, m/s
     """
+    if case.inlet.speed != "feed":
+        # the ODE imposes v(0) = W/(rho_s c_in A): the fed inlet, not the free one (v_z(0) = 0)
+        raise ValueError(f"steady_ode: needs inlet.speed = \"feed\", got {case.inlet.speed!r}")
     from scipy.integrate import solve_bvp
 
     ph = case.physics

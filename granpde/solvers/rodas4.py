@@ -62,6 +62,7 @@ E. Hairer and G. Wanner, "Solving Ordinary Differential Equations II",
 from __future__ import annotations
 
 import hashlib
+from pathlib import Path
 
 import numpy as np
 from pde.solvers.base import SolverBase
@@ -160,7 +161,9 @@ def compiled_step_module(model):
     src = ("import numpy as np\nfrom numba import njit\n"
            f"from {kernel} import rhs, problem_code\n"
            "from granpde.solvers.banded import factor_system, solve_system\n" + template("rodas4"))
-    key = hashlib.sha1(src.encode()).hexdigest()[:12]
+    # numba does not see a change of the banded functions it calls from another file: hash their source too
+    banded_src = (Path(__file__).parent / "banded.py").read_bytes()
+    key = hashlib.sha1(src.encode() + banded_src).hexdigest()[:12]
     return load_generated(f"granpde_ros_{kernel.rsplit('_', 1)[-1]}_{key}", src)
 
 
