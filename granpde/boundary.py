@@ -102,7 +102,12 @@ def constants(case) -> np.ndarray:
 
 @njit(cache=False)  # the indices depend on closures.CONSTANTS (another file): cached inside the kernels only
 def inlet_signal(tau, prm):
-    """s(tau): sum of amp sin(omega_m tau + phi_m) over the inlet modes, times the switch-on 1 - exp(-(tau/T)^2)."""
+    """Relative inlet signal s(tau) (dimensionless): amp sum over the inlet modes of sin(omega_m tau + phi_m),
+    times the switch-on 1 - exp(-(tau/T)^2) when ``inlet.ramp`` = T > 0 (s).
+
+    tau: the inlet clock, s; amp = ``prm[K_AMP]`` (``inlet.amplitude``, times (2/M)^(1/2) for noise);
+    omega_m (rad/s) and phi_m (rad) from ``prm[K_MODES:]``.
+    """
     m = int(prm[K_NMODES])
     s = 0.0
     for j in range(m):

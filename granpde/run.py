@@ -422,8 +422,9 @@ def kernels_cached(case) -> bool:
     cache = Path(module.__file__).parent / "__pycache__"
     found = any(cache.glob(f"{module.__name__}.rhs-*.nbi"))
     prefix = COMPANIONS.get(case.solver.name)
-    if case.solver.name == "rodas4" and case.numerics.scheme != "spectral":
-        # the compiled step (granpde.solvers.rodas4.compiled_step_module) on the banded systems
+    if case.solver.name == "rodas4" and case.numerics.scheme != "spectral" and case.closure.plug_length == "fixed":
+        # the compiled step (granpde.solvers.rodas4.compiled_step_module) on the banded systems (a spectral
+        # scheme or the spectral plug-length filter couples every cell: SuperLU and the Python step)
         found = found and any(cache.glob(f"granpde_ros_{module.__name__.rsplit('_', 1)[-1]}_*.nbi"))
     if case.solver.name == "rodas4" and case.solver.jacobian in ("auto", "analytic") and not supported(
             fam, case.numerics.scheme, case.domain.boundary, case.domain.points):
