@@ -238,7 +238,8 @@ class Case:
         """Capillary factor b of the closures (``physics.capillary_b`` if given, else by ``physics.capillary_law``).
 
         ``gamma_over_D``: b = Gamma/D, the paper's (its SI value, a stress in Pa, used as the number);
-        ``weber``: b = Gamma/(rho_s v_0^2 D), the inverse Weber number of the basic flow (a pure number).
+        ``weber``: b = Gamma/(rho_s v_0^2 D), the inverse Weber number of the basic flow (a pure number);
+        ``weber_bond``: b = Gamma/(rho_s D (v_0^2 + g d)) = 1/(We + Bo).
         """
         ph = self.physics
         if ph.capillary_b is not None:

@@ -132,16 +132,23 @@ def test_free_exit_puts_no_contact_force_on_the_last_cell():
     assert abs(ext.rhs(u)[1, n - 1] - e1[1, n - 1]) > 1e-3 * abs(e1[1, n - 1])  # extrapolated: it does
 
 
-def test_basic_stress_exit_pushes_a_dense_end_out():
-    """outlet.grains = basic_stress: the uniform state stays steady; a compactness rising to the exit is
-    pushed out (its contact stress above Pi(c_0)), where the free exit puts no force on the last cell."""
+def _steady_then_dense_end(grains):
+    """A quiet 32-cell tube with outlet.grains = GRAINS: checks its uniform state is steady, then returns
+    (case, model, N, state) with a compactness rising towards the exit (a dense end)."""
     quiet = {k.replace(".", "__"): v for k, v in QUIET.items()}
-    case = _case(domain__points=32, outlet__grains="basic_stress", **quiet)
+    case = _case(domain__points=32, outlet__grains=grains, **quiet)
     m = GranularFlowPDE(case)
     n = m.n_cells
     u = m.uniform_state()
     assert np.abs(m.cells(m.rhs(u)) / m.basic_state_scale()[:, None]).max() < 1e-12
     u[2, :n] = 0.6 + 0.02 * (m.z / case.length) ** 2
+    return case, m, n, u
+
+
+def test_basic_stress_exit_pushes_a_dense_end_out():
+    """outlet.grains = basic_stress: the uniform state stays steady; a compactness rising to the exit is
+    pushed out (its contact stress above Pi(c_0)), where the free exit puts no force on the last cell."""
+    case, m, n, u = _steady_then_dense_end("basic_stress")
     pushed = m.rhs(u)[1, n - 1]
     free = GranularFlowPDE(case.with_overrides({"outlet.grains": "free_exit"})).rhs(u)[1, n - 1]
     assert pushed > free + 1e-3 * abs(free)
@@ -149,14 +156,9 @@ def test_basic_stress_exit_pushes_a_dense_end_out():
 
 def test_relaxed_exit_is_the_free_exit_loaded_towards_the_basic_stress():
     """outlet.grains = relaxed: uniform state steady; l -> infinity is the free exit; a dense end is pushed
-    out with the force alpha (S_in - Pi(c_0))/dz, alpha = dz/(l + dz), on the last cell only."""
-    quiet = {k.replace(".", "__"): v for k, v in QUIET.items()}
-    case = _case(domain__points=32, outlet__grains="relaxed", **quiet)
-    m = GranularFlowPDE(case)
-    n = m.n_cells
-    u = m.uniform_state()
-    assert np.abs(m.cells(m.rhs(u)) / m.basic_state_scale()[:, None]).max() < 1e-12
-    u[2, :n] = 0.6 + 0.02 * (m.z / case.length) ** 2  # a dense end
+    out with the force alpha (S_in - Pi(c_0))/dz, alpha = dz/(l + dz), on the last cell only, and leaves
+    faster through the exit face."""
+    case, m, n, u = _steady_then_dense_end("relaxed")
     relaxed = m.rhs(u)
     free = GranularFlowPDE(case.with_overrides({"outlet.grains": "free_exit"})).rhs(u)
     far = GranularFlowPDE(case.with_overrides({"outlet.relaxation_length": 1e12})).rhs(u)
@@ -172,6 +174,10 @@ def test_relaxed_exit_is_the_free_exit_loaded_towards_the_basic_stress():
     force = dz / (ell + dz) * (s_in - stress(ph.compactness)) / dz  # ... by this push (N/m^3), downwards
     assert force > 0
     np.testing.assert_allclose(relaxed[1, n - 1] - free[1, n - 1], force / (ph.grain_density * u[2, n - 1]), rtol=1e-6)
+    # the push enters through the v ghost, which also sets the exit face's speed: the dense end leaves faster
+    # (docs/physics.md section 8), and the outlet-face grain flux integral grows faster than with the free exit
+    assert free[2, n - 1] < 0 and relaxed[2, n - 1] < 10.0 * free[2, n - 1]  # measured: 24x
+    assert relaxed[2, n + 1] > 1.02 * free[2, n + 1]  # measured: 1.046x
 
 
 def test_kernels_cached_looks_at_the_open_module(monkeypatch):
