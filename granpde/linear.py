@@ -28,6 +28,7 @@ __all__ = [
     "laurent_matrix",
     "matrix",
     "numerical_jacobian",
+    "open_tube_mode",
     "pinch_point",
     "polynomial_matrix",
     "semidiscrete_convergence",
@@ -609,6 +610,11 @@ def spatial_branches(case_or_model, omega, discrete: bool = False, steps: int = 
     coef = laurent_matrix(model) if discrete else polynomial_matrix(model)
     dz, shift = (model.dz, 2) if discrete else (None, 0)
     sigma_max = 2.0 * max(temporal_bound(model), 0.0) + 1.0
+    return _branches(coef, omega, sigma_max, dz, shift, steps)
+
+
+def _branches(coef, omega, sigma_max, dz=None, shift=0, steps=400) -> dict:
+    """:func:`spatial_branches` on the coefficients of A (continuous: dz None; Laurent: dz, shift 2)."""
     omega = np.atleast_1d(np.asarray(omega, dtype=float))
     ks, side = [], []
     for w in omega:
@@ -689,3 +695,311 @@ def pinch_point(case_or_model, steps: int = 200) -> dict:
     character = "stable" if temporal <= 0 else ("absolute" if omega0.imag > 0 else "convective")
     return {"k0": complex(k), "omega0": omega0, "absolute_growth": omega0.imag, "temporal_growth": temporal,
             "k_max": kmax, "group_velocity": vg, "pinch": pinch, "character": character}
+
+
+# -------------------------------------------------- the open tube's selected wave
+# A tube fed at the top is not a periodic box: the wave it develops is selected
+# by its response to the inlet, not by the fastest temporal mode.  Absolutely
+# unstable (Im omega_0 > 0): the disturbance grows in place and the tube's
+# global mode, a front held at the inlet, oscillates at the absolute frequency
+# Re omega_0 (Huerre & Monkewitz 1990; Chomaz 2005; Pier & Huerre 2001);
+# convectively unstable: the tube amplifies the inlet's noise, and the most
+# amplified real frequency wins downstream.  docs/plugs.md, *The open-tube
+# predictor*, gives the choices and their checks.
+
+
+def _poly_eigvals(A, k) -> np.ndarray:
+    """Eigenvalues of A_0 + k A_1 + k^2 A_2 at each k, shape (len(k), nf) (vectorised)."""
+    k = np.atleast_1d(np.asarray(k, dtype=complex))
+    M = A[0][None] + k[:, None, None] * A[1][None] + (k * k)[:, None, None] * A[2][None]
+    return np.linalg.eigvals(M)
+
+
+def _temporal(A, D: float) -> dict:
+    """The temporal maximum over real k (the kD sampling and refinement of :func:`pinch_point`), vectorised."""
+    kD = np.logspace(-4, 3, 1401)
+    lam_grid = _poly_eigvals(A, kD / D)
+    g = lam_grid.real.max(axis=1)
+    i = int(np.argmax(g))
+    lo, hi = kD[max(i - 1, 0)] / D, kD[min(i + 1, kD.size - 1)] / D
+    res = minimize_scalar(lambda x: -float(_poly_eigvals(A, [x])[0].real.max()), bounds=(lo, hi), method="bounded",
+                          options={"xatol": 1e-12 * hi})
+    kmax = float(res.x)
+    lam = _poly_eigvals(A, [kmax])[0]
+    lam, dl = _branch_derivative(A, kmax + 0j, lam[np.argmax(lam.real)])
+    top = lam_grid[np.arange(kD.size), np.argmax(lam_grid.real, axis=1)]
+    g0 = float(_poly_eigvals(A, [0.0])[0].real.max())
+    return {"temporal_growth": float(lam.real), "k_max": kmax, "group_velocity": float((1j * dl).real),
+            "lam_max": complex(lam), "kD": kD, "omega_top": 1j * top, "bound": max(float(g.max()), g0)}
+
+
+def _lam_dlam(A, k):
+    """Eigenvalues of A(k) and their derivatives d lambda/dk at each k (stacked eig; X^-1 A'(k) X)."""
+    M = A[0][None] + k[:, None, None] * A[1][None] + (k * k)[:, None, None] * A[2][None]
+    Mp = A[1][None] + 2.0 * k[:, None, None] * A[2][None]
+    lam, X = np.linalg.eig(M)
+    dl = np.einsum("nij,njk,nki->ni", np.linalg.inv(X), Mp, X)
+    return lam, dl
+
+
+#: starting points of the saddle search, k D = re + i im
+_SADDLE_STARTS = (np.concatenate([[0.0], np.geomspace(0.02, 20.0, 9)])[:, None]
+                  + 1j * np.array([-8.0, -2.0, -0.5, 0.0, 0.5, 2.0, 8.0])[None, :]).ravel()
+
+
+def _saddles(A, D: float, iterations: int = 60) -> list[tuple[complex, complex]]:
+    """Every saddle d omega/dk = 0 of every branch that Newton finds from the grid ``_SADDLE_STARTS`` (times 1/D).
+
+    Each start follows each eigenvalue branch of A(k) (the nearest eigenvalue
+    from one step to the next); Newton on d lambda/dk = 0, the second
+    derivative by a complex difference, steps limited to the size of k.  The
+    converged points, deduplicated, are the double roots k(omega) at which a
+    pinch can happen.  Returns [(k, omega)], omega = i lambda.
+    """
+    nf = A[0].shape[0]
+    k = np.repeat(_SADDLE_STARTS / D, nf).astype(complex)
+    lam0, _ = _lam_dlam(A, _SADDLE_STARTS / D + 0j)
+    lam = lam0.ravel()
+    done = np.zeros(k.size, dtype=bool)
+    live = np.arange(k.size)
+    for _ in range(iterations):
+        kl, rows = k[live], np.arange(live.size)
+        lk, dk = _lam_dlam(A, kl)
+        j = np.argmin(np.abs(lk - lam[live][:, None]), axis=1)
+        ll, d1 = lk[rows, j], dk[rows, j]
+        h = 1e-6 * np.maximum(np.abs(kl), 1.0 / D)
+        lh, dh = _lam_dlam(A, kl + h)
+        jh = np.argmin(np.abs(lh - ll[:, None]), axis=1)
+        d2 = (dh[rows, jh] - d1) / h
+        with np.errstate(all="ignore"):
+            step = np.where(d2 != 0, d1 / d2, 0.0)
+            cap = 0.5 * np.maximum(np.abs(kl), 1.0 / D)
+            big = np.abs(step) > cap
+            step = np.where(big, step / np.abs(step) * cap, step)
+        step = np.where(np.isfinite(step), step, 0.0)
+        k[live], lam[live] = kl - step, ll
+        conv = np.abs(step) < 1e-11 * np.maximum(np.abs(kl), 1.0 / D)
+        done[live[conv]] = True
+        live = live[~conv & (np.abs(kl) * D < 1e4)]
+        if live.size == 0:
+            break
+    out = []
+    for kk, ok in zip(k, done, strict=True):
+        if not ok or abs(kk) * D > 1e3:
+            continue
+        lk, dk = _lam_dlam(A, np.array([kk]))
+        jj = int(np.argmin(np.abs(dk[0])))
+        if abs(dk[0, jj]) * (1.0 / D) > 1e-6 * max(abs(lk[0, jj]), 1.0):
+            continue
+        if not any(abs(kk - o[0]) < 1e-6 * max(abs(kk), 1.0 / D) for o in out):
+            out.append((complex(kk), complex(1j * lk[0, jj])))
+    return out
+
+
+def _pinches(A, k0: complex, omega0: complex, sigma_max: float, D: float) -> bool:
+    """Briggs-Bers: do the two roots k(omega) that meet at (k0, omega0) come from opposite half-planes?"""
+    s0 = omega0.imag + 1e-6 * max(1.0, abs(omega0))
+    r = _roots(A, omega0.real + 1j * s0)[:, 0]
+    pair = np.argsort(np.abs(r - k0))[:2]
+    if abs(r[pair[1]] - k0) > 1e-2 * max(abs(k0), 1.0 / D):
+        return False
+    r = _follow(lambda sg: _roots(A, omega0.real + 1j * sg)[:, 0], r, s0, sigma_max, 20)
+    return bool(np.sign(r[pair[0]].imag) != np.sign(r[pair[1]].imag))
+
+
+def _absolute(A, D: float, bound: float, candidates: int = 8, full: bool = True):
+    """The pinch point of highest Im omega among the saddles (:func:`_saddles`): (k0, omega0) or None.
+
+    Of each mirror pair (k, omega), (-conj k, -conj omega) the one with Re k >= 0 is
+    kept.  ``full = False`` checks only the saddles with Im omega > 0 (enough to
+    tell absolute from convective).
+    """
+    found = []
+    for k0, w0 in _saddles(A, D):
+        if k0.real < 0:
+            k0, w0 = -k0.conjugate(), -w0.conjugate()
+        if not any(abs(k0 - o[0]) < 1e-6 * max(abs(k0), 1.0 / D) for o in found):
+            found.append((k0, w0))
+    found.sort(key=lambda t: -t[1].imag)
+    for k0, w0 in found[:candidates]:
+        if not full and w0.imag <= 0:
+            break
+        if _pinches(A, k0, w0, 2.0 * max(bound, 0.0) + 1.0 + abs(w0.imag), D):
+            return k0, w0
+    return None
+
+
+def _spatial_newton(A, omega: float, k, lam, D: float, maxit: int = 40):
+    """The root k of lambda(k) = -i omega on the branch of A(k) through (k, lam), by Newton; None if it fails."""
+    target = -1j * omega
+    for _ in range(maxit):
+        lam, dl = _branch_derivative(A, k, lam)
+        if dl == 0 or not np.isfinite(dl):
+            return None
+        step = (lam - target) / dl
+        k = k - step
+        if not np.isfinite(k):
+            return None
+        if abs(step) < 1e-13 * max(abs(k), 1.0 / D):
+            return complex(k)
+    return None
+
+
+def _most_amplified(A, D: float, s: dict, omega_points: int):
+    """Real omega of the largest spatial growth -Im k on the temporal top branch's spatial continuation.
+
+    Gaster's start k_max - i omega_i/v_g at omega_r(k_max), then continuation in
+    omega over the frequencies of the temporally unstable band (``omega_points``
+    samples, each Newton started from its neighbour's root) and a bounded Brent
+    refinement around the best sample.  Returns (omega, k, at_edge) or None.
+    """
+    om = s["omega_top"]
+    band = om.imag > 0
+    wr = om.real[band]
+    lam_max = s["lam_max"]
+    w_start = float((1j * lam_max).real)
+    w_lo, w_hi = min(wr.min(), w_start), max(wr.max(), w_start)
+    pad = 1e-3 * max(abs(w_hi - w_lo), abs(w_start), 1.0)
+    grid = np.linspace(w_lo - pad, w_hi + pad, omega_points)
+    j0 = int(np.argmin(np.abs(grid - w_start)))
+    k_start = s["k_max"] - 1j * s["temporal_growth"] / s["group_velocity"] if s["group_velocity"] != 0 else s["k_max"] + 0j
+    k0 = _spatial_newton(A, grid[j0], k_start, lam_max, D)
+    if k0 is None:
+        return None
+    ks = np.full(grid.size, np.nan + 0j)
+    ks[j0] = k0
+    for order in (range(j0 + 1, grid.size), range(j0 - 1, -1, -1)):
+        prev = k0
+        for j in order:
+            lam = _poly_eigvals(A, [prev])[0]
+            lam = lam[np.argmin(np.abs(lam + 1j * grid[j]))]
+            kj = _spatial_newton(A, grid[j], prev, lam, D)
+            if kj is None:
+                break
+            ks[j], prev = kj, kj
+    growth = np.where(np.isfinite(ks), -ks.imag, -np.inf)
+    jb = int(np.argmax(growth))
+    at_edge = jb in (0, grid.size - 1) or not (np.isfinite(growth[jb - 1]) and np.isfinite(growth[jb + 1]))
+    wbest, kbest = float(grid[jb]), complex(ks[jb])
+    if not at_edge:
+        memo = {}
+
+        def neg(w):
+            lam = _poly_eigvals(A, [kbest])[0]
+            kk = _spatial_newton(A, w, kbest, lam[np.argmin(np.abs(lam + 1j * w))], D)
+            memo[w] = kk
+            return np.inf if kk is None else kk.imag
+
+        res = minimize_scalar(neg, bounds=(grid[jb - 1], grid[jb + 1]), method="bounded",
+                              options={"xatol": 1e-10 * max(abs(grid[jb]), pad)})
+        kk = memo.get(res.x)
+        if kk is not None and -kk.imag >= growth[jb]:
+            wbest, kbest = float(res.x), kk
+    return wbest, kbest, at_edge
+
+
+def _open_tube_mode(A, D: float, omega_points: int = 24, check: bool = True, full: bool = True) -> dict:
+    """:func:`open_tube_mode` on the coefficients A_0, A_1, A_2 of A(k); D the length scale of the k grid."""
+    s = _temporal(A, D)
+    s["sigma_max"] = 2.0 * max(s["bound"], 0.0) + 1.0
+    pinch = _absolute(A, D, s["bound"], full=full)
+    k0, omega0 = pinch if pinch is not None else (complex(np.nan, np.nan), complex(np.nan, np.nan))
+    out = {"k0": k0, "omega0": omega0, "absolute_growth": omega0.imag, "temporal_growth": s["temporal_growth"],
+           "k_max": s["k_max"], "group_velocity": s["group_velocity"], "at_edge": False, "method": None}
+    nan = {"omega": np.nan, "k": complex(np.nan, np.nan), "wavelength": np.nan, "celerity": np.nan,
+           "spatial_growth": np.nan}
+    if s["temporal_growth"] <= 0:
+        out.update(character="stable", **nan)
+        return out
+    if pinch is not None and omega0.imag > 0:
+        # the global mode of the tube: a front held at the inlet, at the absolute frequency and the
+        # saddle's own wavenumber (the k+ root at real Re omega_0 is not defined: it jumps there)
+        out["character"] = "absolute"
+        w, k, method = float(omega0.real), k0, "pinch"
+    else:
+        out["character"] = "convective"
+        found = _most_amplified(A, D, s, omega_points)
+        method = "continuation"
+        if found is not None:
+            w, k, out["at_edge"] = found
+        if check or found is None:
+            # the root found must be the most amplified downstream (k+) root of spatial_branches there
+            ok = False
+            if found is not None:
+                br = _branches(A, [w], s["sigma_max"])
+                j = int(np.argmin(np.abs(br["k"][:, 0] - k)))
+                ok = bool(br["downstream"][j, 0]) and abs(br["k_growing"][0] - k) <= 1e-7 * max(abs(k), 1.0 / D)
+            if not ok:
+                w, k, out["at_edge"] = _most_amplified_by_branches(A, s, omega_points)
+                method = "branches"
+    out.update(omega=w, k=k, spatial_growth=-k.imag, method=method,
+               wavelength=2.0 * np.pi / abs(k.real) if k.real != 0 else np.inf,
+               celerity=w / k.real if k.real != 0 else np.nan)
+    return out
+
+
+def _most_amplified_by_branches(A, s: dict, omega_points: int):
+    """The slow, safe path: the largest spatial growth of :func:`spatial_branches` over the band's frequencies."""
+    om = s["omega_top"]
+    wr = om.real[om.imag > 0]
+    pad = 1e-3 * max(np.ptp(wr), abs(wr).max(), 1.0)
+    grid = np.linspace(wr.min() - pad, wr.max() + pad, omega_points)
+    br = _branches(A, grid, s["sigma_max"])
+    jb = int(np.argmax(br["spatial_growth"]))
+    at_edge = jb in (0, grid.size - 1)
+    wbest, kbest = float(grid[jb]), complex(br["k_growing"][jb])
+    if not at_edge:
+        res = minimize_scalar(lambda w: -float(_branches(A, [w], s["sigma_max"])["spatial_growth"][0]),
+                              bounds=(grid[jb - 1], grid[jb + 1]), method="bounded")
+        b = _branches(A, [float(res.x)], s["sigma_max"])
+        if b["spatial_growth"][0] >= br["spatial_growth"][jb]:
+            wbest, kbest = float(res.x), complex(b["k_growing"][0])
+    return wbest, kbest, at_edge
+
+
+def open_tube_mode(case_or_model, omega_points: int = 24, check: bool = True, full: bool = True) -> dict:
+    """The wave an open tube fed at the top develops, by the local spatio-temporal theory.
+
+    - **absolute** (a pinch point with Im omega_0 > 0): the tube's global mode, a
+      front held at the inlet, oscillates at the absolute frequency Re omega_0
+      with the saddle's wavenumber k_0 (Huerre & Monkewitz 1990; Chomaz 2005);
+    - **convective** (every pinch point has Im omega_0 <= 0, some k grows): the
+      tube is a noise amplifier; the real omega of the largest spatial growth
+      -Im k over the downstream (k+) roots of :func:`spatial_branches`, and k
+      that root;
+    - **stable**: NaN.
+
+    The two rules agree where the character changes (the pinch point reaches the
+    real omega axis).  The wavelength is 2 pi/|Re k|, the celerity the phase
+    speed omega/Re k (m/s, positive down the tube).  Continuous symbols.
+
+    The absolute frequency is the pinch of highest Im omega among the saddles
+    d omega/dk = 0 that a multi-start Newton search finds (each checked by
+    Briggs-Bers, as :func:`pinch_point` checks its own), not a continuation from
+    the temporal maximum, which can land on another saddle.
+
+    Parameters
+    ----------
+    omega_points : int
+        Frequencies sampled across the temporally unstable band (convective).
+    check : bool
+        Confirm the convective root against :func:`spatial_branches` (that it is
+        the most amplified k+ root at its frequency); if it is not, the answer
+        is taken from :func:`spatial_branches` over the frequency samples.
+    full : bool
+        Find omega_0 also where it is convective (False: only tell absolute
+        from convective; omega_0 is then NaN for a convective case; faster).
+
+    Returns
+    -------
+    dict
+        ``character``, ``omega`` (rad/s, real), ``k`` (complex, 1/m),
+        ``wavelength`` (m), ``celerity`` (m/s), ``spatial_growth`` (-Im k, 1/m),
+        ``temporal_growth`` (1/s), ``k_max`` (1/m), ``group_velocity`` (m/s, at
+        k_max), ``omega0``, ``k0``, ``absolute_growth`` (the pinch point of
+        highest Im omega; NaN if none is found), ``at_edge`` (the convective
+        maximum lies at an end of the sampled frequencies), ``method``
+        (``pinch``, ``continuation`` or ``branches``).
+    """
+    model = _as_model(case_or_model)
+    return _open_tube_mode(polynomial_matrix(model), model.case.D, omega_points, check, full)

@@ -3,7 +3,9 @@
 A calibration file (TOML, ``cases/calibration/*.toml``) names a base case, a
 table of runs (``data/table1.csv``), the free constants with their bounds and
 the objective.  :func:`fit` chooses the free constants so that the linear
-theory's fastest mode (:func:`granpde.analysis.regime.fastest`) reproduces
+theory's fastest mode (:func:`granpde.analysis.regime.fastest`; with
+``predictor = "open_tube"`` the wave an open tube fed at the top selects,
+:func:`granpde.linear.open_tube_mode`) reproduces
 the measured lambda/D of the training runs, subject to the fitted celerity
 being >= ``celerity_min`` v_0 (downward or standing waves) at those runs
 (``celerity_at = "train"``) or at every run's conditions (``"all"``: uses
@@ -51,10 +53,14 @@ KEYS = {
     "starts": (3, "best grid points polished by Nelder-Mead"),
     "max_evaluations": (150, "Nelder-Mead evaluations per start"),
     "kD": ([0.01, 40.0, 240], "log-spaced kD search grid of the fastest mode: [min, max, points]"),
+    "predictor": ("temporal", "which linear wave is compared with the measured lambda/D: temporal (the fastest-growing "
+                              "mode of the periodic domain) or open_tube (the wave a tube fed at the top selects: "
+                              "granpde.linear.open_tube_mode; forcing.mode is set to gravity)"),
     "free": ({}, "free constants: {\"section.key\" = {min, max, scale = \"log\" | \"linear\"}}"),
     "fixed": ({}, "case overrides applied to every run: {\"section.key\" = value}"),
 }
 OBJECTIVES = ("chi2", "abs")
+PREDICTORS = ("temporal", "open_tube")
 
 
 @dataclass(frozen=True)
@@ -99,6 +105,7 @@ class Calibration:
     max_evaluations: int = 150
     kD: np.ndarray = field(default_factory=lambda: regime.DEFAULT_KD)
     fixed: dict = field(default_factory=dict)
+    predictor: str = "temporal"
 
     def run(self, number: int) -> Run:
         for r in self.runs:
@@ -176,6 +183,9 @@ def load_calibration(path, overrides: dict | None = None) -> Calibration:
     where = raw.get("celerity_at", "train")
     if where not in ("train", "all"):
         raise CaseError(f"celerity_at: must be train or all, got {where!r}")
+    predictor = raw.get("predictor", "temporal")
+    if predictor not in PREDICTORS:
+        raise CaseError(f"predictor: must be one of {', '.join(PREDICTORS)}; got {predictor!r}")
     kd = raw.get("kD", KEYS["kD"][0])
     if not (isinstance(kd, list) and len(kd) == 3 and 0 < kd[0] < kd[1] and isinstance(kd[2], int) and kd[2] >= 8):
         raise CaseError(f"kD: expected [min > 0, max > min, points >= 8], got {kd!r}")
@@ -202,6 +212,8 @@ def load_calibration(path, overrides: dict | None = None) -> Calibration:
     base = load_case(path.parent / raw["base_case"], fixed)
     if base.closure.model != "plug_train":
         raise CaseError(f"base_case: closure.model must be plug_train, got {base.closure.model!r}")
+    if predictor == "open_tube":
+        _open_tube_case(base)
     runs = read_runs(_find_data(path, raw["data"]))
     return Calibration(
         path=path,
@@ -213,12 +225,53 @@ def load_calibration(path, overrides: dict | None = None) -> Calibration:
         celerity_at=where,
         kD=np.geomspace(kd[0], kd[1], kd[2]),
         fixed=fixed,
+        predictor=predictor,
         **ints,
     )
 
 
+def _open_tube_case(case):
+    """The case the open-tube predictor linearises: real gravity (a held periodic mean acts on k = 0 only).
+
+    Raises CaseError naming ``predictor`` when A(k) is not a polynomial in k
+    (the spectral plug-length filter), which the spatial theory needs.
+    """
+    from .. import linear
+
+    if case.forcing.mode == "flow_rate":
+        case = case.with_overrides({"forcing.mode": "gravity"})
+    try:
+        linear.polynomial_matrix(case)
+    except ValueError as err:
+        raise CaseError(f"predictor: open_tube needs the spatial theory, which refuses this case: {err}") from None
+    return case
+
+
+def mode(calib: Calibration, case) -> dict:
+    """The predictor's wave at one case: ``lambda_over_D``, ``celerity_over_v0``, ``growth`` (1/s) and extras.
+
+    ``temporal``: :func:`granpde.analysis.regime.fastest` on the kD grid;
+    ``open_tube``: :func:`granpde.linear.open_tube_mode` (adds ``character``,
+    ``omega`` (rad/s) and ``spatial_growth_D`` (-Im k D)); NaN where nothing grows.
+    """
+    if calib.predictor == "temporal":
+        return regime.fastest(case, calib.kD)
+    from .. import linear
+
+    case = _open_tube_case(case)
+    m = linear.open_tube_mode(case, full=False)
+    return {
+        "lambda_over_D": m["wavelength"] / case.D,
+        "celerity_over_v0": m["celerity"] / case.v0,
+        "growth": m["temporal_growth"],
+        "character": m["character"],
+        "omega": m["omega"],
+        "spatial_growth_D": m["spatial_growth"] * case.D,
+    }
+
+
 def predict(calib: Calibration, params: dict, runs) -> list[dict]:
-    """The linear theory's fastest mode at each run with the constants ``params``.
+    """The predictor's linear wave (:func:`mode`) at each run with the constants ``params``.
 
     Returns
     -------
@@ -229,8 +282,9 @@ def predict(calib: Calibration, params: dict, runs) -> list[dict]:
     """
     out = []
     for r in runs:
-        f = regime.fastest(calib.case_for(r, params), calib.kD)
+        f = mode(calib, calib.case_for(r, params))
         err = f["lambda_over_D"] - r.lambda_over_D
+        extra = {k: f[k] for k in ("character", "omega", "spatial_growth_D") if k in f}
         out.append(
             {
                 "run": r.run,
@@ -241,6 +295,7 @@ def predict(calib: Calibration, params: dict, runs) -> list[dict]:
                 "growth": float(f["growth"]),
                 "error_D": float(err),
                 "within_sigma": bool(math.isfinite(err) and abs(err) <= r.sigma),
+                **extra,
             }
         )
     return out
@@ -351,6 +406,7 @@ def calibrate(calib: Calibration, train: list[int]) -> dict:
         "calibration": str(calib.path),
         "base_case": calib.base.name,
         "objective": calib.objective,
+        "predictor": calib.predictor,
         "celerity_min": calib.celerity_min,
         "celerity_at": calib.celerity_at,
         "free": {f.key: {"min": f.low, "max": f.high, "scale": f.scale} for f in calib.free},

@@ -1,7 +1,8 @@
 """``granpde calibrate CALIB.toml --train RUNS [--json]``: fit the plug-train closure to measured wavelengths.
 
 Fits the free constants named in the calibration file to the measured
-lambda/D of the training runs (linear theory, fastest mode), with the
+lambda/D of the training runs (linear theory: the fastest mode, or with
+``predictor = "open_tube"`` the open tube's selected wave), with the
 celerity constraint; predicts every other run and compares with the constant
 predictor (the mean of the training runs).  See
 :mod:`granpde.analysis.calibrate`.
@@ -65,14 +66,15 @@ def cmd_calibrate(args) -> int:
         print()
         return 0
     where = "the training runs" if res["celerity_at"] == "train" else "every run's conditions"
-    print(f"calibration {res['calibration']} (base case {res['base_case']}, objective {res['objective']}, "
+    print(f"calibration {res['calibration']} (base case {res['base_case']}, predictor {res['predictor']}, objective {res['objective']}, "
           f"celerity/v0 >= {res['celerity_min']:g} at {where})")
     for key, val in res["params"].items():
         f = res["free"][key]
         print(f"  {key} = {val:.6g}   (free in [{f['min']:g}, {f['max']:g}], {f['scale']})")
     ok = "satisfied" if res["constraint_satisfied"] else "VIOLATED"
     print(f"  loss {res['loss']:.6g} after {res['evaluations']} evaluations; constraint {ok}")
-    _table(f"training runs {','.join(map(str, train))} (lambda/D of the fastest linear mode):", res["train_fit"])
+    what = "the fastest linear mode" if res["predictor"] == "temporal" else "the open tube's selected linear wave"
+    _table(f"training runs {','.join(map(str, train))} (lambda/D of {what}):", res["train_fit"])
     _table("held-out runs:", res["predictions"])
     cp = res["constant_predictor"]
     print(
