@@ -15,14 +15,17 @@ generated kernel module (:data:`KERNEL_TEMPLATES`) or loaded next to it by
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import importlib.util
+import inspect
 import os
 import sys
+import textwrap
 from importlib import resources
 from pathlib import Path
 
-from . import closures
+from . import closures, stencils
 from .closures import I_V
 
 __all__ = ["cache_dir", "compile_kernels", "load_companion", "load_generated", "template"]
@@ -40,17 +43,22 @@ def cache_dir() -> Path:
     return path
 
 
-def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic") -> str:
+def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic", fused: bool = True) -> str:
     """Source of ``rhs(state, prm, mult, dz)`` for the family's enabled terms.
 
-    ``boundary = "open"``: the periodic body becomes ``_cells`` (evaluated on
-    the state padded with ghost cells, :mod:`granpde.boundary`, and returning
-    the face fluxes too) and ``rhs_local`` crops it to the cells and adds the
-    time derivatives of the boundary-flux integrals (:func:`_open_source`).
+    ``fused``: one loop over the cells with the kernels' bodies inlined (:func:`_fused_body`); else
+    (the reference, and the fallback) the kernels called on whole arrays.  ``boundary = "open"``:
+    the periodic body becomes ``_cells`` (evaluated on the state padded with ghost cells,
+    :mod:`granpde.boundary`, and returning the face fluxes too) and ``rhs_local`` crops it to the
+    cells and adds the time derivatives of the boundary-flux integrals (:func:`_open_source`).
     """
-    nf = len(family.fields)
     is_open = boundary == "open"
-    needs = sorted({need for term in family.terms for need in term.needs})
+    body = None
+    if fused:
+        try:
+            body = _fused_body(family, scheme, is_open)
+        except _NotInlinable:
+            body = None
     lines = [
         "import numpy as np",
         "from numba import njit",
@@ -63,8 +71,27 @@ def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic"
         "def _cells(u, prm, mult, dz):" if is_open else "def rhs_local(u, prm, mult, dz):",
         '    """du/dt without the forcing (the forcing may couple the whole domain)."""',
         "    n = u.shape[1]",
-        f"    out = np.zeros(({nf}, n))",
     ]
+    lines += body if body is not None else _array_body(family, scheme, is_open)
+    if is_open:
+        lines.extend(_open_source(family))
+        force = f"    _c.{family.forcing.__name__}(u[:, :n], out[:, :n], prm)" if family.forcing is not None else "    pass"
+        force = "    n = u.shape[1] - N_EXTRA\n" + force
+    else:
+        lines.append("    return out")
+        force = f"    _c.{family.forcing.__name__}(u, out, prm)" if family.forcing is not None else "    pass"
+    lines += ["", "", "@njit(cache=True)", "def rhs(u, prm, mult, dz):", "    out = rhs_local(u, prm, mult, dz)",
+              force, "    return out",
+              "", "", "@njit(cache=True)", "def rhs_split(u, prm, mult, dz):",
+              '    """(du/dt, rhs_local): both, for solvers that also need the unforced tendency."""',
+              "    local = rhs_local(u, prm, mult, dz)", "    out = local.copy()", force, "    return out, local"]
+    return "\n".join(lines) + "\n"
+
+
+def _array_derivative_lines(family: closures.Family, scheme: str, needs) -> list[str]:
+    """Lines filling the derivative arrays ``d1``, ``du``, ``d2`` (n_fields, n) the terms read."""
+    nf = len(family.fields)
+    lines = []
     for arr in ("d1", "du", "d2"):
         if any(a == arr for a, _ in needs):
             lines.append(f"    {arr} = np.zeros(({nf}, n))")
@@ -91,6 +118,14 @@ def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic"
             lines.append(f"    _s.row_set({arr}, {row}, _s.d1_{scheme}(u[{row}], u[{I_V}], dz))")
         else:
             lines.append(f"    _s.row_set({arr}, {row}, _s.d2_centred(u[{row}], dz))")
+    return lines
+
+
+def _array_body(family: closures.Family, scheme: str, is_open: bool) -> list[str]:
+    """Body lines of the reference ``rhs_local``/``_cells``: each kernel called on whole arrays."""
+    nf = len(family.fields)
+    needs = sorted({need for term in family.terms for need in term.needs})
+    lines = [f"    out = np.zeros(({nf}, n))"] + _array_derivative_lines(family, scheme, needs)
     for term in family.terms:
         expr = f"_c.{term.kernel.__name__}(u, d1, du, d2, prm)"
         if term.filtered:
@@ -100,19 +135,7 @@ def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic"
         lines.append(f"    _s.row_add(out, {term.field}, {expr}, 1.0)  # {term.name}")
     if family.flux_terms:
         lines.extend(_flux_source(family, is_open))
-    if is_open:
-        lines.extend(_open_source(family))
-        force = f"    _c.{family.forcing.__name__}(u[:, :n], out[:, :n], prm)" if family.forcing is not None else "    pass"
-        force = "    n = u.shape[1] - N_EXTRA\n" + force
-    else:
-        lines.append("    return out")
-        force = f"    _c.{family.forcing.__name__}(u, out, prm)" if family.forcing is not None else "    pass"
-    lines += ["", "", "@njit(cache=True)", "def rhs(u, prm, mult, dz):", "    out = rhs_local(u, prm, mult, dz)",
-              force, "    return out",
-              "", "", "@njit(cache=True)", "def rhs_split(u, prm, mult, dz):",
-              '    """(du/dt, rhs_local): both, for solvers that also need the unforced tendency."""',
-              "    local = rhs_local(u, prm, mult, dz)", "    out = local.copy()", force, "    return out, local"]
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def _flux_source(family: closures.Family, is_open: bool = False) -> list[str]:
@@ -172,7 +195,9 @@ def _open_source(family: closures.Family) -> list[str]:
         "    w = _b.pad_open(u, prm, dz)",
         "    cells, fluxes = _cells(w, prm, mult, dz)",
         "    out = np.zeros(u.shape)",
-        "    out[:, :n] = cells[:, 2 : n + 2]",
+        "    for r in range(u.shape[0]):  # the cells (element loops: no shape-error path)",
+        "        for j in range(n):",
+        "            out[r, j] = cells[r, j + 2]",
         f"    out[{closures.I_V}, n] = 1.0  # the inlet clock",
     ]
     for row, group in ((closures.I_P, air), (closures.I_C, grain)):
@@ -182,6 +207,291 @@ def _open_source(family: closures.Family) -> list[str]:
                 lines.append(f"    out[{row}, n + 1] += fluxes[{j}][n + 1]  # {name}, outlet face")
     lines.append("    return out")
     return lines
+
+
+# ----------------------------------------------------------- the fused rhs
+# numba types and compiles every function a kernel module calls once per module that calls it
+# (and re-optimises the linked callees in each entry point): a rhs that calls ~15 kernels and
+# stencils cost ~4 s of a cold first run.  The fused rhs inlines, at the source level, the
+# kernels' and stencils' own bodies into one loop over the cells (one over the faces for flux
+# terms), so that there is one function to compile.  The arithmetic of every element is the
+# kernels' (same expression trees, evaluated per element instead of per array), so the result is
+# bit-identical to calling the kernels; what cannot be inlined (a kernel with other statements,
+# the spectral scheme's FFTs, the plug-length filter) is evaluated as an array before the loop.
+class _NotInlinable(Exception):
+    """A kernel whose body the source-level inliner does not handle (it is then called)."""
+
+
+_MATH_MODULES = {"np", "math"}
+
+
+def _function_ast(func) -> ast.FunctionDef:
+    py = getattr(func, "py_func", func)
+    node = ast.parse(textwrap.dedent(inspect.getsource(py))).body[0]
+    body = node.body
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+        body = body[1:]  # the docstring
+    node.body = body
+    return node
+
+
+def _int_constant(node, glb) -> int:
+    if isinstance(node, ast.Constant) and type(node.value) is int:
+        return node.value
+    if isinstance(node, ast.Name) and type(glb.get(node.id)) is int:
+        return glb[node.id]
+    raise _NotInlinable(ast.unparse(node))
+
+
+class _Inliner(ast.NodeTransformer):
+    """Rewrites a kernel's expressions for one point of the fused loop.
+
+    ``rows``: array parameter -> ``f(row) -> source`` (a row of an (n_fields, N) array at the
+    point); ``vectors``: array parameter -> ``f(index source) -> source`` (the 1-D arrays of a
+    stencil, indexed by its own offsets); ``scalars``: parameter -> name; ``local``: the kernel's locals,
+    renamed with ``prefix``.  ``prm[K]`` keeps ``prm`` (the constants vector) with ``K`` as a literal.
+    """
+
+    def __init__(self, func, rows=None, vectors=None, scalars=None, prefix="_", index_names=()):
+        self.glb = getattr(func, "py_func", func).__globals__
+        self.rows, self.vectors, self.scalars = rows or {}, vectors or {}, scalars or {}
+        self.prefix, self.local, self.index_names = prefix, {}, set(index_names)
+
+    def expr(self, node) -> str:
+        return ast.unparse(self.visit(node))
+
+    def visit_Subscript(self, node):
+        base = node.value
+        if not isinstance(base, ast.Name):
+            raise _NotInlinable(ast.unparse(node))
+        if base.id == "prm":
+            return ast.parse(f"prm[{_int_constant(node.slice, self.glb)}]", mode="eval").body
+        if base.id in self.rows:
+            return ast.parse(self.rows[base.id](_int_constant(node.slice, self.glb)), mode="eval").body
+        if base.id in self.vectors:
+            return ast.parse(self.vectors[base.id](self.expr(node.slice)), mode="eval").body
+        raise _NotInlinable(ast.unparse(node))
+
+    def visit_Name(self, node):
+        if node.id in self.local:
+            return ast.Name(self.local[node.id], ast.Load())
+        if node.id in self.scalars:
+            return ast.Name(self.scalars[node.id], ast.Load())
+        if node.id in self.index_names:
+            return node
+        value = self.glb.get(node.id)
+        if type(value) in (int, float):
+            return ast.Constant(value)
+        raise _NotInlinable(node.id)
+
+    def visit_Call(self, node):
+        f = node.func
+        if not (isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id in _MATH_MODULES
+                and self.glb.get(f.value.id) is not None and not node.keywords):
+            raise _NotInlinable(ast.unparse(node))
+        node.args = [self.visit(a) for a in node.args]
+        return node
+
+    def generic_visit(self, node):
+        allowed = (ast.BinOp, ast.UnaryOp, ast.Constant, ast.Compare, ast.BoolOp, ast.IfExp, ast.operator,
+                   ast.unaryop, ast.cmpop, ast.boolop, ast.Load, ast.Tuple)
+        if not isinstance(node, allowed):
+            raise _NotInlinable(type(node).__name__)
+        return super().generic_visit(node)
+
+    def bind(self, name: str) -> str:
+        self.local[name] = f"{self.prefix}{name}"
+        return self.local[name]
+
+
+def _inline_pointwise(func, rows, prefix) -> tuple[list[str], str]:
+    """(statements, expression) of a pointwise kernel (``name = ...`` lines, then ``return ...``) at a point."""
+    node = _function_ast(func)
+    params = [a.arg for a in node.args.args]
+    tr = _Inliner(func, rows={p: rows[p] for p in params if p in rows}, prefix=prefix)
+    lines = []
+    *stmts, last = node.body
+    for stmt in stmts:
+        if not (isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and isinstance(stmt.targets[0], ast.Name)):
+            raise _NotInlinable(ast.unparse(stmt))
+        value = tr.expr(stmt.value)
+        lines.append(f"{tr.bind(stmt.targets[0].id)} = {value}")
+    if not isinstance(last, ast.Return) or last.value is None:
+        raise _NotInlinable("no final return")
+    return lines, tr.expr(last.value)
+
+
+def _inline_stencil(func, arrays, target, prefix, hoisted: dict) -> list[str]:
+    """Statements setting ``target`` to a stencil's value at point ``i``.
+
+    The stencil is ``n = x.size; out = np.empty(n); [name = scalar ...]; for i in range(n): ... out[i] = ...;
+    return out``.  Its scalar set-up lines go to ``hoisted`` (before the loop, shared between calls), its
+    loop body is returned with ``out[i] = e`` as ``target = e``.
+    """
+    node = _function_ast(func)
+    fname = getattr(func, "__name__", "f")
+    tr = _Inliner(func, vectors=arrays, scalars={"dz": "dz", "n": "n"}, prefix=prefix, index_names=("i",))
+    *setup, loop, ret = node.body
+    if not (isinstance(loop, ast.For) and isinstance(loop.target, ast.Name) and loop.target.id == "i"
+            and isinstance(ret, ast.Return) and isinstance(ret.value, ast.Name) and ret.value.id == "out"):
+        raise _NotInlinable(fname)
+    for stmt in setup:
+        if not (isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and isinstance(stmt.targets[0], ast.Name)):
+            raise _NotInlinable(ast.unparse(stmt))
+        name, text = stmt.targets[0].id, ast.unparse(stmt.value)
+        if name == "n" or name == "out":  # the loop's n is the row's size; out is the target
+            continue
+        value = tr.expr(stmt.value)
+        key = f"_{fname}_{name}"
+        if hoisted.setdefault(key, value) != value:
+            raise _NotInlinable(f"{fname}: {text}")
+        tr.scalars[name] = key
+
+    def block(stmts, depth):
+        out = []
+        pad = "    " * depth
+        for stmt in stmts:
+            if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1:
+                tgt = stmt.targets[0]
+                value = tr.expr(stmt.value)
+                if (isinstance(tgt, ast.Subscript) and isinstance(tgt.value, ast.Name) and tgt.value.id == "out"
+                        and isinstance(tgt.slice, ast.Name) and tgt.slice.id == "i"):
+                    out.append(f"{pad}{target} = {value}")
+                elif isinstance(tgt, ast.Name) and tgt.id not in ("i", "n"):
+                    out.append(f"{pad}{tr.local.get(tgt.id) or tr.bind(tgt.id)} = {value}")
+                else:
+                    raise _NotInlinable(ast.unparse(stmt))
+            elif isinstance(stmt, ast.If):
+                out.append(f"{pad}if {tr.expr(stmt.test)}:")
+                out += block(stmt.body, depth + 1)
+                if stmt.orelse:
+                    out.append(f"{pad}else:")
+                    out += block(stmt.orelse, depth + 1)
+            else:
+                raise _NotInlinable(ast.unparse(stmt))
+        return out
+
+    return block(loop.body, 0)
+
+
+def _fused_body(family: closures.Family, scheme: str, is_open: bool) -> list[str]:
+    """Body lines of the fused ``rhs_local`` (periodic) or ``_cells`` (open) after ``n = u.shape[1]``.
+
+    Raises :class:`_NotInlinable` when the face reconstruction does not fit the one-loop form.
+    """
+    nf = len(family.fields)
+    needs = sorted({need for term in family.terms for need in term.needs})
+    cell = {"u": lambda r: f"u[{r}, i]"}
+    # which terms inline: a term whose kernel does not, or a filtered one, is an array (and so
+    # are then the derivatives it reads)
+    plan = []
+    for k, term in enumerate(family.terms):
+        try:
+            if term.filtered:
+                raise _NotInlinable("filtered")
+            probe = {a: (lambda r, a=a: f"{a}_{r}") for a in ("d1", "du", "d2")}
+            _inline_pointwise(term.kernel, {**cell, **probe}, f"_t{k}_")
+            plan.append(True)
+        except _NotInlinable:
+            plan.append(False)
+    arrays = scheme == "spectral" or not all(plan)
+    deriv = {a: (lambda r, a=a: f"{a}[{r}, i]") if arrays else (lambda r, a=a: f"{a}_{r}") for a in ("d1", "du", "d2")}
+    pre = [f"    out = np.empty(({nf}, n))"]
+    hoisted: dict[str, str] = {}
+    point: list[str] = []  # the cell loop's statements (indented by 2 levels later)
+    if arrays:
+        pre += _array_derivative_lines(family, scheme, needs)
+    else:
+        for arr, row in needs:
+            if arr == "d1" or (arr == "du" and scheme == "centred"):
+                func, rows = stencils.d1_centred, {"u": lambda _, r=row: f"u[{r}, {_}]"}
+            elif arr == "du":
+                func = getattr(stencils, f"d1_{scheme}")
+                rows = {"u": lambda _, r=row: f"u[{r}, {_}]", "vel": lambda _: f"u[{I_V}, {_}]"}
+            else:
+                func, rows = stencils.d2_centred, {"u": lambda _, r=row: f"u[{r}, {_}]"}
+            point += _inline_stencil(func, rows, f"{arr}_{row}", f"_{arr}{row}_", hoisted)
+    # pointwise terms
+    contrib: dict[int, list[tuple[str, str, str]]] = {f: [] for f in range(nf)}  # (sign, expression, term)
+    for k, (term, inline) in enumerate(zip(family.terms, plan, strict=True)):
+        if inline:
+            lines, expr = _inline_pointwise(term.kernel, {**cell, **deriv}, f"_t{k}_")
+            point += lines
+        else:
+            call = f"_c.{term.kernel.__name__}(u, d1, du, d2, prm)"
+            if term.filtered:
+                call = f"_s.apply_multiplier({call}, mult)"
+            pre.append(f"    T{k} = {call}  # {term.name}")
+            expr = f"T{k}[i]"
+        if term.weight is not None:
+            expr = f"({_weight(term.weight, f'_w{k}_', pre, point, f'W{k}')}) * ({expr})"
+        contrib[term.field].append(("1.0", expr, term.name))
+    # flux terms: face values and fluxes on the faces, their divergence in the cell loop
+    if family.flux_terms:
+        if I_V in family.upwind_faces:
+            raise _NotInlinable("the upwind reconstruction reads the face speed")
+        pre += [f"    uf = np.empty(({nf}, n))", f"    gf = np.empty(({nf}, n))"]
+        names = list(dict.fromkeys(term.flux.__name__ for term in family.flux_terms))
+        pre += [f"    F_{name} = np.empty(n)" for name in names]
+        faces = []
+        for row in range(nf):
+            if row not in family.upwind_faces:
+                faces += _inline_stencil(stencils.face_average, {"u": lambda _, r=row: f"u[{r}, {_}]"},
+                                         f"uf[{row}, i]", f"_fa{row}_", hoisted)
+        for row in family.upwind_faces:
+            faces += _inline_stencil(stencils.face_upwind3, {"u": lambda _, r=row: f"u[{r}, {_}]",
+                                     "vel": lambda _: f"uf[{I_V}, {_}]"}, f"uf[{row}, i]", f"_fu{row}_", hoisted)
+        for row in range(nf):
+            faces += _inline_stencil(stencils.face_gradient, {"u": lambda _, r=row: f"u[{r}, {_}]"},
+                                     f"gf[{row}, i]", f"_fg{row}_", hoisted)
+        fluxes, after = [], []
+        face = {"uf": lambda r: f"uf[{r}, i]", "gf": lambda r: f"gf[{r}, i]"}
+        for name in names:
+            func = getattr(closures, name)
+            try:
+                lines, expr = _inline_pointwise(func, face, f"_f_{name}_")
+                fluxes += lines + [f"F_{name}[i] = {expr}"]
+            except _NotInlinable:
+                after.append(f"    F_{name} = _c.{name}(uf, gf, prm)")
+        loops = ["    for i in range(n):"] + [f"        {s}" for s in faces]
+        if is_open and family.upwind_faces:
+            loops.append(f"    _b.outlet_faces(uf, u, prm, {tuple(family.upwind_faces)!r})")
+            if fluxes:
+                loops.append("    for i in range(n):")
+        loops += [f"        {s}" for s in fluxes] + after
+        done = set()
+        for k, term in enumerate(family.flux_terms):
+            name = term.flux.__name__
+            if name not in done:
+                point += _inline_stencil(stencils.face_divergence, {"flux": lambda idx, m=name: f"F_{m}[{idx}]"},
+                                         f"div_{name}", f"_fd_{name}_", hoisted)
+                done.add(name)
+            expr = f"div_{name}"
+            if term.weight is not None:
+                expr = f"({_weight(term.weight, f'_v{k}_', pre, point, f'V{k}')}) * ({expr})"
+            contrib[term.field].append(("-1.0", expr, f"{term.name} (flux form)"))
+    else:
+        loops = []
+    body = pre + [f"    {name} = {value}" for name, value in hoisted.items()] + loops
+    body.append("    for i in range(n):")
+    body += [f"        {s}" for s in point]
+    for f in range(nf):
+        body.append(f"        a{f} = 0.0")
+        # row_add's out[row, i] += sign * x[i]: the same sum, in the same order
+        body += [f"        a{f} += {sign} * ({expr})  # {name}" for sign, expr, name in contrib[f]]
+        body.append(f"        out[{f}, i] = a{f}")
+    return body
+
+
+def _weight(func, prefix, pre, point, array_name) -> str:
+    """A term's local weight at the point: inlined, or an array evaluated before the loop."""
+    try:
+        lines, expr = _inline_pointwise(func, {"u": lambda r: f"u[{r}, i]"}, prefix)
+    except _NotInlinable:
+        pre.append(f"    {array_name} = _c.{func.__name__}(u, prm)")
+        return f"{array_name}[i]"
+    point += lines
+    return expr
 
 
 #: template line after which a template's text is used (above it: names for linters)

@@ -21,17 +21,24 @@ def problem_code(u, prm):
 
     0: admissible; 1: non-finite; 2: P <= 0 (p <= -1); 3: compactness
     outside [0, c_max).  :func:`granpde.solvers.checks.describe_problem`
-    turns a code into a message.
+    turns a code into a message.  Element loops rather than np.all/np.min/np.max
+    (each of those is a generic implementation numba types and compiles anew
+    in every kernel module: most of this function's cold compile).
     """
-    if not np.all(np.isfinite(u)):
-        return 1
-    n = u.shape[1] - N_EXTRA  # the cells (the extra columns are flux integrals)
-    if np.min(u[_c.I_P, :n]) <= -1.0:
-        return 2
-    if u.shape[0] > _c.I_C:
+    nf, m = u.shape
+    for r in range(nf):
+        for j in range(m):
+            if not np.isfinite(u[r, j]):
+                return 1
+    n = m - N_EXTRA  # the cells (the extra columns are flux integrals)
+    for j in range(n):
+        if u[_c.I_P, j] <= -1.0:
+            return 2
+    if nf > _c.I_C:
         # the granular pressure Pi0 c/(c_max - c) changes sign past c_max
-        if np.min(u[_c.I_C, :n]) < 0.0 or np.max(u[_c.I_C, :n]) >= prm[_c.K_CMAX]:
-            return 3
+        for j in range(n):
+            if u[_c.I_C, j] < 0.0 or u[_c.I_C, j] >= prm[_c.K_CMAX]:
+                return 3
     return 0
 
 
@@ -47,10 +54,15 @@ def advance_euler(u, dt, n, prm, mult, dz):
     Returns (u, prev, steps, code): the last state, the one before it, the
     steps taken and :func:`problem_code` of the last state (0: all admissible).
     """
+    u = u.copy()
     prev = u.copy()
+    nf, m = u.shape
     for i in range(n):
         _s.copy_into(prev, u)
-        u = u + dt * rhs(u, prm, mult, dz)
+        k = rhs(u, prm, mult, dz)
+        for r in range(nf):
+            for j in range(m):
+                u[r, j] = u[r, j] + dt * k[r, j]
         code = problem_code(u, prm)
         if code:
             return u, prev, i, code
@@ -59,15 +71,36 @@ def advance_euler(u, dt, n, prm, mult, dz):
 
 @njit(cache=True)
 def advance_rk4(u, dt, n, prm, mult, dz):
-    """``n`` classical Runge-Kutta steps of ``dt``; returns as :func:`advance_euler`."""
+    """``n`` classical Runge-Kutta steps of ``dt``; returns as :func:`advance_euler`.
+
+    The stages are element loops (u + (dt/2) k1, ..., u + (dt/6)(k1 + 2 k2 + 2 k3 + k4),
+    the same sums in the same order as the array expressions they replace: numba
+    compiles each array expression as a kernel of its own).
+    """
+    u = u.copy()
     prev = u.copy()
+    nf, m = u.shape
+    x = np.empty((nf, m))
+    half = 0.5 * dt
+    sixth = dt / 6.0
     for i in range(n):
         _s.copy_into(prev, u)
         k1 = rhs(u, prm, mult, dz)
-        k2 = rhs(u + (0.5 * dt) * k1, prm, mult, dz)
-        k3 = rhs(u + (0.5 * dt) * k2, prm, mult, dz)
-        k4 = rhs(u + dt * k3, prm, mult, dz)
-        u = u + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        for r in range(nf):
+            for j in range(m):
+                x[r, j] = u[r, j] + half * k1[r, j]
+        k2 = rhs(x, prm, mult, dz)
+        for r in range(nf):
+            for j in range(m):
+                x[r, j] = u[r, j] + half * k2[r, j]
+        k3 = rhs(x, prm, mult, dz)
+        for r in range(nf):
+            for j in range(m):
+                x[r, j] = u[r, j] + dt * k3[r, j]
+        k4 = rhs(x, prm, mult, dz)
+        for r in range(nf):
+            for j in range(m):
+                u[r, j] = u[r, j] + sixth * (k1[r, j] + 2.0 * k2[r, j] + 2.0 * k3[r, j] + k4[r, j])
         code = problem_code(u, prm)
         if code:
             return u, prev, i, code

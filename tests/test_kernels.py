@@ -1,0 +1,68 @@
+"""The generated right-hand side: the fused loop (:func:`granpde.kernels._fused_body`) is the kernels' sum.
+
+The fused ``rhs_local`` inlines the closures' and stencils' bodies into one loop; the reference is the
+array form (each kernel called on whole arrays, ``_rhs_source(..., fused=False)``), run here by Python
+with the compiled closure kernels (numpy's power differs from numba's in the last bit) and the
+stencils' ``py_func``; the two agree bit for bit.
+"""
+
+import types
+
+import numpy as np
+import pytest
+
+from granpde import boundary, closures, load_case, stencils
+from granpde.kernels import _rhs_source
+from granpde.model import GranularFlowPDE
+
+from .conftest import CASES, slow_except
+
+
+def _python(module):
+    """A module's numba functions as their Python functions."""
+    return types.SimpleNamespace(**{k: getattr(v, "py_func", v) for k, v in vars(module).items()})
+
+
+def reference_rhs_local(model):
+    """``rhs_local`` of the array form, executed by Python (the stencils' ``py_func``, the compiled closures)."""
+    src = _rhs_source(model.family, model.scheme, model.boundary, fused=False)
+    src = src.replace("from numba import njit", "njit = lambda **_: (lambda f: f)")
+    src = src.replace("from granpde import closures as _c, stencils as _s, boundary as _b", "")
+    src = src.replace("from granpde import closures as _c, stencils as _s", "")
+    ns = {"_c": closures, "_s": _python(stencils), "_b": boundary}
+    exec(compile(src, "<reference rhs>", "exec"), ns)
+    return ns["rhs_local"]
+
+
+SCENES = {
+    "paper": ("default.toml", {"domain.points": 64}),
+    "plug_train": ("plug_train.toml", {"domain.points": 64}),
+    "open_tube": ("open_tube.toml", {"domain.points": 64}),
+    "spectral": ("default.toml", {"domain.points": 64, "numerics.scheme": "spectral"}),
+}
+
+
+@pytest.mark.parametrize("scene", slow_except(list(SCENES), {"paper", "plug_train"}))
+def test_fused_rhs_is_the_kernels_sum_bit_for_bit(scene):
+    name, overrides = SCENES[scene]
+    model = GranularFlowPDE(load_case(CASES / name, overrides))
+    u = model.initial_data()
+    rng = np.random.default_rng(1)
+    n = model.n_cells
+    u[:, :n] *= 1.0 + 1e-2 * rng.standard_normal((u.shape[0], n))
+    u[closures.I_V, : n // 3] *= -1.0  # grains rising in part of the tube: both upwind branches
+    fused = model.kernels.rhs_local(u, model.prm, model.mult, model.dz)
+    ref = reference_rhs_local(model)(u, model.prm, model.mult, model.dz)
+    assert np.array_equal(fused, ref), np.abs(fused - ref).max()
+
+
+def test_a_kernel_the_inliner_does_not_handle_is_called():
+    from granpde import kernels
+
+    def odd(u, d1, du, d2, prm):
+        for _ in range(1):
+            pass
+        return u[0]
+
+    with pytest.raises(kernels._NotInlinable):
+        kernels._inline_pointwise(odd, {"u": lambda r: f"u[{r}, i]"}, "_x_")
