@@ -24,7 +24,7 @@ SCHEMES = ("upwind1", "upwind2", "centred", "spectral")
 #: :data:`granpde.solvers.SOLVERS`, which checks on import that they agree
 SOLVER_NAMES = (
     "euler", "rk4", "pypde-euler", "pypde-rk4", "pypde-euler-adaptive", "pypde-rk45", "pypde-implicit",
-    "pypde-crank-nicolson", "scipy-bdf", "scipy-lsoda", "scipy-rk45", "rodas4", "etdrk4",
+    "pypde-crank-nicolson", "scipy-bdf", "scipy-lsoda", "scipy-rk45", "rodas4", "rodas5p", "etdrk4",
 )
 
 
@@ -222,9 +222,13 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "atol": Param(1e-9, "1", "absolute tolerance of adaptive solvers (state units: p, m/s, 1)", check=_positive),
         "max_steps": Param(1e8, "1", "pre-flight: refuse a fixed-step run needing more steps (granpde run --force runs it)", check=_positive),
         "max_memory": Param(0.8, "1", "pre-flight: refuse a run needing more than this fraction of the available memory (--force)", check=_fraction),
-        "jacobian": Param("auto", "", "rodas4's Jacobian: analytic (the kernels' symbolic derivatives, exact), forward or central "
+        "jacobian": Param("auto", "", "rodas4/rodas5p's Jacobian: analytic (the kernels' symbolic derivatives, exact), forward or central "
                           "differences (1 or 2 rhs per colour, ~1e-8 or ~1e-11); auto: analytic where it exists (periodic, "
                           "non-spectral, no filter), else forward", _C, ("auto", "analytic", "forward", "central")),
+        "error_norm": Param("state", "", "rodas4/rodas5p's error scale: state (atol + rtol |u| per component) or "
+                            "perturbation (atol + rtol times the rms perturbation of the uniform state, in each field's "
+                            "scale: the pattern resolved to rtol of its own size, also while it grows from noise)", _C,
+                            ("state", "perturbation")),
     },
     "output": {
         "t_end": Param(0.05, "s", "end time of the run", check=_positive),

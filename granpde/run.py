@@ -271,7 +271,7 @@ def _memory(model, case, frames: int) -> float:
     name = case.solver.name
     if name == "etdrk4":
         total += 8 * (n // 2 + 1) * nf * nf * 16 + 20 * state
-    elif name in ("rodas4", "scipy-bdf"):
+    elif name in ("rodas4", "rodas5p", "scipy-bdf"):
         dense = model.scheme == "spectral" or any(t.filtered for t in model.family.terms)
         nnz = (nf * n) ** 2 if dense else nf * nf * 5 * n
         # pattern, values, CSC copies and the LU fill of the cell-major band
@@ -407,7 +407,9 @@ def outcome(ctl: control.RunControl, recorder: StateRecorder, controller, error:
 
 
 #: generated solver modules next to the kernels (prefix of :func:`granpde.kernels.load_companion`)
-COMPANIONS = {"rodas4": "granpde_jac", "etdrk4": "granpde_etd"}
+COMPANIONS = {"rodas4": "granpde_jac", "rodas5p": "granpde_jac", "etdrk4": "granpde_etd"}
+#: the Rosenbrock solvers (granpde.solvers.rodas4: one compiled try, one analytic Jacobian)
+ROSENBROCK = ("rodas4", "rodas5p")
 
 
 def kernels_cached(case) -> bool:
@@ -422,11 +424,11 @@ def kernels_cached(case) -> bool:
     cache = Path(module.__file__).parent / "__pycache__"
     found = any(cache.glob(f"{module.__name__}.rhs-*.nbi"))
     prefix = COMPANIONS.get(case.solver.name)
-    if case.solver.name == "rodas4" and case.numerics.scheme != "spectral" and case.closure.plug_length == "fixed":
+    if case.solver.name in ROSENBROCK and case.numerics.scheme != "spectral" and case.closure.plug_length == "fixed":
         # the compiled step (granpde.solvers.rodas4.compiled_step_module) on the banded systems (a spectral
         # scheme or the spectral plug-length filter couples every cell: SuperLU and the Python step)
         found = found and any(cache.glob(f"granpde_ros_{module.__name__.rsplit('_', 1)[-1]}_*.nbi"))
-    if case.solver.name == "rodas4" and case.solver.jacobian in ("auto", "analytic") and not supported(
+    if case.solver.name in ROSENBROCK and case.solver.jacobian in ("auto", "analytic") and not supported(
             fam, case.numerics.scheme, case.domain.boundary, case.domain.points):
         # the analytic Jacobian (granpde.jacobian) instead of the coloured-difference companion
         return found and any(cache.glob(f"{module_name(fam, case.numerics.scheme)}.jacobian_local-*.nbi"))

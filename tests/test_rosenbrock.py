@@ -10,7 +10,7 @@ import scipy.sparse as sp
 from granpde import Case, load_case
 from granpde.model import GranularFlowPDE
 from granpde.run import simulate
-from granpde.solvers.rodas4 import RODAS4, RosenbrockSolver
+from granpde.solvers.rodas4 import RODAS4, RODAS5P, TABLEAUS, RosenbrockSolver, StepController
 from granpde.solvers.sparsity import SparseJacobian, colour_columns
 
 from .conftest import slow_except
@@ -136,9 +136,9 @@ def test_auto_jacobian_falls_back_where_there_is_no_analytic_one():
         compile_jacobian_kernels(model.family, "spectral")
 
 
-def run_fixed(case, dt, model=None):
+def run_fixed(case, dt, model=None, method="rodas4"):
     model = model or GranularFlowPDE(case)
-    solver = RosenbrockSolver(model, adaptive=False)
+    solver = RosenbrockSolver(model, adaptive=False, method=method)
     out = pde.Controller(solver, t_range=(0.0, case.output.t_end), tracker=None).run(model.initial_state(), dt=dt)
     return np.array(out.data), solver.info
 
@@ -160,6 +160,17 @@ def test_order_four_with_fixed_steps():
     assert np.all(orders > 3.5) and np.all(orders < 5.5), (errs, orders)
 
 
+def test_rodas5p_order_five_with_fixed_steps():
+    """Rodas5P at fixed steps on the same scene: errors fall by ~2^5 per halving."""
+    case = plug_case()
+    model = GranularFlowPDE(case)
+    ref, _ = run_fixed(case, 0.02 / 256, model, "rodas5p")
+    errs = [rel(run_fixed(case, 0.02 / n, model, "rodas5p")[0], ref, model) for n in (4, 8, 16)]
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert errs[-1] > 1e-13, errs
+    assert np.all(orders > 4.5) and np.all(orders < 6.5), (errs, orders)
+
+
 def test_agrees_with_rk4_on_the_stiff_white_noise_onset():
     """From white noise (the scene where ETDRK4 drops to first order) the error follows rtol."""
     case = load_case(CASES / "plug_train.toml", {"domain.points": 64, "output.t_end": 0.02, "output.interval": 0.02})
@@ -176,15 +187,86 @@ def test_agrees_with_rk4_on_the_stiff_white_noise_onset():
     assert errs[2] < 5e-8, errs
 
 
-def test_held_grain_flux_and_grain_mass():
-    """<c v> stays at c_0 v_0 to the tolerance; the grain mass is conserved to round-off."""
-    case = plug_case(points=64, **{"solver.name": "rodas4", "solver.rtol": 1e-8, "solver.atol": 1e-11,
+@pytest.mark.parametrize("method", ["rodas4", "rodas5p"])
+def test_held_grain_flux_and_grain_mass(method):
+    """<c v> stays at c_0 v_0 and the grain mass is conserved, both to round-off (the step is moved back onto
+    the held flux: a Rosenbrock step keeps the linear invariant <c> but not the quadratic <c v>)."""
+    case = plug_case(points=64, **{"solver.name": method, "solver.rtol": 1e-5, "solver.atol": 1e-8,
                                    "output.t_end": 0.2, "output.interval": 0.1})
     ds = simulate(case)
     c, v = ds.c.values, ds.v.values
     flux = (c * v).mean(axis=1)
-    assert np.abs(flux / flux[0] - 1).max() < 1e-6
+    assert np.abs(flux / flux[0] - 1).max() < 1e-13
     assert np.abs(c.mean(axis=1) / c[0].mean() - 1).max() < 1e-13
+
+
+def test_without_the_hold_the_flux_drifts():
+    """The same steps without :meth:`SparseJacobian.hold`: <c v> drifts by the local errors (so the hold does work)."""
+    case = plug_case(points=64, **{"output.t_end": 0.2, "output.interval": 0.2})
+    model = GranularFlowPDE(case)
+    solver = RosenbrockSolver(model, rtol=1e-5, atol=1e-8)
+    state = model.initial_state()
+    flux0 = np.mean(state.data[2] * state.data[1])
+    stepper = solver.make_stepper(state)
+    import granpde.solvers.sparsity as sparsity
+
+    hold = sparsity.SparseJacobian.hold
+    try:
+        sparsity.SparseJacobian.hold = lambda self, u, u_new: u_new
+        stepper(state, 0.0, 0.2)
+    finally:
+        sparsity.SparseJacobian.hold = hold
+    assert abs(np.mean(state.data[2] * state.data[1]) / flux0 - 1) > 1e-11
+
+
+def test_perturbation_norm():
+    """The perturbation norm: atol + rtol S_f A with A the rms of the scaled deviations from the field means."""
+    S = np.array([1.0, 0.5, 0.6])
+    rng = np.random.default_rng(1)
+    u = (np.array([0.0, 0.5, 0.6])[:, None] + 1e-3 * S[:, None] * rng.standard_normal((3, 16))).ravel()
+    err = 1e-9 * rng.standard_normal(u.size)
+    ctl = StepController(1e-6, 1e-12, 4, norm="perturbation", shape=(3, 16), field_scale=S)
+    w = (u.reshape(3, 16) - u.reshape(3, 16).mean(axis=1, keepdims=True)) / S[:, None]
+    amp = np.sqrt(np.mean(w**2))
+    abs_f, rel_ = ctl.tolerances(u)
+    np.testing.assert_allclose(abs_f, 1e-12 + 1e-6 * amp * S, rtol=1e-14)
+    assert rel_ == 0.0
+    want = np.sqrt(np.mean((err.reshape(3, 16) / (1e-12 + 1e-6 * amp * S)[:, None]) ** 2))
+    assert ctl.error_norm(u, u, err) == pytest.approx(want, rel=1e-13)
+    # a perturbation of 1e-3 of the state: the state norm is ~1e3 times looser on v and c
+    err[:16] = 0.0
+    state = StepController(1e-6, 1e-12, 4, shape=(3, 16))
+    assert state.error_norm(u, u, err) < 1e-2 * ctl.error_norm(u, u, err)
+    with pytest.raises(ValueError, match="shape"):
+        StepController(1e-6, 1e-12, 4, norm="perturbation")
+
+
+@pytest.mark.parametrize("method", ["rodas4", "rodas5p"])
+def test_perturbation_norm_follows_rtol_from_white_noise(method):
+    """From white noise of 1e-3 of the state the error relative to the perturbation follows rtol."""
+    case = load_case(CASES / "plug_train.toml", {"domain.points": 64, "output.t_end": 0.02, "output.interval": 0.02})
+    ref = simulate(case.with_overrides({"solver.name": "rk4", "solver.dt_safety": 0.125}))
+    model = GranularFlowPDE(case)
+    r = np.array([ref[f].values[-1] for f in model.fields])
+    errs = []
+    for rtol in (1e-4, 1e-6):
+        ds = simulate(case.with_overrides({"solver.name": method, "solver.rtol": rtol, "solver.atol": rtol * 1e-3,
+                                           "solver.error_norm": "perturbation"}))
+        errs.append(rel(np.array([ds[f].values[-1] for f in model.fields]), r, model))
+    assert errs[1] < 0.1 * errs[0], errs
+    assert errs[1] < 3e-6, errs
+
+
+def test_agrees_with_rodas4_at_tight_tolerance():
+    """Rodas5P and RODAS4 converge to the same solution (rtol 1e-10) on a plug-train scene."""
+    case = plug_case(points=48, **{"output.t_end": 0.05, "output.interval": 0.05})
+    model = GranularFlowPDE(case)
+    got = {}
+    for method in ("rodas4", "rodas5p"):
+        ds = simulate(case.with_overrides({"solver.name": method, "solver.rtol": 1e-10, "solver.atol": 1e-13}))
+        got[method] = np.array([ds[f].values[-1] for f in model.fields])
+        assert ds.attrs["solver_name"] == method
+    assert rel(got["rodas5p"], got["rodas4"], model) < 1e-8
 
 
 def test_step_control_rejects_and_counts():
@@ -204,6 +286,9 @@ def test_tableau_is_stiffly_accurate():
     np.testing.assert_array_equal(RODAS4["A"][5, :5], RODAS4["M"][:5])
     np.testing.assert_array_equal(RODAS4["A"][4, :4], RODAS4["M"][:4])
     assert RODAS4["E"].tolist() == [0, 0, 0, 0, 0, 1]
+    np.testing.assert_array_equal(RODAS5P["A"][7, :7], RODAS5P["M"][:7])
+    np.testing.assert_array_equal(RODAS5P["A"][6, :6], RODAS5P["M"][:6])
+    assert RODAS5P["E"].tolist() == [0] * 7 + [1]
 
 
 def stability_function(z, tab=RODAS4):
@@ -221,6 +306,37 @@ def test_tableau_is_fourth_order_and_L_stable():
     assert 28 < d[0] / d[1] < 36, d  # 2^5 = 32
     assert abs(stability_function(-1e8)) < 1e-6
     assert abs(stability_function(40j)) < 1  # A-stable on the imaginary axis
+
+
+def test_rodas5p_tableau_is_fifth_order_and_L_stable():
+    """Rodas5P: R(z) - e^z = O(z^6) at least (it is ~z^7: ratio ~100 per halving here), R(-inf) = 0; and the
+    order conditions of a nonlinear ODE (a pendulum, dense Jacobian): errors of 2^-k steps fall by ~2^5."""
+    d = [abs(stability_function(z, RODAS5P) - np.exp(z)) for z in (-0.2, -0.1)]
+    assert 56 < d[0] / d[1] < 140, d  # 2^6 = 64, 2^7 = 128
+    assert abs(stability_function(-1e8, RODAS5P)) < 1e-6
+    assert abs(stability_function(40j, RODAS5P)) < 1
+    from granpde.solvers.rodas4 import rodas4_step
+
+    def f(y):
+        return np.array([y[1], -np.sin(y[0]) + 0.1 * y[0] * y[1]])
+
+    def jac(y):
+        return np.array([[0.0, 1.0], [-np.cos(y[0]) + 0.1 * y[1], 0.1 * y[0]]])
+
+    finals = {}
+    for name, tab in TABLEAUS.items():
+        finals[name] = []
+        for n in (10, 20, 40, 80):
+            h, y = 2.0 / n, np.array([1.0, 0.0])
+            for _ in range(n):
+                inv = np.linalg.inv(np.eye(2) / (h * tab["gamma"]) - jac(y))
+                y, _, _ = rodas4_step(f, lambda r, inv=inv: inv @ r, y, f(y), h, tab, np.empty((len(tab["M"]), 2)),
+                                      lambda x: False)
+            finals[name].append(y)
+        d = [np.linalg.norm(finals[name][i] - finals[name][i + 1]) for i in range(3)]
+        order = np.log2(d[1] / d[2])
+        assert abs(order - tab["order"]) < 0.4, (name, d)
+    assert np.linalg.norm(finals["rodas5p"][-1] - finals["rodas4"][-1]) < 1e-8
 
 
 def test_linear_problem_step_is_the_stability_function():
@@ -252,17 +368,19 @@ def test_linear_problem_step_is_the_stability_function():
     assert np.abs(expected - w).max() > 1e-2 * scale  # the step really evolved the state
 
 
-@pytest.mark.parametrize("which", ["plug_train", pytest.param("paper-balanced", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("which", ["plug_train", "plug_train-rodas5p-perturbation",
+                                   pytest.param("paper-balanced", marks=pytest.mark.slow)])
 def test_compiled_step_is_the_python_step(which):
     """The compiled try (banded LU, stages, error norm in one call) gives the Python reference's steps to round-off."""
-    if which == "plug_train":
+    method, norm = ("rodas5p", "perturbation") if which.endswith("perturbation") else ("rodas4", "state")
+    if which.startswith("plug_train"):
         case = plug_case(points=48, **{"output.t_end": 0.05, "output.interval": 0.05})
     else:
         case = paper_case("balanced").with_overrides({"output.t_end": 0.05, "output.interval": 0.05})
     model = GranularFlowPDE(case)
     out = {}
     for compiled in (True, False):
-        solver = RosenbrockSolver(model, rtol=1e-7, atol=1e-10, compiled=compiled)
+        solver = RosenbrockSolver(model, rtol=1e-7, atol=1e-10, compiled=compiled, method=method, error_norm=norm)
         res = pde.Controller(solver, t_range=(0.0, case.output.t_end), tracker=None).run(model.initial_state(), dt=1.0)
         out[compiled] = (np.array(res.data), dict(solver.info))
     (u1, i1), (u0, i0) = out[True], out[False]

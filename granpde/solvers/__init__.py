@@ -110,8 +110,13 @@ def _etdrk4(model, case):
     return ETDRK4Solver(model)
 
 
-def _rodas4(model, case):
-    return RosenbrockSolver(model, rtol=case.solver.rtol, atol=case.solver.atol, jacobian=case.solver.jacobian)
+def _rosenbrock(method):
+    def build(model, case):
+        s = case.solver
+        return RosenbrockSolver(model, rtol=s.rtol, atol=s.atol, jacobian=s.jacobian, method=method,
+                                error_norm=s.error_norm)
+
+    return build
 
 
 def _compiled(method):
@@ -135,7 +140,12 @@ SOLVERS: dict[str, SolverSpec] = {
     "scipy-lsoda": SolverSpec(_scipy("LSODA", sparse=False), False, None, "scipy solve_ivp LSODA", order=None),
     "scipy-rk45": SolverSpec(_scipy("RK45", sparse=False), False, None, "scipy solve_ivp Dormand-Prince RK45", order=4),
     "rodas4": SolverSpec(
-        _rodas4, False, None, "Rosenbrock RODAS4, adaptive (rtol, atol), sparse Jacobian of the current state", order=4,
+        _rosenbrock("rodas4"), False, None, "Rosenbrock RODAS4, adaptive (rtol, atol), sparse Jacobian of the current state",
+        order=4,
+    ),
+    "rodas5p": SolverSpec(
+        _rosenbrock("rodas5p"), False, None,
+        "Rosenbrock Rodas5P (Steinebach 2023), order 5(4), 8 stages, as rodas4 otherwise", order=5,
     ),
     "etdrk4": SolverSpec(
         _etdrk4, True, None, "exponential time differencing RK4 (linear part exact), fixed step, cached compiled stepper",

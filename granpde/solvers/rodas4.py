@@ -104,6 +104,65 @@ RODAS4 = {
     "error_order": 3,
 }
 
+
+
+def _stiffly_accurate(gamma, a, C, order, error_order):
+    """A Rodas-type tableau in the transformed form from its lower-triangle rows.
+
+    ``a``: the rows of A up to the last stage that is not a repeat, each of
+    length i (stage i + 1); the method is stiffly accurate: every later stage
+    starts from the previous stage's result (its A row is the last ``a`` row
+    followed by ones), ``u_new`` is the last stage value and the error estimate
+    the last increment.  ``C``: every row i = 1 .. s - 1, each of length i.
+    """
+    s = len(C) + 1
+    A = np.zeros((s, s))
+    for i, row in enumerate(a):
+        A[i + 1, : len(row)] = row
+    last = len(a)
+    for i in range(last + 1, s):
+        A[i, :last] = a[-1]
+        A[i, last:i] = 1.0
+    Cm = np.zeros((s, s))
+    for i, row in enumerate(C):
+        Cm[i + 1, : len(row)] = row
+    M = np.concatenate([a[-1], np.ones(s - last)])
+    E = np.zeros(s)
+    E[-1] = 1.0
+    return {"gamma": gamma, "A": A, "C": Cm, "M": M, "E": E, "order": order, "error_order": error_order}
+
+
+#: Rodas5P (Steinebach 2023, BIT Numer. Math. 63:27; the coefficients of
+#: Julia's OrdinaryDiffEq ``Rodas5PTableau``): 8 stages, order 5, embedded
+#: order 4, stiffly accurate, built to keep its order on the Prothero-Robinson
+#: problem (where RODAS4's embedded estimate loses order: docs/benchmarks.md).
+RODAS5P = _stiffly_accurate(
+    0.21193756319429014,
+    [
+        [3.0],
+        [2.849394379747939, 0.45842242204463923],
+        [-6.954028509809101, 2.489845061869568, -10.358996098473584],
+        [2.8029986275628964, 0.5072464736228206, -0.3988312541770524, -0.04721187230404641],
+        [-7.502846399306121, 2.561846144803919, -11.627539656261098, -0.18268767659942256, 0.030198172008377946],
+    ],
+    [
+        [-14.155112264123755],
+        [-17.97296035885952, -2.859693295451294],
+        [147.12150275711716, -1.41221402718213, 71.68940251302358],
+        [165.43517024871676, -0.4592823456491126, 42.90938336958603, -5.961986721573306],
+        [24.854864614690072, -3.0009227002832186, 47.4931110020768, 5.5814197821558125, -0.6610691825249471],
+        [30.91273214028599, -3.1208243349937974, 77.79954646070892, 34.28646028294783, -19.097331116725623,
+         -28.087943162872662],
+        [37.80277123390563, -3.2571969029072276, 112.26918849496327, 66.9347231244047, -40.06618937091002,
+         -54.66780262877968, -9.48861652309627],
+    ],
+    order=5,
+    error_order=4,
+)
+
+#: the Rosenbrock methods by name (``RosenbrockSolver(method=...)``; registry entries ``rodas4``, ``rodas5p``)
+TABLEAUS = {"rodas4": RODAS4, "rodas5p": RODAS5P}
+
 SAFETY, FAC_MIN, FAC_MAX, FAC_BAD = 0.9, 0.2, 6.0, 0.25
 
 
@@ -170,22 +229,21 @@ def compiled_step_module(model):
 class CompiledStep:
     """:func:`rodas4_step` and the controller's error norm as one compiled call (banded systems only).
 
-    ``step(u, f0, h, g) -> (u_new, err, u_bad)``: as :func:`rodas4_step` but
-    with ``err`` already the norm of :meth:`StepController.error_norm`, and
-    the factorisation of ``I/(h gamma) - J`` inside (J: the last
-    :meth:`SparseJacobian.evaluate`).
+    ``step(u, f0, h, g, tol) -> (u_new, err, u_bad)``: as :func:`rodas4_step`
+    but with ``err`` already the norm of :meth:`StepController.error_norm`
+    (``tol`` = :meth:`StepController.tolerances` at u), and the factorisation
+    of ``I/(h gamma) - J`` inside (J: the last :meth:`SparseJacobian.evaluate`).
     """
 
-    def __init__(self, model, jac: SparseJacobian, tab: dict, rtol: float, atol: float):
+    def __init__(self, model, jac: SparseJacobian, tab: dict):
         if jac.banded is None:
             raise ValueError("the compiled RODAS4 step needs the banded linear system")
         self.fn = compiled_step_module(model).rodas4_try
         self.model, self.jac, self.tab = model, jac, tab
-        self.rtol, self.atol = float(rtol), float(atol)
         self.K = np.empty((len(tab["M"]), int(np.prod(jac.shape))))
         self.empty = np.zeros(0)
 
-    def __call__(self, u, f0, h, g):
+    def __call__(self, u, f0, h, g, tol):
         b, m, tab, jac = self.jac.banded, self.model, self.tab, self.jac
         u2 = u.reshape(jac.shape)
         u_new = np.empty(jac.shape)
@@ -193,8 +251,9 @@ class CompiledStep:
             g_arr = ev = self.empty
         else:
             g_arr, ev = g, jac.e_v
+        abs_f, rel = tol
         status, err = self.fn(
-            u2, f0, float(h), tab["A"], tab["C"], tab["M"], tab["E"], tab["gamma"], self.rtol, self.atol, jac.data,
+            u2, f0, float(h), tab["A"], tab["C"], tab["M"], tab["E"], tab["gamma"], float(rel), abs_f, jac.data,
             b.pos, b.kind, b.ab, b.ipiv, b.E_val, b.F_val, b.G, b.Z, b.Sinv, b.E_row, b.E_col, b.F_row, b.F_col,
             b.kl, b.ku, b.band_index, b.sep_index, g_arr, ev, self.K, u_new, m.prm, m.mult, m.dz,
         )
@@ -209,19 +268,52 @@ class CompiledStep:
 class StepController:
     """Step-size selection from the embedded error (as scipy's ``RungeKutta._step_impl``).
 
-    ``err = ||e / (atol + rtol max(|u|, |u_new|))||_rms``; accept when
-    ``err <= 1``; next step ``h min(6, max(0.2, 0.9 err^(-1/(q+1))))`` with q
-    the lower of the two orders, no growth right after a rejection; a step
-    whose stages left the physical states is cut by 4.  ``adaptive=False``:
-    every step of the fixed size ``h`` is accepted.
+    ``err = ||e / scale||_rms``; accept when ``err <= 1``; next step ``h min(6,
+    max(0.2, 0.9 err^(-1/(q+1))))`` with q the lower of the two orders, no
+    growth right after a rejection; a step whose stages left the physical
+    states is cut by 4.  ``adaptive=False``: every step of the fixed size
+    ``h`` is accepted.
+
+    The error scale (``norm``):
+
+    - ``"state"``: ``atol + rtol max(|u|, |u_new|)`` per component (scipy's);
+    - ``"perturbation"``: ``atol + rtol S_f A`` for every component of field f,
+      with ``A = rms((u_f - <u_f>)/S_f)`` over all fields and cells at the
+      step's start and ``S_f`` the fields' scales (``field_scale``: 1 for p,
+      v_0, c_0).  The error is then relative to the size of the pattern, not
+      of the state: an instability that grows from noise of 1e-3 of the state
+      is resolved to rtol of its own amplitude from the start (the state norm
+      resolves it only to rtol/1e-3 there, and the growth carries that error
+      to the end: docs/benchmarks.md, issue 17 session 4).  Needs ``shape``.
     """
 
-    def __init__(self, rtol: float, atol: float, order: int, adaptive: bool = True, h: float | None = None):
+    def __init__(self, rtol: float, atol: float, order: int, adaptive: bool = True, h: float | None = None,
+                 norm: str = "state", shape: tuple[int, int] | None = None, field_scale=None):
+        if norm not in ("state", "perturbation"):
+            raise ValueError(f"error norm must be 'state' or 'perturbation', not {norm!r}")
         self.rtol, self.atol = float(rtol), float(atol)
         self.expo = 1.0 / (order + 1)
         self.adaptive = bool(adaptive)
         self.h = None if h is None else float(h)  # the next step to try
         self.rejected = False
+        self.norm = norm
+        self.shape = shape
+        if norm == "perturbation":
+            if shape is None or field_scale is None:
+                raise ValueError("the perturbation norm needs the state's shape and the fields' scales")
+            self.field_scale = np.asarray(field_scale, dtype=float).reshape(-1)
+        nf = 1 if shape is None else shape[0]
+        self._state_abs = np.full(nf, self.atol)
+
+    def tolerances(self, u):
+        """``(abs_f, rel)``: the error scale at the step from u is ``abs_f + rel max(|u|, |u_new|)``, abs_f per field."""
+        if self.norm == "state":
+            return self._state_abs, self.rtol
+        S = self.field_scale
+        U = u.reshape(self.shape)
+        w = (U - U.mean(axis=1)[:, None]) / S[:, None]
+        amp = np.sqrt(np.mean(w * w))
+        return self.atol + self.rtol * amp * S, 0.0
 
     def initial(self, u, f0, span):
         """First step: 1 % of |u|/|f(u)| in the error norm (Hairer-Norsett-Wanner), at most ``span``."""
@@ -232,7 +324,12 @@ class StepController:
         return min(h, span)
 
     def error_norm(self, u, u_new, err) -> float:
-        scale = self.atol + self.rtol * np.maximum(np.abs(u), np.abs(u_new))
+        """``||err / scale||_rms`` with the scale of :meth:`tolerances` (u, u_new, err flat)."""
+        if self.norm == "state":
+            scale = self.atol + self.rtol * np.maximum(np.abs(u), np.abs(u_new))
+        else:
+            ab, _ = self.tolerances(u)
+            scale = np.repeat(ab, u.size // ab.size)
         return float(np.sqrt(np.mean((err / scale) ** 2)))
 
     def new_step(self):
@@ -261,13 +358,20 @@ class StepController:
 
 # ------------------------------------------------------------ integrator
 class RosenbrockSolver(SolverBase):
-    """Adaptive RODAS4 with the sparse Jacobian of the current state.
+    """Adaptive RODAS4 (or Rodas5P) with the sparse Jacobian of the current state.
 
     Parameters
     ----------
     pde : GranularFlowPDE
     rtol, atol : float
         Tolerances of the step control (relative; absolute in state units).
+    method : {"rodas4", "rodas5p"}
+        The tableau (:data:`TABLEAUS`): RODAS4 (6 stages, order 4(3)) or
+        Rodas5P (8 stages, order 5(4)).
+    error_norm : {"state", "perturbation"}
+        The error scale of :class:`StepController`: relative to the state
+        (scipy's, default) or to the size of the perturbation of the uniform
+        state (the pattern's amplitude).
     jacobian : {"auto", "analytic", "forward", "central"}
         How J_loc is computed (:class:`SparseJacobian`): from the kernels'
         symbolic derivatives (``analytic``, :mod:`granpde.jacobian`), or by
@@ -284,22 +388,40 @@ class RosenbrockSolver(SolverBase):
     -----
     See the module docstring for the scheme, the Jacobian and the step
     control.  One step is :func:`rodas4_step`, the step size
-    :class:`StepController`; this class drives them.  ``info`` counts
-    ``steps`` (accepted), ``rejected``, ``jacobians`` and ``factorisations``.
+    :class:`StepController`; this class drives them.  An accepted step is
+    moved back onto the forcing's held mean (:meth:`SparseJacobian.hold`:
+    the grain flux <c v> of the plug train, which a Rosenbrock step does not
+    keep, being quadratic; its drift changed the train's celerity and the
+    phase error grew like t^2).  ``info`` counts ``steps`` (accepted),
+    ``rejected``, ``jacobians`` and ``factorisations``.
     """
 
     name = "rodas4"
 
     def __init__(self, pde, rtol: float = 1e-6, atol: float = 1e-9, adaptive: bool = True,
-                 jacobian: str = "auto", compiled: bool = True, **kwargs):
+                 jacobian: str = "auto", compiled: bool = True, method: str = "rodas4", error_norm: str = "state",
+                 **kwargs):
         super().__init__(pde, backend="numba")
         if jacobian not in ("auto", "analytic", "forward", "central"):
             raise ValueError(f"jacobian must be 'auto', 'analytic', 'forward' or 'central', not {jacobian!r}")
+        if method not in TABLEAUS:
+            raise ValueError(f"method must be one of {', '.join(TABLEAUS)}, not {method!r}")
+        if error_norm not in ("state", "perturbation"):
+            raise ValueError(f"error_norm must be 'state' or 'perturbation', not {error_norm!r}")
         self.rtol, self.atol = float(rtol), float(atol)
         self.jacobian = jacobian
         self.adaptive = bool(adaptive)
         self.compiled = bool(compiled)
-        self.tableau = RODAS4
+        self.method = method
+        self.name = method
+        self.error_norm = error_norm
+        self.tableau = TABLEAUS[method]
+
+    def _controller(self, shape, dt=None):
+        tab = self.tableau
+        return StepController(self.rtol, self.atol, min(tab["order"], tab["error_order"]), self.adaptive,
+                              None if dt is None else dt, norm=self.error_norm, shape=shape,
+                              field_scale=self.pde.basic_state_scale())
 
     def warm_up(self, data, dt) -> None:
         """Compile (or load from numba's cache) what a step calls: the right-hand sides, the
@@ -313,7 +435,8 @@ class RosenbrockSolver(SolverBase):
         jac.solver(1.0 / (1e-6 * self.tableau["gamma"]), g)(np.asarray(f0, dtype=float).ravel())
         model.kernels.problem_code(u, model.prm)
         if self.compiled and jac.banded is not None:
-            CompiledStep(model, jac, self.tableau, self.rtol, self.atol)(u.ravel(), np.asarray(f0).ravel(), 1e-9, g)
+            tol = self._controller(jac.shape).tolerances(u.ravel())
+            CompiledStep(model, jac, self.tableau)(u.ravel(), np.asarray(f0).ravel(), 1e-9, g, tol)
 
     def make_stepper(self, state, dt=None):
         model = self.pde
@@ -324,16 +447,17 @@ class RosenbrockSolver(SolverBase):
         prm, mult, dz = model.prm, model.mult, model.dz
         shape = jac.shape
         self.info.update(steps=0, rejected=0, jacobians=0, factorisations=0, dt_adaptive=self.adaptive,
-                         stochastic=False, method="rodas4", rtol=self.rtol, atol=self.atol, jacobian=jac.method,
+                         stochastic=False, method=self.method, rtol=self.rtol, atol=self.atol, jacobian=jac.method,
                          jacobian_colours=jac.n_colours, linear_solver="banded" if jac.banded is not None else "superlu")
         # the compiled try (factorisation, stages, error norm in one call) where the system is banded
-        fast = CompiledStep(model, jac, tab, self.rtol, self.atol) if self.compiled and jac.banded is not None else None
+        fast = CompiledStep(model, jac, tab) if self.compiled and jac.banded is not None else None
         self.info["compiled_step"] = fast is not None
         if not self.adaptive and dt is None:
             raise ValueError("RosenbrockSolver(adaptive=False) needs a time step")
-        control = StepController(self.rtol, self.atol, min(tab["order"], tab["error_order"]), self.adaptive,
-                                 None if dt is None else dt)
+        control = self._controller(shape, dt)
         info = self.info
+        self.info["error_norm"] = self.error_norm
+        method = self.method
 
         def rhs(x):
             return kern.rhs(x.reshape(shape), prm, mult, dz).ravel()
@@ -348,7 +472,7 @@ class RosenbrockSolver(SolverBase):
             else:
                 why = "the error test fails at every step size"
             return NonPhysicalState(
-                f"rodas4: step size fell below {1e-14 * (1 + abs(t)):.3g} s at t = {t:.6g} s ({why}); "
+                f"{method}: step size fell below {1e-14 * (1 + abs(t)):.3g} s at t = {t:.6g} s ({why}); "
                 f"last good state: {state_summary(model, u.reshape(shape))}",
                 t, u.reshape(shape).copy(),
             )
@@ -371,6 +495,7 @@ class RosenbrockSolver(SolverBase):
                 if control.h is None:
                     control.h = control.initial(u, f0, t_end - t)
                 control.new_step()
+                tol = control.tolerances(u)
                 u_bad = None
                 while True:
                     h_try = min(control.h, t_end - t)
@@ -378,7 +503,7 @@ class RosenbrockSolver(SolverBase):
                         raise stop(t, u, u_bad)
                     info["factorisations"] += 1
                     if fast is not None:
-                        u_new, err, u_bad = fast(u, f0, h_try, g)
+                        u_new, err, u_bad = fast(u, f0, h_try, g, tol)
                     else:
                         solve = jac.solver(1.0 / (h_try * gam), g)
                         u_new, err, u_bad = rodas4_step(rhs, solve, u, f0, h_try, tab, K, inadmissible)
@@ -392,7 +517,7 @@ class RosenbrockSolver(SolverBase):
                         control.failed(h_try)
                     elif control.judge(h_try, err):
                         t += h_try
-                        u = u_new
+                        u = jac.hold(u, u_new)
                         info["steps"] += 1
                         break
                     info["rejected"] += 1

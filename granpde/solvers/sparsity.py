@@ -456,6 +456,31 @@ class SparseJacobian:
             return _csc_rmatvec(self.pattern.indptr, self.pattern.indices, self.data, a.ravel()) + b.ravel()
         return J_loc.T @ a.ravel() + b.ravel()
 
+    def hold(self, u: np.ndarray, u_new: np.ndarray) -> np.ndarray:
+        """u_new (flat) moved along e_v so that the mean the forcing holds keeps its value at u.
+
+        A held-mean forcing is ``F = -(n . f)/(n . e_v)`` with n the gradient
+        of the held quantity Phi (the grain flux <c v> of the plug train, <v>
+        of the paper's model), so ``a = dF/df`` (the closure's
+        ``forcing_gradient``) is parallel to n: the correction
+        ``u_new + d e_v``, ``d = -a(u_m).(u_new - u)/(a(u_m).e_v)`` at the
+        midpoint ``u_m``, restores Phi exactly when Phi is bilinear in the
+        fields (the midpoint rule is exact for the change of a quadratic) and
+        its derivative along e_v is conserved (<c> is: the grain mass is in
+        flux form).  Returns u_new itself when nothing is held (F constant, or
+        an open tube's extra unknowns).
+        """
+        if self.gradient is None or self.shape[1] != self.model.case.domain.points:
+            return u_new
+        mid = (0.5 * (u + u_new)).reshape(self.shape)
+        a, _ = self.gradient(mid, mid, self.model.prm)  # a does not depend on f (the second argument)
+        a = a.ravel()
+        den = float(np.sum(a * self.e_v))
+        if den == 0.0:
+            return u_new
+        d = -float(np.sum(a * (u_new - u))) / den
+        return u_new + d * self.e_v
+
     def dense(self, u: np.ndarray) -> np.ndarray:
         """The full Jacobian as a dense array (for tests and small problems)."""
         J = self.local(u).toarray()

@@ -38,7 +38,8 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
     (the rank one by Sherman-Morrison when ``g.size``), ``u_new = u + sum_j m_j K_j``.
 
     Returns ``(status, err)``: status 0 with u_new (n_fields, N) the new state and err the
-    embedded error norm ``||E K / (atol + rtol max(|u|, |u_new|))||_rms``; 1 when a stage value
+    embedded error norm ``||E K / (atol_f + rtol max(|u|, |u_new|))||_rms`` (``atol`` (n_fields,): the
+    absolute part of each field's scale, :meth:`granpde.solvers.rodas4.StepController.tolerances`); 1 when a stage value
     or the result is not a physical state (``problem_code``) or its rhs is not finite (u_new then
     holds that state); 2 when the banded LU met a zero pivot.
     """
@@ -99,7 +100,7 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
             v += Mw[j] * K[j, q]
             e += E[j] * K[j, q]
         out[q] = v
-        sc = atol + rtol * max(abs(x0[q]), abs(v))
+        sc = atol[q // n] + rtol * max(abs(x0[q]), abs(v))
         acc += (e / sc) ** 2
     if not np.isfinite(acc) or problem_code(u_new, prm):
         return 1, 0.0
