@@ -11,6 +11,8 @@ Usage::
         -o benchmarks/results/calibration_splits_table1.json
     python benchmarks/calibration_splits.py cases/calibration/table1.toml --splits 8 --objective abs \
         -o benchmarks/results/calibration_splits_table1_abs.json
+    python benchmarks/calibration_splits.py cases/calibration/table1_weber_bond.toml --splits 8 --predictor open_tube \
+        -o benchmarks/results/calibration_splits_table1_weber_bond_open_tube.json
     python benchmarks/calibration_splits.py --table benchmarks/results/calibration_splits_table1.json
 """
 
@@ -36,10 +38,11 @@ def stratified_splits(runs_by_group: list[list[int]], count: int, seed: int = 15
     return [first] + [pool[i] for i in sorted(pick)]
 
 
-def run(calib_path: str, count: int, objective: str | None = None) -> dict:
+def run(calib_path: str, count: int, objective: str | None = None, predictor: str | None = None) -> dict:
     from granpde.analysis import calibrate as cal
 
-    calib = cal.load_calibration(calib_path, {"objective": objective} if objective else None)
+    over = {k: v for k, v in (("objective", objective), ("predictor", predictor)) if v}
+    calib = cal.load_calibration(calib_path, over or None)
     groups: dict[float, list[int]] = {}
     for r in calib.runs:
         groups.setdefault(r.grain_diameter, []).append(r.run)
@@ -64,7 +67,7 @@ def run(calib_path: str, count: int, objective: str | None = None) -> dict:
             }
         )
         print(json.dumps({k: rows[-1][k] for k in ("train", "within_sigma", "mean_abs_error_D", "constant_within_sigma", "constant_mean_abs_error_D")}), flush=True)
-    return {"calibration": calib_path, "objective": calib.objective, "splits": rows}
+    return {"calibration": calib_path, "objective": calib.objective, "predictor": calib.predictor, "splits": rows}
 
 
 def table(path: str) -> str:
@@ -94,13 +97,14 @@ def main() -> None:
     ap.add_argument("calibration", nargs="?")
     ap.add_argument("--splits", type=int, default=8)
     ap.add_argument("--objective", choices=("chi2", "abs"), help="override the calibration file's objective")
+    ap.add_argument("--predictor", choices=("temporal", "open_tube"), help="override the calibration file's predictor")
     ap.add_argument("-o", "--output")
     ap.add_argument("--table", metavar="RESULTS.json")
     args = ap.parse_args()
     if args.table:
         print(table(args.table))
         return
-    res = run(args.calibration, args.splits, args.objective)
+    res = run(args.calibration, args.splits, args.objective, args.predictor)
     text = json.dumps(res, indent=1, default=lambda x: None)
     if args.output:
         Path(args.output).write_text(text + "\n")

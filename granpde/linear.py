@@ -783,16 +783,19 @@ def _saddles(A, D: float, iterations: int = 60) -> list[tuple[complex, complex]]
         live = live[~conv & (np.abs(kl) * D < 1e4)]
         if live.size == 0:
             break
+    k = k[done & (np.abs(k) * D <= 1e3)]
     out = []
-    for kk, ok in zip(k, done, strict=True):
-        if not ok or abs(kk) * D > 1e3:
-            continue
-        lk, dk = _lam_dlam(A, np.array([kk]))
-        jj = int(np.argmin(np.abs(dk[0])))
-        if abs(dk[0, jj]) * (1.0 / D) > 1e-6 * max(abs(lk[0, jj]), 1.0):
+    if k.size == 0:
+        return out
+    lk, dk = _lam_dlam(A, k)
+    jj = np.argmin(np.abs(dk), axis=1)
+    rows = np.arange(k.size)
+    lam, d1 = lk[rows, jj], dk[rows, jj]
+    for kk, ll, dd in zip(k, lam, d1, strict=True):
+        if abs(dd) * (1.0 / D) > 1e-6 * max(abs(ll), 1.0):
             continue
         if not any(abs(kk - o[0]) < 1e-6 * max(abs(kk), 1.0 / D) for o in out):
-            out.append((complex(kk), complex(1j * lk[0, jj])))
+            out.append((complex(kk), complex(1j * ll)))
     return out
 
 

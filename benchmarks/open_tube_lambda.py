@@ -1,0 +1,150 @@
+"""Does the open-tube predictor's lambda/D have Table 1's U in W?  A linear map at the Table 1 d's.
+
+Table 1 ordered by the flow rate is one U (minimum near 0.65 g/s; benchmarks/table1_phenomenology.py):
+8.30, 8.00, 4.50, 4.45, 3.10, 6.50, 9.70 D at 0.39, 0.52, 0.55, 0.60, 0.67, 0.74, 0.80 g/s.  The
+temporal fastest mode has no minimum in W (benchmarks/lambda_flatness.py).  This maps, for a grid of
+the plug-train constants (n, Pi_0, eta; b = Gamma/D, c_0 = 0.6, D = 3 mm), the open-tube predictor
+(granpde.linear.open_tube_mode: absolute -> Re omega_0 and k_0; convective -> the most amplified real
+frequency) and the temporal fastest mode over W = 0.3-1.0 g/s at d = 256 and 159 um, and reports:
+
+- at the seven Table 1 conditions: the ratios r159 = lambda(0.80)/lambda(0.60) (measured 2.18) and
+  r256 = lambda(0.67)/lambda(0.52) (measured 0.39); whether the seven, ordered by W, form a U (the
+  smallest at an interior condition, both ends at least 1.3 times it); the correlation of ln lambda with
+  the ln of the measured means;
+- over the W grid at each d: whether lambda(W) has an interior minimum;
+- the instability's character at each point (absolute / convective / stable);
+
+over all constant sets with a growing wave at all seven conditions, and over those whose celerity is
+also >= 0 there.
+
+    python benchmarks/open_tube_lambda.py -o benchmarks/results/open_tube_lambda.json
+    python benchmarks/open_tube_lambda.py --table benchmarks/results/open_tube_lambda.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+#: the seven distinct Table 1 conditions (d m, W kg/s) and the measured mean lambda/D, ordered by W
+CONDITIONS = [
+    (256e-6, 0.39e-3, 8.3), (256e-6, 0.52e-3, 8.0), (256e-6, 0.55e-3, 4.5), (159e-6, 0.60e-3, 4.45),
+    (256e-6, 0.67e-3, 3.1), (159e-6, 0.74e-3, 6.5), (159e-6, 0.80e-3, 9.7),
+]
+MEASURED = {"r159": 9.7 / 4.45, "r256": 3.1 / 8.0}
+GRID = {"n": [2.0, 3.0, 4.0, 6.0, 9.0, 14.0, 20.0], "Pi0": [0.01, 0.05, 0.2, 1.0], "eta": [1.0, 3.0, 10.0, 30.0, 100.0]}
+W_GRID = [0.3e-3, 0.36e-3, 0.45e-3, 0.6e-3, 0.8e-3, 1.0e-3]
+
+
+def _point(case):
+    from granpde import linear
+    from granpde.analysis import regime
+
+    g = case.with_overrides({"forcing.mode": "gravity"})
+    m = linear.open_tube_mode(g, full=False)
+    f = regime.fastest(case)
+    return {"open": m["wavelength"] / case.D, "open_cel": m["celerity"] / case.v0, "character": m["character"],
+            "temporal": f["lambda_over_D"], "temporal_cel": f["celerity_over_v0"]}
+
+
+def _u_shape(lam) -> bool:
+    lam = np.asarray(lam)
+    i = int(np.argmin(lam))
+    return 0 < i < lam.size - 1 and lam[0] >= 1.3 * lam[i] and lam[-1] >= 1.3 * lam[i]
+
+
+def scan() -> dict:
+    from granpde import load_case
+
+    base = load_case(ROOT / "cases" / "table1" / "run01.toml")
+    meas = np.log([c[2] for c in CONDITIONS])
+    sets = []
+    for n, Pi0, eta in itertools.product(*GRID.values()):
+        over = {"physics.wall_exponent": n, "physics.granular_pressure": Pi0, "physics.grain_viscosity": eta}
+        row = {"n": n, "Pi0": Pi0, "eta": eta, "conditions": [], "W_grid": {}}
+        for d, W, _ in CONDITIONS:
+            row["conditions"].append(_point(base.with_overrides({**over, "physics.grain_diameter": d, "physics.mass_flow_rate": W})))
+        for d in (256e-6, 159e-6):
+            row["W_grid"][f"{d * 1e6:.0f}"] = [_point(base.with_overrides({**over, "physics.grain_diameter": d, "physics.mass_flow_rate": W}))
+                                              for W in W_GRID]
+        for key in ("open", "temporal"):
+            lam = np.array([p[key] for p in row["conditions"]])
+            cel = np.array([p[key + "_cel"] for p in row["conditions"]])
+            ok = bool(np.all(np.isfinite(lam)))
+            row[key] = {"growing_all": ok, "celerity_ok": ok and bool(np.all(cel >= 0))}
+            if ok:
+                row[key]["r159"] = float(lam[6] / lam[3])
+                row[key]["r256"] = float(lam[4] / lam[1])
+                row[key]["u_shape"] = _u_shape(lam)
+                row[key]["corr"] = float(np.corrcoef(np.log(lam), meas)[0, 1]) if np.ptp(lam) > 0 else math.nan
+            for dkey, pts in row["W_grid"].items():
+                g = np.array([p[key] for p in pts])
+                row[key][f"interior_min_{dkey}"] = bool(np.all(np.isfinite(g)) and 0 < int(np.argmin(g)) < g.size - 1)
+        sets.append(row)
+    return {"grid": GRID, "W_grid": W_GRID, "conditions": CONDITIONS, "sets": sets}
+
+
+def summary(res: dict) -> list[dict]:
+    out = []
+    for key in ("open", "temporal"):
+        for only_ok in (False, True):
+            rows = [s[key] for s in res["sets"] if s[key]["growing_all"] and (s[key]["celerity_ok"] or not only_ok)]
+
+            def rng(name, rows=rows):
+                v = [r[name] for r in rows if math.isfinite(r.get(name, math.nan))]
+                return [min(v), max(v)] if v else [math.nan, math.nan]
+
+            out.append({"predictor": key, "celerity_ok_only": only_ok, "sets": len(rows),
+                        "r159": rng("r159"), "r256": rng("r256"), "u_shape": sum(r["u_shape"] for r in rows),
+                        "corr": rng("corr"),
+                        "interior_min_256": sum(r["interior_min_256"] for r in rows),
+                        "interior_min_159": sum(r["interior_min_159"] for r in rows)})
+    chars = {}
+    for s in res["sets"]:
+        for p in s["conditions"]:
+            chars[p["character"]] = chars.get(p["character"], 0) + 1
+    out.append({"characters_at_conditions": chars})
+    return out
+
+
+def table(res: dict) -> str:
+    lines = ["| predictor | sets | r159 (meas. 2.18) | r256 (meas. 0.39) | U over the 7 conditions | corr(ln lambda, ln measured) | interior minimum in W: 256 / 159 um |",
+             "|---|---|---|---|---|---|---|"]
+    for s in res["summary"][:-1]:
+        name = s["predictor"] + (", celerity ≥ 0 at all 7" if s["celerity_ok_only"] else ", growing at all 7")
+        lines.append(f"| {name} | {s['sets']} | {s['r159'][0]:.2f}–{s['r159'][1]:.2f} | {s['r256'][0]:.2f}–{s['r256'][1]:.2f} | "
+                     f"{s['u_shape']} | {s['corr'][0]:.2f} – {s['corr'][1]:.2f} | {s['interior_min_256']} / {s['interior_min_159']} |")
+    lines.append(f"\ncharacters at the 7 conditions over all sets: {res['summary'][-1]['characters_at_conditions']}")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("-o", "--output")
+    ap.add_argument("--table", metavar="RESULTS.json")
+    args = ap.parse_args(argv)
+    if args.table:
+        print(table(json.loads(Path(args.table).read_text())))
+        return 0
+    warnings.simplefilter("ignore", RuntimeWarning)
+    t0 = time.process_time()
+    res = scan()
+    res["summary"] = summary(res)
+    res["cpu_s"] = time.process_time() - t0
+    if args.output:
+        Path(args.output).write_text(json.dumps(res, indent=1))
+    print(table(res))
+    print(f"CPU {res['cpu_s']:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
