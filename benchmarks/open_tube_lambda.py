@@ -58,7 +58,7 @@ def _point(case):
 def _u_shape(lam) -> bool:
     lam = np.asarray(lam)
     i = int(np.argmin(lam))
-    return 0 < i < lam.size - 1 and lam[0] >= 1.3 * lam[i] and lam[-1] >= 1.3 * lam[i]
+    return bool(0 < i < lam.size - 1 and lam[0] >= 1.3 * lam[i] and lam[-1] >= 1.3 * lam[i])
 
 
 def scan() -> dict:
@@ -78,7 +78,7 @@ def scan() -> dict:
         for key in ("open", "temporal"):
             lam = np.array([p[key] for p in row["conditions"]])
             cel = np.array([p[key + "_cel"] for p in row["conditions"]])
-            ok = bool(np.all(np.isfinite(lam)))
+            ok = bool(np.all(np.isfinite(lam)) and np.all(np.isfinite(cel)))
             row[key] = {"growing_all": ok, "celerity_ok": ok and bool(np.all(cel >= 0))}
             if ok:
                 row[key]["r159"] = float(lam[6] / lam[3])
@@ -140,7 +140,7 @@ def main(argv=None):
     res["summary"] = summary(res)
     res["cpu_s"] = time.process_time() - t0
     if args.output:
-        Path(args.output).write_text(json.dumps(res, indent=1))
+        Path(args.output).write_text(json.dumps(res, indent=1, default=lambda x: x.item() if hasattr(x, "item") else str(x)))
     print(table(res))
     print(f"CPU {res['cpu_s']:.0f} s")
     return 0

@@ -910,7 +910,7 @@ def _open_tube_mode(A, D: float, omega_points: int = 24, check: bool = True, ful
     out = {"k0": k0, "omega0": omega0, "absolute_growth": omega0.imag, "temporal_growth": s["temporal_growth"],
            "k_max": s["k_max"], "group_velocity": s["group_velocity"], "at_edge": False, "method": None}
     nan = {"omega": np.nan, "k": complex(np.nan, np.nan), "wavelength": np.nan, "celerity": np.nan,
-           "spatial_growth": np.nan}
+           "spatial_growth": np.nan, "oscillating": False}
     if s["temporal_growth"] <= 0:
         out.update(character="stable", **nan)
         return out
@@ -935,9 +935,11 @@ def _open_tube_mode(A, D: float, omega_points: int = 24, check: bool = True, ful
             if not ok:
                 w, k, out["at_edge"] = _most_amplified_by_branches(A, s, omega_points)
                 method = "branches"
-    out.update(omega=w, k=k, spatial_growth=-k.imag, method=method,
-               wavelength=2.0 * np.pi / abs(k.real) if k.real != 0 else np.inf,
-               celerity=w / k.real if k.real != 0 else np.nan)
+    # a wave with Re k = 0 (to round-off: |Re k| D < 1e-6) does not oscillate: no train, no phase speed
+    wave = abs(k.real) * D >= 1e-6
+    out.update(omega=w, k=k, spatial_growth=-k.imag, method=method, oscillating=bool(wave),
+               wavelength=2.0 * np.pi / abs(k.real) if wave else np.inf,
+               celerity=w / k.real if wave else np.nan)
     return out
 
 
@@ -974,7 +976,9 @@ def open_tube_mode(case_or_model, omega_points: int = 24, check: bool = True, fu
 
     The two rules agree where the character changes (the pinch point reaches the
     real omega axis).  The wavelength is 2 pi/|Re k|, the celerity the phase
-    speed omega/Re k (m/s, positive down the tube).  Continuous symbols.
+    speed omega/Re k (m/s, positive down the tube).  A selected k with Re k = 0
+    (|Re k| D < 1e-6: a non-oscillating absolute mode, growing in place) is no
+    train: wavelength inf, celerity NaN, ``oscillating`` False.  Continuous symbols.
 
     The absolute frequency is the pinch of highest Im omega among the saddles
     d omega/dk = 0 that a multi-start Newton search finds (each checked by
@@ -1002,7 +1006,7 @@ def open_tube_mode(case_or_model, omega_points: int = 24, check: bool = True, fu
         k_max), ``omega0``, ``k0``, ``absolute_growth`` (the pinch point of
         highest Im omega; NaN if none is found), ``at_edge`` (the convective
         maximum lies at an end of the sampled frequencies), ``method``
-        (``pinch``, ``continuation`` or ``branches``).
+        (``pinch``, ``continuation`` or ``branches``), ``oscillating``.
     """
     model = _as_model(case_or_model)
     return _open_tube_mode(polynomial_matrix(model), model.case.D, omega_points, check, full)

@@ -137,3 +137,10 @@ def test_open_tube_predictor_rows():
     assert row["lambda_over_D"] == pytest.approx(m["wavelength"] / case.D, rel=1e-12)
     assert row["celerity_over_v0"] == pytest.approx(m["celerity"] / case.v0, rel=1e-12)
     assert row["omega"] == pytest.approx(m["omega"], rel=1e-12)
+
+
+def test_non_oscillating_absolute_mode_is_no_train():
+    """q = 0, Omega = 0: the saddle k_0 = -iU/2 has Re k_0 = 0; the tube grows in place without a wavelength."""
+    m = linear._open_tube_mode(_gl(3.0, 2.0, 0.0, 0.0), 1.0)
+    assert m["character"] == "absolute" and not m["oscillating"]
+    assert m["wavelength"] == math.inf and math.isnan(m["celerity"])

@@ -252,7 +252,9 @@ def mode(calib: Calibration, case) -> dict:
 
     ``temporal``: :func:`granpde.analysis.regime.fastest` on the kD grid;
     ``open_tube``: :func:`granpde.linear.open_tube_mode` (adds ``character``,
-    ``omega`` (rad/s) and ``spatial_growth_D`` (-Im k D)); NaN where nothing grows.
+    ``omega`` (rad/s) and ``spatial_growth_D`` (-Im k D)); NaN where nothing grows,
+    lambda inf and celerity NaN where the selected mode does not oscillate (no train),
+    which the fit's penalties treat as no growing wave.
     """
     if calib.predictor == "temporal":
         return regime.fastest(case, calib.kD)
