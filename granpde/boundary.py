@@ -141,7 +141,9 @@ def pad_open(u, prm, dz):
     nf = u.shape[0]
     n = u.shape[1] - 2
     w = np.empty((nf, n + 4))
-    w[:, 2 : n + 2] = u[:, :n]
+    for r in range(nf):  # an element loop: a slice assignment compiles numba's shape-error path
+        for j in range(n):
+            w[r, j + 2] = u[r, j]
     tau = u[I_V, n]
     inlet = np.empty(nf)
     inlet[I_P] = prm[K_PIN]

@@ -245,10 +245,16 @@ def force_gravity(u, out, prm):
     _add_to_row(out, I_V, prm[K_G])
 
 
+# The means below are sums in element loops, the same sequential sum as numba's np.mean (so the
+# same numbers) without its generic implementation and the array temporaries of a product's mean.
 @njit(cache=True)
 def force_flow_rate(u, out, prm):
     """Constant flow rate: F(t) chosen so that d<v>/dt = 0 (frozen c: <v> = v_0)."""
-    _add_to_row(out, I_V, -np.mean(out[I_V]))
+    n = out.shape[1]
+    s = 0.0
+    for j in range(n):
+        s += out[I_V, j]
+    _add_to_row(out, I_V, -(s / n))
 
 
 @njit(cache=True)
@@ -471,7 +477,13 @@ def force_grain_flux(u, out, prm):
 
     d<cv>/dt = <c_t v> + <c (v_t + F)> = 0 gives F = -(<c_t v> + <c v_t>)/<c>.
     """
-    f = -(np.mean(out[I_C] * u[I_V]) + np.mean(u[I_C] * out[I_V])) / np.mean(u[I_C])
+    n = u.shape[1]
+    s_ct_v = s_c_vt = s_c = 0.0
+    for j in range(n):
+        s_ct_v += out[I_C, j] * u[I_V, j]
+        s_c_vt += u[I_C, j] * out[I_V, j]
+        s_c += u[I_C, j]
+    f = -(s_ct_v / n + s_c_vt / n) / (s_c / n)
     _add_to_row(out, I_V, f)
 
 
@@ -485,14 +497,21 @@ def force_grain_flux_gradient(u, f, prm):
         dF/dv = -f_c/(N <c>),  dF/dc = -(f_v + F)/(N <c>).
     """
     nf, n = u.shape
-    m = np.mean(u[I_C])
-    force = -(np.mean(f[I_C] * u[I_V]) + np.mean(u[I_C] * f[I_V])) / m
+    s_c = s_fc_v = s_c_fv = 0.0
+    for j in range(n):
+        s_c += u[I_C, j]
+        s_fc_v += f[I_C, j] * u[I_V, j]
+        s_c_fv += u[I_C, j] * f[I_V, j]
+    m = s_c / n
+    force = -(s_fc_v / n + s_c_fv / n) / m
     a = np.zeros((nf, n))
     b = np.zeros((nf, n))
-    a[I_C] = -u[I_V] / (n * m)
-    a[I_V] = -u[I_C] / (n * m)
-    b[I_V] = -f[I_C] / (n * m)
-    b[I_C] = -(f[I_V] + force) / (n * m)
+    d = n * m
+    for j in range(n):
+        a[I_C, j] = -u[I_V, j] / d
+        a[I_V, j] = -u[I_C, j] / d
+        b[I_V, j] = -f[I_C, j] / d
+        b[I_C, j] = -(f[I_V, j] + force) / d
     return a, b
 
 

@@ -11,13 +11,17 @@ from numba import njit
 rhs = problem_code = None  # generated: the model's kernel module
 
 # --- template ---
+# Rows are written by element loops, not by slice assignment from an array: numba compiles for
+# each such assignment an error path that formats the shapes with its string machinery (about 5 s
+# of this module's cold compile).
 @njit(cache=True)
 def _physical(wh, u0, u):
     """u = u_0 + irfft(w^), in place."""
     nf, n = u.shape
     for i in range(nf):
-        u[i] = np.fft.irfft(wh[i], n)
-        u[i] += u0[i]
+        x = np.fft.irfft(wh[i], n)
+        for j in range(n):
+            u[i, j] = x[j] + u0[i]
     return u
 
 
@@ -27,7 +31,9 @@ def _nonlinear(u, wh, A, prm, mult, dz, out):
     r = rhs(u, prm, mult, dz)
     nf, nk = wh.shape
     for i in range(nf):
-        out[i] = np.fft.rfft(r[i])
+        x = np.fft.rfft(r[i])
+        for k in range(nk):
+            out[i, k] = x[k]
     for k in range(nk):
         for i in range(nf):
             s = 0j
@@ -53,7 +59,9 @@ def advance_etdrk4(wh, u, n_steps, E, E2, Q, F1, F2, F3, A, u0, prm, mult, dz):
     Nb = np.empty_like(wh)
     Nc = np.empty_like(wh)
     for step in range(n_steps):
-        prev[:] = u
+        for i in range(nf):
+            for j in range(u.shape[1]):
+                prev[i, j] = u[i, j]
         _nonlinear(u, wh, A, prm, mult, dz, Nu)
         for k in range(nk):
             for i in range(nf):
@@ -83,7 +91,9 @@ def advance_etdrk4(wh, u, n_steps, E, E2, Q, F1, F2, F3, A, u0, prm, mult, dz):
                     s += (E[k, i, j] * wh[j, k] + F1[k, i, j] * Nu[j, k]
                           + 2.0 * F2[k, i, j] * (Na[j, k] + Nb[j, k]) + F3[k, i, j] * Nc[j, k])
                 a[i, k] = s  # a is free again: the new w^
-        wh[:] = a
+        for i in range(nf):
+            for k in range(nk):
+                wh[i, k] = a[i, k]
         _physical(wh, u0, u)
         code = problem_code(u, prm)
         if code:
@@ -95,6 +105,11 @@ def advance_etdrk4(wh, u, n_steps, E, E2, Q, F1, F2, F3, A, u0, prm, mult, dz):
 def to_fourier(u, u0):
     nf, n = u.shape
     wh = np.empty((nf, n // 2 + 1), dtype=np.complex128)
+    row = np.empty(n)
     for i in range(nf):
-        wh[i] = np.fft.rfft(u[i] - u0[i])
+        for j in range(n):
+            row[j] = u[i, j] - u0[i]
+        x = np.fft.rfft(row)
+        for k in range(n // 2 + 1):
+            wh[i, k] = x[k]
     return wh
