@@ -56,7 +56,7 @@ TARGET = 1e-6
 #: the plug-train scene is run to its onset only: the saturated state (t ~ 60 s)
 #: takes RK4 ~10^7 steps and BDF tens of minutes per setting on this machine
 PLUG_T_END = 0.1
-GRANPDE_SOLVERS = ("etdrk4", "rodas4", "rk4", "euler")
+GRANPDE_SOLVERS = ("etdrk4", "rodas4", "rodas5p", "rk4", "euler")
 SCENE_KEYS = ("growth", "growth_spectral", "plug_train", "plug_train_saturated")
 
 
@@ -251,8 +251,10 @@ def sweeps(case, quick: bool, kind: str = "growth", initial=None):
         out += [("scipy-bdf", {"rtol": r, "atol": r * 1e-3}) for r in (1e-5, 1e-7, 1e-9)]
         return out
     if kind == "saturated_quick":
-        # the headline ratios only: around 1e-6 for rodas4 and scipy's BDF, py-pde's RK45 once
-        out += [("rodas4", {"rtol": r, "atol": r * 1e-3}) for r in (1e-6, 3e-7, 1e-7)]
+        # the headline ratios only: around 1e-6 for rodas4/rodas5p and scipy's BDF, py-pde's RK45 once (since
+        # the held flux is kept exactly, issue 17 session 4, rtol 1e-6 is well below the target error: looser
+        # settings too, so that the curve crosses it)
+        out += [(name, {"rtol": r, "atol": r * 1e-3}) for name in ("rodas4", "rodas5p") for r in (1e-5, 3e-6, 1e-6, 3e-7)]
         out += [("scipy-bdf", {"rtol": r, "atol": r * 1e-3}) for r in (1e-6, 1e-8)]
         out += [("pypde-rk45", {"rtol": 1e-8})]
         return out
@@ -260,6 +262,7 @@ def sweeps(case, quick: bool, kind: str = "growth", initial=None):
         # py-pde's RK45 and granpde's RK4 are held at their stability limit
         # (~10^5 steps for this window): one setting each
         out += [("rodas4", {"rtol": r, "atol": r * 1e-3}) for r in (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)]
+        out += [("rodas5p", {"rtol": r, "atol": r * 1e-3}) for r in (1e-5, 3e-6, 1e-6, 1e-7, 1e-8, 1e-9)]
         out += [("etdrk4", {"dt": t_end / n}) for n in (1000, 2000, 4000, 8000)]
         out += [("rk4", {"dt": 0.9 * lim_rk4})]
         out += [("scipy-bdf", {"rtol": r, "atol": r * 1e-3}) for r in (1e-6, 1e-8, 1e-9, 1e-10)]
@@ -424,24 +427,28 @@ def cost_per_step(points=(128, 256, 512, 1024, 2048, 4096, 8192), steps=20):
 
 
 def rosenbrock_cost_per_step(points=(256, 512, 1024, 2048, 4096, 8192), steps=10):
-    """Seconds per RODAS4 step on the plug-train scene, against the floor of its kernels.
+    """Seconds per Rosenbrock step on the plug-train scene, against the floor of its kernels.
 
+    The method is the shipped case's (``cases/plug_train.toml``: rodas4 or
+    rodas5p; rodas4 when it names another solver), s its stages (6 or 8).
     Set-up (colouring, band layout: once per solve) is excluded.  The floor is
-    what one step cannot avoid, each part timed alone: six evaluations of
+    what one step cannot avoid, each part timed alone: s evaluations of
     the right-hand side (one per stage), the Jacobian as the solver computes
     it (``solver.jacobian``: analytic, or one ``rhs_local`` per colour plus
     one), the forcing's rank-one row, one banded LU of
     ``I/(h gamma) - J`` at the stencil's bandwidth with its bordered block
-    (the periodic corners) and seven solves (six stages and the
+    (the periodic corners) and s + 1 solves (s stages and the
     Sherman-Morrison vector).  Above the floor is the Python glue of the
-    step.
+    step.  (The keys keep the name ``rodas4_*``.)
     """
-    from granpde.solvers.rodas4 import RosenbrockSolver
+    from granpde.solvers.rodas4 import TABLEAUS, RosenbrockSolver
     from granpde.solvers.sparsity import SparseJacobian
 
     rows = []
     for n in points:
         case = load_case(ROOT / "cases" / "plug_train.toml").with_overrides({"domain.points": n})
+        method = case.solver.name if case.solver.name in TABLEAUS else "rodas4"
+        stages = len(TABLEAUS[method]["M"])
         model = GranularFlowPDE(case)
         u = model.initial_data()
         jac = SparseJacobian(model, method=case.solver.jacobian)  # as the solver computes it
@@ -451,7 +458,7 @@ def rosenbrock_cost_per_step(points=(256, 512, 1024, 2048, 4096, 8192), steps=10
         b = np.random.default_rng(0).standard_normal(u.size)
         kern, prm, mult, dz = model.kernels, model.prm, model.mult, model.dz
         dt = 1e-3
-        solver = RosenbrockSolver(model, adaptive=False)
+        solver = RosenbrockSolver(model, adaptive=False, method=method, error_norm=case.solver.error_norm)
         stepper = solver.make_stepper(model.state_from_data(u), dt)  # set-up (colouring, layout) excluded
 
         def steps_fn():
@@ -470,13 +477,13 @@ def rosenbrock_cost_per_step(points=(256, 512, 1024, 2048, 4096, 8192), steps=10
             for k, fn in fns.items():
                 best[k] = min(best[k], _best_of(fn, repeats=1, min_time=0.05))
         t_step = best["step"] / steps
-        floor = 6 * best["rhs"] + best["jacobian"] + best["forcing_row"] + best["lu"] + 7 * best["solve"]
+        floor = stages * best["rhs"] + best["jacobian"] + best["forcing_row"] + best["lu"] + (stages + 1) * best["solve"]
         rows.append({"N": n, "rodas4_s": t_step, "floor_s": floor, "rhs_s": best["rhs"], "jacobian_s": best["jacobian"],
                      "forcing_row_s": best["forcing_row"], "lu_s": best["lu"], "solve_s": best["solve"],
                      "colours": jac.n_colours, "jacobian_method": jac.method, "linear_solver": "banded" if jac.banded is not None else "superlu",
                      "bandwidth": getattr(jac.banded, "kl", None), "border": getattr(jac.banded, "rank", None),
-                     "rodas4_over_floor": t_step / floor, "forcing": g is not None})
-        log(f"  N = {n:5d}: rodas4 {t_step * 1e6:8.1f} us/step, floor {floor * 1e6:8.1f} us "
+                     "rodas4_over_floor": t_step / floor, "forcing": g is not None, "method": method})
+        log(f"  N = {n:5d}: {method} {t_step * 1e6:8.1f} us/step, floor {floor * 1e6:8.1f} us "
             f"(rhs {best['rhs'] * 1e6:.1f}, jacobian {best['jacobian'] * 1e6:.1f}, lu {best['lu'] * 1e6:.1f}, "
             f"solve {best['solve'] * 1e6:.1f}), ratio {t_step / floor:.2f}")
     return rows

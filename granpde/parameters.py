@@ -226,8 +226,8 @@ PARAMETERS: dict[str, dict[str, Param]] = {
                           "differences (1 or 2 rhs per colour, ~1e-8 or ~1e-11); auto: analytic where it exists (periodic, "
                           "non-spectral, no filter), else forward", _C, ("auto", "analytic", "forward", "central")),
         "error_norm": Param("state", "", "rodas4/rodas5p's error scale: state (atol + rtol |u| per component) or "
-                            "perturbation (atol + rtol times the rms perturbation of the uniform state, in each field's "
-                            "scale: the pattern resolved to rtol of its own size, also while it grows from noise)", _C,
+                            "perturbation (each field's scale 1, v_0, c_0 times atol + rtol A, A the rms perturbation of the uniform "
+                            "state in those scales: the pattern resolved to rtol of its own size, also while it grows from noise)", _C,
                             ("state", "perturbation")),
     },
     "output": {

@@ -220,7 +220,7 @@ def test_without_the_hold_the_flux_drifts():
 
 
 def test_perturbation_norm():
-    """The perturbation norm: atol + rtol S_f A with A the rms of the scaled deviations from the field means."""
+    """The perturbation norm: S_f (atol + rtol A) with A the rms of the scaled deviations from the field means."""
     S = np.array([1.0, 0.5, 0.6])
     rng = np.random.default_rng(1)
     u = (np.array([0.0, 0.5, 0.6])[:, None] + 1e-3 * S[:, None] * rng.standard_normal((3, 16))).ravel()
@@ -229,9 +229,9 @@ def test_perturbation_norm():
     w = (u.reshape(3, 16) - u.reshape(3, 16).mean(axis=1, keepdims=True)) / S[:, None]
     amp = np.sqrt(np.mean(w**2))
     abs_f, rel_ = ctl.tolerances(u)
-    np.testing.assert_allclose(abs_f, 1e-12 + 1e-6 * amp * S, rtol=1e-14)
+    np.testing.assert_allclose(abs_f, S * (1e-12 + 1e-6 * amp), rtol=1e-14)
     assert rel_ == 0.0
-    want = np.sqrt(np.mean((err.reshape(3, 16) / (1e-12 + 1e-6 * amp * S)[:, None]) ** 2))
+    want = np.sqrt(np.mean((err.reshape(3, 16) / (S * (1e-12 + 1e-6 * amp))[:, None]) ** 2))
     assert ctl.error_norm(u, u, err) == pytest.approx(want, rel=1e-13)
     # a perturbation of 1e-3 of the state: the state norm is ~1e3 times looser on v and c
     err[:16] = 0.0

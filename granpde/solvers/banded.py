@@ -102,9 +102,21 @@ def band_solve(ab, kl, ku, ipiv, b):
             b[i] -= ab[j, kv + i - j] * bj
 
 
+#: magnitudes below this are set to zero in :func:`band_solve_many` (see there)
+TINY = 1e-200
+
+
 @njit(cache=True)
 def band_solve_many(ab, kl, ku, ipiv, b):
-    """:func:`band_solve` for the columns of b (m, k) at once (one pass over the factors)."""
+    """:func:`band_solve` for the columns of b (m, k) at once (one pass over the factors).
+
+    Entries that fall below :data:`TINY` are set to zero as they are reached:
+    the Schur block's columns B^{-1} E start from a few unknowns at the ends
+    of the band and decay geometrically away from them, through the subnormal
+    range (~100x slower arithmetic) to zero.  At N = 4096 that made the Schur
+    block 3.6x the time of the LU (2.3 of 3.4 ms per factorisation).  The
+    change is below 1e-200 in absolute value (the columns are O(1e-6 .. 1)).
+    """
     m = ab.shape[0]
     kv = kl + ku
     uw = upper_width(kl, ku, ipiv)
@@ -117,6 +129,9 @@ def band_solve_many(ab, kl, ku, ipiv, b):
                 t = b[p, c]
                 b[p, c] = b[j, c]
                 b[j, c] = t
+        for c in range(k):
+            if abs(b[j, c]) < TINY:
+                b[j, c] = 0.0
         for i in range(1, lm + 1):
             a = ab[j, kv + i]
             if a != 0.0:
@@ -125,7 +140,8 @@ def band_solve_many(ab, kl, ku, ipiv, b):
     for j in range(m - 1, -1, -1):
         inv = 1.0 / ab[j, kv]
         for c in range(k):
-            b[j, c] *= inv
+            x = b[j, c] * inv
+            b[j, c] = x if abs(x) >= TINY else 0.0
         for i in range(max(0, j - uw), j):
             a = ab[j, kv + i - j]
             if a != 0.0:

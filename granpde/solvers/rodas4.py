@@ -277,10 +277,12 @@ class StepController:
     The error scale (``norm``):
 
     - ``"state"``: ``atol + rtol max(|u|, |u_new|)`` per component (scipy's);
-    - ``"perturbation"``: ``atol + rtol S_f A`` for every component of field f,
+    - ``"perturbation"``: ``S_f (atol + rtol A)`` for every component of field f,
       with ``A = rms((u_f - <u_f>)/S_f)`` over all fields and cells at the
       step's start and ``S_f`` the fields' scales (``field_scale``: 1 for p,
-      v_0, c_0).  The error is then relative to the size of the pattern, not
+      v_0, c_0); atol is then in units of the field scales (with atol in
+      state units, 1e-9 m/s was 1e-5 of v's perturbation in the noise and
+      left 3.5x the error of the shipped plug train).  The error is then relative to the size of the pattern, not
       of the state: an instability that grows from noise of 1e-3 of the state
       is resolved to rtol of its own amplitude from the start (the state norm
       resolves it only to rtol/1e-3 there, and the growth carries that error
@@ -313,7 +315,7 @@ class StepController:
         U = u.reshape(self.shape)
         w = (U - U.mean(axis=1)[:, None]) / S[:, None]
         amp = np.sqrt(np.mean(w * w))
-        return self.atol + self.rtol * amp * S, 0.0
+        return S * (self.atol + self.rtol * amp), 0.0
 
     def initial(self, u, f0, span):
         """First step: 1 % of |u|/|f(u)| in the error norm (Hairer-Norsett-Wanner), at most ``span``."""
