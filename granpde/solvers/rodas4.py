@@ -70,7 +70,7 @@ from pde.solvers.base import SolverBase
 from ..kernels import load_generated, template
 from . import control as run_control
 from .checks import NonPhysicalState, describe_problem, state_summary
-from .sparsity import SparseJacobian
+from .sparsity import SparseJacobian, perturbation_rms
 
 __all__ = ["RODAS4", "CompiledStep", "RosenbrockSolver", "StepController", "compiled_step_module", "rodas4_step"]
 
@@ -312,9 +312,7 @@ class StepController:
         if self.norm == "state":
             return self._state_abs, self.rtol
         S = self.field_scale
-        U = u.reshape(self.shape)
-        w = (U - U.mean(axis=1)[:, None]) / S[:, None]
-        amp = np.sqrt(np.mean(w * w))
+        amp = perturbation_rms(u.reshape(self.shape), S)
         return S * (self.atol + self.rtol * amp), 0.0
 
     def initial(self, u, f0, span):

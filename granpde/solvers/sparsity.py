@@ -233,6 +233,33 @@ def _csc_rmatvec(indptr, indices, data, a):
 
 
 @njit(cache=True)
+def _held_shift(a, u, u_new, e_v):
+    """-(a . (u_new - u)) / (a . e_v) as loops (no temporaries; no BLAS threads); 0 when a . e_v = 0."""
+    num = 0.0
+    den = 0.0
+    for q in range(a.size):
+        num += a[q] * (u_new[q] - u[q])
+        den += a[q] * e_v[q]
+    return -num / den if den != 0.0 else 0.0
+
+
+@njit(cache=True)
+def perturbation_rms(U, S):
+    """rms over fields and cells of (U_f - <U_f>)/S_f, U (n_fields, N)."""
+    nf, n = U.shape
+    acc = 0.0
+    for f in range(nf):
+        m = 0.0
+        for j in range(n):
+            m += U[f, j]
+        m /= n
+        for j in range(n):
+            w = (U[f, j] - m) / S[f]
+            acc += w * w
+    return np.sqrt(acc / (nf * n))
+
+
+@njit(cache=True)
 def _greedy_colours(col_ptr, col_rows, row_ptr, row_cols, m):
     """Greedy colouring loop (compiled: at N = 4096 the Python version took 2 s)."""
     colour = np.full(m, -1, dtype=np.int64)
@@ -372,6 +399,7 @@ class SparseJacobian:
         self.gradient = model.family.forcing_gradient
         self.e_v = np.zeros(nf * n)
         self.e_v[I_V * n : (I_V + 1) * n] = 1.0
+        self.v_rows = slice(I_V * n, (I_V + 1) * n)
         self.data = np.zeros(self.pattern.nnz)
         #: analytic: the largest magnitude that fell outside the pattern (0 when the pattern is complete)
         self.outside = 0.0
@@ -457,7 +485,7 @@ class SparseJacobian:
         return J_loc.T @ a.ravel() + b.ravel()
 
     def hold(self, u: np.ndarray, u_new: np.ndarray) -> np.ndarray:
-        """u_new (flat) moved along e_v so that the mean the forcing holds keeps its value at u.
+        """u_new (flat, changed in place and returned) moved along e_v so that the mean the forcing holds keeps its value at u.
 
         A held-mean forcing is ``F = -(n . f)/(n . e_v)`` with n the gradient
         of the held quantity Phi (the grain flux <c v> of the plug train, <v>
@@ -474,12 +502,10 @@ class SparseJacobian:
             return u_new
         mid = (0.5 * (u + u_new)).reshape(self.shape)
         a, _ = self.gradient(mid, mid, self.model.prm)  # a does not depend on f (the second argument)
-        a = a.ravel()
-        den = float(np.sum(a * self.e_v))
-        if den == 0.0:
-            return u_new
-        d = -float(np.sum(a * (u_new - u))) / den
-        return u_new + d * self.e_v
+        d = _held_shift(a.ravel(), u, u_new, self.e_v)
+        if d != 0.0:
+            u_new[self.v_rows] += d
+        return u_new
 
     def dense(self, u: np.ndarray) -> np.ndarray:
         """The full Jacobian as a dense array (for tests and small problems)."""
