@@ -150,12 +150,13 @@ def band_solve_many(ab, kl, ku, ipiv, b):
 
 
 @njit(cache=True)
-def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_row, E_col, F_row, F_col, kl, ku):
+def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_row, E_col, F_row, F_col, kl, ku, Zr):
     """Scatter ``shift I - J`` (J's CSC values ``data``) into B, E, F, G; LU of B; Schur complement.
 
     ``kind[p]``: 0 band (``pos`` a flat index of ``ab``), 1 E, 2 F (``pos``
     the entry's slot), 3 G (``pos`` = row * s + col).  Returns the first
-    zero pivot of B or -1.
+    zero pivot of B or -1.  ``Zr[k] = (lo, hi)``: Z[k, lo:hi] is zero
+    (:func:`_negligible_run`), which :func:`solve_system` skips.
     """
     ab[:] = 0.0
     G[:] = 0.0
@@ -188,6 +189,11 @@ def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_
     band_solve_many(ab, kl, ku, ipiv, cols)  # B^{-1} E, all columns in one pass
     for k in range(s):
         Z[k] = cols[:, k]
+        lo, hi = _negligible_run(Z[k])
+        Zr[k, 0], Zr[k, 1] = lo, hi
+        for i in range(lo, hi):
+            Z[k, i] = 0.0
+            cols[i, k] = 0.0
     for e in range(F_row.size):
         for k in range(s):
             S[F_row[e], k] -= F_val[e] * cols[F_col[e], k]
@@ -195,8 +201,41 @@ def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_
     return -1
 
 
+#: entries of a Schur column below this fraction of its largest are negligible (:func:`_negligible_run`)
+NEGLIGIBLE = 1e-30
+
+
 @njit(cache=True)
-def solve_system(ab, kl, ku, ipiv, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r):
+def _negligible_run(z):
+    """(lo, hi): the run of entries below NEGLIGIBLE max|z| between z's two ends, or (0, 0).
+
+    A column B^{-1} E of the periodic corners is large next to the band's two
+    ends and decays geometrically towards the middle (at N = 4096 and a
+    step of 1e-2 s, 59 % of its entries were below 1e-30 of its largest).
+    Setting that run to zero changes the solution by ~1e-30 relative (far
+    below rounding) and lets each solve skip it.
+    """
+    n = z.size
+    big = 0.0
+    for i in range(n):
+        a = abs(z[i])
+        if a > big:
+            big = a
+    thr = NEGLIGIBLE * big
+    lo = 0
+    while lo < n and abs(z[lo]) >= thr:
+        lo += 1
+    hi = n
+    while hi > lo and abs(z[hi - 1]) >= thr:
+        hi -= 1
+    for i in range(lo, hi):
+        if abs(z[i]) >= thr:  # not one run: no skipping
+            return 0, 0
+    return lo, hi
+
+
+@njit(cache=True)
+def solve_system(ab, kl, ku, ipiv, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr):
     """x = M^{-1} r with the factors of :func:`factor_system`; r and x in the state's (field-major) order."""
     nb = ab.shape[0]
     s = Sinv.shape[0]
@@ -216,7 +255,9 @@ def solve_system(ab, kl, ku, ipiv, F_row, F_col, F_val, Z, Sinv, band_index, sep
             x[sep_index[k]] = xs[k]
             c = xs[k]
             zk = Z[k]
-            for i in range(nb):
+            for i in range(Zr[k, 0]):
+                y[i] -= zk[i] * c
+            for i in range(Zr[k, 1] if Zr[k, 1] > Zr[k, 0] else Zr[k, 0], nb):
                 y[i] -= zk[i] * c
     for i in range(nb):
         x[band_index[i]] = y[i]
@@ -313,12 +354,13 @@ class BandedSystem:
         self.G = np.zeros((s, s))
         self.Z = np.zeros((s, m - s))
         self.Sinv = np.zeros((s, s))
+        self.Zr = np.zeros((s, 2), dtype=np.int64)
 
     def copy(self) -> BandedSystem:
         """The same layout with work arrays of its own."""
         new = object.__new__(BandedSystem)
         new.__dict__.update(self.__dict__)
-        for name in ("ab", "ipiv", "G", "Z", "Sinv", "E_val", "F_val"):
+        for name in ("ab", "ipiv", "G", "Z", "Sinv", "E_val", "F_val", "Zr"):
             setattr(new, name, np.zeros_like(getattr(self, name)))
         return new
 
@@ -326,11 +368,11 @@ class BandedSystem:
         """Factor ``shift I - J`` (J's CSC values ``data``); returns ``solve(r)``, valid until the next call."""
         bad = factor_system(data, float(shift), self.pos, self.kind, self.ab, self.ipiv, self.E_val,
                             self.F_val, self.G, self.Z, self.Sinv, self.E_row, self.E_col, self.F_row, self.F_col,
-                            self.kl, self.ku)
+                            self.kl, self.ku, self.Zr)
         if bad >= 0:
             raise np.linalg.LinAlgError(f"singular matrix: zero pivot in row {bad} of the banded LU")
         return self.solve
 
     def solve(self, r: np.ndarray) -> np.ndarray:
         return solve_system(self.ab, self.kl, self.ku, self.ipiv, self.F_row, self.F_col, self.F_val, self.Z,
-                            self.Sinv, self.band_index, self.sep_index, np.ascontiguousarray(r, dtype=float))
+                            self.Sinv, self.band_index, self.sep_index, np.ascontiguousarray(r, dtype=float), self.Zr)
