@@ -19,6 +19,7 @@ import ast
 import hashlib
 import importlib.util
 import inspect
+import math
 import os
 import sys
 import textwrap
@@ -227,7 +228,10 @@ _MATH_MODULES = {"np", "math"}
 
 def _function_ast(func) -> ast.FunctionDef:
     py = getattr(func, "py_func", func)
-    node = ast.parse(textwrap.dedent(inspect.getsource(py))).body[0]
+    try:
+        node = ast.parse(textwrap.dedent(inspect.getsource(py))).body[0]
+    except (OSError, TypeError, SyntaxError) as err:  # no source (built in the interpreter, a C function)
+        raise _NotInlinable(str(err)) from None
     body = node.body
     if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
         body = body[1:]  # the docstring
@@ -280,7 +284,9 @@ class _Inliner(ast.NodeTransformer):
         if node.id in self.index_names:
             return node
         value = self.glb.get(node.id)
-        if type(value) in (int, float):
+        if type(value) in (int, float) and math.isfinite(value):
+            if math.copysign(1.0, value) < 0:  # a unary minus: precedence kept by ast.unparse (-x ** 2 is -(x ** 2))
+                return ast.UnaryOp(ast.USub(), ast.Constant(-value))
             return ast.Constant(value)
         raise _NotInlinable(node.id)
 

@@ -66,3 +66,19 @@ def test_a_kernel_the_inliner_does_not_handle_is_called():
 
     with pytest.raises(kernels._NotInlinable):
         kernels._inline_pointwise(odd, {"u": lambda r: f"u[{r}, i]"}, "_x_")
+
+
+NEGATIVE = -0.5
+
+
+def _negative_power(u, d1, du, d2, prm):
+    return NEGATIVE**2 + u[0] ** NEGATIVE - NEGATIVE * 2
+
+
+def test_inlined_constants_keep_their_sign_and_precedence():
+    from granpde import kernels
+
+    lines, expr = kernels._inline_pointwise(_negative_power, {"u": lambda r: f"u[{r}, i]"}, "_x_")
+    assert not lines
+    u = np.array([[3.0]])
+    assert eval(expr, {"u": u, "i": 0}) == NEGATIVE**2 + 3.0**NEGATIVE - NEGATIVE * 2
