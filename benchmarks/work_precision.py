@@ -254,7 +254,7 @@ def sweeps(case, quick: bool, kind: str = "growth", initial=None):
         # the headline ratios only: around 1e-6 for rodas4/rodas5p and scipy's BDF, py-pde's RK45 once (since
         # the held flux is kept exactly, issue 17 session 4, rtol 1e-6 is well below the target error: looser
         # settings too, so that the curve crosses it)
-        out += [(name, {"rtol": r, "atol": r * 1e-3}) for name in ("rodas4", "rodas5p") for r in (1e-5, 3e-6, 1e-6, 3e-7)]
+        out += [(name, {"rtol": r, "atol": r * 1e-3}) for name in ("rodas4", "rodas5p") for r in (3e-5, 1e-5, 3e-6, 1e-6)]
         out += [("scipy-bdf", {"rtol": r, "atol": r * 1e-3}) for r in (1e-6, 1e-8)]
         out += [("pypde-rk45", {"rtol": 1e-8})]
         return out
