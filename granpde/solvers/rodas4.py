@@ -46,9 +46,14 @@ step) cost ~20 % of the step (docs/benchmarks.md); ``compiled=False`` keeps
 the Python step (tests compare the two).
 RODAS4 (Hairer & Wanner): 6 stages, order 4, embedded order 3, L-stable and
 stiffly accurate (u_new is the last stage value), coefficients in the
-transformed form of ``rodas.f``.  Step control: ``err = ||K_6 / (atol + rtol
-max(|u|, |u_new|))||_rms``, ``h_new = h min(6, max(0.2, 0.9 err^(-1/4)))``,
-no growth right after a rejection.  A stage or a step that leaves the
+transformed form of ``rodas.f``.  Rodas5P (Steinebach 2023, :data:`RODAS5P`,
+``method="rodas5p"``): 8 stages, order 5, embedded order 4, same structure
+and driver.  Step control: ``err = ||K_s / scale||_rms`` with the state's
+scale ``atol + rtol max(|u|, |u_new|)`` or the perturbation's
+(:class:`StepController`, ``solver.error_norm``), ``h_new = h min(6,
+max(0.2, 0.9 err^(-1/(q+1))))`` (q the embedded order), no growth right after
+a rejection.  An accepted step is moved back onto the forcing's held mean
+(:meth:`SparseJacobian.hold`).  A stage or a step that leaves the
 physical states (non-finite, P <= 0, c outside [0, c_max)) is rejected and
 the step cut by 4; below ``1e-14 (1 + |t|)`` the run stops with the last good
 state (:class:`granpde.solvers.checks.NonPhysicalState`).
@@ -57,6 +62,9 @@ References
 ----------
 E. Hairer and G. Wanner, "Solving Ordinary Differential Equations II",
 2nd ed., Springer (1996), section IV.7 (RODAS4).
+G. Steinebach, "Construction of Rosenbrock-Wanner method Rodas5P and
+numerical benchmarks within the Julia Differential Equations package",
+BIT Numer. Math. 63, 27 (2023) (Rodas5P).
 """
 
 from __future__ import annotations
