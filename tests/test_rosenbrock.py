@@ -387,3 +387,12 @@ def test_compiled_step_is_the_python_step(which):
     assert i1["compiled_step"] and not i0["compiled_step"]
     assert (i1["steps"], i1["rejected"]) == (i0["steps"], i0["rejected"]) and i1["rejected"] >= 1
     assert np.abs(u1 - u0).max() <= 1e-12 * np.abs(u0).max()
+
+
+def test_keep_heap_is_idempotent():
+    """The malloc thresholds are set once per process (a no-op off glibc); the answer does not change."""
+    from granpde.solvers.heap import keep_heap
+
+    first = keep_heap()
+    assert isinstance(first, bool)
+    assert keep_heap() is first

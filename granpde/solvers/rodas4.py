@@ -78,6 +78,7 @@ from pde.solvers.base import SolverBase
 from ..kernels import load_generated, template
 from . import control as run_control
 from .checks import NonPhysicalState, describe_problem, state_summary
+from .heap import keep_heap
 from .sparsity import SparseJacobian, perturbation_rms
 
 __all__ = ["RODAS4", "CompiledStep", "RosenbrockSolver", "StepController", "compiled_step_module", "rodas4_step"]
@@ -448,6 +449,7 @@ class RosenbrockSolver(SolverBase):
 
     def make_stepper(self, state, dt=None):
         model = self.pde
+        keep_heap()  # the step's temporaries would otherwise be trimmed from the heap and faulted back in
         jac = SparseJacobian(model, method=self.jacobian)
         tab = self.tableau
         gam = tab["gamma"]
