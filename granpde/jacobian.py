@@ -16,7 +16,7 @@ property the linear module's complex step relies on too), differentiated
 symbolically, and printed as scalar numba code; the operators' weights are
 those of :mod:`granpde.stencils` (upwind switches and the clip of
 ``face_upwind3`` are piecewise, so their own derivative is zero).  The
-generated ``jacobian_local(u, prm, mult, dz, pos, data)`` fills the CSC
+generated ``jacobian_local(u, prm, mult, dz, src, rest, blk, data)`` fills the CSC
 values of the pattern (:func:`granpde.solvers.sparsity.jacobian_sparsity`)
 in two passes over the cells (pointwise terms, then faces) and costs a few
 right-hand-side evaluations, against one per colour (13 for the plug train)
@@ -39,7 +39,7 @@ from . import closures
 from .closures import I_V
 from .kernels import cache_dir, load_generated
 
-__all__ = ["compile_jacobian_kernels", "module_name", "position_table", "scatter", "supported"]
+__all__ = ["block_layout", "compile_jacobian_kernels", "module_name", "reachable", "scatter", "supported"]
 
 _HERE = Path(__file__).parent
 #: ``put_du``'s scheme argument
@@ -168,7 +168,7 @@ def _items(family: closures.Family, sym):
 
 
 def _jacobian_source(family: closures.Family, scheme: str) -> str:
-    """Source of ``jacobian_local(u, prm, mult, dz, pos, data)`` for the family's enabled terms.
+    """Source of ``jacobian_local(u, prm, mult, dz, src, rest, blk, data)`` for the family's enabled terms.
 
     Generated: the operator outputs (as ``rhs_local`` computes them) and one
     loop per pass writing the partial derivatives into arrays; the scatter
@@ -197,7 +197,7 @@ def _jacobian_source(family: closures.Family, scheme: str) -> str:
         "",
         "",
         "@njit(cache=True)",
-        "def jacobian_local(u, prm, mult, dz, pos, data):",
+        "def jacobian_local(u, prm, mult, dz, src, rest, blk, data):",
         '    """CSC values of d(rhs_local)/du at u (analytic, granpde.jacobian); returns what fell outside the pattern."""',
         "    n = u.shape[1]",
     ]
@@ -237,53 +237,47 @@ def _jacobian_source(family: closures.Family, scheme: str) -> str:
         L += [f"        gf{r} = gf[{r}, j]" for r in range(nf)]
         L += ["        " + line for line in face_lines]
         L += [f"        fv[{k}, j] = {val}" for k, val in enumerate(face_vals)]
-    L += [f"    return scatter(u, uf[{I_V}], dz, pos, data, CELL[:{len(cell)}], cv, divs, FACE[:{len(face)}], fv, weights, "
+    L += [f"    return scatter(u, uf[{I_V}], dz, src, rest, blk, data, CELL[:{len(cell)}], cv, divs, FACE[:{len(face)}], fv, weights, "
           f"UPWIND, {_DU_SCHEME[scheme]})"]
     return "\n".join(L) + "\n"
 
 
 # ----------------------------------------------- the scatter, compiled once
 @njit(cache=True)
-def _put(acc, pos, i, r, j, off, val):
-    """J[(i, j), (r, j + off)] += val."""
-    acc[pos[i, r, off + 2, j]] += val
-
-
-@njit(cache=True)
-def _face_weights(u, j, vel, upwind, offs, ws):
-    """d(face value on face j + 1/2)/d(cells j + offs[k]) = ws[k]; returns the number of entries.
+def _face_weights(u, vel, upwind, W):
+    """``W[j, q]`` = d(face value on face j + 1/2)/d(cell j + q - 1), q = 0 .. 3 (offsets -1 .. 2).
 
     ``upwind = False``: face_average; ``True``: face_upwind3 (upwind of vel),
     with its clip to [0, 2 u_i]: a clipped value is 0 (no derivative) or
     2 u_i (derivative 2 on the upwind cell).
     """
-    if not upwind:
-        offs[0], ws[0], offs[1], ws[1] = 0, 0.5, 1, 0.5
-        return 2
     n = u.size
-    if vel >= 0.0:
-        ui, ci = u[j], 0
-        f = (-u[j - 1] + 5.0 * ui + 2.0 * u[(j + 1) % n]) / 6.0
-    else:
-        ui, ci = u[(j + 1) % n], 1
-        f = (2.0 * u[j] + 5.0 * ui - u[(j + 2) % n]) / 6.0
-    hi = 2.0 * ui if ui > 0.0 else 0.0
-    if f < 0.0:
-        return 0
-    if f > hi:
-        if ui > 0.0:
-            offs[0], ws[0] = ci, 2.0
-            return 1
-        return 0
-    if vel >= 0.0:
-        offs[0], ws[0], offs[1], ws[1], offs[2], ws[2] = -1, -1.0 / 6.0, 0, 5.0 / 6.0, 1, 2.0 / 6.0
-    else:
-        offs[0], ws[0], offs[1], ws[1], offs[2], ws[2] = 0, 2.0 / 6.0, 1, 5.0 / 6.0, 2, -1.0 / 6.0
-    return 3
+    for j in range(n):
+        W[j, 0] = W[j, 1] = W[j, 2] = W[j, 3] = 0.0
+        if not upwind:
+            W[j, 1] = W[j, 2] = 0.5
+            continue
+        if vel[j] >= 0.0:
+            ui, ci = u[j], 1
+            f = (-u[j - 1] + 5.0 * ui + 2.0 * u[(j + 1) % n]) / 6.0
+        else:
+            ui, ci = u[(j + 1) % n], 2
+            f = (2.0 * u[j] + 5.0 * ui - u[(j + 2) % n]) / 6.0
+        hi = 2.0 * ui if ui > 0.0 else 0.0
+        if f < 0.0:
+            continue
+        if f > hi:
+            if ui > 0.0:
+                W[j, ci] = 2.0
+            continue
+        if vel[j] >= 0.0:
+            W[j, 0], W[j, 1], W[j, 2] = -1.0 / 6.0, 5.0 / 6.0, 2.0 / 6.0
+        else:
+            W[j, 1], W[j, 2], W[j, 3] = 2.0 / 6.0, 5.0 / 6.0, -1.0 / 6.0
 
 
 @njit(cache=True)
-def scatter(u, face_vel, dz, pos, data, cell, cv, divs, face, fv, weights, upwind, du_scheme):
+def scatter(u, face_vel, dz, src, rest, blk, data, cell, cv, divs, face, fv, weights, upwind, du_scheme):
     """Chain rule through the difference operators of :mod:`granpde.stencils`; fills ``data``.
 
     ``cell[k] = (op, i, r, flux)`` with the partial ``cv[k]`` (per cell):
@@ -294,73 +288,95 @@ def scatter(u, face_vel, dz, pos, data, cell, cv, divs, face, fv, weights, upwin
     ``-divs[flux]``.  ``face[k] = (i, r, weight)`` with dF/d(uf_r) =
     ``fv[2k]``, dF/d(gf_r) = ``fv[2k+1]`` on face j + 1/2, in the cell
     update ``-w (F_j - F_{j-1})/dz`` (``weights[weight]``, or 1 for -1).
-    Returns the largest magnitude of what fell outside the pattern.
+
+    The sums go to the cell blocks ``blk[j, i, r, off + 2]`` = J[(i, j), (r,
+    j + off)] (a work array (N, n_fields, n_fields, 5): every write of cell j
+    lands in blk[j] or blk[j + 1], where the CSC positions of the earlier
+    version were ~1.5 MB apart at N = 4096), then ``data[p] = blk.flat[src[p]]``
+    (:func:`block_layout`).  Returns the largest magnitude in the slots
+    ``rest`` outside the pattern.
     """
     nf, n = u.shape
-    acc = np.zeros(data.size + 1)
+    blk[:] = 0.0
     inv, half, inv2 = 1.0 / dz, 0.5 / dz, 1.0 / (dz * dz)
     vel = u[I_V]
-    for k in range(cell.shape[0]):
-        op, i, r, fl = cell[k, 0], cell[k, 1], cell[k, 2], cell[k, 3]
-        for j in range(n):
+    nc = cell.shape[0]
+    for j in range(n):
+        for k in range(nc):
+            op, i, r = cell[k, 0], cell[k, 1], cell[k, 2]
             val = cv[k, j]
             if op == 0:
-                _put(acc, pos, i, r, j, 0, val)
+                blk[j, i, r, 2] += val
             elif op == 4:
-                _put(acc, pos, i, r, j, 0, -divs[fl, j] * val)
+                blk[j, i, r, 2] -= divs[cell[k, 3], j] * val
             elif op == 3:
                 h = val * inv2
-                _put(acc, pos, i, r, j, 1, h)
-                _put(acc, pos, i, r, j, 0, -2.0 * h)
-                _put(acc, pos, i, r, j, -1, h)
+                blk[j, i, r, 3] += h
+                blk[j, i, r, 2] -= 2.0 * h
+                blk[j, i, r, 1] += h
             elif op == 1 or du_scheme == 0:
                 h = val * half
-                _put(acc, pos, i, r, j, 1, h)
-                _put(acc, pos, i, r, j, -1, -h)
+                blk[j, i, r, 3] += h
+                blk[j, i, r, 1] -= h
             elif du_scheme == 1:
                 h = val * inv
                 if vel[j] >= 0.0:
-                    _put(acc, pos, i, r, j, 0, h)
-                    _put(acc, pos, i, r, j, -1, -h)
+                    blk[j, i, r, 2] += h
+                    blk[j, i, r, 1] -= h
                 else:
-                    _put(acc, pos, i, r, j, 1, h)
-                    _put(acc, pos, i, r, j, 0, -h)
+                    blk[j, i, r, 3] += h
+                    blk[j, i, r, 2] -= h
             else:
                 h = val * half
                 if vel[j] >= 0.0:
-                    _put(acc, pos, i, r, j, 0, 3.0 * h)
-                    _put(acc, pos, i, r, j, -1, -4.0 * h)
-                    _put(acc, pos, i, r, j, -2, h)
+                    blk[j, i, r, 2] += 3.0 * h
+                    blk[j, i, r, 1] -= 4.0 * h
+                    blk[j, i, r, 0] += h
                 else:
-                    _put(acc, pos, i, r, j, 0, -3.0 * h)
-                    _put(acc, pos, i, r, j, 1, 4.0 * h)
-                    _put(acc, pos, i, r, j, 2, -h)
+                    blk[j, i, r, 2] -= 3.0 * h
+                    blk[j, i, r, 3] += 4.0 * h
+                    blk[j, i, r, 4] -= h
     if face.shape[0]:
-        cnt = np.zeros(nf, dtype=np.int64)
-        offs = np.zeros((nf, 3), dtype=np.int64)
-        ws = np.zeros((nf, 3))
+        W = np.empty((nf, n, 4))
+        for r in range(nf):
+            _face_weights(u[r], face_vel, upwind[r] != 0, W[r])
         for j in range(n):
             j1 = (j + 1) % n
-            for r in range(nf):
-                cnt[r] = _face_weights(u[r], j, face_vel[j], upwind[r] != 0, offs[r], ws[r])
             for k in range(face.shape[0]):
                 i, r, w = face[k, 0], face[k, 1], face[k, 2]
                 alpha, beta = fv[2 * k, j], fv[2 * k + 1, j]
                 wj, wj1 = (weights[w, j], weights[w, j1]) if w >= 0 else (1.0, 1.0)
                 a, b = -wj * inv, wj1 * inv
-                # row j: -w_j/dz dF_j; row j + 1: +w_{j+1}/dz dF_j
-                for q in range(cnt[r]):
-                    c = alpha * ws[r, q]
-                    _put(acc, pos, i, r, j, offs[r, q], a * c)
-                    _put(acc, pos, i, r, j1, offs[r, q] - 1, b * c)
+                # row j: -w_j/dz dF_j; row j + 1: +w_{j+1}/dz dF_j (a zero weight adds an exact zero)
+                if alpha != 0.0:
+                    if upwind[r] != 0:
+                        c = alpha * W[r, j, 0]
+                        blk[j, i, r, 1] += a * c
+                        blk[j1, i, r, 0] += b * c
+                        c = alpha * W[r, j, 3]
+                        blk[j, i, r, 4] += a * c
+                        blk[j1, i, r, 3] += b * c
+                    c = alpha * W[r, j, 1]
+                    blk[j, i, r, 2] += a * c
+                    blk[j1, i, r, 1] += b * c
+                    c = alpha * W[r, j, 2]
+                    blk[j, i, r, 3] += a * c
+                    blk[j1, i, r, 2] += b * c
                 if beta != 0.0:
                     g = beta * inv
-                    _put(acc, pos, i, r, j, 1, a * g)
-                    _put(acc, pos, i, r, j, 0, -a * g)
-                    _put(acc, pos, i, r, j1, 0, b * g)
-                    _put(acc, pos, i, r, j1, -1, -b * g)
-    data[:] = acc[: data.size]
-    return abs(acc[data.size])
+                    blk[j, i, r, 3] += a * g
+                    blk[j, i, r, 2] -= a * g
+                    blk[j1, i, r, 2] += b * g
+                    blk[j1, i, r, 1] -= b * g
+    flat = blk.reshape(blk.size)
+    for p in range(data.size):
+        data[p] = flat[src[p]]
+    out = 0.0
+    for q in range(rest.size):
+        a = abs(flat[rest[q]])
+        if a > out:
+            out = a
+    return out
 
 
 def _source_hash() -> str:
@@ -395,11 +411,14 @@ def compile_jacobian_kernels(family: closures.Family, scheme: str):
     return load_generated(module, src)
 
 
-def position_table(pattern, shape) -> np.ndarray:
-    """``pos[i, r, off + 2, j]``: CSC index of the entry (field i, cell j; field r, cell j + off), off = -2 .. 2.
+def block_layout(pattern, shape):
+    """``(src, rest)``: where the CSC values of the pattern lie in the cell blocks of :func:`scatter`.
 
-    Entries not in the pattern point at the slot ``nnz`` past the values
-    (:func:`jacobian_local` returns what accumulated there).
+    ``blk[j, i, r, off + 2]`` (flat index ``((j nf + i) nf + r) 5 + off + 2``)
+    is the entry (field i, cell j; field r, cell j + off), off = -2 .. 2;
+    ``src[p]`` the block slot of CSC entry p, ``rest`` the slots that are not
+    in the pattern (:func:`jacobian_local` returns the largest magnitude
+    there: 0 when the pattern is complete).
     """
     import scipy.sparse as sp
 
@@ -411,7 +430,31 @@ def position_table(pattern, shape) -> np.ndarray:
     i, j = rows // n, rows % n
     r, col_cell = cols // n, cols % n
     off = (col_cell - j + n // 2) % n - n // 2
-    pos = np.full((nf, nf, 5, n), csc.nnz, dtype=np.int64)
-    keep = np.abs(off) <= 2
-    pos[i[keep], r[keep], off[keep] + 2, j[keep]] = np.flatnonzero(keep)
-    return pos
+    if np.any(np.abs(off) > 2):
+        raise ValueError("the pattern reaches beyond two cells: not the analytic Jacobian's")
+    src = (((j * nf + i) * nf + r) * 5 + off + 2).astype(np.int64)
+    used = np.zeros(n * nf * nf * 5, dtype=bool)
+    used[src] = True
+    return src, np.flatnonzero(~used).astype(np.int64)
+
+
+def reachable(rest, module, shape) -> np.ndarray:
+    """The slots of ``rest`` (:func:`block_layout`) that a term of the generated ``module`` can write.
+
+    A superset of what :func:`scatter` writes, from the module's ``CELL`` and
+    ``FACE`` tables (a pointwise partial: offset 0; d1: -1 and 1; d2: -1 .. 1;
+    the advective derivative and an upwind face value: -2 .. 2; other face
+    values and gradients: -1 .. 1); the other slots stay exactly zero, so
+    checking only these leaves the returned magnitude unchanged and, when the
+    pattern is complete, costs nothing.
+    """
+    nf, n = shape
+    can = np.zeros((nf, nf, 5), dtype=bool)
+    reach = {OP_LOCAL: (0,), OP_WEIGHT: (0,), OP_D1: (-1, 1), OP_D2: (-1, 0, 1), OP_DU: (-2, -1, 0, 1, 2)}
+    for op, i, r, _ in module.CELL:
+        for off in reach[int(op)]:
+            can[i, r, off + 2] = True
+    for i, r, _ in module.FACE:
+        for off in range(-2, 3) if module.UPWIND[r] else (-1, 0, 1):
+            can[i, r, off + 2] = True
+    return rest[can.reshape(-1)[rest % (nf * nf * 5)]].astype(np.int64)

@@ -108,6 +108,25 @@ def test_analytic_jacobian_is_the_differences_limit(which):
     assert np.abs(forward - exact).max() / np.abs(exact).max() > 10 * miss
 
 
+def test_analytic_jacobian_reports_what_falls_outside_the_pattern():
+    """An entry taken out of the pattern comes back as the magnitude outside it (granpde.jacobian.reachable keeps it)."""
+    from granpde.jacobian import reachable
+
+    model = GranularFlowPDE(plug_case(points=24))
+    u = model.initial_data()
+    jac = SparseJacobian(model, method="analytic")
+    jac.evaluate(u)
+    p = int(np.argmax(np.abs(jac.data)))
+    assert jac.rest.size == 0  # the pattern covers every slot a term can write
+    rest = reachable(np.sort(np.r_[jac.rest, jac.src[p]]).astype(np.int64), jac.module, jac.shape)
+    assert rest.tolist() == [jac.src[p]]
+    keep = np.flatnonzero(np.arange(jac.src.size) != p)
+    data = np.zeros(keep.size)
+    got = jac.module.jacobian_local(u, model.prm, model.mult, model.dz, jac.src[keep], rest, jac.block, data)
+    assert got == abs(jac.data[p]) > 0
+    assert np.array_equal(data, jac.data[keep])
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("scheme", ["upwind1", "centred"])
 @pytest.mark.parametrize("which", ["paper", "plug_train"])

@@ -15,7 +15,7 @@ from numba import njit
 from scipy.sparse.linalg import splu
 
 from ..closures import I_V
-from ..jacobian import compile_jacobian_kernels, position_table, supported
+from ..jacobian import block_layout, compile_jacobian_kernels, reachable, supported
 from ..kernels import load_companion
 from .banded import BandedSystem
 
@@ -300,8 +300,8 @@ def _per_model(memo: dict, model, shape, make):
 
 
 def _positions(model, shape, pattern):
-    """:func:`granpde.jacobian.position_table` of a model's pattern, kept per process."""
-    return _per_model(_POSITIONS, model, shape, lambda: position_table(pattern, shape))
+    """:func:`granpde.jacobian.block_layout` of a model's pattern, kept per process."""
+    return _per_model(_POSITIONS, model, shape, lambda: block_layout(pattern, shape))
 
 
 def _layout(model, shape):
@@ -391,7 +391,9 @@ class SparseJacobian:
         if method == "analytic":
             self.colour, self.n_colours = None, 0
             self.module = compile_jacobian_kernels(model.family, model.scheme)
-            self.positions = _positions(model, self.shape, self.pattern)
+            self.src, rest = _positions(model, self.shape, self.pattern)
+            self.rest = reachable(rest, self.module, self.shape)  # the slots outside the pattern a term can write
+            self.block = np.zeros((n, nf, nf, 5))  # the cell blocks (granpde.jacobian.scatter), one per solver
         else:
             self.colour = _colours(model, self.shape, self.pattern)
             self.n_colours = int(self.colour.max()) + 1
@@ -414,7 +416,8 @@ class SparseJacobian:
         m = self.model
         u = np.ascontiguousarray(u, dtype=float)
         if self.method == "analytic":
-            self.outside = max(self.outside, abs(self.module.jacobian_local(u, m.prm, m.mult, m.dz, self.positions, self.data)))
+            got = self.module.jacobian_local(u, m.prm, m.mult, m.dz, self.src, self.rest, self.block, self.data)
+            self.outside = max(self.outside, abs(got))
             return self.data
         self.module.jacobian_data(
             u, m.prm, m.mult, m.dz, self.colour, self.n_colours,
