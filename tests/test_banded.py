@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from granpde.solvers.banded import BandedSystem, band_lu, band_solve
+from granpde.solvers.banded import BandedSystem, band_lu, band_lu_compact, band_solve, compact_solve
 
 
 def periodic_pattern(nf, n, w):
@@ -94,6 +94,30 @@ def test_band_lu_pivots_and_reports_a_zero_pivot():
     band_solve(ab, kl, ku, ipiv, x)
     np.testing.assert_allclose(A @ x, b, atol=1e-10)
     assert band_lu(np.zeros((m, 2 * kl + ku + 1)), kl, ku, ipiv) == 0
+
+
+def test_compact_factors_solve_like_the_band_to_the_bit():
+    """band_lu_compact + compact_solve (the solves' copy of the factors) give band_lu + band_solve's result exactly,
+    with the pivoting's fill-in above U's band (a random band pivots everywhere) and without (a dominant diagonal)."""
+    rng = np.random.default_rng(11)
+    m, kl, ku = 60, 3, 2
+    for dominant in (False, True):
+        ab = np.zeros((m, 2 * kl + ku + 1))
+        for j in range(m):
+            for i in range(max(0, j - ku), min(m, j + kl + 1)):
+                ab[j, kl + ku + i - j] = rng.standard_normal() + (10.0 if dominant and i == j else 0.0)
+        ref, ipiv = ab.copy(), np.zeros(m, dtype=np.int64)
+        assert band_lu(ref, kl, ku, ipiv) == -1
+        Lc, Uc, fptr = np.zeros((m, kl)), np.zeros((m, ku + 1)), np.zeros(m + 1, dtype=np.int64)
+        frow, fval, ipiv2 = np.zeros(m * kl, dtype=np.int64), np.zeros(m * kl), np.zeros(m, dtype=np.int64)
+        assert band_lu_compact(ab, kl, ku, ipiv2, Lc, Uc, fptr, frow, fval) == -1
+        assert np.array_equal(ab, ref) and np.array_equal(ipiv, ipiv2)
+        assert (fptr[-1] > 0) != dominant  # fill-in only where rows were swapped
+        b = rng.standard_normal(m)
+        x, y = b.copy(), b.copy()
+        band_solve(ref, kl, ku, ipiv, x)
+        compact_solve(Lc, Uc, kl, ku, ipiv2, fptr, frow, fval, y)
+        assert np.array_equal(x, y)
 
 
 def test_not_a_band_is_refused():

@@ -34,10 +34,39 @@ def band_lu(ab, kl, ku, ipiv):
     slots of each column receive the fill-in of the pivoting).  Returns the
     index of the first zero pivot, or -1.
     """
+    z = np.zeros((0, 0))
+    zi = np.zeros(0, dtype=np.int64)
+    return _band_lu(ab, kl, ku, ipiv, False, z, z, zi, zi, np.zeros(0))
+
+
+@njit(cache=True)
+def band_lu_compact(ab, kl, ku, ipiv, Lc, Uc, fptr, frow, fval):
+    """:func:`band_lu`, each finished column also copied into the compact factors of :func:`compact_solve`.
+
+    ``Lc[j, i - 1]`` = L[j + i, j] (i = 1 .. kl), ``Uc[j, q]`` = U[j - ku + q, j]
+    (q = ku: the diagonal), and the pivoting's fill-in above U's band (rows
+    j - kl - ku .. j - ku - 1 of column j) as a list per column: the
+    nonzeros of column j are ``frow[fptr[j]:fptr[j + 1]]``, ``fval[...]``.
+    ``ab`` holds 2 kl + ku + 1 slots per column, of which a solve without
+    fill reads kl + ku + 1; the forward and the backward pass of a solve
+    then each stream one contiguous array of kl or ku + 1 per row instead
+    of the whole band (at N = 4096, 2.5 MB: more than this machine's L2).
+    Column j is final after step j of the elimination (later steps change
+    only columns > j), so it is copied while it is in cache.
+    """
+    return _band_lu(ab, kl, ku, ipiv, True, Lc, Uc, fptr, frow, fval)
+
+
+@njit(cache=True)
+def _band_lu(ab, kl, ku, ipiv, compact, Lc, Uc, fptr, frow, fval):
     m = ab.shape[0]
     kv = kl + ku
     ju = 0
     bad = -1
+    swapped = False  # a row swap so far: only then can a column hold fill-in above U's band
+    nfill = 0
+    if compact:
+        fptr[0] = 0
     for j in range(m):
         km = min(kl, m - 1 - j)
         jp = 0
@@ -51,22 +80,36 @@ def band_lu(ab, kl, ku, ipiv):
         if big == 0.0:
             if bad < 0:
                 bad = j
-            continue
-        ju = max(ju, min(j + ku + jp, m - 1))
-        if jp != 0:
-            for c in range(j, ju + 1):
-                a = ab[c, kv + j - c]
-                ab[c, kv + j - c] = ab[c, kv + j + jp - c]
-                ab[c, kv + j + jp - c] = a
-        if km > 0:
-            inv = 1.0 / ab[j, kv]
-            for i in range(1, km + 1):
-                ab[j, kv + i] *= inv
-            for c in range(j + 1, ju + 1):
-                t = ab[c, kv + j - c]
-                if t != 0.0:
-                    for i in range(1, km + 1):
-                        ab[c, kv + j + i - c] -= ab[j, kv + i] * t
+        else:
+            ju = max(ju, min(j + ku + jp, m - 1))
+            if jp != 0:
+                swapped = True
+                for c in range(j, ju + 1):
+                    a = ab[c, kv + j - c]
+                    ab[c, kv + j - c] = ab[c, kv + j + jp - c]
+                    ab[c, kv + j + jp - c] = a
+            if km > 0:
+                inv = 1.0 / ab[j, kv]
+                for i in range(1, km + 1):
+                    ab[j, kv + i] *= inv
+                for c in range(j + 1, ju + 1):
+                    t = ab[c, kv + j - c]
+                    if t != 0.0:
+                        for i in range(1, km + 1):
+                            ab[c, kv + j + i - c] -= ab[j, kv + i] * t
+        if compact:
+            for i in range(kl):
+                Lc[j, i] = ab[j, kv + 1 + i]
+            for q in range(ku + 1):
+                Uc[j, q] = ab[j, kl + q]
+            if swapped:
+                for q in range(kl):
+                    a = ab[j, q]
+                    if a != 0.0 and j - kv + q >= 0:
+                        frow[nfill] = j - kv + q
+                        fval[nfill] = a
+                        nfill += 1
+            fptr[j + 1] = nfill
     return bad
 
 
@@ -100,6 +143,33 @@ def band_solve(ab, kl, ku, ipiv, b):
         b[j] = bj
         for i in range(max(0, j - uw), j):
             b[i] -= ab[j, kv + i - j] * bj
+
+
+@njit(cache=True)
+def compact_solve(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b):
+    """:func:`band_solve` with the factors of :func:`band_lu_compact`, in place on b (m,).
+
+    The same operations in the same order on every entry (the fill-in's
+    zeros skipped), so the same result to the bit.
+    """
+    m = Lc.shape[0]
+    for j in range(m - 1):
+        lm = min(kl, m - 1 - j)
+        p = ipiv[j]
+        bj = b[p]
+        if p != j:
+            b[p] = b[j]
+            b[j] = bj
+        for i in range(lm):
+            b[j + 1 + i] -= Lc[j, i] * bj
+    for j in range(m - 1, -1, -1):
+        bj = b[j] / Uc[j, ku]
+        b[j] = bj
+        for p in range(fptr[j], fptr[j + 1]):
+            b[frow[p]] -= fval[p] * bj
+        lo = max(0, j - ku)
+        for i in range(lo, j):
+            b[i] -= Uc[j, ku + i - j] * bj
 
 
 #: magnitudes below this are set to zero in :func:`band_solve_many` (see there)
@@ -150,13 +220,15 @@ def band_solve_many(ab, kl, ku, ipiv, b):
 
 
 @njit(cache=True)
-def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_row, E_col, F_row, F_col, kl, ku, Zr):
+def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_row, E_col, F_row, F_col, kl, ku, Zr,
+                  Lc, Uc, fptr, frow, fval):
     """Scatter ``shift I - J`` (J's CSC values ``data``) into B, E, F, G; LU of B; Schur complement.
 
     ``kind[p]``: 0 band (``pos`` a flat index of ``ab``), 1 E, 2 F (``pos``
     the entry's slot), 3 G (``pos`` = row * s + col).  Returns the first
     zero pivot of B or -1.  ``Zr[k] = (lo, hi)``: Z[k, lo:hi] is zero
-    (:func:`_negligible_run`), which :func:`solve_system` skips.
+    (:func:`_negligible_run`), which :func:`solve_system` skips.  ``Lc``, ``Uc``, ``fptr``,
+    ``frow``, ``fval``: B's factors for the solves (:func:`band_lu_compact`).
     """
     ab[:] = 0.0
     G[:] = 0.0
@@ -179,7 +251,7 @@ def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_
     s = G.shape[0]
     for k in range(s):
         G[k, k] += shift
-    bad = band_lu(ab, kl, ku, ipiv)
+    bad = band_lu_compact(ab, kl, ku, ipiv, Lc, Uc, fptr, frow, fval)
     if bad >= 0 or s == 0:
         return bad
     S = G.copy()
@@ -235,14 +307,14 @@ def _negligible_run(z):
 
 
 @njit(cache=True)
-def solve_system(ab, kl, ku, ipiv, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr):
+def solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr):
     """x = M^{-1} r with the factors of :func:`factor_system`; r and x in the state's (field-major) order."""
-    nb = ab.shape[0]
+    nb = Lc.shape[0]
     s = Sinv.shape[0]
     y = np.empty(nb)
     for i in range(nb):
         y[i] = r[band_index[i]]
-    band_solve(ab, kl, ku, ipiv, y)
+    compact_solve(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, y)
     x = np.empty(r.size)
     if s:
         w = np.empty(s)
@@ -355,12 +427,15 @@ class BandedSystem:
         self.Z = np.zeros((s, m - s))
         self.Sinv = np.zeros((s, s))
         self.Zr = np.zeros((s, 2), dtype=np.int64)
+        self.Lc, self.Uc = np.zeros((m - s, kl)), np.zeros((m - s, ku + 1))
+        self.fptr = np.zeros(m - s + 1, dtype=np.int64)
+        self.frow, self.fval = np.zeros((m - s) * kl, dtype=np.int64), np.zeros((m - s) * kl)
 
     def copy(self) -> BandedSystem:
         """The same layout with work arrays of its own."""
         new = object.__new__(BandedSystem)
         new.__dict__.update(self.__dict__)
-        for name in ("ab", "ipiv", "G", "Z", "Sinv", "E_val", "F_val", "Zr"):
+        for name in ("ab", "ipiv", "G", "Z", "Sinv", "E_val", "F_val", "Zr", "Lc", "Uc", "fptr", "frow", "fval"):
             setattr(new, name, np.zeros_like(getattr(self, name)))
         return new
 
@@ -368,11 +443,11 @@ class BandedSystem:
         """Factor ``shift I - J`` (J's CSC values ``data``); returns ``solve(r)``, valid until the next call."""
         bad = factor_system(data, float(shift), self.pos, self.kind, self.ab, self.ipiv, self.E_val,
                             self.F_val, self.G, self.Z, self.Sinv, self.E_row, self.E_col, self.F_row, self.F_col,
-                            self.kl, self.ku, self.Zr)
+                            self.kl, self.ku, self.Zr, self.Lc, self.Uc, self.fptr, self.frow, self.fval)
         if bad >= 0:
             raise np.linalg.LinAlgError(f"singular matrix: zero pivot in row {bad} of the banded LU")
         return self.solve
 
     def solve(self, r: np.ndarray) -> np.ndarray:
-        return solve_system(self.ab, self.kl, self.ku, self.ipiv, self.F_row, self.F_col, self.F_val, self.Z,
+        return solve_system(self.Lc, self.Uc, self.kl, self.ku, self.ipiv, self.fptr, self.frow, self.fval, self.F_row, self.F_col, self.F_val, self.Z,
                             self.Sinv, self.band_index, self.sep_index, np.ascontiguousarray(r, dtype=float), self.Zr)

@@ -265,6 +265,7 @@ class CompiledStep:
             u2, f0, float(h), tab["A"], tab["C"], tab["M"], tab["E"], tab["gamma"], float(rel), abs_f, jac.data,
             b.pos, b.kind, b.ab, b.ipiv, b.E_val, b.F_val, b.G, b.Z, b.Sinv, b.E_row, b.E_col, b.F_row, b.F_col,
             b.kl, b.ku, b.band_index, b.sep_index, g_arr, ev, self.K, u_new, m.prm, m.mult, m.dz, b.Zr,
+            b.Lc, b.Uc, b.fptr, b.frow, b.fval,
         )
         if status == 2:
             raise np.linalg.LinAlgError("singular matrix: zero pivot in the banded LU of I/(h gamma) - J")

@@ -31,7 +31,8 @@ def _dot(a, b):
 
 @njit(cache=True)
 def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv,
-               E_row, E_col, F_row, F_col, kl, ku, band_index, sep_index, g, ev, K, u_new, prm, mult, dz, Zr):
+               E_row, E_col, F_row, F_col, kl, ku, band_index, sep_index, g, ev, K, u_new, prm, mult, dz, Zr,
+               Lc, Uc, fptr, frow, fval):
     """One RODAS4 try of size h from u (n_fields, N) with J's CSC values ``data`` (banded layout).
 
     ``(I/(h gamma) - J_loc - e_v g^T) K_i = f(u + sum_j a_ij K_j) + sum_j (c_ij/h) K_j``
@@ -48,14 +49,15 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
     x0 = u.reshape(m)
     out = u_new.reshape(m)
     bad = factor_system(data, 1.0 / (h * gam), pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_row, E_col,
-                        F_row, F_col, kl, ku, Zr)
+                        F_row, F_col, kl, ku, Zr, Lc, Uc, fptr, frow, fval)
     if bad >= 0:
         return 2, 0.0
     held = g.size > 0
     z = np.zeros(0)
     denom = 1.0
     if held:
-        z = solve_system(ab, kl, ku, ipiv, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, ev, Zr)
+        z = solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index,
+                         ev, Zr)
         denom = 1.0 - _dot(g, z)
     s = Mw.size
     Y = np.empty(m)
@@ -85,7 +87,8 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
                 if c != 0.0:
                     for q in range(m):
                         r[q] += c * K[j, q]
-        xs = solve_system(ab, kl, ku, ipiv, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr)
+        xs = solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index,
+                          r, Zr)
         if held:
             w = _dot(g, xs) / denom
             for q in range(m):
