@@ -92,11 +92,23 @@ def scan() -> dict:
     return {"grid": GRID, "W_grid": W_GRID, "conditions": CONDITIONS, "sets": sets}
 
 
+def _depths(s: dict, key: str) -> dict:
+    """U depths: min of the two ends over the minimum, over the 7 conditions (measured: 2.68) and over the W grid."""
+    out = {}
+    lam = np.array([p[key] for p in s["conditions"]])
+    out["depth_conditions"] = float(min(lam[0], lam[-1]) / lam.min()) if np.all(np.isfinite(lam)) else math.nan
+    for dkey, pts in s["W_grid"].items():
+        g = np.array([p[key] for p in pts])
+        out[f"depth_{dkey}"] = float(min(g[0], g[-1]) / g.min()) if np.all(np.isfinite(g)) else math.nan
+    return out
+
+
 def summary(res: dict) -> list[dict]:
     out = []
     for key in ("open", "temporal"):
         for only_ok in (False, True):
-            rows = [s[key] for s in res["sets"] if s[key]["growing_all"] and (s[key]["celerity_ok"] or not only_ok)]
+            rows = [{**s[key], **_depths(s, key)} for s in res["sets"]
+                    if s[key]["growing_all"] and (s[key]["celerity_ok"] or not only_ok)]
 
             def rng(name, rows=rows):
                 v = [r[name] for r in rows if math.isfinite(r.get(name, math.nan))]
@@ -106,7 +118,9 @@ def summary(res: dict) -> list[dict]:
                         "r159": rng("r159"), "r256": rng("r256"), "u_shape": sum(r["u_shape"] for r in rows),
                         "corr": rng("corr"),
                         "interior_min_256": sum(r["interior_min_256"] for r in rows),
-                        "interior_min_159": sum(r["interior_min_159"] for r in rows)})
+                        "interior_min_159": sum(r["interior_min_159"] for r in rows),
+                        "depth_conditions": rng("depth_conditions"), "depth_256": rng("depth_256"),
+                        "depth_159": rng("depth_159")})
     chars = {}
     for s in res["sets"]:
         for p in s["conditions"]:
@@ -116,12 +130,13 @@ def summary(res: dict) -> list[dict]:
 
 
 def table(res: dict) -> str:
-    lines = ["| predictor | sets | r159 (meas. 2.18) | r256 (meas. 0.39) | U over the 7 conditions | corr(ln lambda, ln measured) | interior minimum in W: 256 / 159 um |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| predictor | sets | r159 (meas. 2.18) | r256 (meas. 0.39) | U over the 7 conditions (ends ≥ 1.3 × min) | largest U depth over the 7 (meas. 2.68) | corr(ln λ, ln measured) | interior minimum in W, 256 / 159 µm (largest depth) |",
+             "|---|---|---|---|---|---|---|---|"]
     for s in res["summary"][:-1]:
         name = s["predictor"] + (", celerity ≥ 0 at all 7" if s["celerity_ok_only"] else ", growing at all 7")
         lines.append(f"| {name} | {s['sets']} | {s['r159'][0]:.2f}–{s['r159'][1]:.2f} | {s['r256'][0]:.2f}–{s['r256'][1]:.2f} | "
-                     f"{s['u_shape']} | {s['corr'][0]:.2f} – {s['corr'][1]:.2f} | {s['interior_min_256']} / {s['interior_min_159']} |")
+                     f"{s['u_shape']} | {s['depth_conditions'][1]:.3f} | {s['corr'][0]:.2f} – {s['corr'][1]:.2f} | "
+                     f"{s['interior_min_256']} / {s['interior_min_159']} ({s['depth_256'][1]:.3f} / {s['depth_159'][1]:.3f}) |")
     lines.append(f"\ncharacters at the 7 conditions over all sets: {res['summary'][-1]['characters_at_conditions']}")
     return "\n".join(lines)
 
@@ -132,7 +147,9 @@ def main(argv=None):
     ap.add_argument("--table", metavar="RESULTS.json")
     args = ap.parse_args(argv)
     if args.table:
-        print(table(json.loads(Path(args.table).read_text())))
+        res = json.loads(Path(args.table).read_text())
+        res["summary"] = summary(res)
+        print(table(res))
         return 0
     warnings.simplefilter("ignore", RuntimeWarning)
     t0 = time.process_time()
