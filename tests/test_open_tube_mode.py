@@ -144,3 +144,28 @@ def test_non_oscillating_absolute_mode_is_no_train():
     m = linear._open_tube_mode(_gl(3.0, 2.0, 0.0, 0.0), 1.0)
     assert m["character"] == "absolute" and not m["oscillating"]
     assert m["wavelength"] == math.inf and math.isnan(m["celerity"])
+
+
+@pytest.mark.slow
+def test_open_tube_calibration_recovers_eta(tmp_path):
+    """Synthetic 'measured' wavelengths from the open-tube predictor at eta = 17 Pa s: the fit finds eta again."""
+    base = CASES / "table1" / "run01.toml"
+    free = '[free."physics.grain_viscosity"]\nmin = 2.0\nmax = 200.0\nscale = "log"\n'
+    fixed = '[fixed]\n"physics.granular_pressure" = 0.2\n"physics.wall_exponent" = 4.0\n'
+    head = f'base_case = "{base.as_posix()}"\npredictor = "open_tube"\ngrid_points = 3\nstarts = 1\nmax_evaluations = 60\ncelerity_min = -100.0\n'
+    (tmp_path / "t.csv").write_text((ROOT / "data" / "table1.csv").read_text())
+    path = tmp_path / "c.toml"
+    path.write_text(head + 'data = "t.csv"\n' + fixed + free)
+    calib = cal.load_calibration(path)
+    truth = {"physics.grain_viscosity": 17.0}
+    lines = ["run,d_min_um,d_max_um,W_g_per_s,lambda_over_D,sigma_lambda_over_D"]
+    for run, lo, hi, W in [(1, 212, 300, 0.52), (2, 212, 300, 0.67), (3, 106, 212, 0.60), (4, 106, 212, 0.80)]:
+        r = cal.Run(run, 0.5e-6 * (lo + hi), 1e-3 * W, 0.0, 1.0)
+        lines.append(f"{run},{lo},{hi},{W},{cal.predict(calib, truth, [r])[0]['lambda_over_D']!r},1.0")
+    (tmp_path / "s.csv").write_text("\n".join(lines) + "\n")
+    path.write_text(head + 'data = "s.csv"\n' + fixed + free)
+    calib = cal.load_calibration(path)
+    res = cal.fit(calib, [1, 3, 4])
+    assert res["params"]["physics.grain_viscosity"] == pytest.approx(17.0, rel=2e-3)
+    out = cal.predict(calib, res["params"], [calib.run(2)])[0]
+    assert abs(out["error_D"]) < 1e-2
