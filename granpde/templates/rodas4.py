@@ -62,31 +62,44 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
     s = Mw.size
     Y = np.empty(m)
     r = np.empty(m)
+    js = np.empty(s, dtype=np.int64)
+    cs = np.empty(s)
     for i in range(s):
         if i == 0:
             r[:] = f0.reshape(m)
         else:
-            Y[:] = x0
+            # the stage sums one entry at a time (one pass over Y and r, not one per stage)
+            na = 0
             for j in range(i):
-                a = A[i, j]
-                if a != 0.0:
-                    for q in range(m):
-                        Y[q] += a * K[j, q]
+                if A[i, j] != 0.0:
+                    js[na] = j
+                    cs[na] = A[i, j]
+                    na += 1
+            for q in range(m):
+                acc = x0[q]
+                for t in range(na):
+                    acc += cs[t] * K[js[t], q]
+                Y[q] = acc
             Y2 = Y.reshape(nf, n)
             if problem_code(Y2, prm):
                 out[:] = Y
                 return 1, 0.0
             fi = rhs(Y2, prm, mult, dz).reshape(m)
-            for q in range(m):
-                r[q] = fi[q]
             if not np.all(np.isfinite(fi)):
                 out[:] = Y
                 return 1, 0.0
+            na = 0
             for j in range(i):
                 c = C[i, j] / h
                 if c != 0.0:
-                    for q in range(m):
-                        r[q] += c * K[j, q]
+                    js[na] = j
+                    cs[na] = c
+                    na += 1
+            for q in range(m):
+                acc = fi[q]
+                for t in range(na):
+                    acc += cs[t] * K[js[t], q]
+                r[q] = acc
         xs = solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index,
                           r, Zr)
         if held:
