@@ -177,8 +177,8 @@ TINY = 1e-200
 
 
 @njit(cache=True)
-def band_solve_many(ab, kl, ku, ipiv, b):
-    """:func:`band_solve` for the columns of b (m, k) at once (one pass over the factors).
+def band_solve_many(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b):
+    """:func:`compact_solve` for the columns of b (m, k) at once (one pass over the factors).
 
     Entries that fall below :data:`TINY` are set to zero as they are reached:
     the Schur block's columns B^{-1} E start from a few unknowns at the ends
@@ -187,9 +187,7 @@ def band_solve_many(ab, kl, ku, ipiv, b):
     block 3.6x the time of the LU (2.3 of 3.4 ms per factorisation).  The
     change is below 1e-200 in absolute value (the columns are O(1e-6 .. 1)).
     """
-    m = ab.shape[0]
-    kv = kl + ku
-    uw = upper_width(kl, ku, ipiv)
+    m = Lc.shape[0]
     k = b.shape[1]
     for j in range(m - 1):
         lm = min(kl, m - 1 - j)
@@ -202,18 +200,23 @@ def band_solve_many(ab, kl, ku, ipiv, b):
         for c in range(k):
             if abs(b[j, c]) < TINY:
                 b[j, c] = 0.0
-        for i in range(1, lm + 1):
-            a = ab[j, kv + i]
+        for i in range(lm):
+            a = Lc[j, i]
             if a != 0.0:
                 for c in range(k):
-                    b[j + i, c] -= a * b[j, c]
+                    b[j + 1 + i, c] -= a * b[j, c]
     for j in range(m - 1, -1, -1):
-        inv = 1.0 / ab[j, kv]
+        inv = 1.0 / Uc[j, ku]
         for c in range(k):
             x = b[j, c] * inv
             b[j, c] = x if abs(x) >= TINY else 0.0
-        for i in range(max(0, j - uw), j):
-            a = ab[j, kv + i - j]
+        for q in range(fptr[j], fptr[j + 1]):
+            a = fval[q]
+            i = frow[q]
+            for c in range(k):
+                b[i, c] -= a * b[j, c]
+        for i in range(max(0, j - ku), j):
+            a = Uc[j, ku + i - j]
             if a != 0.0:
                 for c in range(k):
                     b[i, c] -= a * b[j, c]
@@ -258,7 +261,7 @@ def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_
     cols = np.zeros((nb, s))
     for e in range(E_row.size):
         cols[E_row[e], E_col[e]] = E_val[e]
-    band_solve_many(ab, kl, ku, ipiv, cols)  # B^{-1} E, all columns in one pass
+    band_solve_many(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, cols)  # B^{-1} E, all columns in one pass
     for k in range(s):
         Z[k] = cols[:, k]
         lo, hi = _negligible_run(Z[k])
