@@ -648,16 +648,21 @@ def pinch_point(case_or_model, steps: int = 200) -> dict:
     laboratory frame; Huerre & Monkewitz 1990), by Newton's method on
     d omega/dk = V.  The pinch is checked: the two roots k(omega) that merge
     at k_0 must come from opposite half-planes as Im(omega) grows (the
-    criterion of :func:`spatial_branches`).  Continuous symbols.
+    criterion of :func:`spatial_branches`).  The continuation can end on a
+    saddle that does not pinch, or on a pinch below the highest one; the
+    multi-start saddle search of :func:`open_tube_mode` (every saddle, each
+    checked by Briggs-Bers) then gives the pinch of highest Im omega, which
+    is the absolute growth rate.  Continuous symbols.
 
     Returns
     -------
     dict
         ``k0`` (1/m), ``omega0`` (rad/s), ``absolute_growth`` (Im omega_0,
         1/s), ``temporal_growth`` (the maximum over real k), ``k_max`` (1/m),
-        ``group_velocity`` (m/s, at k_max), ``pinch`` (bool), ``character``:
-        ``stable``, ``convective`` (omega_0,i < 0 < temporal growth) or
-        ``absolute``.
+        ``group_velocity`` (m/s, at k_max), ``pinch`` (bool: k_0 is a checked
+        pinch), ``character``: ``stable``, ``convective`` (omega_0,i < 0 <
+        temporal growth, or no pinch found) or ``absolute`` (a pinch with
+        omega_0,i > 0), ``k_continued`` (where the continuation ended, 1/m).
     """
     from scipy.optimize import minimize_scalar
 
@@ -692,9 +697,16 @@ def pinch_point(case_or_model, steps: int = 200) -> dict:
     pair = np.argsort(np.abs(r - k))[:2]
     r = _follow(lambda sg: _roots(A, omega0.real + 1j * sg)[:, 0], r, s0, sigma_max, steps)
     pinch = bool(np.sign(r[pair[0]].imag) != np.sign(r[pair[1]].imag))
-    character = "stable" if temporal <= 0 else ("absolute" if omega0.imag > 0 else "convective")
+    continued = complex(k)
+    # the continuation can end on a saddle that does not pinch, or on a pinch below
+    # the highest one (which sets the absolute growth): the multi-start search decides
+    best = _absolute(A, D, temporal, full=True) if temporal > 0 else None
+    if best is not None and (not pinch or best[1].imag > omega0.imag + 1e-9 * max(1.0, abs(omega0))):
+        k, omega0, pinch = best[0], complex(best[1]), True
+    character = "stable" if temporal <= 0 else ("absolute" if pinch and omega0.imag > 0 else "convective")
     return {"k0": complex(k), "omega0": omega0, "absolute_growth": omega0.imag, "temporal_growth": temporal,
-            "k_max": kmax, "group_velocity": vg, "pinch": pinch, "character": character}
+            "k_max": kmax, "group_velocity": vg, "pinch": pinch, "character": character,
+            "k_continued": continued}
 
 
 # -------------------------------------------------- the open tube's selected wave

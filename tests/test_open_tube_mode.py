@@ -87,6 +87,19 @@ def test_run1_tube_is_absolute_at_pinch_points_saddle():
     assert m["wavelength"] / case.D == pytest.approx(29.1128, rel=1e-4)
 
 
+def test_pinch_point_reports_the_highest_pinch_not_where_its_continuation_ends():
+    """cases/open_tube_convective.toml: the continuation ends on a pinch at -173.45i 1/s (k D = -1.398i);
+    the highest pinch, the absolute growth rate, is the long-wave saddle at -0.0611i that the
+    multi-start search finds: pinch_point reports that one (still convective)."""
+    case = load_case(CASES / "open_tube_convective.toml")
+    p = linear.pinch_point(case)
+    m = linear.open_tube_mode(case)
+    assert p["pinch"] and p["character"] == "convective" == m["character"]
+    assert p["omega0"] == pytest.approx(m["omega0"], rel=1e-9, abs=1e-12)
+    assert p["absolute_growth"] == pytest.approx(-0.061133, rel=1e-4)
+    assert abs(p["k_continued"] * case.D - (-1.3979j)) < 1e-3  # where the continuation stopped
+
+
 def test_downstream_root_jumps_at_the_absolute_frequency():
     """Why k_0 and not the k+ root at real Re omega_0: on an absolutely unstable tube that root jumps there."""
     case = load_case(OPEN)
