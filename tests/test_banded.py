@@ -124,3 +124,17 @@ def test_not_a_band_is_refused():
     pattern = sp.csc_matrix(np.ones((40, 40)))
     with pytest.raises(ValueError, match="not a narrow band"):
         BandedSystem(pattern, (2, 20), max_rank=8)
+
+
+def test_negligible_run_is_the_longest_run_between_interleaved_zeros():
+    """A Schur column with one field exactly zero (every third entry) still has its decayed middle skipped."""
+    from granpde.solvers.banded import NEGLIGIBLE, _negligible_run
+
+    i = np.arange(300)
+    z = np.exp(-np.minimum(i, 299 - i) * 1.0)  # 1 at the ends, e^-150 ~ 7e-66 in the middle
+    z[::3] = 0.0
+    lo, hi = _negligible_run(z)
+    small = np.abs(z) < NEGLIGIBLE * np.abs(z).max()
+    assert hi - lo > 100 and small[lo:hi].all()
+    assert not small[lo - 1] and not small[hi]  # the run reaches the big entries on both sides
+    assert _negligible_run(np.ones(10)) == (0, 0)

@@ -282,13 +282,18 @@ NEGLIGIBLE = 1e-30
 
 @njit(cache=True)
 def _negligible_run(z):
-    """(lo, hi): the run of entries below NEGLIGIBLE max|z| between z's two ends, or (0, 0).
+    """(lo, hi): the longest run of consecutive entries below NEGLIGIBLE max|z|, or (0, 0).
 
     A column B^{-1} E of the periodic corners is large next to the band's two
     ends and decays geometrically towards the middle (at N = 4096 and a
     step of 1e-2 s, 59 % of its entries were below 1e-30 of its largest).
     Setting that run to zero changes the solution by ~1e-30 relative (far
-    below rounding) and lets each solve skip it.
+    below rounding) and lets each solve skip it.  The longest run, not the
+    stretch from the first small entry to the last: the fields interleave
+    in the band's ordering, and a field whose entries are (near) zero made
+    the first small entry an early one, so that no run was found at all
+    (the saturated long tube at h = 5 ms: 2200-4400 of 12282 entries per
+    column above the threshold, none skipped).
     """
     n = z.size
     big = 0.0
@@ -297,15 +302,16 @@ def _negligible_run(z):
         if a > big:
             big = a
     thr = NEGLIGIBLE * big
-    lo = 0
-    while lo < n and abs(z[lo]) >= thr:
-        lo += 1
-    hi = n
-    while hi > lo and abs(z[hi - 1]) >= thr:
-        hi -= 1
-    for i in range(lo, hi):
-        if abs(z[i]) >= thr:  # not one run: no skipping
-            return 0, 0
+    lo = hi = 0
+    start = -1
+    for i in range(n + 1):
+        if i < n and abs(z[i]) < thr:
+            if start < 0:
+                start = i
+        elif start >= 0:
+            if i - start > hi - lo:
+                lo, hi = start, i
+            start = -1
     return lo, hi
 
 
