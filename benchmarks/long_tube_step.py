@@ -49,6 +49,8 @@ def main(argv=None):
     ap.add_argument("--save", type=Path, default=None, help="write the final state here (.npy)")
     ap.add_argument("--compare", type=Path, default=None, help="a saved final state to compare with")
     ap.add_argument("--no-parts", action="store_true", help="only the stepping")
+    ap.add_argument("--points", type=int, default=4096, help="domain.points (default 4096)")
+    ap.add_argument("--length-over-d", type=float, default=800.0, help="domain.length_over_D (default 800)")
     args = ap.parse_args(argv)
 
     import granpde
@@ -58,7 +60,7 @@ def main(argv=None):
     from granpde.solvers.sparsity import SparseJacobian
 
     case = load_case(ROOT / "cases" / "plug_train.toml").with_overrides(
-        {"domain.length_over_D": 800, "domain.points": 4096})
+        {"domain.length_over_D": args.length_over_d, "domain.points": args.points})
     if args.norm:
         case = case.with_overrides({"solver.error_norm": args.norm})
     model = GranularFlowPDE(case)

@@ -10,7 +10,8 @@ of the discretised model (the eigenvalues of its Jacobian at the basic state,
 Modules: :mod:`~granpde.solvers.checks` (admissible states, errors),
 :mod:`~granpde.solvers.limits` (step limits), :mod:`~granpde.solvers.sparsity`
 (Jacobian pattern, colouring, values), :mod:`~granpde.solvers.fixed_step`
-(rk4, euler), :mod:`~granpde.solvers.etdrk4`, :mod:`~granpde.solvers.rodas4`.
+(rk4, euler), :mod:`~granpde.solvers.etdrk4`, :mod:`~granpde.solvers.rodas4`,
+:mod:`~granpde.solvers.banded` (banded LU), :mod:`~granpde.solvers.heap` (malloc thresholds).
 A new solver is a module here plus one :class:`SolverSpec` row in :data:`SOLVERS`.
 """
 
