@@ -27,6 +27,7 @@ import argparse
 import itertools
 import json
 import math
+import sys
 import time
 import warnings
 from pathlib import Path
@@ -34,12 +35,11 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-#: the seven distinct Table 1 conditions (d m, W kg/s) and the measured mean lambda/D, ordered by W
-CONDITIONS = [
-    (256e-6, 0.39e-3, 8.3), (256e-6, 0.52e-3, 8.0), (256e-6, 0.55e-3, 4.5), (159e-6, 0.60e-3, 4.45),
-    (256e-6, 0.67e-3, 3.1), (159e-6, 0.74e-3, 6.5), (159e-6, 0.80e-3, 9.7),
-]
-MEASURED = {"r159": 9.7 / 4.45, "r256": 3.1 / 8.0}
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from lambda_flatness import CONDITIONS as _BY_D  # the one list of Table 1's conditions
+
+#: the seven distinct Table 1 conditions (d m, W kg/s, measured mean lambda/D), ordered by W
+CONDITIONS = sorted(_BY_D, key=lambda c: c[1])
 GRID = {"n": [2.0, 3.0, 4.0, 6.0, 9.0, 14.0, 20.0], "Pi0": [0.01, 0.05, 0.2, 1.0], "eta": [1.0, 3.0, 10.0, 30.0, 100.0]}
 W_GRID = [0.3e-3, 0.36e-3, 0.45e-3, 0.6e-3, 0.8e-3, 1.0e-3]
 
