@@ -381,7 +381,10 @@ def test_worker_killed_mid_run_has_its_run_retried(tmp_path, dask_cluster):
     from granpde.sweep import open_sweep
 
     client = dask_cluster["client"]
-    path = _sweep_file(tmp_path, LONG.replace('"output.t_end" = 0.2', '"output.t_end" = 0.5')
+    # each run lasts seconds (t_end 20 s: ~3 s of stepping in a worker), so the kill lands inside one;
+    # at t_end 0.5 s a run ended before the kill on a faster solver and nothing was retried
+    path = _sweep_file(tmp_path, LONG.replace('"output.t_end" = 0.2', '"output.t_end" = 20.0')
+                       .replace('"output.interval" = 0.01', '"output.interval" = 0.05')
                        + "[axes]\n'physics.mass_flow_rate' = [3e-3, 4e-3, 5e-3]\n")
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "granpde", "sweep", str(path), "-o", str(out), "--scheduler",
