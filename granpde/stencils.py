@@ -162,6 +162,14 @@ def copy_into(dst, src):
             dst[i, j] = src[i, j]
 
 
+@njit(cache=True)
+def axpy_into(dst, u, a, k):
+    """dst[:, :] = u + a k (element loops) for 2-D arrays of one shape; a scalar."""
+    for i in range(u.shape[0]):
+        for j in range(u.shape[1]):
+            dst[i, j] = u[i, j] + a * k[i, j]
+
+
 # flux-form terms of :mod:`granpde.closures` evaluate a flux on the faces from
 # these face values and :func:`face_divergence` differences it, so that the
 # sum over cells of the update vanishes to round-off (conservation).

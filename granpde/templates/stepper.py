@@ -56,13 +56,10 @@ def advance_euler(u, dt, n, prm, mult, dz):
     """
     u = u.copy()
     prev = u.copy()
-    nf, m = u.shape
     for i in range(n):
         _s.copy_into(prev, u)
         k = rhs(u, prm, mult, dz)
-        for r in range(nf):
-            for j in range(m):
-                u[r, j] = u[r, j] + dt * k[r, j]
+        _s.axpy_into(u, u, dt, k)
         code = problem_code(u, prm)
         if code:
             return u, prev, i, code
@@ -86,17 +83,11 @@ def advance_rk4(u, dt, n, prm, mult, dz):
     for i in range(n):
         _s.copy_into(prev, u)
         k1 = rhs(u, prm, mult, dz)
-        for r in range(nf):
-            for j in range(m):
-                x[r, j] = u[r, j] + half * k1[r, j]
+        _s.axpy_into(x, u, half, k1)
         k2 = rhs(x, prm, mult, dz)
-        for r in range(nf):
-            for j in range(m):
-                x[r, j] = u[r, j] + half * k2[r, j]
+        _s.axpy_into(x, u, half, k2)
         k3 = rhs(x, prm, mult, dz)
-        for r in range(nf):
-            for j in range(m):
-                x[r, j] = u[r, j] + dt * k3[r, j]
+        _s.axpy_into(x, u, dt, k3)
         k4 = rhs(x, prm, mult, dz)
         for r in range(nf):
             for j in range(m):
