@@ -181,6 +181,11 @@ class Case:
             raise CaseError("initial.modes: Fourier modes are periodic; perturb the open tube through [inlet] or initial.noise_amplitude")
         if self.domain.points < 16:
             raise CaseError(f"domain.points: the open tube needs at least 16 cells, got {self.domain.points}")
+        if self.solver.error_norm == "perturbation":
+            # its scale is the rms of the state minus the uniform one over the whole state vector, which on
+            # the open tube also holds the boundary-flux integrals and the inlet clock (growing with t)
+            raise CaseError("solver.error_norm: \"perturbation\" is defined on the periodic domain; "
+                            "the open tube uses \"state\"")
         inl = self.inlet
         if inl.perturbation != "none":
             if inl.frequency is None:

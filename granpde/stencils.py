@@ -135,8 +135,7 @@ def symbol(op: str, scheme: str, k, dz: float | None, upwind_sign: float = 1.0):
     raise ValueError(f"unknown scheme {scheme!r}")
 
 
-# ------------------------------------------------ finite-volume face operators
-# Face j is the interface j + 1/2 between cells j and j + 1 (periodic).  The
+# ------------------------------------------------ element-loop row helpers
 # Row updates as loops, not slice assignments: numba compiles, for every
 # array-to-slice assignment, an error path that formats the shapes (its string
 # machinery cost 2-4 s of every cold first run); element assignment has none.
@@ -170,6 +169,8 @@ def axpy_into(dst, u, a, k):
             dst[i, j] = u[i, j] + a * k[i, j]
 
 
+# ------------------------------------------------ finite-volume face operators
+# Face j is the interface j + 1/2 between cells j and j + 1 (periodic).  The
 # flux-form terms of :mod:`granpde.closures` evaluate a flux on the faces from
 # these face values and :func:`face_divergence` differences it, so that the
 # sum over cells of the update vanishes to round-off (conservation).

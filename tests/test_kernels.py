@@ -56,6 +56,22 @@ def test_fused_rhs_is_the_kernels_sum_bit_for_bit(scene):
     assert np.array_equal(fused, ref), np.abs(fused - ref).max()
 
 
+@pytest.mark.parametrize("scene", list(SCENES))
+def test_the_shipped_scenes_are_fused(scene):
+    """The inliner handles every term of these scenes: the fused body is generated, not the array fallback
+    (which the bit-for-bit test above would compare with itself)."""
+    from granpde import kernels
+
+    name, overrides = SCENES[scene]
+    model = GranularFlowPDE(load_case(CASES / name, overrides))
+    body = kernels._fused_body(model.family, model.scheme, model.boundary == "open")  # raises if not inlinable
+    assert "    for i in range(n):" in body
+    assert _rhs_source(model.family, model.scheme, model.boundary) != _rhs_source(
+        model.family, model.scheme, model.boundary, fused=False)
+    if scene != "spectral":  # the spectral scheme's derivatives stay FFT arrays; every term is still inlined
+        assert not any(f"_c.{t.kernel.__name__}(" in line for line in body for t in model.family.terms)
+
+
 def test_a_kernel_the_inliner_does_not_handle_is_called():
     from granpde import kernels
 

@@ -44,6 +44,7 @@ def _case(**over):
         ({"physics.grain_viscosity": 0.0}, "physics.grain_viscosity"),  # relaxed exit: divides by eta
         ({"physics.grain_viscosity": 0.0, "outlet.grains": "basic_stress"}, "physics.grain_viscosity"),
         ({"physics.viscosity_law": "inertial", "physics.grain_viscosity_number": 0.0}, "physics.grain_viscosity_number"),
+        ({"solver.error_norm": "perturbation"}, "solver.error_norm"),  # its rms would include the clock
     ],
 )
 def test_open_keys_are_validated(over, key):

@@ -81,6 +81,7 @@ def test_run1_tube_is_absolute_at_pinch_points_saddle():
     p = linear.pinch_point(case)
     m = linear.open_tube_mode(case)
     assert p["pinch"] and m["character"] == p["character"] == "absolute"
+    assert p["k_continued"] == pytest.approx(p["k0"], rel=1e-9)  # the continuation itself reached this saddle
     assert m["omega0"] == pytest.approx(p["omega0"], rel=1e-9) and m["k0"] == pytest.approx(p["k0"], rel=1e-9)
     assert m["omega"] == pytest.approx(p["omega0"].real, rel=1e-9)
     assert m["wavelength"] / case.D == pytest.approx(2 * math.pi / (p["k0"].real * case.D), rel=1e-9)
@@ -115,6 +116,7 @@ def test_convective_tube_is_the_maximum_of_spatial_branches():
     case = load_case(CONVECTIVE)
     m = linear.open_tube_mode(case)
     assert m["character"] == "convective" and not m["at_edge"]
+    assert m["method"] == "continuation"  # found by its own continuation, not by the spatial_branches fallback
     br = linear.spatial_branches(case, [m["omega"]])
     assert br["k_growing"][0] == pytest.approx(m["k"], rel=1e-8)
     scan = linear.spatial_branches(case, np.linspace(0.5, 2.0, 7) * m["omega"])

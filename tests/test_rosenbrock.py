@@ -286,6 +286,7 @@ def test_agrees_with_rodas4_at_tight_tolerance():
         got[method] = np.array([ds[f].values[-1] for f in model.fields])
         assert ds.attrs["solver_name"] == method
     assert rel(got["rodas5p"], got["rodas4"], model) < 1e-8
+    assert not np.array_equal(got["rodas5p"], got["rodas4"])  # two methods ran, not one twice
 
 
 def test_step_control_rejects_and_counts():
