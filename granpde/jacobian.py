@@ -349,19 +349,13 @@ def scatter(u, face_vel, dz, src, rest, blk, data, cell, cv, divs, face, fv, wei
                 a, b = -wj * inv, wj1 * inv
                 # row j: -w_j/dz dF_j; row j + 1: +w_{j+1}/dz dF_j (a zero weight adds an exact zero)
                 if alpha != 0.0:
-                    if upwind[r] != 0:
-                        c = alpha * W[r, j, 0]
-                        blk[j, i, r, 1] += a * c
-                        blk[j1, i, r, 0] += b * c
-                        c = alpha * W[r, j, 3]
-                        blk[j, i, r, 4] += a * c
-                        blk[j1, i, r, 3] += b * c
-                    c = alpha * W[r, j, 1]
-                    blk[j, i, r, 2] += a * c
-                    blk[j1, i, r, 1] += b * c
-                    c = alpha * W[r, j, 2]
-                    blk[j, i, r, 3] += a * c
-                    blk[j1, i, r, 2] += b * c
+                    # face weight q (upwind: the four of the reconstruction; else the two of the average)
+                    # of cell j - 1 + q: slot q + 1 of row j, slot q of row j + 1 (each slot gets one term)
+                    q0, q1 = (0, 4) if upwind[r] != 0 else (1, 3)
+                    for q in range(q0, q1):
+                        c = alpha * W[r, j, q]
+                        blk[j, i, r, q + 1] += a * c
+                        blk[j1, i, r, q] += b * c
                 if beta != 0.0:
                     g = beta * inv
                     blk[j, i, r, 3] += a * g

@@ -30,6 +30,27 @@ def _dot(a, b):
 
 
 @njit(cache=True)
+def _stage_sum(out, base, K, coef, div, i, js, cs):
+    """out = base + sum_{j < i} (coef[j] / div) K[j], one entry at a time (one pass over out, not one per stage).
+
+    The nonzero coefficients are gathered first (``js``, ``cs``: work arrays of the stage count); ``div`` is 1
+    for the stage states (A) and h for the right-hand sides (C / h).
+    """
+    na = 0
+    for j in range(i):
+        c = coef[j] / div
+        if c != 0.0:
+            js[na] = j
+            cs[na] = c
+            na += 1
+    for q in range(out.size):
+        acc = base[q]
+        for t in range(na):
+            acc += cs[t] * K[js[t], q]
+        out[q] = acc
+
+
+@njit(cache=True)
 def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv,
                E_row, E_col, F_row, F_col, kl, ku, band_index, sep_index, g, ev, K, u_new, prm, mult, dz, Zr,
                Lc, Uc, fptr, frow, fval):
@@ -68,18 +89,7 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
         if i == 0:
             r[:] = f0.reshape(m)
         else:
-            # the stage sums one entry at a time (one pass over Y and r, not one per stage)
-            na = 0
-            for j in range(i):
-                if A[i, j] != 0.0:
-                    js[na] = j
-                    cs[na] = A[i, j]
-                    na += 1
-            for q in range(m):
-                acc = x0[q]
-                for t in range(na):
-                    acc += cs[t] * K[js[t], q]
-                Y[q] = acc
+            _stage_sum(Y, x0, K, A[i], 1.0, i, js, cs)
             Y2 = Y.reshape(nf, n)
             if problem_code(Y2, prm):
                 out[:] = Y
@@ -88,18 +98,7 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
             if not np.all(np.isfinite(fi)):
                 out[:] = Y
                 return 1, 0.0
-            na = 0
-            for j in range(i):
-                c = C[i, j] / h
-                if c != 0.0:
-                    js[na] = j
-                    cs[na] = c
-                    na += 1
-            for q in range(m):
-                acc = fi[q]
-                for t in range(na):
-                    acc += cs[t] * K[js[t], q]
-                r[q] = acc
+            _stage_sum(r, fi, K, C[i], h, i, js, cs)
         xs = solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index,
                           r, Zr)
         if held:
