@@ -20,6 +20,8 @@ __all__ = ["MODEL_FIELDS", "PARAMETERS", "SCHEMES", "SECTIONS", "SOLVER_NAMES", 
 MODEL_FIELDS = {"paper": ("p", "v"), "plug_train": ("p", "v", "c")}
 #: spatial schemes (``numerics.scheme``), implemented in :mod:`granpde.stencils`
 SCHEMES = ("upwind1", "upwind2", "centred", "spectral")
+#: the Rosenbrock solvers' error scales (``solver.error_norm``, :class:`granpde.solvers.rodas4.StepController`)
+ERROR_NORMS = ("state", "perturbation")
 #: names of the registered solvers (``solver.name``): the keys of
 #: :data:`granpde.solvers.SOLVERS`, which checks on import that they agree
 SOLVER_NAMES = (
@@ -228,7 +230,7 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "error_norm": Param("state", "", "rodas4/rodas5p's error scale: state (atol + rtol |u| per component) or "
                             "perturbation (each field's scale 1, v_0, c_0 times atol + rtol A, A the rms perturbation of the uniform "
                             "state in those scales: the pattern resolved to rtol of its own size, also while it grows from noise)", _C,
-                            ("state", "perturbation")),
+                            ERROR_NORMS),
     },
     "output": {
         "t_end": Param(0.05, "s", "end time of the run", check=_positive),

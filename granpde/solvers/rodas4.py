@@ -76,6 +76,7 @@ import numpy as np
 from pde.solvers.base import SolverBase
 
 from ..kernels import load_generated, template
+from ..parameters import ERROR_NORMS
 from . import control as run_control
 from .checks import NonPhysicalState, describe_problem, state_summary
 from .heap import keep_heap
@@ -301,8 +302,8 @@ class StepController:
 
     def __init__(self, rtol: float, atol: float, order: int, adaptive: bool = True, h: float | None = None,
                  norm: str = "state", shape: tuple[int, int] | None = None, field_scale=None):
-        if norm not in ("state", "perturbation"):
-            raise ValueError(f"error norm must be 'state' or 'perturbation', not {norm!r}")
+        if norm not in ERROR_NORMS:
+            raise ValueError(f"error norm must be one of {', '.join(ERROR_NORMS)}, not {norm!r}")
         self.rtol, self.atol = float(rtol), float(atol)
         self.expo = 1.0 / (order + 1)
         self.adaptive = bool(adaptive)
@@ -416,8 +417,8 @@ class RosenbrockSolver(SolverBase):
             raise ValueError(f"jacobian must be 'auto', 'analytic', 'forward' or 'central', not {jacobian!r}")
         if method not in TABLEAUS:
             raise ValueError(f"method must be one of {', '.join(TABLEAUS)}, not {method!r}")
-        if error_norm not in ("state", "perturbation"):
-            raise ValueError(f"error_norm must be 'state' or 'perturbation', not {error_norm!r}")
+        if error_norm not in ERROR_NORMS:
+            raise ValueError(f"error_norm must be one of {', '.join(ERROR_NORMS)}, not {error_norm!r}")
         self.rtol, self.atol = float(rtol), float(atol)
         self.jacobian = jacobian
         self.adaptive = bool(adaptive)
