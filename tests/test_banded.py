@@ -138,3 +138,21 @@ def test_negligible_run_is_the_longest_run_between_interleaved_zeros():
     assert hi - lo > 100 and small[lo:hi].all()
     assert not small[lo - 1] and not small[hi]  # the run reaches the big entries on both sides
     assert _negligible_run(np.ones(10)) == (0, 0)
+
+
+def test_solves_that_skip_negligible_schur_runs_agree_with_dense():
+    """A long periodic, diagonally dominant system: the Schur columns B^-1 E decay from the band's two ends
+    below 1e-30 of their largest, the factorisation marks those runs (Zr) and the solves skip them; the
+    solution is still the dense one to rounding."""
+    nf, n, w = 3, 600, 2
+    rng = np.random.default_rng(7)
+    p, data = random_values(periodic_pattern(nf, n, w), rng, scale=0.1)
+    system = BandedSystem(p, (nf, n))
+    shift = 20.0
+    solve = system.factor(shift, data)
+    assert (system.Zr[:, 1] > system.Zr[:, 0]).any()  # something is skipped
+    M = shift * np.eye(nf * n) - dense(p, data)
+    for _ in range(3):
+        r = rng.standard_normal(nf * n)
+        x = solve(r)
+        np.testing.assert_allclose(x, np.linalg.solve(M, r), rtol=0, atol=1e-12 * np.abs(x).max())
