@@ -19,6 +19,12 @@ also >= 0 there.
 
     python benchmarks/open_tube_lambda.py -o benchmarks/results/open_tube_lambda.json
     python benchmarks/open_tube_lambda.py --table benchmarks/results/open_tube_lambda.json
+    python benchmarks/open_tube_lambda.py --stats benchmarks/results/open_tube_lambda.json
+
+``--stats`` prints, from a results file, the numbers docs/plugs.md quotes beyond the table: the
+characters at the seven conditions over the sets growing at all seven, the open/temporal lambda ratio
+(median, quartiles, largest and where) over the points of the sets with celerity >= 0 at all seven,
+and the deepest interior minimum in W of those sets at each d with its lambda/D series.
 """
 
 from __future__ import annotations
@@ -141,11 +147,53 @@ def table(res: dict) -> str:
     return "\n".join(lines)
 
 
+def stats(res: dict) -> str:
+    """The numbers behind docs/plugs.md's reading of the map (see the module docstring)."""
+    lines = []
+    growing = [s for s in res["sets"] if s["open"]["growing_all"]]
+    chars: dict = {}
+    for s in growing:
+        for p in s["conditions"]:
+            chars[p["character"]] = chars.get(p["character"], 0) + 1
+    lines.append(f"open, growing at all 7: {len(growing)} sets; characters at the 7 conditions: {chars}")
+    ok = [s for s in growing if s["open"]["celerity_ok"]]
+    ratios = [(p["open"] / p["temporal"], s, CONDITIONS[i]) for s in ok for i, p in enumerate(s["conditions"])]
+    r = np.array([x[0] for x in ratios])
+    q1, med, q3 = np.percentile(r, [25, 50, 75])
+    chars_ok = sorted({p["character"] for s in ok for p in s["conditions"]})
+    lines.append(f"open, celerity >= 0 at all 7: {len(ok)} sets, {r.size} points, characters {chars_ok}; "
+                 f"open/temporal lambda: median {med:.3f}, quartiles {q1:.3f}-{q3:.3f}, range {r.min():.3f}-{r.max():.3f}")
+    top, s, cond = max(ratios, key=lambda x: x[0])
+    lines.append(f"  largest ratio {top:.2f} at W = {cond[1] * 1e3:.2f} g/s, d = {cond[0] * 1e6:.0f} um "
+                 f"(n = {s['n']:g}, Pi0 = {s['Pi0']:g} Pa, eta = {s['eta']:g} Pa s)")
+    for dkey in ("256", "159"):
+        best = None
+        for s in ok:
+            g = np.array([p["open"] for p in s["W_grid"][dkey]])
+            if np.all(np.isfinite(g)) and 0 < int(np.argmin(g)) < g.size - 1:
+                depth = float(min(g[0], g[-1]) / g.min())
+                if best is None or depth > best[0]:
+                    best = (depth, s, g)
+        if best is None:
+            lines.append(f"d = {dkey} um: no interior minimum in W among the celerity >= 0 sets")
+            continue
+        depth, s, g = best
+        w = res["W_grid"][int(np.argmin(g))] * 1e3
+        lines.append(f"d = {dkey} um: deepest interior minimum {depth:.3f} (n = {s['n']:g}, Pi0 = {s['Pi0']:g} Pa, "
+                     f"eta = {s['eta']:g} Pa s): lambda/D " + ", ".join(f"{x:.2f}" for x in g)
+                     + " at W = " + ", ".join(f"{x * 1e3:.2f}" for x in res["W_grid"]) + f" g/s; minimum at {w:.2f} g/s")
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output")
     ap.add_argument("--table", metavar="RESULTS.json")
+    ap.add_argument("--stats", metavar="RESULTS.json")
     args = ap.parse_args(argv)
+    if args.stats:
+        print(stats(json.loads(Path(args.stats).read_text())))
+        return 0
     if args.table:
         res = json.loads(Path(args.table).read_text())
         res["summary"] = summary(res)
