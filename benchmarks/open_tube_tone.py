@@ -7,7 +7,8 @@
 
 ``--t-ends`` (and a repeated ``--z-range``): one run to the largest T, then the lock-in and fit
 over the window ending at each T (the run cut at T) on each range; prints, per T, the relative
-error of -Im k against the semi-discrete root on each range and max |c - c_0| at T.
+error of -Im k against the semi-discrete root (and the measured -Im k) on each range and max |c - c_0|
+at T over the first range.
 
 ``--absolute``: cases/open_tube.toml with a 4 Hz tone switched on smoothly
 (inlet.ramp = 0.5 s), 2 s, lock-in over the last 4 periods, the air pressure p
@@ -108,10 +109,11 @@ def scan(case, args, ranges, t_ends) -> int:
         return 0
     print(f"{case.name}: tone f = {case.inlet.frequency} Hz, ramp {case.inlet.ramp} s, {case.domain.points} cells, "
           f"fit of {args.field} ({args.waves} wave(s)); run {cpu:.1f} s CPU")
-    print("| T (s) | " + " | ".join(f"rel. error of -Im k, {a}-{b} m" for a, b in ranges) + f" | max abs(c - c_0) at T over {ranges[0][0]}-{ranges[0][1]} m |")
+    print("| T (s) | " + " | ".join(f"rel. error of -Im k (measured -Im k, 1/m), {a}-{b} m" for a, b in ranges) + f" | max abs(c - c_0) at T over {ranges[0][0]}-{ranges[0][1]} m |")
     print("|---" * (len(ranges) + 2) + "|")
     for r in rows:
-        print(f"| {r['T']:g} | " + " | ".join(f"{e:.2g}" for e in r["rel_error_discrete"]) + f" | {r['max_dc']:.2g} |")
+        print(f"| {r['T']:g} | " + " | ".join(f"{e:.2g} ({g:.3g})" for e, g in zip(r["rel_error_discrete"], r["measured_growth"]))
+              + f" | {r['max_dc']:.2g} |")
     return 0
 
 

@@ -49,3 +49,27 @@ def test_report_of_the_shipped_results(capsys):
     report.main(ROOT / "benchmarks" / "results" / "work_precision.json")
     out = capsys.readouterr().out
     assert "**saturated plug train" in out and "| RODAS4/floor |" in out and "Dedalus peer" in out
+
+
+def test_open_tube_facts_print_the_numbers_docs_plugs_quotes(capsys):
+    """docs/plugs.md names open_tube_facts.py for these numbers: the script must still print them."""
+    import open_tube_facts
+
+    open_tube_facts.main(["splits", "absolute"])
+    out = capsys.readouterr().out
+    assert "train 1,4,6,8: run 5 predicted 41.25 D" in out and "train 3,4,9,10: run 5 predicted 14.43 D" in out
+    assert "group velocity at the temporal maximum -0.003598 m/s" in out and "(differ by 1.5 %)" in out
+    with pytest.raises(SystemExit, match="unknown section"):
+        open_tube_facts.main(["nonsense"])
+
+
+def test_open_tube_lambda_stats_from_the_shipped_map():
+    import json
+
+    import open_tube_lambda
+
+    res = json.loads((ROOT / "benchmarks" / "results" / "open_tube_lambda.json").read_text())
+    out = open_tube_lambda.stats(res)
+    assert "75 sets; characters at the 7 conditions: {'convective': 316, 'absolute': 209}" in out
+    assert "34 sets, 238 points, characters ['convective']" in out and "median 0.993, quartiles 0.932-1.043" in out
+    assert "lambda/D 3.04, 2.37, 2.26, 2.39, 2.65, 2.91 at W" in out
