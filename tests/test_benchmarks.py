@@ -73,3 +73,14 @@ def test_open_tube_lambda_stats_from_the_shipped_map():
     assert "75 sets; characters at the 7 conditions: {'convective': 316, 'absolute': 209}" in out
     assert "34 sets, 238 points, characters ['convective']" in out and "median 0.993, quartiles 0.932-1.043" in out
     assert "lambda/D 3.04, 2.37, 2.26, 2.39, 2.65, 2.91 at W" in out
+
+
+@pytest.mark.slow
+def test_open_tube_tone_scan_runs_once_and_fits_each_window_and_range(capsys):
+    import open_tube_tone
+
+    open_tube_tone.main(["--set", "domain.points=80", "--set", "output.interval=0.0125", "--window", "0.25",
+                         "--t-ends", "0.5,0.75", "--z-range", "0.1:0.2", "--z-range", "0.1:0.3"])
+    rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| 0.")]
+    assert [r.split(" | ")[0] for r in rows] == ["| 0.5", "| 0.75"]
+    assert all(r.count("(") == 2 for r in rows)  # one fit per range, each with its measured -Im k
