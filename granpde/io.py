@@ -7,8 +7,10 @@ CF-1.8 (:data:`CONVENTIONS`): units on every variable, time as "seconds since"
 the run's start, no ``_FillValue`` on coordinates, no string coordinates, no
 variable names that differ only in case.  A run has dimensions ``time``
 (unlimited) and ``z``; every variable carries ``units`` and ``long_name`` from
-:data:`VARIABLES`.  Each stored time is flushed to disk as it is computed, so
-an interrupted run keeps everything up to its last output time; ``status``
+:data:`VARIABLES`.  Stored times are written and flushed to disk in blocks, at
+least every :data:`FLUSH_SECONDS` of wall time (and when the file is closed), so
+an interrupted or stopped run keeps everything up to its last output time and a
+killed one (``kill -9``) all but the last ~FLUSH_SECONDS of them; ``status``
 says how the run ended ("running", "complete", "interrupted", "stopped").
 """
 
@@ -20,6 +22,7 @@ import json
 import os
 import platform
 import subprocess
+import time
 from pathlib import Path
 
 import netCDF4
@@ -27,7 +30,6 @@ import numba
 import numpy as np
 import pde
 import scipy
-import xarray as xr
 
 from ._version import __version__, command_line
 
@@ -49,6 +51,11 @@ __all__ = [
     "versions",
     "write_dataset",
 ]
+
+#: wall time, s, that stored states may wait in :class:`NetCDFWriter`'s buffer before they are written
+#: and flushed (one netCDF write and ``sync`` per output time cost ~1.5 ms of wall time: 0.45 s of the
+#: shipped plug train's 301 outputs; docs/benchmarks.md, issue 17 session 5)
+FLUSH_SECONDS = 0.5
 
 #: the CF version the files declare: the newest that both cfchecks (4.1 knows up to
 #: CF-1.8) and the IOOS compliance checker check; nothing of CF-1.9/1.10 is used
@@ -303,9 +310,12 @@ class NetCDFWriter:
         Basic pressure, Pa (P = P0 (1 + p)).
     overwrite : bool
         Replace an existing file (otherwise :class:`FileExistsError`).
+    flush_seconds : float
+        Appended states are kept in memory and written (then ``sync``) as one block
+        once this much wall time has passed since the last write, and at :meth:`close`.
     """
 
-    def __init__(self, path, z, fields, attrs, P0, overwrite=False, boundary=False):
+    def __init__(self, path, z, fields, attrs, P0, overwrite=False, boundary=False, flush_seconds=FLUSH_SECONDS):
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")
         self.fields = tuple(fields)
@@ -337,7 +347,13 @@ class NetCDFWriter:
         for key, value in attrs.items():
             setattr(ds, key, value)
         self.ds = ds
+        self._start_buffer(flush_seconds)
         ds.sync()
+
+    def _start_buffer(self, flush_seconds=FLUSH_SECONDS):
+        self.flush_seconds = float(flush_seconds)
+        self._buffer: list[tuple[float, np.ndarray, dict | None]] = []
+        self._last_flush = time.monotonic()
 
     @staticmethod
     def _describe(var, name):
@@ -346,23 +362,37 @@ class NetCDFWriter:
 
     @property
     def n_times(self) -> int:
-        return len(self.ds.dimensions["time"])
+        """Stored times, written or still in the buffer."""
+        return len(self.ds.dimensions["time"]) + len(self._buffer)
 
     def append(self, t: float, data: np.ndarray, record: dict | None = None) -> None:
-        """Store the cells ``data`` (n_fields, N) at time ``t`` and flush.
+        """Store the cells ``data`` (n_fields, N) at time ``t``; written and flushed with the others
+        once :attr:`flush_seconds` have passed since the last write (:meth:`flush`).
 
         ``record``: the open tube's :data:`BOUNDARY_VARIABLES` at that time.
         """
-        i = self.n_times
-        self.ds["time"][i] = t
-        for row, name in enumerate(self.fields):
-            self.ds[name][i, :] = data[row]
-        if "p" in self.fields:
-            self.ds["pressure"][i, :] = self.P0 * (1.0 + data[self.fields.index("p")])
-        if record:
-            for name, value in record.items():
-                self.ds[name][i] = value
-        self.ds.sync()
+        self._buffer.append((float(t), np.array(data, dtype=float, copy=True), dict(record) if record else None))
+        if time.monotonic() - self._last_flush >= self.flush_seconds:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered states (one block per variable) and sync the file."""
+        if self._buffer:
+            i = len(self.ds.dimensions["time"])
+            k = len(self._buffer)
+            block = np.array([b[1] for b in self._buffer])
+            self.ds["time"][i : i + k] = np.array([b[0] for b in self._buffer])
+            for row, name in enumerate(self.fields):
+                self.ds[name][i : i + k, :] = block[:, row]
+            if "p" in self.fields:
+                self.ds["pressure"][i : i + k, :] = self.P0 * (1.0 + block[:, self.fields.index("p")])
+            records = [b[2] for b in self._buffer]
+            if records[0] is not None:
+                for name in records[0]:
+                    self.ds[name][i : i + k] = np.array([r[name] for r in records], dtype=float)
+            self._buffer = []
+            self.ds.sync()
+        self._last_flush = time.monotonic()
 
     @staticmethod
     def check_target(path, overwrite: bool = False) -> None:
@@ -396,6 +426,7 @@ class NetCDFWriter:
         self.fields = tuple(f for f in ("p", "v", "c") if f in self.ds.variables)
         self.boundary = "grain_in" in self.ds.variables
         self.P0 = float(self.ds.getncattr("P0"))
+        self._start_buffer()
         self.ds.status = "running"
         if history:
             self.ds.history = f"{self.ds.history}\n{history}"
@@ -408,8 +439,9 @@ class NetCDFWriter:
         """Mark the run's status and close; returns where the file now is.
 
         A run that ended (``complete``, ``stopped``) is moved to its final
-        name; an ``interrupted`` one stays ``.part`` (to be resumed).
+        name; an ``interrupted`` one stays ``.part`` (to be resumed).  The buffered states are written first.
         """
+        self.flush()
         self.ds.status = status
         self.ds.stop_reason = reason
         for key, value in attrs.items():
@@ -427,6 +459,8 @@ def open_run(path):
     Times stay numbers (``decode_times=False``): xarray would turn "seconds
     since <start>" into dates.
     """
+    import xarray as xr  # lazily: ``granpde run`` writes with netCDF4 and needs no xarray (0.25-0.35 s of import)
+
     return xr.open_dataset(path, decode_times=False)
 
 
@@ -448,6 +482,8 @@ def dataset_from_arrays(times, states, z, fields, attrs, P0, records=None):
     if records:
         for name in BOUNDARY_VARIABLES:
             data_vars[name] = (("time",), np.array([r[name] for r in records], dtype=float))
+    import xarray as xr
+
     ds = xr.Dataset(data_vars, coords=coords, attrs=attrs)
     for name in list(ds.variables):
         ds[name].attrs.update(variable_attrs(BOUNDARY_VARIABLES if name in BOUNDARY_VARIABLES else VARIABLES, name))

@@ -456,7 +456,7 @@ def warm_up(case) -> dict:
 
 # ------------------------------------------------------------------ simulate
 def simulate(case, output=None, overwrite: bool = False, progress=False, initial=None,
-             t_start: float = 0.0, force: bool = False, _resume=None):
+             t_start: float = 0.0, force: bool = False, dataset: bool = True, _resume=None):
     """Integrate a case and return its stored states.
 
     Parameters
@@ -476,10 +476,13 @@ def simulate(case, output=None, overwrite: bool = False, progress=False, initial
         Start time, s.
     force : bool
         Run even when the pre-flight estimate exceeds the case's limits.
+    dataset : bool
+        Build and return the Dataset (``False``: return None, and ``RunStopped.dataset`` is None; for
+        ``granpde run``, which only writes the file: building it imported dask through xarray, 0.6 s).
 
     Returns
     -------
-    xarray.Dataset
+    xarray.Dataset or None
         Variables ``P`` (Pa), ``p``, ``v`` (m/s) [, ``c``] on (time, z).
 
     Raises
@@ -513,7 +516,7 @@ def simulate(case, output=None, overwrite: bool = False, progress=False, initial
         ctl.immediate = False
         try:
             writer = _open_writer(run, output, overwrite, _resume)
-            return _drive(run, ctl, writer, report, first_output=_resume is None)
+            return _drive(run, ctl, writer, report, first_output=_resume is None, dataset=dataset)
         finally:
             if report is not None:
                 report.close()
@@ -567,7 +570,7 @@ def _open_writer(run: _Prepared, output, overwrite: bool, resume_from: dict | No
                         boundary=run.model.boundary == "open")
 
 
-def _drive(run: _Prepared, ctl, writer, report, first_output: bool = True):
+def _drive(run: _Prepared, ctl, writer, report, first_output: bool = True, dataset: bool = True):
     """Step under py-pde's controller, close the file with the outcome, return the Dataset or raise RunStopped."""
     case, model = run.case, run.model
     times = output_times(run.t_start, case.output.t_end, case.output.interval, include_start=first_output)
@@ -593,7 +596,7 @@ def _drive(run: _Prepared, ctl, writer, report, first_output: bool = True):
     path = writer.close(status, reason, **extra) if writer is not None else None
     attrs = {**run.attrs, "status": status, "stop_reason": reason, **extra}
     ds = (dataset_from_arrays(recorder.times, recorder.states, model.z, model.fields, attrs, case.P0, recorder.records)
-          if recorder.times else None)
+          if recorder.times and dataset else None)
     if report is not None:
         where = f" in {path}" if path is not None else ""
         report.note(f"{status}: {frames} stored states up to t = {extra['t_final']:.6g} s{where} "
@@ -627,7 +630,7 @@ def find_run(path) -> tuple[Path, Path]:
     raise CaseError(f"{path}: no such run file (nor {part.name})")
 
 
-def resume(path, progress=False, t_end: float | None = None, force: bool = False):
+def resume(path, progress=False, t_end: float | None = None, force: bool = False, dataset: bool = True):
     """Continue a run from the last state stored in its file.
 
     The case is rebuilt from the file's ``case_json`` attribute (every key, as
@@ -693,4 +696,4 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
         raise CaseError(f"{source}: holds no state variables (p, v, c) to resume from")
     attrs = {"case_json": json.dumps(case.as_dict())} if t_end is not None else None
     return simulate(case, output=final, progress=progress, initial=u_last, t_start=t_last, force=force,
-                    _resume={"path": source, "history": history, "attrs": attrs})
+                    dataset=dataset, _resume={"path": source, "history": history, "attrs": attrs})

@@ -140,3 +140,15 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     assert "Traceback" not in err and "BrokenPipeError" not in err, err
     full = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert full.returncode == 0 and "basic grain speed v_0" in full.stdout, full.stderr
+
+
+def test_the_run_command_does_not_import_xarray():
+    """``granpde run`` writes its file with netCDF4: the command line and the run layer load no xarray
+    (nor pandas, nor dask through it: 0.25-0.35 s of start-up; the analysis commands import it when run)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; import granpde.cli, granpde.run; "
+            "print(sorted(m for m in ('xarray', 'pandas', 'dask') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", out

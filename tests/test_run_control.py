@@ -287,9 +287,10 @@ def test_resume_of_a_complete_run_is_refused_unless_continued(tmp_path, granpde_
 def test_resume_after_sigkill_finds_the_part_file_and_ends_at_the_final_name(tmp_path, granpde_cli):
     out = tmp_path / "k.nc"
     part = tmp_path / "k.nc.part"
-    # ~10 s of stepping on an idle machine (64 points, 5000 intervals of 2 ms), so that the
-    # kill lands mid-run even on a fast machine (a 2 s run once finished before the kill).
-    over = ["--set", "domain.points=64", "--set", "output.t_end=10.0", "--set", "output.interval=0.002"]
+    # ~5 s of stepping on an idle machine (64 points, 20000 intervals of 2 ms), so that the
+    # kill lands mid-run even on a fast machine (a 2 s run once finished before the kill; 5000
+    # intervals took 13 s while every output time was synced, 3 s once the writer buffered them).
+    over = ["--set", "domain.points=64", "--set", "output.t_end=40.0", "--set", "output.interval=0.002"]
     proc = subprocess.Popen(GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), "-q", *over],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     _wait_for_file(part, proc, settle=1.0)
@@ -302,7 +303,7 @@ def test_resume_after_sigkill_finds_the_part_file_and_ends_at_the_final_name(tmp
     r = granpde_cli("run", "--resume", out, "-q", timeout=900)
     assert r.returncode == 0, r.stderr
     assert out.exists() and not part.exists()
-    case = load_case(CASES / "default.toml", {"domain.points": 64, "output.t_end": 10.0, "output.interval": 0.002})
+    case = load_case(CASES / "default.toml", {"domain.points": 64, "output.t_end": 40.0, "output.interval": 0.002})
     reference = simulate(case)
     with netCDF4.Dataset(out) as nc:
         assert nc.status == "complete" and "resumed at" in nc.history
@@ -419,3 +420,52 @@ def test_the_end_of_run_hint_opens_the_file(tmp_path, granpde_inproc, capsys, mo
     exec(compile(command[len('python -c "') : -1], "<hint>", "exec"), {})
     shown = capsys.readouterr().out
     assert "xarray.Dataset" in shown and "pressure" in shown
+
+
+# ------------------------------------------------------------------ the writer's buffer
+@pytest.mark.parametrize("boundary", [False, True])
+def test_the_writer_buffers_states_and_writes_every_one_at_close(tmp_path, boundary):
+    from granpde.io import BOUNDARY_VARIABLES, NetCDFWriter
+
+    rng = np.random.default_rng(3)
+    z = np.linspace(0.0, 1.0, 8)
+    states = [rng.standard_normal((3, 8)) for _ in range(5)]
+    records = [{name: float(rng.standard_normal()) for name in BOUNDARY_VARIABLES} for _ in states]
+    w = NetCDFWriter(tmp_path / "b.nc", z, ("p", "v", "c"), {}, 2.0, boundary=boundary, flush_seconds=3600.0)
+    for k, u in enumerate(states):
+        w.append(0.1 * k, u, records[k] if boundary else None)
+    assert w.n_times == 5 and len(w.ds.dimensions["time"]) == 0  # all still in memory
+    states[0][:] = 0.0  # the writer keeps its own copy
+    w.close("complete", "reached t_end")
+    with netCDF4.Dataset(tmp_path / "b.nc") as nc:
+        nc.set_auto_mask(False)  # (a masked entry, never written, would compare equal to anything)
+        np.testing.assert_array_equal(nc["time"][:], 0.1 * np.arange(5))
+        assert not np.all(nc["p"][0] == 0.0)
+        for row, name in enumerate(("p", "v", "c")):
+            np.testing.assert_array_equal(nc[name][1:], np.array([u[row] for u in states[1:]]))
+        np.testing.assert_array_equal(nc["pressure"][1:], 2.0 * (1.0 + np.array([u[0] for u in states[1:]])))
+        if boundary:
+            for name in BOUNDARY_VARIABLES:
+                np.testing.assert_array_equal(nc[name][:], [r[name] for r in records])
+
+
+def test_the_writer_flushes_once_its_wall_time_is_up(tmp_path):
+    from granpde.io import NetCDFWriter
+
+    w = NetCDFWriter(tmp_path / "f.nc", np.arange(4.0), ("p", "v"), {}, 1.0, flush_seconds=0.0)
+    for k in range(3):
+        w.append(float(k), np.full((2, 4), float(k)))
+        assert len(w.ds.dimensions["time"]) == k + 1  # on disk at once
+    w.close("interrupted", "test")
+    with netCDF4.Dataset(tmp_path / "f.nc.part") as nc:
+        np.testing.assert_array_equal(nc["v"][:, 0], [0.0, 1.0, 2.0])
+
+
+def test_simulate_without_the_dataset_writes_the_same_file(tmp_path):
+    case = load_case(CASES / "default.toml", SMALL)
+    ds = simulate(case, output=tmp_path / "a.nc")
+    assert simulate(case, output=tmp_path / "b.nc", dataset=False) is None
+    with netCDF4.Dataset(tmp_path / "b.nc") as nc:
+        assert len(nc["time"]) == ds.sizes["time"]
+        np.testing.assert_array_equal(nc["v"][:], ds.v.values)
+        np.testing.assert_array_equal(nc["pressure"][:], ds.pressure.values)

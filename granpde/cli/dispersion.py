@@ -14,8 +14,6 @@ import sys
 
 import numpy as np
 
-from ..analysis.dispersion import dispersion_dataset
-from ..io import write_dataset
 from ..parameters import CaseError
 from .common import add_case_arguments, load_from_args
 
@@ -141,6 +139,9 @@ def _plot(ds, path: str) -> None:
 def cmd_dispersion(args) -> int:
     kD = parse_kD(args.kD)
     case = load_from_args(args)
+    from ..analysis.dispersion import dispersion_dataset  # (xarray: not imported by the other commands)
+    from ..io import write_dataset
+
     ds = dispersion_dataset(case, kD / case.D, discrete=args.discrete)
     if args.output:
         try:

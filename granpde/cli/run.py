@@ -45,7 +45,7 @@ def cmd_run(args) -> int:
         out = find_run(args.resume)[1]
 
         def go():
-            resume(args.resume, progress=progress, t_end=t_end, force=args.force)
+            resume(args.resume, progress=progress, t_end=t_end, force=args.force, dataset=False)
 
     else:
         if args.case is None:
@@ -54,7 +54,8 @@ def cmd_run(args) -> int:
         out = args.output or case.output_file
 
         def go():
-            simulate(case, output=out, overwrite=args.overwrite, progress=progress, force=args.force)
+            # the file is the result: no in-memory Dataset
+            simulate(case, output=out, overwrite=args.overwrite, progress=progress, force=args.force, dataset=False)
 
     try:
         go()

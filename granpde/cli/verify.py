@@ -6,8 +6,6 @@ from __future__ import annotations
 import json
 import sys
 
-from ..analysis.verify import failures, measure, report_dataset, report_json, report_table
-from ..io import write_dataset
 from ..parameters import CaseError
 from ..run import RunStopped
 from ..solvers import SolverError
@@ -29,6 +27,9 @@ def _parse_modes(text: str) -> list[int]:
 
 
 def cmd_verify(args) -> int:
+    from ..analysis.verify import failures, measure, report_dataset, report_json, report_table  # (xarray)
+    from ..io import write_dataset
+
     case = load_from_args(args)
     if args.tol <= 0:
         raise CaseError(f"--tol: must be > 0, got {args.tol!r}")
