@@ -134,6 +134,12 @@ class Case:
         if law == "inertial" and self.physics.grain_viscosity != PARAMETERS["physics"]["grain_viscosity"].default:
             raise CaseError("physics.grain_viscosity: not used with physics.viscosity_law = \"inertial\" (eta = "
                             "grain_viscosity_number rho_s d (g d)^(1/2)); give one of them")
+        beta = self.physics.dense_viscosity_exponent
+        if beta > 0 and self.closure.model != "plug_train":
+            raise CaseError("physics.dense_viscosity_exponent: applies to closure.model = \"plug_train\" only")
+        if beta > 0 and not self.eta > 0:
+            raise CaseError(f"physics.dense_viscosity_exponent: scales the grain viscosity, which is {self.eta:g} Pa s here "
+                            "(no viscous term to make dense)")
         d, D = self.physics.grain_diameter, self.physics.tube_diameter
         if not d <= MAX_GRAIN_TO_TUBE * D:
             raise CaseError(
@@ -212,6 +218,9 @@ class Case:
             key = "grain_viscosity_number" if self.physics.viscosity_law == "inertial" else "grain_viscosity"
             raise CaseError(f"physics.{key}: outlet.grains = {out.grains} sets the exit's viscous stress and needs a grain "
                             f"viscosity > 0 (eta = {self.eta:g} Pa s); use outlet.grains = free_exit or extrapolated")
+        if out.grains in ("relaxed", "basic_stress") and self.physics.dense_viscosity_exponent > 0:
+            raise CaseError(f"physics.dense_viscosity_exponent: outlet.grains = {out.grains} sets the exit's viscous stress with "
+                            "the constant eta; use outlet.grains = free_exit or extrapolated with a dense-limit viscosity")
         if out.pressure_drop <= -self.physics.p_atm:
             raise CaseError(f"outlet.pressure_drop: P(z = L) would be <= 0, got {out.pressure_drop}")
 

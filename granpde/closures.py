@@ -70,11 +70,12 @@ CONSTANTS = (
     "K0",  # Darcy permeability scale d^2/(180 mu_a), m^2/(Pa s)
     "G_air",  # plug train: mean air-pressure gradient over P_0, 1/m (phi rho_s c_0 g/P_0)
     "wall_share",  # plug train: share 1 - phi of the basic weight carried by the wall
+    "eta_beta",  # plug train: exponent beta of the dense-limit viscosity eta(c) (physics.dense_viscosity_exponent)
 )
 (
     K_P0, K_RHO, K_C0, K_GAMMA, K_B1, K_KAPPA, K_B, K_MU, K_R, K_G, K_V0,
     K_WALL, K_EGS, K_EWS, K_FORCE, K_NWALL, K_PI0, K_CMAX, K_ETA, K_K0,
-    K_GAIR, K_WSHARE,
+    K_GAIR, K_WSHARE, K_ETAB,
 ) = range(len(CONSTANTS))
 
 
@@ -108,6 +109,7 @@ def constants(case) -> np.ndarray:
         "K0": ph.grain_diameter**2 / (180.0 * ph.air_viscosity),
         "G_air": ph.air_weight_share * ph.grain_density * ph.compactness * ph.gravity / ph.p_atm,
         "wall_share": 1.0 - ph.air_weight_share,
+        "eta_beta": ph.dense_viscosity_exponent,
     }
     return np.array([values[name] for name in CONSTANTS], dtype=float)
 
@@ -366,7 +368,9 @@ def family(case) -> Family:
 # Grain momentum (divided by rho_s c):
 #     v_t = -v v_z + F - P_z/(rho_s c) - Pi'(c) c_z/(rho_s c)
 #           - (b/(kappa c)) E[v v_z] - E[tau_w]/(rho_s c) + eta v_zz/(rho_s c),
-#     tau_w = rho_s c_0 g (v|v|/v_0^2)(c/c_0)^n,   Pi = Pi_0 c/(c_max - c).
+#     tau_w = rho_s c_0 g (v|v|/v_0^2)(c/c_0)^n,   Pi = Pi_0 c/(c_max - c);
+# with physics.dense_viscosity_exponent = beta > 0 the viscous term is (eta(c) v_z)_z/(rho_s c),
+#     eta(c) = eta ((c_max - c_0)/(c_max - c))^beta  (eta(c_0) = eta: the linear theory is unchanged).
 @njit(cache=True)
 def flux_grain(uf, gf, prm):
     """Grain volume flux c v on the faces, m/s."""
@@ -444,6 +448,20 @@ def wall_stress_compaction(u, d1, du, d2, prm):
 def grain_viscosity(u, d1, du, d2, prm):
     """eta v_zz/(rho_s c): grain viscosity, the short-wave cut-off."""
     return prm[K_ETA] / (prm[K_RHO] * u[I_C]) * d2[I_V]
+
+
+@njit(cache=True)
+def grain_viscosity_dense(u, d1, du, d2, prm):
+    """(eta(c) v_z)_z/(rho_s c) = eta(c) (v_zz + beta c_z v_z/(c_max - c))/(rho_s c),
+    eta(c) = eta ((c_max - c_0)/(c_max - c))^beta: a viscosity that diverges at random close
+    packing, as the effective viscosity of dense suspensions (Krieger & Dougherty 1959) and of
+    dense granular flows (Boyer, Guazzelli & Pouliquen 2011, eta ~ (c_max - c)^-2) do.  Normalised
+    at c_0, so the uniform state's linear theory is the constant-eta one (its v_z = 0)."""
+    gap = prm[K_CMAX] - u[I_C]
+    # |gap| (as sqrt(gap^2), differentiable for the linear module) keeps the power real past c_max, a
+    # state the solvers refuse anyway but which the sparsity probe (granpde.solvers.sparsity) visits
+    eta_c = prm[K_ETA] * ((prm[K_CMAX] - prm[K_C0]) / np.sqrt(gap * gap)) ** prm[K_ETAB]
+    return eta_c / (prm[K_RHO] * u[I_C]) * (d2[I_V] + prm[K_ETAB] * d1[I_C] * d1[I_V] / gap)
 
 
 # --- basic state with a mean air-pressure gradient (physics.air_weight_share = phi > 0)
@@ -561,7 +579,9 @@ def plug_train_family(case) -> Family:
     terms = [term for term in catalogue if getattr(t, term.name)]
     if ph.granular_pressure > 0:
         terms.append(Term("granular_pressure", I_V, granular_pressure, (("d1", I_C),)))
-    if case.eta > 0:
+    if case.eta > 0 and ph.dense_viscosity_exponent > 0:
+        terms.append(Term("grain_viscosity", I_V, grain_viscosity_dense, (("d1", I_C), ("d1", I_V), ("d2", I_V))))
+    elif case.eta > 0:
         terms.append(Term("grain_viscosity", I_V, grain_viscosity, (("d2", I_V),)))
     flux = []
     if t.compression:

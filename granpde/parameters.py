@@ -149,6 +149,9 @@ PARAMETERS: dict[str, dict[str, Param]] = {
                                "(eta = grain_viscosity_number rho_s d (g d)^(1/2), the grain-inertia scale of dense granular flow)",
                                _C, ("constant", "inertial")),
         "grain_viscosity_number": Param(None, "1", "eta/(rho_s d (g d)^(1/2)) for viscosity_law = inertial", check=_nonneg),
+        "dense_viscosity_exponent": Param(0.0, "1", "plug train: beta of the dense-limit viscosity eta(c) = eta ((c_max - c_0)/(c_max - c))^beta "
+                                          "(Krieger-Dougherty; dense granular rheology), which diverges at random close packing; "
+                                          "eta(c_0) = eta, so the linear theory is unchanged; 0 = constant eta", check=_nonneg),
         "air_weight_share": Param(0.0, "1", "plug train: share phi of the grains' weight carried in the basic state by a mean air-pressure gradient (the wall carries 1 - phi)",
                                   check=lambda x: None if 0 <= x < 1 else "must lie in [0, 1)"),
     },

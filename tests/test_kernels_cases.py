@@ -20,6 +20,8 @@ SCENE_FILES = sorted(str(p.relative_to(CASES)) for p in CASES.rglob("*.toml")
 VARIANTS = [
     ("plug_train.toml", {"physics.capillary_law": "weber"}),
     ("plug_train.toml", {"physics.air_weight_share": 0.5}),
+    ("plug_train.toml", {"physics.dense_viscosity_exponent": 1.5}),
+    ("open_tube.toml", {"physics.dense_viscosity_exponent": 1.0, "outlet.grains": "free_exit"}),
     ("plug_train.toml", {"numerics.scheme": "upwind1"}),
     ("plug_train.toml", {"numerics.scheme": "centred"}),
     ("plug_train.toml", {"numerics.scheme": "spectral"}),
