@@ -20,6 +20,7 @@ steps and the CPU time per accepted step (rusage, user + system).
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import sys
 import time
@@ -30,14 +31,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def best(fn, repeats=7, inner=10):
+def best(fn, repeats=7, inner=10, clock=time.process_time):
     fn()
     out = np.inf
     for _ in range(repeats):
-        t0 = time.process_time()
+        t0 = clock()
         for _ in range(inner):
             fn()
-        out = min(out, (time.process_time() - t0) / inner)
+        out = min(out, (clock() - t0) / inner)
     return out
 
 
@@ -51,12 +52,13 @@ def main(argv=None):
     ap.add_argument("--no-parts", action="store_true", help="only the stepping")
     ap.add_argument("--points", type=int, default=4096, help="domain.points (default 4096)")
     ap.add_argument("--length-over-d", type=float, default=800.0, help="domain.length_over_D (default 800)")
+    ap.add_argument("--threads", type=int, default=1, help="solver.threads (default 1); > 1: wall times too")
     args = ap.parse_args(argv)
 
     import granpde
     from granpde import load_case
     from granpde.model import GranularFlowPDE
-    from granpde.solvers.rodas4 import TABLEAUS, RosenbrockSolver
+    from granpde.solvers.rodas4 import TABLEAUS, RosenbrockSolver, parallel_kernels
     from granpde.solvers.sparsity import SparseJacobian
 
     case = load_case(ROOT / "cases" / "plug_train.toml").with_overrides(
@@ -76,7 +78,12 @@ def main(argv=None):
           f"rtol {case.solver.rtol:g}", flush=True)
     if not args.no_parts:
         kern, prm, mult, dz = model.kernels, model.prm, model.mult, model.dz
-        jac = SparseJacobian(model, method=case.solver.jacobian)
+        if args.threads > 1:
+            import numba
+
+            numba.set_num_threads(args.threads)
+            kern = parallel_kernels(model)
+        jac = SparseJacobian(model, method=case.solver.jacobian, parts=args.threads)
         jac.evaluate(u)
         f_loc = kern.rhs_local(u, prm, mult, dz)
         shift = 1.0 / (5e-3 * TABLEAUS[method]["gamma"])
@@ -88,20 +95,27 @@ def main(argv=None):
         for name, fn in parts.items():
             if name == "solve":
                 jac.factor(shift)
-            print(f"  {name:12s} {best(fn) * 1e6:8.1f} us", flush=True)
+            if args.threads > 1:
+                print(f"  {name:12s} {best(fn) * 1e6:8.1f} us CPU {best(fn, clock=time.perf_counter) * 1e6:8.1f} us wall",
+                      flush=True)
+            else:
+                print(f"  {name:12s} {best(fn) * 1e6:8.1f} us", flush=True)
     solver = RosenbrockSolver(model, rtol=case.solver.rtol, atol=case.solver.atol, method=method,
-                              error_norm=case.solver.error_norm)
+                              error_norm=case.solver.error_norm, threads=args.threads)
     state = model.state_from_data(u.copy())
     stepper = solver.make_stepper(state)
     stepper(state, 0.0, 1e-4)  # compiled and warm
     r0 = resource.getrusage(resource.RUSAGE_SELF)
+    w0 = time.perf_counter()
     stepper(state, 1e-4, args.span)
+    wall = time.perf_counter() - w0
     r1 = resource.getrusage(resource.RUSAGE_SELF)
     steps = solver.info["steps"]
     cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     print(f"  stepping {args.span:g} s: {steps} steps, {solver.info['rejected']} rejected, {cpu:.2f} s CPU "
           f"({r1.ru_stime - r0.ru_stime:.2f} system), {cpu / steps * 1e3:.2f} ms per step, "
-          f"{r1.ru_minflt - r0.ru_minflt} page faults")
+          f"{r1.ru_minflt - r0.ru_minflt} page faults; wall {wall:.2f} s, {wall / steps * 1e3:.2f} ms per step, "
+          f"load {os.getloadavg()[0]:.2f}")
     if args.save:
         np.save(args.save, state.data)
     if args.compare:

@@ -44,11 +44,14 @@ def cache_dir() -> Path:
     return path
 
 
-def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic", fused: bool = True) -> str:
+def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic", fused: bool = True,
+                parallel: bool = False) -> str:
     """Source of ``rhs(state, prm, mult, dz)`` for the family's enabled terms.
 
     ``fused``: one loop over the cells with the kernels' bodies inlined (:func:`_fused_body`); else
-    (the reference, and the fallback) the kernels called on whole arrays.  ``boundary = "open"``:
+    (the reference, and the fallback) the kernels called on whole arrays.  ``parallel``: the fused
+    loops as numba ``prange`` loops (``rhs_local`` compiled with ``parallel=True``; the same arithmetic
+    per element, so the same bits); periodic only, and the array form stays serial.  ``boundary = "open"``:
     the periodic body becomes ``_cells`` (evaluated on the state padded with ghost cells,
     :mod:`granpde.boundary`, and returning the face fluxes too) and ``rhs_local`` crops it to the
     cells and adds the time derivatives of the boundary-flux integrals (:func:`_open_source`).
@@ -60,15 +63,18 @@ def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic"
             body = _fused_body(family, scheme, is_open)
         except _NotInlinable:
             body = None
+    parallel = parallel and body is not None and not is_open
+    if parallel:  # every fused loop writes only its own element (the faces' loop, then the cells')
+        body = [line.replace("for i in range(n):", "for i in prange(n):") for line in body]
     lines = [
         "import numpy as np",
-        "from numba import njit",
+        "from numba import njit, prange" if parallel else "from numba import njit",
         "from granpde import closures as _c, stencils as _s" + (", boundary as _b" if is_open else ""),
         "",
         f"N_EXTRA = {2 if is_open else 0}  # state columns after the cells (granpde.boundary)",
         "",
         "",
-        "@njit(cache=True)",
+        "@njit(cache=True, parallel=True)" if parallel else "@njit(cache=True)",
         "def _cells(u, prm, mult, dz):" if is_open else "def rhs_local(u, prm, mult, dz):",
         '    """du/dt without the forcing (the forcing may couple the whole domain)."""',
         "    n = u.shape[1]",
@@ -560,10 +566,12 @@ def load_companion(model, prefix: str, names: str, name: str):
     return load_generated(f"{prefix}_{kernel.rsplit('_', 1)[-1]}_{key}", src)
 
 
-def compile_kernels(family: closures.Family, scheme: str, boundary: str = "periodic"):
+def compile_kernels(family: closures.Family, scheme: str, boundary: str = "periodic", parallel: bool = False):
     """The generated kernel module of a family: ``rhs(u, prm, mult, dz)`` and
     the fixed-step loops and the admissibility check of ``templates/stepper.py``,
-    compiled once and cached on disk.  ``boundary``: ``domain.boundary``."""
-    src = _rhs_source(family, scheme, boundary) + "".join(template(name) for name in KERNEL_TEMPLATES)
+    compiled once and cached on disk.  ``boundary``: ``domain.boundary``.
+    ``parallel``: a second module whose fused ``rhs_local`` runs its loops on
+    numba's threads (``solver.threads > 1``; :func:`_rhs_source`)."""
+    src = _rhs_source(family, scheme, boundary, parallel=parallel) + "".join(template(name) for name in KERNEL_TEMPLATES)
     key = hashlib.sha1((src + _source_hash()).encode()).hexdigest()[:16]
     return load_generated(f"granpde_rhs_{key}", src)

@@ -234,6 +234,9 @@ PARAMETERS: dict[str, dict[str, Param]] = {
                             "perturbation (each field's scale 1, v_0, c_0 times atol + rtol A, A the rms perturbation of the uniform "
                             "state in those scales: the pattern resolved to rtol of its own size, also while it grows from noise)", _C,
                             ERROR_NORMS),
+        "threads": Param(1, "1", "rodas4/rodas5p: numba threads inside one run (the banded system in as many parts, factored "
+                         "and solved in parallel; the fused rhs and the stage sums on the threads). 1: serial (a sweep runs one "
+                         "run per core); > 1 changes the results in the rounding (another separator)", _I, check=_positive),
     },
     "output": {
         "t_end": Param(0.05, "s", "end time of the run", check=_positive),

@@ -156,3 +156,37 @@ def test_solves_that_skip_negligible_schur_runs_agree_with_dense():
         r = rng.standard_normal(nf * n)
         x = solve(r)
         np.testing.assert_allclose(x, np.linalg.solve(M, r), rtol=0, atol=1e-12 * np.abs(x).max())
+
+
+@pytest.mark.slow  # compiles factor_parts / solve_parts (numba parallel), which no default test needs
+@pytest.mark.parametrize("nf,n,w", [(3, 40, 2), (2, 31, 1), (3, 600, 2)])
+def test_parts_solve_like_dense(nf, n, w):
+    """B in two independent parts (solver.threads = 2): the cells at the cut join the separator, no entry of
+    B joins the parts, and the solves agree with the dense ones, with pivoting (shift 0.3) and with Schur
+    columns that decay below 1e-30 of their largest (n = 600, shift 50: cut off and skipped)."""
+    rng = np.random.default_rng(n + 1)
+    p, data = random_values(periodic_pattern(nf, n, w), rng)
+    one, two = BandedSystem(p, (nf, n)), BandedSystem(p, (nf, n), parts=2)
+    assert two.parts == 2 and two.rank == one.rank + w * nf and two.plo.size == 3
+    assert list(two.sgrp) == [0, one.rank, two.rank]  # the corner's group, the cut's group
+    for shift in (0.3, 50.0):
+        M = shift * np.eye(nf * n) - dense(p, data)
+        solve = two.factor(shift, data)
+        assert (two.ipiv[: two.plo[1]] != np.arange(two.plo[1])).any() or shift > 1  # rows were swapped
+        for _ in range(2):
+            r = rng.standard_normal(nf * n)
+            x = solve(r)
+            tol = 1e-10 * np.abs(x).max() * (np.linalg.cond(M) if shift < 1 else 1.0)
+            np.testing.assert_allclose(x, np.linalg.solve(M, r), rtol=0, atol=tol)
+            np.testing.assert_allclose(x, one.factor(shift, data)(r), rtol=0, atol=tol)
+            solve = two.factor(shift, data)
+        if n == 600 and shift > 1:
+            run = two.Zr[:, :, 1] - two.Zr[:, :, 0]
+            assert (run > (two.plo[1] - two.plo[0]) // 2).all()  # most of every column is cut off and skipped
+
+
+@pytest.mark.slow
+def test_parts_refused_when_the_band_is_too_short():
+    p = periodic_pattern(3, 12, 2)
+    with pytest.raises(ValueError, match="independent bands"):
+        BandedSystem(p, (3, 12), parts=2)

@@ -98,3 +98,24 @@ def test_inlined_constants_keep_their_sign_and_precedence():
     assert not lines
     u = np.array([[3.0]])
     assert eval(expr, {"u": u, "i": 0}) == NEGATIVE**2 + 3.0**NEGATIVE - NEGATIVE * 2
+
+
+@pytest.mark.slow  # compiles the parallel kernel module (solver.threads > 1)
+@pytest.mark.parametrize("scene", ["paper", "plug_train"])
+def test_parallel_rhs_is_the_serial_one_bit_for_bit(scene):
+    """The fused loops as prange loops (solver.threads > 1): the same arithmetic per element, the same bits."""
+    from granpde.kernels import compile_kernels
+
+    name, overrides = SCENES[scene]
+    model = GranularFlowPDE(load_case(CASES / name, {**overrides, "domain.points": 200}))
+    par = compile_kernels(model.family, model.scheme, model.boundary, parallel=True)
+    assert par.__name__ != model.kernels.__name__ and "prange(n)" in open(par.__file__).read()
+    u = model.initial_data()
+    rng = np.random.default_rng(2)
+    u *= 1.0 + 1e-2 * rng.standard_normal(u.shape)
+    u[closures.I_V, :70] *= -1.0
+    for fn in ("rhs_local", "rhs"):
+        a = getattr(model.kernels, fn)(u, model.prm, model.mult, model.dz)
+        b = getattr(par, fn)(u, model.prm, model.mult, model.dz)
+        assert np.array_equal(a, b), (fn, np.abs(a - b).max())
+    assert not np.array_equal(par.rhs_local(u[:, ::-1].copy(), model.prm, model.mult, model.dz), a)

@@ -416,3 +416,34 @@ def test_keep_heap_is_idempotent():
     first = keep_heap()
     assert isinstance(first, bool)
     assert keep_heap() is first
+
+
+@pytest.mark.slow  # compiles the parallel try, rhs and banded parts
+def test_threads_split_the_band_and_agree_with_one_thread():
+    """solver.threads = 2: the banded system in two parts, the parallel try; the steps of the compiled try are
+    the Python step's with the same parts, and the result is one thread's to rounding (another separator)."""
+    case = plug_case(points=96, **{"output.t_end": 0.05, "output.interval": 0.05})
+    model = GranularFlowPDE(case)
+    out = {}
+    for threads, compiled in ((1, True), (2, True), (2, False)):
+        solver = RosenbrockSolver(model, rtol=1e-7, atol=1e-10, compiled=compiled, method="rodas5p",
+                                  error_norm="perturbation", threads=threads)
+        res = pde.Controller(solver, t_range=(0.0, case.output.t_end), tracker=None).run(model.initial_state(), dt=1.0)
+        out[threads, compiled] = (np.array(res.data), dict(solver.info))
+    (u1, i1), (u2, i2), (u2p, i2p) = out[1, True], out[2, True], out[2, False]
+    assert (i1["banded_parts"], i2["banded_parts"], i2p["banded_parts"]) == (1, 2, 2)
+    assert i2["compiled_step"] and not i2p["compiled_step"]
+    assert (i2["steps"], i2["rejected"]) == (i2p["steps"], i2p["rejected"])
+    assert np.abs(u2 - u2p).max() <= 1e-12 * np.abs(u2).max()
+    assert 0 < np.abs(u2 - u1).max() <= 1e-10 * np.abs(u1).max()
+
+
+def test_threads_is_a_solver_parameter():
+    from granpde.case import CaseError
+
+    assert load_case(CASES / "plug_train.toml").solver.threads == 1
+    assert load_case(CASES / "plug_train.toml", {"solver.threads": 2}).solver.threads == 2
+    with pytest.raises(CaseError, match="solver.threads"):
+        load_case(CASES / "plug_train.toml", {"solver.threads": 0})
+    with pytest.raises(ValueError, match="threads"):
+        RosenbrockSolver(GranularFlowPDE(plug_case()), threads=0)

@@ -115,7 +115,7 @@ def _rosenbrock(method):
     def build(model, case):
         s = case.solver
         return RosenbrockSolver(model, rtol=s.rtol, atol=s.atol, jacobian=s.jacobian, method=method,
-                                error_norm=s.error_norm)
+                                error_norm=s.error_norm, threads=s.threads)
 
     return build
 

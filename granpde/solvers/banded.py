@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
+from numba import njit, prange
 
 
 @njit(cache=True)
@@ -224,14 +224,15 @@ def band_solve_many(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b):
 
 @njit(cache=True)
 def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_row, E_col, F_row, F_col, kl, ku, Zr,
-                  Lc, Uc, fptr, frow, fval):
+                  Lc, Uc, fptr, frow, fval, plo, sgrp):
     """Scatter ``shift I - J`` (J's CSC values ``data``) into B, E, F, G; LU of B; Schur complement.
 
     ``kind[p]``: 0 band (``pos`` a flat index of ``ab``), 1 E, 2 F (``pos``
     the entry's slot), 3 G (``pos`` = row * s + col).  Returns the first
     zero pivot of B or -1.  ``Zr[k] = (lo, hi)``: Z[k, lo:hi] is zero
     (:func:`_negligible_run`), which :func:`solve_system` skips.  ``Lc``, ``Uc``, ``fptr``,
-    ``frow``, ``fval``: B's factors for the solves (:func:`band_lu_compact`).
+    ``frow``, ``fval``: B's factors for the solves (:func:`band_lu_compact`).  ``plo``, ``sgrp``: unused
+    here (one part); the signature of :func:`factor_parts`, so that the compiled try calls either.
     """
     ab[:] = 0.0
     G[:] = 0.0
@@ -316,8 +317,10 @@ def _negligible_run(z):
 
 
 @njit(cache=True)
-def solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr):
-    """x = M^{-1} r with the factors of :func:`factor_system`; r and x in the state's (field-major) order."""
+def solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr, plo):
+    """x = M^{-1} r with the factors of :func:`factor_system`; r and x in the state's (field-major) order.
+
+    ``plo`` unused (one part; the signature of :func:`solve_parts`)."""
     nb = Lc.shape[0]
     s = Sinv.shape[0]
     y = np.empty(nb)
@@ -355,6 +358,224 @@ def solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z,
     return x
 
 
+
+# ------------------------------------------------------------ parts (solver.threads)
+# B split into independent bands ("parts") by taking a few more unknowns into the separator (the
+# cells at each cut): the parts' LUs, their Schur columns and their solves are independent, run
+# in parallel (numba prange; compiled only when called, i.e. for solver.threads > 1).  One part is
+# the functions above, unchanged.
+@njit(cache=True)
+def _schur_columns(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b, grp, first, last):
+    """:func:`band_solve_many` for one part's rows ``b`` (m, s) of the Schur columns B^{-1} E, a column group at a time.
+
+    Group g is the columns ``grp[g]:grp[g + 1]`` (the unknowns of one cut or corner), nonzero on
+    entry only in rows ``first[g] .. last[g]`` (``first[g] >= m``: none).  Entries below ``max(TINY,
+    NEGLIGIBLE big)`` (big: the largest magnitude of that column so far) are set to zero as they
+    are reached.  A part's columns are nonzero near the end of the part next to their cut and decay
+    away from it, so each pass works on a group only from its first row to where its last live
+    (not all-zero) row reaches, instead of carrying the negligible middle through the whole part
+    (the change is below 1e-30 of the column's largest entry, as for the negligible run of
+    :func:`_negligible_run`, which the solves skip anyway).
+    """
+    m = Lc.shape[0]
+    big = np.zeros(b.shape[1])
+    for g in range(grp.size - 1):
+        c0, c1 = grp[g], grp[g + 1]
+        if first[g] >= m:
+            continue
+        start = first[g]
+        for j in range(max(0, start - kl), start):  # a row swap may bring a nonzero row up
+            if ipiv[j] >= first[g]:
+                start = j
+                break
+        reach = last[g]  # no row below this one can be nonzero yet
+        j = start
+        while j < m and j <= reach:
+            p = ipiv[j]
+            if p != j:
+                for c in range(c0, c1):
+                    t = b[p, c]
+                    b[p, c] = b[j, c]
+                    b[j, c] = t
+                reach = max(reach, p)
+            live = False
+            for c in range(c0, c1):
+                a = abs(b[j, c])
+                if a > big[c]:
+                    big[c] = a
+                if a < TINY or a < NEGLIGIBLE * big[c]:
+                    b[j, c] = 0.0
+                else:
+                    live = True
+            if live:
+                lm = min(kl, m - 1 - j)
+                for i in range(lm):
+                    a = Lc[j, i]
+                    if a != 0.0:
+                        for c in range(c0, c1):
+                            b[j + 1 + i, c] -= a * b[j, c]
+                reach = max(reach, j + lm)
+            j += 1
+        lowest = start  # no row above this one can be nonzero yet
+        j = min(reach, m - 1)
+        while j >= 0 and j >= lowest:
+            inv = 1.0 / Uc[j, ku]
+            live = False
+            for c in range(c0, c1):
+                x = b[j, c] * inv
+                a = abs(x)
+                if a > big[c]:
+                    big[c] = a
+                if a < TINY or a < NEGLIGIBLE * big[c]:
+                    x = 0.0
+                else:
+                    live = True
+                b[j, c] = x
+            if live:
+                for q in range(fptr[j], fptr[j + 1]):
+                    a = fval[q]
+                    i = frow[q]
+                    lowest = min(lowest, i)
+                    for c in range(c0, c1):
+                        b[i, c] -= a * b[j, c]
+                for i in range(max(0, j - ku), j):
+                    a = Uc[j, ku + i - j]
+                    if a != 0.0:
+                        for c in range(c0, c1):
+                            b[i, c] -= a * b[j, c]
+                lowest = min(lowest, max(0, j - ku))
+            j -= 1
+
+
+@njit(cache=True)
+def _all_zero(z):
+    for i in range(z.size):
+        if z[i] != 0.0:
+            return False
+    return True
+
+
+@njit(cache=True, parallel=True)
+def factor_parts(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_row, E_col, F_row, F_col, kl, ku, Zr,
+                 Lc, Uc, fptr, frow, fval, plo, sgrp):
+    """:func:`factor_system` for B made of independent parts (rows ``plo[p]:plo[p + 1]``), in parallel.
+
+    Part p's factors are the rows of its part of ``Lc``, ``Uc``, ``ipiv`` (pivot rows counted from
+    the part's start), ``fptr[plo[p] + p : plo[p + 1] + p + 1]`` and ``frow``, ``fval`` from
+    ``kl plo[p]`` (the fill-in's rows counted from the part's start).  ``Zr[p, k] = (lo, hi)``:
+    Z[k, lo:hi] (within part p) is zero.  The Schur columns by :func:`_schur_columns` with the
+    column groups ``sgrp``.  Returns the first zero pivot of B or -1.
+    """
+    nb, ldab = ab.shape
+    P = plo.size - 1
+    s = G.shape[0]
+    for i in prange(nb):
+        for q in range(ldab):
+            ab[i, q] = 0.0
+    G[:] = 0.0
+    flat = ab.reshape(ab.size)
+    gflat = G.reshape(G.size)
+    for p in prange(data.size):  # every entry has its own slot
+        k = kind[p]
+        if k == 0:
+            flat[pos[p]] = -data[p]
+        elif k == 1:
+            E_val[pos[p]] = -data[p]
+        elif k == 2:
+            F_val[pos[p]] = -data[p]
+        else:
+            gflat[pos[p]] = -data[p]
+    for i in range(nb):
+        flat[i * ldab + kl + ku] += shift
+    for k in range(s):
+        G[k, k] += shift
+    cols = np.empty((nb, s))
+    bads = np.full(P, -1, dtype=np.int64)
+    for p in prange(P):
+        lo, hi = plo[p], plo[p + 1]
+        bad = band_lu_compact(ab[lo:hi], kl, ku, ipiv[lo:hi], Lc[lo:hi], Uc[lo:hi], fptr[lo + p:hi + p + 1],
+                              frow[kl * lo:kl * hi], fval[kl * lo:kl * hi])
+        if bad >= 0:
+            bads[p] = lo + bad
+        for i in range(lo, hi):
+            for k in range(s):
+                cols[i, k] = 0.0
+    for p in range(P):
+        if bads[p] >= 0:
+            return bads[p]
+    for e in range(E_row.size):
+        cols[E_row[e], E_col[e]] = E_val[e]
+    ng = sgrp.size - 1
+    first = np.full((P, ng), nb, dtype=np.int64)  # the rows of E's entries per part and column group (local)
+    last = np.full((P, ng), -1, dtype=np.int64)
+    for e in range(E_row.size):
+        i = E_row[e]
+        p = np.searchsorted(plo, i, side="right") - 1
+        g = np.searchsorted(sgrp, E_col[e], side="right") - 1
+        first[p, g] = min(first[p, g], i - plo[p])
+        last[p, g] = max(last[p, g], i - plo[p])
+    for p in prange(P):
+        lo, hi = plo[p], plo[p + 1]
+        _schur_columns(Lc[lo:hi], Uc[lo:hi], kl, ku, ipiv[lo:hi], fptr[lo + p:hi + p + 1], frow[kl * lo:kl * hi],
+                       fval[kl * lo:kl * hi], cols[lo:hi], sgrp, first[p], last[p])
+        for k in range(s):
+            for i in range(lo, hi):
+                Z[k, i] = cols[i, k]
+            rlo, rhi = _negligible_run(Z[k, lo:hi])
+            if rhi == 0 and _all_zero(Z[k, lo:hi]):  # a column that does not reach this part
+                rlo, rhi = 0, hi - lo
+            Zr[p, k, 0], Zr[p, k, 1] = lo + rlo, lo + rhi
+            for i in range(lo + rlo, lo + rhi):
+                Z[k, i] = 0.0
+                cols[i, k] = 0.0
+    S = G.copy()
+    for e in range(F_row.size):
+        for k in range(s):
+            S[F_row[e], k] -= F_val[e] * cols[F_col[e], k]
+    Sinv[:] = np.linalg.inv(S)
+    return -1
+
+
+@njit(cache=True, parallel=True)
+def solve_parts(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr, plo):
+    """:func:`solve_system` with the factors of :func:`factor_parts`, the parts in parallel."""
+    nb = Lc.shape[0]
+    s = Sinv.shape[0]
+    P = plo.size - 1
+    y = np.empty(nb)
+    for i in prange(nb):
+        y[i] = r[band_index[i]]
+    for p in prange(P):
+        lo, hi = plo[p], plo[p + 1]
+        compact_solve(Lc[lo:hi], Uc[lo:hi], kl, ku, ipiv[lo:hi], fptr[lo + p:hi + p + 1], frow[kl * lo:kl * hi],
+                      fval[kl * lo:kl * hi], y[lo:hi])
+    x = np.empty(r.size)
+    w = np.empty(s)
+    for k in range(s):
+        w[k] = r[sep_index[k]]
+    for e in range(F_row.size):
+        w[F_row[e]] -= F_val[e] * y[F_col[e]]
+    xs = np.empty(s)
+    for k in range(s):
+        t = 0.0
+        for q in range(s):
+            t += Sinv[k, q] * w[q]
+        xs[k] = t
+        x[sep_index[k]] = t
+    for p in prange(P):
+        lo, hi = plo[p], plo[p + 1]
+        for k in range(s):
+            c = xs[k]
+            zk = Z[k]
+            for i in range(lo, Zr[p, k, 0]):
+                y[i] -= zk[i] * c
+            for i in range(Zr[p, k, 1], hi):
+                y[i] -= zk[i] * c
+    for i in prange(nb):
+        x[band_index[i]] = y[i]
+    return x
+
+
 def _cover(ri, ci, limit):
     """Greedy vertex cover of the entries (ri, ci) (off the diagonal): unknowns to take out of the band."""
     keep = ri != ci
@@ -382,6 +603,12 @@ class BandedSystem:
     max_rank : int
         Refuse (``ValueError``) a pattern that needs a larger separator (not a
         narrow band: spectral schemes, filters).
+    parts : int
+        Split B into this many independent bands (1: the functions
+        :func:`factor_system`, :func:`solve_system`): the separator also takes
+        the cells at ``parts - 1`` equally spaced cuts (as many cells as the
+        stencil reaches), and :func:`factor_parts`, :func:`solve_parts`
+        factor and solve the parts in parallel (``solver.threads``).
 
     Attributes
     ----------
@@ -389,9 +616,13 @@ class BandedSystem:
         Band half-widths of B.
     rank : int
         Size of the separator S.
+    plo : ndarray (parts + 1,)
+        Part p is B's rows ``plo[p]:plo[p + 1]``.
+    sgrp : ndarray
+        Column groups of the separator (one per cut or corner), :func:`_schur_columns`.
     """
 
-    def __init__(self, pattern, shape, max_rank: int = 64):
+    def __init__(self, pattern, shape, max_rank: int = 64, parts: int = 1):
         nf, n = shape
         m = nf * n
         csc = sp.csc_matrix(pattern)
@@ -416,6 +647,13 @@ class BandedSystem:
         if best is None:
             raise ValueError(f"not a narrow band: no band with a separator of <= {max_rank} unknowns")
         _, bw, sep = best
+        parts = int(parts)
+        if parts > 1:
+            reach = (bw + 1) // nf - 1  # cells
+            cuts = [nf * (k * n // parts + c) + f for k in range(1, parts) for c in range(reach) for f in range(nf)]
+            sep = np.union1d(sep, np.array(cuts, dtype=np.int64)).astype(np.int64)
+            if sep.size > max_rank:
+                raise ValueError(f"{parts} parts need a separator of {sep.size} > {max_rank} unknowns")
         self.kl = self.ku = kl = ku = int(bw)
         self.rank = s = sep.size
         ldab = 2 * kl + ku + 1
@@ -434,6 +672,19 @@ class BandedSystem:
         pos[f] = np.arange(int(f.sum()))
         pos[g] = spos[ri[g]] * s + spos[ci[g]]
         self.kind, self.pos = kind, pos
+        nb = m - s
+        # the parts: B's rows between two cuts; no entry of B may join two of them
+        if parts > 1:
+            first = [int(bpos[nf * (k * n // parts + reach)]) for k in range(1, parts)]
+            self.plo = np.array([0, *first, nb], dtype=np.int64)
+            part = np.searchsorted(self.plo, np.arange(nb), side="right") - 1
+            if np.any(np.diff(self.plo) <= 2 * bw) or np.any(part[bpos[ri[b]]] != part[bpos[ci[b]]]):
+                raise ValueError(f"the pattern does not split into {parts} independent bands")
+        else:
+            self.plo = np.array([0, nb], dtype=np.int64)
+        self.parts = parts
+        gaps = np.flatnonzero(np.diff(sep) > 1) + 1
+        self.sgrp = np.array([0, *gaps, s], dtype=np.int64)
         self.E_row, self.E_col = bpos[ri[e]].astype(np.int64), spos[ci[e]].astype(np.int64)
         self.F_row, self.F_col = spos[ri[f]].astype(np.int64), bpos[ci[f]].astype(np.int64)
         self.E_val, self.F_val = np.zeros(int(e.sum())), np.zeros(int(f.sum()))
@@ -445,9 +696,9 @@ class BandedSystem:
         self.G = np.zeros((s, s))
         self.Z = np.zeros((s, m - s))
         self.Sinv = np.zeros((s, s))
-        self.Zr = np.zeros((s, 2), dtype=np.int64)
+        self.Zr = np.zeros((s, 2) if parts == 1 else (parts, s, 2), dtype=np.int64)
         self.Lc, self.Uc = np.zeros((m - s, kl)), np.zeros((m - s, ku + 1))
-        self.fptr = np.zeros(m - s + 1, dtype=np.int64)
+        self.fptr = np.zeros(m - s + parts, dtype=np.int64)
         self.frow, self.fval = np.zeros((m - s) * kl, dtype=np.int64), np.zeros((m - s) * kl)
 
     def copy(self) -> BandedSystem:
@@ -460,13 +711,16 @@ class BandedSystem:
 
     def factor(self, shift: float, data: np.ndarray):
         """Factor ``shift I - J`` (J's CSC values ``data``); returns ``solve(r)``, valid until the next call."""
-        bad = factor_system(data, float(shift), self.pos, self.kind, self.ab, self.ipiv, self.E_val,
-                            self.F_val, self.G, self.Z, self.Sinv, self.E_row, self.E_col, self.F_row, self.F_col,
-                            self.kl, self.ku, self.Zr, self.Lc, self.Uc, self.fptr, self.frow, self.fval)
+        fn = factor_system if self.parts == 1 else factor_parts
+        bad = fn(data, float(shift), self.pos, self.kind, self.ab, self.ipiv, self.E_val,
+                 self.F_val, self.G, self.Z, self.Sinv, self.E_row, self.E_col, self.F_row, self.F_col,
+                 self.kl, self.ku, self.Zr, self.Lc, self.Uc, self.fptr, self.frow, self.fval, self.plo, self.sgrp)
         if bad >= 0:
             raise np.linalg.LinAlgError(f"singular matrix: zero pivot in row {bad} of the banded LU")
         return self.solve
 
     def solve(self, r: np.ndarray) -> np.ndarray:
-        return solve_system(self.Lc, self.Uc, self.kl, self.ku, self.ipiv, self.fptr, self.frow, self.fval, self.F_row, self.F_col, self.F_val, self.Z,
-                            self.Sinv, self.band_index, self.sep_index, np.ascontiguousarray(r, dtype=float), self.Zr)
+        fn = solve_system if self.parts == 1 else solve_parts
+        return fn(self.Lc, self.Uc, self.kl, self.ku, self.ipiv, self.fptr, self.frow, self.fval, self.F_row, self.F_col,
+                  self.F_val, self.Z, self.Sinv, self.band_index, self.sep_index, np.ascontiguousarray(r, dtype=float),
+                  self.Zr, self.plo)

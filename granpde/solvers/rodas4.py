@@ -75,7 +75,7 @@ from pathlib import Path
 import numpy as np
 from pde.solvers.base import SolverBase
 
-from ..kernels import load_generated, template
+from ..kernels import compile_kernels, load_generated, template
 from ..parameters import ERROR_NORMS
 from . import control as run_control
 from .checks import NonPhysicalState, describe_problem, state_summary
@@ -220,16 +220,31 @@ def rodas4_step(rhs, solve, u, f0, h, tab, K, inadmissible):
     return u_new, err, None
 
 
-def compiled_step_module(model):
+def parallel_kernels(model):
+    """The model's kernel module with the fused rhs on numba's threads (:func:`granpde.kernels.compile_kernels`)."""
+    return compile_kernels(model.family, model.scheme, model.boundary, parallel=True)
+
+
+def compiled_step_module(model, threads: int = 1):
     """The cached module of ``templates/rodas4.py`` (``rodas4_try``) for a model's kernel module.
 
     Like :func:`granpde.kernels.load_companion`, with the banded system's
     compiled factorisation and solve imported next to the kernels.
+    ``threads > 1``: the parallel variant (the parallel kernel module's rhs,
+    :func:`granpde.solvers.banded.factor_parts` and ``solve_parts``, the
+    stage sums in ``prange`` loops), a module of its own.
     """
-    kernel = model.kernels.__name__
-    src = ("import numpy as np\nfrom numba import njit\n"
-           f"from {kernel} import rhs, problem_code\n"
-           "from granpde.solvers.banded import factor_system, solve_system\n" + template("rodas4"))
+    if threads > 1:
+        kernel = parallel_kernels(model).__name__
+        head = ("import numpy as np\nfrom numba import njit, prange\nPARALLEL = True\n"
+                f"from {kernel} import rhs, problem_code\n"
+                "from granpde.solvers.banded import factor_parts as factor_system, solve_parts as solve_system\n")
+    else:
+        kernel = model.kernels.__name__
+        head = ("import numpy as np\nfrom numba import njit\nPARALLEL = False\nprange = range\n"
+                f"from {kernel} import rhs, problem_code\n"
+                "from granpde.solvers.banded import factor_system, solve_system\n")
+    src = head + template("rodas4")
     # numba does not see a change of the banded functions it calls from another file: hash their source too
     banded_src = (Path(__file__).parent / "banded.py").read_bytes()
     key = hashlib.sha1(src.encode() + banded_src).hexdigest()[:12]
@@ -248,7 +263,8 @@ class CompiledStep:
     def __init__(self, model, jac: SparseJacobian, tab: dict):
         if jac.banded is None:
             raise ValueError("the compiled RODAS4 step needs the banded linear system")
-        self.fn = compiled_step_module(model).rodas4_try
+        # a banded system in parts (solver.threads > 1): the parallel try
+        self.fn = compiled_step_module(model, jac.banded.parts).rodas4_try
         self.model, self.jac, self.tab = model, jac, tab
         self.K = np.empty((len(tab["M"]), int(np.prod(jac.shape))))
         self.empty = np.zeros(0)
@@ -266,7 +282,7 @@ class CompiledStep:
             u2, f0, float(h), tab["A"], tab["C"], tab["M"], tab["E"], tab["gamma"], float(rel), abs_f, jac.data,
             b.pos, b.kind, b.ab, b.ipiv, b.E_val, b.F_val, b.G, b.Z, b.Sinv, b.E_row, b.E_col, b.F_row, b.F_col,
             b.kl, b.ku, b.band_index, b.sep_index, g_arr, ev, self.K, u_new, m.prm, m.mult, m.dz, b.Zr,
-            b.Lc, b.Uc, b.fptr, b.frow, b.fval,
+            b.Lc, b.Uc, b.fptr, b.frow, b.fval, b.plo, b.sgrp,
         )
         if status == 2:
             raise np.linalg.LinAlgError("singular matrix: zero pivot in the banded LU of I/(h gamma) - J")
@@ -394,6 +410,14 @@ class RosenbrockSolver(SolverBase):
         Step control (default); ``False``: fixed steps of the ``dt`` given to
         :meth:`make_stepper` (for convergence studies), the last one shortened
         to hit each output time.
+    threads : int
+        numba threads inside one run (``solver.threads``; default 1: the
+        serial code, nothing parallel compiled).  ``> 1``: the banded system
+        in as many independent parts (:class:`granpde.solvers.banded.BandedSystem`),
+        factored and solved in parallel, the fused rhs's loops and the stage
+        sums on the threads.  The results differ from one thread's in the
+        rounding (another separator), not with the number of threads numba
+        actually runs.
 
     Notes
     -----
@@ -411,7 +435,7 @@ class RosenbrockSolver(SolverBase):
 
     def __init__(self, pde, rtol: float = 1e-6, atol: float = 1e-9, adaptive: bool = True,
                  jacobian: str = "auto", compiled: bool = True, method: str = "rodas4", error_norm: str = "state",
-                 **kwargs):
+                 threads: int = 1, **kwargs):
         super().__init__(pde, backend="numba")
         if jacobian not in ("auto", "analytic", "forward", "central"):
             raise ValueError(f"jacobian must be 'auto', 'analytic', 'forward' or 'central', not {jacobian!r}")
@@ -427,6 +451,20 @@ class RosenbrockSolver(SolverBase):
         self.name = method
         self.error_norm = error_norm
         self.tableau = TABLEAUS[method]
+        self.threads = int(threads)
+        if self.threads < 1:
+            raise ValueError(f"threads must be >= 1, not {threads!r}")
+
+    def _jacobian(self):
+        """The SparseJacobian, in ``threads`` parts; sets numba's thread count for ``threads > 1``
+        (the kernels to call: the parallel module then)."""
+        model = self.pde
+        if self.threads == 1:
+            return SparseJacobian(model, method=self.jacobian), model.kernels
+        import numba
+
+        numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+        return SparseJacobian(model, method=self.jacobian, parts=self.threads), parallel_kernels(model)
 
     def _controller(self, shape, dt=None):
         tab = self.tableau
@@ -439,12 +477,12 @@ class RosenbrockSolver(SolverBase):
         Jacobian kernel and the linear solver (for the run layer's set-up, :mod:`granpde.solvers.control`)."""
         model = self.pde
         u = np.ascontiguousarray(data, dtype=float)
-        jac = SparseJacobian(model, method=self.jacobian)
-        f0, f_loc = model.kernels.rhs_split(u, model.prm, model.mult, model.dz)
+        jac, kern = self._jacobian()
+        f0, f_loc = kern.rhs_split(u, model.prm, model.mult, model.dz)
         jac.evaluate(u)
         g = jac.forcing_row(u.ravel(), None, f_loc)
         jac.solver(1.0 / (1e-6 * self.tableau["gamma"]), g)(np.asarray(f0, dtype=float).ravel())
-        model.kernels.problem_code(u, model.prm)
+        kern.problem_code(u, model.prm)
         if self.compiled and jac.banded is not None:
             tol = self._controller(jac.shape).tolerances(u.ravel())
             CompiledStep(model, jac, self.tableau)(u.ravel(), np.asarray(f0).ravel(), 1e-9, g, tol)
@@ -452,15 +490,15 @@ class RosenbrockSolver(SolverBase):
     def make_stepper(self, state, dt=None):
         model = self.pde
         keep_heap()  # the step's temporaries would otherwise be trimmed from the heap and faulted back in
-        jac = SparseJacobian(model, method=self.jacobian)
+        jac, kern = self._jacobian()
         tab = self.tableau
         gam = tab["gamma"]
-        kern = model.kernels
         prm, mult, dz = model.prm, model.mult, model.dz
         shape = jac.shape
         self.info.update(steps=0, rejected=0, jacobians=0, factorisations=0, dt_adaptive=self.adaptive,
                          stochastic=False, method=self.method, rtol=self.rtol, atol=self.atol, jacobian=jac.method,
-                         jacobian_colours=jac.n_colours, linear_solver="banded" if jac.banded is not None else "superlu")
+                         jacobian_colours=jac.n_colours, linear_solver="banded" if jac.banded is not None else "superlu",
+                         threads=self.threads, banded_parts=jac.banded.parts if jac.banded is not None else 0)
         # the compiled try (factorisation, stages, error norm in one call) where the system is banded
         fast = CompiledStep(model, jac, tab) if self.compiled and jac.banded is not None else None
         self.info["compiled_step"] = fast is not None

@@ -304,17 +304,21 @@ def _positions(model, shape, pattern):
     return _per_model(_POSITIONS, model, shape, lambda: block_layout(pattern, shape))
 
 
-def _layout(model, shape):
+def _layout(model, shape, parts=1):
     """(pattern, banded layout or None, SuperLU layout or None) of a model's J_loc, kept per process.
 
     The structure depends only on the generated kernel module (the enabled
     terms and the scheme) and the grid, so repeated solves of one scene
     (a sweep, the benchmark) build it once.
     """
-    key = (model.kernels.__name__, shape)
+    key = (model.kernels.__name__, shape, parts)
     if key in _LAYOUTS:
         return _LAYOUTS[key]
     nf, n = shape
+    if parts > 1:  # the banded layout split into parts (ValueError when it does not split)
+        pattern = _layout(model, shape)[0]
+        _LAYOUTS[key] = (pattern, BandedSystem(pattern, shape, max_rank=max(64, nf * n // 8), parts=parts), None)
+        return _LAYOUTS[key]
     pattern = sp.csc_matrix(jacobian_sparsity(model, forcing=False) + sp.identity(nf * n))
     pattern.sort_indices()
     # The LU works on the cell-major ordering (all fields of cell 0, then
@@ -324,7 +328,7 @@ def _layout(model, shape):
     # that are not narrow bands (spectral schemes, filters) keep SuperLU,
     # which on the cell-major ordering without column reordering fills least.
     try:
-        banded, lu = BandedSystem(pattern, shape, max_rank=max(64, nf * n // 8)), None
+        banded, lu = BandedSystem(pattern, shape, max_rank=max(64, nf * n // 8), parts=parts), None
     except ValueError:
         banded = None
         perm = np.arange(nf * n).reshape(nf, n).T.ravel()
@@ -362,13 +366,17 @@ class SparseJacobian:
         a few rhs evaluations); ``"auto"``: analytic where
         :func:`granpde.jacobian.supported`, else forward differences.
 
+    parts : int
+        The banded system's independent parts (:class:`granpde.solvers.banded.BandedSystem`;
+        ``solver.threads``); patterns that do not split keep one.
+
     Attributes
     ----------
     method : str
         The method in use (``"analytic"``, ``"forward"`` or ``"central"``).
     """
 
-    def __init__(self, model, central: bool = True, method: str | None = None):
+    def __init__(self, model, central: bool = True, method: str | None = None, parts: int = 1):
         self.model = model
         if method is None:
             method = "central" if central else "forward"
@@ -386,6 +394,11 @@ class SparseJacobian:
         self.central = method == "central"
         self.shape = (nf, n)
         layout = _layout(model, self.shape)
+        if parts > 1 and layout[1] is not None:
+            try:
+                layout = _layout(model, self.shape, parts)
+            except ValueError:  # too small to split (the parts would overlap): one part
+                pass
         self.pattern, banded, lu = layout
         self.typical = np.repeat(np.abs(model.basic_state_scale()), n).astype(float)
         if method == "analytic":

@@ -4,7 +4,10 @@ Template: :func:`granpde.kernels.template` uses the text after the marker
 line, prefixed (:func:`granpde.solvers.rodas4.compiled_step_module`) with the
 imports of ``rhs`` and ``problem_code`` from the model's kernel module and of
 the banded system's ``factor_system`` and ``solve_system``
-(:mod:`granpde.solvers.banded`).  The lines above the marker only name, for
+(:mod:`granpde.solvers.banded`; with ``PARALLEL``, for ``solver.threads > 1``:
+the parallel kernel module's ``rhs`` and ``factor_parts``, ``solve_parts``
+under those names, and the stage sums as ``prange`` loops, which are plain
+loops without ``PARALLEL``).  The lines above the marker only name, for
 linters and editors, what the generated module provides.
 
 The scheme is that of :func:`granpde.solvers.rodas4.rodas4_step` (the
@@ -17,6 +20,8 @@ import numpy as np
 from numba import njit
 
 rhs = problem_code = factor_system = solve_system = None  # generated: the imports named above
+PARALLEL = False  # generated: solver.threads > 1 (then the banded functions are factor_parts, solve_parts)
+prange = range
 
 # --- template ---
 @njit(cache=True)
@@ -29,7 +34,7 @@ def _dot(a, b):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=PARALLEL)
 def _stage_sum(out, base, K, coef, div, i, js, cs):
     """out = base + sum_{j < i} (coef[j] / div) K[j], one entry at a time (one pass over out, not one per stage).
 
@@ -43,7 +48,7 @@ def _stage_sum(out, base, K, coef, div, i, js, cs):
             js[na] = j
             cs[na] = c
             na += 1
-    for q in range(out.size):
+    for q in prange(out.size):
         acc = base[q]
         for t in range(na):
             acc += cs[t] * K[js[t], q]
@@ -53,7 +58,7 @@ def _stage_sum(out, base, K, coef, div, i, js, cs):
 @njit(cache=True)
 def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv,
                E_row, E_col, F_row, F_col, kl, ku, band_index, sep_index, g, ev, K, u_new, prm, mult, dz, Zr,
-               Lc, Uc, fptr, frow, fval):
+               Lc, Uc, fptr, frow, fval, plo, sgrp):
     """One RODAS4 try of size h from u (n_fields, N) with J's CSC values ``data`` (banded layout).
 
     ``(I/(h gamma) - J_loc - e_v g^T) K_i = f(u + sum_j a_ij K_j) + sum_j (c_ij/h) K_j``
@@ -70,7 +75,7 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
     x0 = u.reshape(m)
     out = u_new.reshape(m)
     bad = factor_system(data, 1.0 / (h * gam), pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_row, E_col,
-                        F_row, F_col, kl, ku, Zr, Lc, Uc, fptr, frow, fval)
+                        F_row, F_col, kl, ku, Zr, Lc, Uc, fptr, frow, fval, plo, sgrp)
     if bad >= 0:
         return 2, 0.0
     held = g.size > 0
@@ -78,7 +83,7 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
     denom = 1.0
     if held:
         z = solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index,
-                         ev, Zr)
+                         ev, Zr, plo)
         denom = 1.0 - _dot(g, z)
     s = Mw.size
     Y = np.empty(m)
@@ -100,7 +105,7 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
                 return 1, 0.0
             _stage_sum(r, fi, K, C[i], h, i, js, cs)
         xs = solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index,
-                          r, Zr)
+                          r, Zr, plo)
         if held:
             w = _dot(g, xs) / denom
             for q in range(m):
