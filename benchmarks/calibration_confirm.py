@@ -16,6 +16,8 @@ Usage::
     granpde calibrate cases/calibration/table1.toml --train 1,3,6,8 --json > fit.json
     python benchmarks/calibration_confirm.py fit.json --dir DIR [--jobs t1_run01 ...]
     python benchmarks/calibration_confirm.py --table DIR
+    granpde sweep cases/sweeps/confirm_1368.toml -o SWEEP --workers 2     # the same 13 jobs on dask, 2048 points
+    python benchmarks/calibration_confirm.py fit.json --from-sweep SWEEP --dir DIR
 """
 
 from __future__ import annotations
@@ -54,8 +56,27 @@ def wall_share(ds, case, last: float = 1 / 3) -> float:
     return float(tau.mean() / (ph.grain_density * c.mean() * ph.gravity))
 
 
+def mode_history(ds, fraction: float = 0.5) -> dict:
+    """The dominant Fourier mode m(t) of c - <c> (plugs on the domain) and its rms amplitude A(t).
+
+    ``onset``: the first stored time at which A reaches ``fraction`` of its largest value, i.e. where
+    the linear growth gives way to saturation, and the plug count m there: the count the linear
+    selection predicts, before the train coarsens (the saturated count is the spectrum's over the last
+    third, ``plugs.summary``).
+    """
+    c = ds["c"].values
+    t = ds["time"].values
+    dc = c - c.mean(axis=1, keepdims=True)
+    amp = np.sqrt((dc**2).mean(axis=1))
+    spec = np.abs(np.fft.rfft(dc, axis=1))
+    m = spec[:, 1:].argmax(axis=1) + 1
+    i = int(np.argmax(amp >= fraction * amp.max()))
+    every = max(1, len(t) // 12)
+    return {"onset_time": float(t[i]), "onset_plug_count": int(m[i]), "final_mode": int(m[-1]),
+            "mode_history": [[float(t[j]), int(m[j]), float(amp[j])] for j in range(0, len(t), every)]}
+
+
 def run_job(calib, params: dict, name: str, spec, out: Path, length: float, points: int, t_end: float) -> dict:
-    from granpde.analysis import plugs, regime
     from granpde.run import RunStopped, simulate
 
     d, W, runs = spec
@@ -66,7 +87,6 @@ def run_job(calib, params: dict, name: str, spec, out: Path, length: float, poin
         "output.t_end": t_end, "output.interval": t_end / 200, "initial.noise_amplitude": 1e-3,
     }
     case = calib.base.with_overrides(over)
-    lin = regime.fastest(case)
     nc = out / f"{name}.nc"
     t0, c0 = time.perf_counter(), time.process_time()
     try:
@@ -74,12 +94,22 @@ def run_job(calib, params: dict, name: str, spec, out: Path, length: float, poin
         status = "complete"
     except RunStopped as err:
         ds, status = err.dataset, str(err)
+    return record(case, ds, status, name, spec, out, time.perf_counter() - t0, time.process_time() - c0)
+
+
+def record(case, ds, status: str, name: str, spec, out: Path, wall_s: float, cpu_s: float) -> dict:
+    """The job's result (linear mode, plug summary, wall share) written to ``out/name.json`` and printed."""
+    from granpde.analysis import plugs, regime
+
+    d, W, runs = spec
+    lin = regime.fastest(case)
+    length, points = case.domain.length_over_D, case.domain.points
     res = {
         "job": name, "grain_diameter": d, "mass_flow_rate": W, "table1_runs": runs, "status": status,
-        "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
+        "wall_s": wall_s, "cpu_s": cpu_s,
         "linear_lambda_over_D": lin["lambda_over_D"], "linear_celerity_over_v0": lin["celerity_over_v0"],
         "linear_growth": lin["growth"], "linear_plug_count": length / lin["lambda_over_D"],
-        "length_over_D": length, "points": points,
+        "length_over_D": length, "points": points, "dense_viscosity_exponent": case.physics.dense_viscosity_exponent,
     }
     if ds is not None and ds.sizes["time"] >= 6:
         s = plugs.summary(ds)
@@ -89,6 +119,9 @@ def run_job(calib, params: dict, name: str, spec, out: Path, length: float, poin
         count = length / s["wavelength_over_D"] if s["wavelength_over_D"] else math.nan
         res["plug_count"] = count
         res["within_one_plug"] = bool(abs(count - res["linear_plug_count"]) <= 1.0)
+        hist = mode_history(ds)
+        res.update(hist)
+        res["onset_within_one_plug"] = bool(abs(hist["onset_plug_count"] - res["linear_plug_count"]) <= 1.0)
         res["same_celerity_sign"] = bool(np.sign(s["celerity_over_v0"]) == np.sign(lin["celerity_over_v0"]))
         res["wall_share"] = wall_share(ds, case) if status == "complete" else None
         res["air_share"] = case.physics.air_weight_share
@@ -98,10 +131,39 @@ def run_job(calib, params: dict, name: str, spec, out: Path, length: float, poin
     return res
 
 
+def from_sweep(all_jobs: dict, sweep_dir: Path, out: Path) -> None:
+    """Summarise the kept runs of a ``granpde sweep`` (``keep.runs = true``) of these jobs' conditions.
+
+    Each ``DIR/runs/ID.nc`` is matched to its job by (d, W); the status and message are the sweep
+    record's (``DIR/runs/ID.json``), the times its ``timing`` (wall seconds of the run in its worker:
+    ``cpu_s`` is left NaN, the workers' CPU is the sweep process tree's).
+    """
+    from granpde.case import Case
+    from granpde.io import open_run
+
+    by_cond = {(round(d * 1e9), round(W * 1e9)): (name, spec) for name, spec in all_jobs.items() for d, W in [spec[:2]]}
+    for rec_path in sorted((sweep_dir / "runs").glob("*.json")):
+        rec = json.loads(rec_path.read_text())
+        nc = rec_path.with_suffix(".nc")
+        if not nc.exists():
+            print(f"{rec_path.name}: no run file ({rec.get('status')})")
+            continue
+        ds = open_run(nc)
+        case = Case(json.loads(ds.attrs["case_json"]), text=ds.attrs.get("case_text", ""), name=ds.attrs.get("case_name", "case"))
+        key = (round(case.physics.grain_diameter * 1e9), round(case.physics.mass_flow_rate * 1e9))
+        if key not in by_cond:
+            print(f"{nc.name}: d = {case.physics.grain_diameter:g} m, W = {case.physics.mass_flow_rate:g} kg/s is not a job")
+            continue
+        name, spec = by_cond[key]
+        status = "complete" if rec.get("status") == "complete" else f"{rec.get('status')}: {rec.get('message', '')}"
+        timing = rec.get("timing", {})
+        record(case, ds, status, name, spec, out, float(timing.get("run_s", math.nan)), math.nan)
+
+
 def table(out: Path) -> str:
     cols = ("job", "status", "table1_runs", "linear_lambda_over_D", "wavelength_over_D", "linear_plug_count", "plug_count",
-            "within_one_plug", "linear_celerity_over_v0", "celerity_over_v0", "same_celerity_sign", "saturated",
-            "plug_length_over_D", "bubble_length_over_D", "indicator_min", "indicator_max", "wall_share", "cpu_s")
+            "within_one_plug", "onset_time", "onset_plug_count", "onset_within_one_plug", "linear_celerity_over_v0", "celerity_over_v0", "same_celerity_sign", "saturated",
+            "plug_length_over_D", "bubble_length_over_D", "indicator_min", "indicator_max", "wall_share", "cpu_s", "wall_s")
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for f in sorted(out.glob("*.json")):
         r = json.loads(f.read_text())
@@ -127,6 +189,7 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=256)
     ap.add_argument("--t-end", type=float, default=4.0, help="s")
     ap.add_argument("--table", metavar="DIR")
+    ap.add_argument("--from-sweep", metavar="SWEEP_DIR", help="summarise a granpde sweep's kept runs (cases/sweeps/confirm_1368.toml) into --dir")
     args = ap.parse_args()
     if args.table:
         print(table(Path(args.table)))
@@ -141,6 +204,9 @@ def main() -> None:
         return
     out = Path(args.dir)
     out.mkdir(parents=True, exist_ok=True)
+    if args.from_sweep:
+        from_sweep(all_jobs, Path(args.from_sweep), out)
+        return
     for name in args.jobs or list(all_jobs):
         run_job(calib, fit["params"], name, all_jobs[name], out, args.length, args.points, args.t_end)
 
