@@ -487,6 +487,31 @@ def test_shipped_sweeps_are_valid(name):
         assert W[0] == pytest.approx(0.3e-3) and W[-1] == pytest.approx(6e-3) and spec.shape == (12, 2)
 
 
+def test_confirm_sweep_is_calibration_confirms_jobs():
+    """cases/sweeps/confirm_1368.toml runs the 13 conditions of benchmarks/calibration_confirm.py with the
+    constants of benchmarks/results/calibration_fit_1368.json (the run files are kept for --from-sweep)."""
+    import importlib.util
+
+    from granpde.analysis import calibrate as cal
+    from granpde.sweep import load_sweep
+
+    root = CASES.parent
+    spec_py = importlib.util.spec_from_file_location("calibration_confirm", root / "benchmarks" / "calibration_confirm.py")
+    cc = importlib.util.module_from_spec(spec_py)
+    spec_py.loader.exec_module(cc)
+    fit = json.loads((root / "benchmarks" / "results" / "calibration_fit_1368.json").read_text())
+    jobs = cc.jobs(cal.load_calibration(root / fit["calibration"]))
+    sweep = load_sweep(CASES / "sweeps" / "confirm_1368.toml")
+    points = sweep.points()
+    got = np.array(sorted((p.case.physics.grain_diameter, p.case.physics.mass_flow_rate) for p in points))
+    assert got.shape == (13, 2)
+    assert np.allclose(got, sorted(spec[:2] for spec in jobs.values()), rtol=1e-12, atol=0)
+    for p in points:
+        assert all(p.case.get(k) == v for k, v in fit["params"].items())
+        assert p.case.domain.length_over_D == 50.0 and p.case.initial.noise_amplitude == 1e-3
+    assert sweep.keep_runs
+
+
 @pytest.mark.slow
 def test_dask_jobqueue_slurm_job_script():
     """The SLURM cluster of docs/sweeps.md: its job script, written without a batch system."""
