@@ -431,7 +431,12 @@ def kernels_cached(case) -> bool:
     if case.solver.name in ROSENBROCK and case.solver.jacobian in ("auto", "analytic") and not supported(
             fam, case.numerics.scheme, case.domain.boundary, case.domain.points):
         # the analytic Jacobian (granpde.jacobian) instead of the coloured-difference companion
-        return found and any(cache.glob(f"{module_name(fam, case.numerics.scheme)}.jacobian_local-*.nbi"))
+        found = found and any(cache.glob(f"{module_name(fam, case.numerics.scheme)}.jacobian_local-*.nbi"))
+        if (fam.forcing_gradient is not None and case.domain.boundary == "periodic" and case.numerics.scheme != "spectral"
+                and case.closure.plug_length == "fixed"):
+            # and the compiled adaptive loop (granpde.solvers.rodas4.CompiledLoop) of a held forcing
+            found = found and any(cache.glob(f"granpde_rosloop_{module.__name__.rsplit('_', 1)[-1]}_*.nbi"))
+        return found
     if prefix is not None:
         found = found and any(cache.glob(f"{prefix}_{module.__name__.rsplit('_', 1)[-1]}_*.nbi"))
     return found

@@ -223,7 +223,8 @@ def test_without_the_hold_the_flux_drifts():
     """The same steps without :meth:`SparseJacobian.hold`: <c v> drifts by the local errors (so the hold does work)."""
     case = plug_case(points=64, **{"output.t_end": 0.2, "output.interval": 0.2})
     model = GranularFlowPDE(case)
-    solver = RosenbrockSolver(model, rtol=1e-5, atol=1e-8)
+    # the Python loop, whose hold is SparseJacobian.hold (the compiled loop's is checked by the test above)
+    solver = RosenbrockSolver(model, rtol=1e-5, atol=1e-8, compiled_loop=False)
     state = model.initial_state()
     flux0 = np.mean(state.data[2] * state.data[1])
     stepper = solver.make_stepper(state)
@@ -447,3 +448,45 @@ def test_threads_is_a_solver_parameter():
         load_case(CASES / "plug_train.toml", {"solver.threads": 0})
     with pytest.raises(ValueError, match="threads"):
         RosenbrockSolver(GranularFlowPDE(plug_case()), threads=0)
+
+
+@pytest.mark.parametrize("method,norm", [("rodas5p", "perturbation"), ("rodas4", "state")])
+def test_compiled_loop_is_the_python_loop(method, norm):
+    """The compiled adaptive loop (templates/rodas_loop.py: Jacobian, forcing row, tries, controller, hold)
+    takes the Python loop's steps and gives its states to the bit, rejections included (a first try of 1 s)."""
+    case = plug_case(points=48, **{"output.t_end": 0.05, "output.interval": 0.05})
+    model = GranularFlowPDE(case)
+    out = {}
+    for loop in (True, False):
+        solver = RosenbrockSolver(model, rtol=1e-7, atol=1e-10, method=method, error_norm=norm, compiled_loop=loop)
+        res = pde.Controller(solver, t_range=(0.0, case.output.t_end), tracker=None).run(model.initial_state(), dt=1.0)
+        out[loop] = (np.array(res.data), dict(solver.info))
+    (u1, i1), (u0, i0) = out[True], out[False]
+    assert i1["compiled_loop"] and not i0["compiled_loop"]
+    keys = ("steps", "rejected", "jacobians", "factorisations")
+    assert [i1[k] for k in keys] == [i0[k] for k in keys] and i1["rejected"] >= 1
+    assert np.array_equal(u1, u0)
+
+
+def test_compiled_loop_in_chunks_of_one_step_is_the_same():
+    """Chunked under a run control (one step per compiled call, polled in between) = one call per interval."""
+    from granpde.solvers import control
+
+    case = plug_case(points=48, **{"output.t_end": 0.05, "output.interval": 0.05})
+    model = GranularFlowPDE(case)
+    got = []
+    for ctl in (None, control.RunControl(chunk_seconds=1e-12)):
+        solver = RosenbrockSolver(model, rtol=1e-7, atol=1e-10, method="rodas5p", error_norm="perturbation")
+        state = model.initial_state()
+        stepper = solver.make_stepper(state)
+        if ctl is None:
+            stepper(state, 0.0, 0.05)
+        else:
+            polls = []
+            ctl.poll = lambda t=None, polls=polls: polls.append(t)
+            with control.active(ctl):
+                stepper(state, 0.0, 0.05)
+            assert len(polls) == solver.info["steps"]  # one step per call
+        got.append((state.data.copy(), solver.info["steps"]))
+    assert got[0][1] == got[1][1] >= 3
+    assert np.array_equal(got[0][0], got[1][0])

@@ -82,7 +82,8 @@ from .checks import NonPhysicalState, describe_problem, state_summary
 from .heap import keep_heap
 from .sparsity import SparseJacobian, perturbation_rms
 
-__all__ = ["RODAS4", "CompiledStep", "RosenbrockSolver", "StepController", "compiled_step_module", "rodas4_step"]
+__all__ = ["RODAS4", "CompiledLoop", "CompiledStep", "RosenbrockSolver", "StepController", "compiled_loop_module",
+           "compiled_step_module", "rodas4_step"]
 
 #: RODAS4 in the transformed form (Hairer & Wanner, ``rodas.f``): stage
 #: matrices A and C (strictly lower), weights M, error weights E, gamma.
@@ -291,6 +292,72 @@ class CompiledStep:
         return u_new.ravel(), err, None
 
 
+def compiled_loop_module(model, jac: SparseJacobian):
+    """The cached module of ``templates/rodas_loop.py`` (``rodas_advance``) for a model and its Jacobian.
+
+    It imports ``rhs_split`` from the kernel module, ``rodas4_try`` from :func:`compiled_step_module`,
+    ``jacobian_local`` from the analytic-Jacobian module (``jac.module``), the closure's forcing gradient
+    and the loops of :mod:`granpde.solvers.sparsity`; each is loaded (in ``sys.modules``) before.
+    """
+    kernel = model.kernels.__name__
+    ros = compiled_step_module(model).__name__
+    grad = jac.gradient
+    src = ("import numpy as np\nfrom numba import njit\n"
+           f"from {kernel} import rhs_split\nfrom {ros} import rodas4_try\n"
+           f"from {jac.module.__name__} import jacobian_local\n"
+           f"from {grad.__module__} import {grad.__name__} as forcing_gradient\n"
+           "from granpde.solvers.sparsity import _csc_rmatvec, _held_shift, perturbation_rms\n"
+           + template("rodas_loop"))
+    # numba does not see a change of the functions it calls from another file: hash sparsity.py too (the
+    # other imports' module names carry their sources' hashes)
+    key = hashlib.sha1(src.encode() + (Path(__file__).parent / "sparsity.py").read_bytes()).hexdigest()[:12]
+    return load_generated(f"granpde_rosloop_{kernel.rsplit('_', 1)[-1]}_{key}", src)
+
+
+class CompiledLoop:
+    """The adaptive loop of :meth:`RosenbrockSolver.make_stepper` as one compiled call per chunk of steps.
+
+    For the configuration of the shipped plug train: the compiled try (banded systems), the analytic
+    Jacobian, a held forcing and the periodic state (the hold applies), adaptive steps.  ``advance(u,
+    t, t_end, h, max_steps) -> (status, t, h)`` (``templates/rodas_loop.py``), u (n_fields, N) changed
+    in place; the counters of :attr:`counts` (steps, rejected, Jacobians, factorisations, last try
+    non-physical) and ``jac.outside`` are updated.
+    """
+
+    def __init__(self, model, jac: SparseJacobian, step: CompiledStep, control: StepController):
+        self.fn = compiled_loop_module(model, jac).rodas_advance
+        self.model, self.jac, self.step, self.control = model, jac, step, control
+        self.counts = np.zeros(5, dtype=np.int64)
+        self.outside = np.zeros(1)
+        self.u_new = np.empty(jac.shape)
+        pert = control.norm == "perturbation"
+        self.S = control.field_scale if pert else np.ones(jac.shape[0])
+        self.pert = pert
+        self.v_lo, self.v_hi = jac.v_rows.start, jac.v_rows.stop
+
+    @staticmethod
+    def applies(jac: SparseJacobian, step, adaptive: bool) -> bool:
+        """Whether the compiled loop covers this configuration (else the Python loop runs)."""
+        return (step is not None and adaptive and jac.method == "analytic" and jac.gradient is not None
+                and jac.shape[1] == jac.model.case.domain.points and jac.banded.parts == 1)
+
+    def advance(self, u, t, t_end, h, max_steps):
+        b, m, tab, jac, c = self.jac.banded, self.model, self.step.tab, self.jac, self.control
+        self.outside[0] = jac.outside
+        status, t, h = self.fn(
+            u, float(t), float(t_end), float(h), int(max_steps), c.expo, SAFETY, FAC_MIN, FAC_MAX, FAC_BAD, self.pert,
+            c.atol, c.rtol, self.S, c._state_abs, tab["A"], tab["C"], tab["M"], tab["E"], tab["gamma"], m.prm, m.mult,
+            m.dz, jac.src, jac.rest, jac.block, jac.data, jac.pattern.indptr, jac.pattern.indices,
+            b.pos, b.kind, b.ab, b.ipiv, b.E_val, b.F_val, b.G, b.Z, b.Sinv, b.E_row, b.E_col, b.F_row, b.F_col,
+            b.kl, b.ku, b.band_index, b.sep_index, jac.e_v, self.step.K, self.u_new, b.Zr, b.Lc, b.Uc, b.fptr,
+            b.frow, b.fval, b.plo, b.sgrp, self.v_lo, self.v_hi, self.counts, self.outside,
+        )
+        jac.outside = float(self.outside[0])
+        if status == 2:
+            raise np.linalg.LinAlgError("singular matrix: zero pivot in the banded LU of I/(h gamma) - J")
+        return status, t, h
+
+
 # ------------------------------------------------------- step-size control
 class StepController:
     """Step-size selection from the embedded error (as scipy's ``RungeKutta._step_impl``).
@@ -435,7 +502,7 @@ class RosenbrockSolver(SolverBase):
 
     def __init__(self, pde, rtol: float = 1e-6, atol: float = 1e-9, adaptive: bool = True,
                  jacobian: str = "auto", compiled: bool = True, method: str = "rodas4", error_norm: str = "state",
-                 threads: int = 1, **kwargs):
+                 threads: int = 1, compiled_loop: bool = True, **kwargs):
         super().__init__(pde, backend="numba")
         if jacobian not in ("auto", "analytic", "forward", "central"):
             raise ValueError(f"jacobian must be 'auto', 'analytic', 'forward' or 'central', not {jacobian!r}")
@@ -447,6 +514,7 @@ class RosenbrockSolver(SolverBase):
         self.jacobian = jacobian
         self.adaptive = bool(adaptive)
         self.compiled = bool(compiled)
+        self.compiled_loop = bool(compiled_loop)
         self.method = method
         self.name = method
         self.error_norm = error_norm
@@ -479,6 +547,13 @@ class RosenbrockSolver(SolverBase):
         u = np.ascontiguousarray(data, dtype=float)
         jac, kern = self._jacobian()
         f0, f_loc = kern.rhs_split(u, model.prm, model.mult, model.dz)
+        if self.compiled and self.compiled_loop and jac.banded is not None:
+            step = CompiledStep(model, jac, self.tableau)
+            if CompiledLoop.applies(jac, step, self.adaptive):
+                # the loop's machine code holds what it calls (numba links the callees in): loading the
+                # Jacobian, the try and the banded functions on their own as well cost ~0.1-0.3 s of start-up
+                CompiledLoop(model, jac, step, self._controller(jac.shape)).advance(u.copy(), 0.0, 1e-9, 1e-9, 1)
+                return
         jac.evaluate(u)
         g = jac.forcing_row(u.ravel(), None, f_loc)
         jac.solver(1.0 / (1e-6 * self.tableau["gamma"]), g)(np.asarray(f0, dtype=float).ravel())
@@ -507,6 +582,10 @@ class RosenbrockSolver(SolverBase):
         control = self._controller(shape, dt)
         info = self.info
         self.info["error_norm"] = self.error_norm
+        # the whole adaptive loop compiled, where it covers the configuration (the shipped plug train)
+        loop = (CompiledLoop(model, jac, fast, control)
+                if self.compiled_loop and CompiledLoop.applies(jac, fast, self.adaptive) else None)
+        self.info["compiled_loop"] = loop is not None
         method = self.method
 
         def rhs(x):
@@ -526,6 +605,30 @@ class RosenbrockSolver(SolverBase):
                 f"last good state: {state_summary(model, u.reshape(shape))}",
                 t, u.reshape(shape).copy(),
             )
+
+        def compiled_stepper(state, t_start, t_end):
+            t = t_start
+            u = np.ascontiguousarray(state.data, dtype=float).copy()
+            ctl = run_control.current()
+            if control.h is None and t_end - t > 1e-12 * abs(t_end):
+                f0 = kern.rhs_split(u, prm, mult, dz)[0].ravel()
+                control.h = control.initial(u.ravel(), f0, t_end - t)
+            counts = loop.counts
+            # chunks of compiled steps of ~CHUNK_SECONDS each, the run control polled in between
+            for k in ctl.chunks(1 << 62):
+                before = counts.copy()
+                status, t, control.h = loop.advance(u, t, t_end, control.h, k)
+                info["steps"] += int(counts[0] - before[0])
+                info["rejected"] += int(counts[1] - before[1])
+                info["jacobians"] += int(counts[2] - before[2])
+                info["factorisations"] += int(counts[3] - before[3])
+                if status == 1:
+                    raise stop(t, u.ravel(), loop.u_new.ravel().copy() if counts[4] else None)
+                ctl.poll(t)
+                if status == 0:
+                    break
+            state.data[:] = u
+            return t_end
 
         def stepper(state, t_start, t_end):
             t = t_start
@@ -574,4 +677,4 @@ class RosenbrockSolver(SolverBase):
             state.data[:] = u.reshape(shape)
             return t_end
 
-        return stepper
+        return compiled_stepper if loop is not None else stepper
