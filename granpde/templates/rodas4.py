@@ -36,11 +36,26 @@ def _dot(a, b):
 
 @njit(cache=True, parallel=PARALLEL)
 def _stage_sum(out, base, K, coef, div, i, js, cs):
-    """out = base + sum_{j < i} (coef[j] / div) K[j], one entry at a time (one pass over out, not one per stage).
+    """out = base + sum_{j < i} (coef[j] / div) K[j]; ``div`` is 1 for the stage states (A) and h for the
+    right-hand sides (C / h); zero coefficients are skipped.
 
-    The nonzero coefficients are gathered first (``js``, ``cs``: work arrays of the stage count); ``div`` is 1
-    for the stage states (A) and h for the right-hand sides (C / h).
+    One thread: one pass over ``out`` per coefficient, contiguous loops that vectorise.  ``PARALLEL``:
+    one ``prange`` pass over ``out``, the coefficients gathered first (``js``, ``cs``: work arrays of the
+    stage count), each entry's sum in turn.  Each entry gets the same additions in the same order either
+    way (the same bits); but the entry-at-a-time sum is a chain through strided K rows: a Rodas5P
+    try's stage sums took 33 -> 7 us at 768 unknowns and 506 -> 203 us at 12288 with one pass per
+    coefficient (docs/benchmarks.md, issue 17 session 5).
     """
+    m = out.size
+    if not PARALLEL:
+        for q in range(m):
+            out[q] = base[q]
+        for j in range(i):
+            c = coef[j] / div
+            if c != 0.0:
+                for q in range(m):
+                    out[q] += c * K[j, q]
+        return
     na = 0
     for j in range(i):
         c = coef[j] / div
@@ -48,7 +63,7 @@ def _stage_sum(out, base, K, coef, div, i, js, cs):
             js[na] = j
             cs[na] = c
             na += 1
-    for q in prange(out.size):
+    for q in prange(m):
         acc = base[q]
         for t in range(na):
             acc += cs[t] * K[js[t], q]
@@ -111,17 +126,21 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
             for q in range(m):
                 xs[q] += z[q] * w
         K[i] = xs
-    out[:] = x0
+    # u_new = u + sum_j m_j K_j and the error E K (into r, free now), one contiguous pass per stage (the
+    # same sums in the same order as entry by entry: see _stage_sum)
+    for q in range(m):
+        out[q] = x0[q]
+        r[q] = 0.0
+    for j in range(s):
+        mj = Mw[j]
+        ej = E[j]
+        for q in range(m):
+            out[q] += mj * K[j, q]
+            r[q] += ej * K[j, q]
     acc = 0.0
     for q in range(m):
-        v = x0[q]
-        e = 0.0
-        for j in range(s):
-            v += Mw[j] * K[j, q]
-            e += E[j] * K[j, q]
-        out[q] = v
-        sc = atol[q // n] + rtol * max(abs(x0[q]), abs(v))
-        acc += (e / sc) ** 2
+        sc = atol[q // n] + rtol * max(abs(x0[q]), abs(out[q]))
+        acc += (r[q] / sc) ** 2
     if not np.isfinite(acc) or problem_code(u_new, prm):
         return 1, 0.0
     return 0, np.sqrt(acc / m)
