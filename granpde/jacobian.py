@@ -33,13 +33,13 @@ import types
 from pathlib import Path
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from . import closures
 from .closures import I_V
 from .kernels import cache_dir, load_generated
 
-__all__ = ["block_layout", "compile_jacobian_kernels", "module_name", "reachable", "scatter", "supported"]
+__all__ = ["block_layout", "compile_jacobian_kernels", "module_name", "reachable", "scatter", "scatter_parallel", "supported"]
 
 _HERE = Path(__file__).parent
 #: ``put_du``'s scheme argument
@@ -167,12 +167,14 @@ def _items(family: closures.Family, sym):
     return cell, face, flux_names, weight_names
 
 
-def _jacobian_source(family: closures.Family, scheme: str) -> str:
+def _jacobian_source(family: closures.Family, scheme: str, parallel: bool = False) -> str:
     """Source of ``jacobian_local(u, prm, mult, dz, src, rest, blk, data)`` for the family's enabled terms.
 
     Generated: the operator outputs (as ``rhs_local`` computes them) and one
     loop per pass writing the partial derivatives into arrays; the scatter
-    through the operators is the static :func:`scatter`.
+    through the operators is the static :func:`scatter`.  ``parallel``
+    (``solver.threads > 1``): the two loops as ``prange`` loops and
+    :func:`scatter_parallel` (the same values to the bit).
     """
     nf = len(family.fields)
     sym = _Symbols(nf)
@@ -187,16 +189,16 @@ def _jacobian_source(family: closures.Family, scheme: str) -> str:
     L = [
         "import math",
         "import numpy as np",
-        "from numba import njit",
+        "from numba import njit, prange" if parallel else "from numba import njit",
         "from granpde import closures as _c, stencils as _s",
-        "from granpde.jacobian import scatter",
+        "from granpde.jacobian import scatter_parallel as scatter" if parallel else "from granpde.jacobian import scatter",
         "",
         f"CELL = {table([it[:4] for it in cell] or [[0, 0, 0, -1]])}  # op, i, r, flux",
         f"FACE = {table([it[:3] for it in face] or [[0, 0, -1]])}  # i, r, weight",
         f"UPWIND = np.array({[int(r in family.upwind_faces) for r in range(nf)]}, dtype=np.int64)",
         "",
         "",
-        "@njit(cache=True)",
+        "@njit(cache=True, parallel=True)" if parallel else "@njit(cache=True)",
         "def jacobian_local(u, prm, mult, dz, src, rest, blk, data):",
         '    """CSC values of d(rhs_local)/du at u (analytic, granpde.jacobian); returns what fell outside the pattern."""',
         "    n = u.shape[1]",
@@ -226,13 +228,14 @@ def _jacobian_source(family: closures.Family, scheme: str) -> str:
         for k, name in enumerate(weight_names):
             L.append(f"    weights[{k}] = _c.{name}(u, prm)")
     L += [f"    cv = np.empty(({max(len(cell), 1)}, n))", f"    fv = np.empty(({max(2 * len(face), 1)}, n))"]
-    L.append("    for j in range(n):")
+    loop = "prange" if parallel else "range"
+    L.append(f"    for j in {loop}(n):")
     L += [f"        u{r} = u[{r}, j]" for r in range(nf)]
     L += [f"        {a}_{r} = {a}[{r}, j]" for a, r in needs]
     L += ["        " + line for line in cell_lines]
     L += [f"        cv[{k}, j] = {val}" for k, val in enumerate(cell_vals)]
     if face:
-        L.append("    for j in range(n):")
+        L.append(f"    for j in {loop}(n):")
         L += [f"        uf{r} = uf[{r}, j]" for r in range(nf)]
         L += [f"        gf{r} = gf[{r}, j]" for r in range(nf)]
         L += ["        " + line for line in face_lines]
@@ -373,6 +376,97 @@ def scatter(u, face_vel, dz, src, rest, blk, data, cell, cv, divs, face, fv, wei
     return out
 
 
+@njit(cache=True, parallel=True)
+def scatter_parallel(u, face_vel, dz, src, rest, blk, data, cell, cv, divs, face, fv, weights, upwind, du_scheme):
+    """:func:`scatter` on numba's threads (``solver.threads > 1``), the same sums in the same order per entry.
+
+    Cell j's loop iteration writes only ``blk[j]``: the cell terms as in :func:`scatter`; the face
+    terms of faces j - 1/2 (the right-hand neighbour's part of face j - 1) and j + 1/2, in the order
+    in which :func:`scatter`'s face loop reaches them (face j - 1 before face j, except in cell 0,
+    whose left face is the last one).
+    """
+    nf, n = u.shape
+    inv, half, inv2 = 1.0 / dz, 0.5 / dz, 1.0 / (dz * dz)
+    vel = u[I_V]
+    nc = cell.shape[0]
+    for j in prange(n):
+        blk[j] = 0.0
+        for k in range(nc):
+            op, i, r = cell[k, 0], cell[k, 1], cell[k, 2]
+            val = cv[k, j]
+            if op == 0:
+                blk[j, i, r, 2] += val
+            elif op == 4:
+                blk[j, i, r, 2] -= divs[cell[k, 3], j] * val
+            elif op == 3:
+                h = val * inv2
+                blk[j, i, r, 3] += h
+                blk[j, i, r, 2] -= 2.0 * h
+                blk[j, i, r, 1] += h
+            elif op == 1 or du_scheme == 0:
+                h = val * half
+                blk[j, i, r, 3] += h
+                blk[j, i, r, 1] -= h
+            elif du_scheme == 1:
+                h = val * inv
+                if vel[j] >= 0.0:
+                    blk[j, i, r, 2] += h
+                    blk[j, i, r, 1] -= h
+                else:
+                    blk[j, i, r, 3] += h
+                    blk[j, i, r, 2] -= h
+            else:
+                h = val * half
+                if vel[j] >= 0.0:
+                    blk[j, i, r, 2] += 3.0 * h
+                    blk[j, i, r, 1] -= 4.0 * h
+                    blk[j, i, r, 0] += h
+                else:
+                    blk[j, i, r, 2] -= 3.0 * h
+                    blk[j, i, r, 3] += 4.0 * h
+                    blk[j, i, r, 4] -= h
+    nk = face.shape[0]
+    if nk:
+        W = np.empty((nf, n, 4))
+        for r in range(nf):
+            _face_weights(u[r], face_vel, upwind[r] != 0, W[r])
+        for jp in prange(n):
+            j = np.int64(jp)  # (the prange index may be unsigned: j - 1 and n - 1 would unify to a float)
+            for side in range(2):
+                # this pass adds face j - 1/2's terms (left) or face j + 1/2's
+                left = (side == 0) == (j > 0)
+                fc = j
+                if left:
+                    fc = j - 1 if j > 0 else n - 1
+                for k in range(nk):
+                    i, r, w = face[k, 0], face[k, 1], face[k, 2]
+                    alpha, beta = fv[2 * k, fc], fv[2 * k + 1, fc]
+                    wt = weights[w, j] if w >= 0 else 1.0
+                    a = wt * inv if left else -wt * inv
+                    if alpha != 0.0:
+                        q0, q1 = (0, 4) if upwind[r] != 0 else (1, 3)
+                        for q in range(q0, q1):
+                            c = alpha * W[r, fc, q]
+                            blk[j, i, r, q if left else q + 1] += a * c
+                    if beta != 0.0:
+                        g = beta * inv
+                        if left:
+                            blk[j, i, r, 2] += a * g
+                            blk[j, i, r, 1] -= a * g
+                        else:
+                            blk[j, i, r, 3] += a * g
+                            blk[j, i, r, 2] -= a * g
+    flat = blk.reshape(blk.size)
+    for p in prange(data.size):
+        data[p] = flat[src[p]]
+    out = 0.0
+    for q in range(rest.size):
+        a = abs(flat[rest[q]])
+        if a > out:
+            out = a
+    return out
+
+
 def _source_hash() -> str:
     h = hashlib.sha1()
     for mod in ("closures.py", "stencils.py", "jacobian.py"):
@@ -380,28 +474,29 @@ def _source_hash() -> str:
     return h.hexdigest()[:12]
 
 
-def module_name(family: closures.Family, scheme: str) -> str:
+def module_name(family: closures.Family, scheme: str, parallel: bool = False) -> str:
     """Name of the generated module of a family and scheme: a hash of what its source depends on."""
     name = lambda fn: None if fn is None else fn.__name__  # noqa: E731
     key = repr((family.fields, [(t.field, name(t.kernel), t.needs, name(t.weight)) for t in family.terms],
                 [(t.field, name(t.flux), name(t.weight)) for t in family.flux_terms], family.upwind_faces, scheme))
-    return "granpde_ajac_" + hashlib.sha1((key + _source_hash()).encode()).hexdigest()[:16]
+    return ("granpde_ajacp_" if parallel else "granpde_ajac_") + hashlib.sha1((key + _source_hash()).encode()).hexdigest()[:16]
 
 
-def compile_jacobian_kernels(family: closures.Family, scheme: str):
+def compile_jacobian_kernels(family: closures.Family, scheme: str, parallel: bool = False):
     """The generated analytic-Jacobian module of a family and scheme (compiled once, cached on disk).
 
     The module is named by a hash of what the source depends on (the
     enabled terms' kernels, fluxes and weights, the scheme, and the sources
     of the physics and of this generator), so that a process finding it in
-    the cache loads it without running sympy (~4 s).
+    the cache loads it without running sympy (~4 s).  ``parallel``: the
+    module whose loops run on numba's threads (``solver.threads > 1``).
     """
     why = supported(family, scheme)
     if why:
         raise ValueError(f"no analytic Jacobian: {why}")
-    module = module_name(family, scheme)
+    module = module_name(family, scheme, parallel)
     path = cache_dir() / f"{module}.py"
-    src = path.read_text() if path.exists() else _jacobian_source(family, scheme)
+    src = path.read_text() if path.exists() else _jacobian_source(family, scheme, parallel)
     return load_generated(module, src)
 
 

@@ -490,3 +490,20 @@ def test_compiled_loop_in_chunks_of_one_step_is_the_same():
         got.append((state.data.copy(), solver.info["steps"]))
     assert got[0][1] == got[1][1] >= 3
     assert np.array_equal(got[0][0], got[1][0])
+@pytest.mark.slow  # compiles the parallel Jacobian module
+def test_parallel_jacobian_is_the_serial_one_bit_for_bit():
+    """solver.threads > 1: the analytic Jacobian's loops and its scatter (jacobian.scatter_parallel, each cell's
+    block written by one iteration) on the threads: the same CSC values to the bit, both flow directions."""
+    model = GranularFlowPDE(plug_case(points=64))
+    serial, par = SparseJacobian(model, method="analytic"), SparseJacobian(model, method="analytic", parts=2)
+    assert par.banded.parts == 2 and par.module.__name__.startswith("granpde_ajacp_")
+    u = model.initial_data()
+    rng = np.random.default_rng(3)
+    u *= 1.0 + 1e-2 * rng.standard_normal(u.shape)
+    for flip in (False, True):
+        if flip:
+            u[1, 10:30] *= -1.0  # grains rising: the other upwind branches
+        a, b = serial.evaluate(u).copy(), par.evaluate(u).copy()
+        assert np.array_equal(a, b), np.abs(a - b).max()
+        want = SparseJacobian(model, method="central").evaluate(u)
+        np.testing.assert_allclose(b, want, rtol=0, atol=1e-6 * np.abs(want).max())

@@ -403,7 +403,9 @@ class SparseJacobian:
         self.typical = np.repeat(np.abs(model.basic_state_scale()), n).astype(float)
         if method == "analytic":
             self.colour, self.n_colours = None, 0
-            self.module = compile_jacobian_kernels(model.family, model.scheme)
+            # the banded system in parts (solver.threads > 1): the Jacobian's loops on the threads too
+            parallel = banded is not None and banded.parts > 1
+            self.module = compile_jacobian_kernels(model.family, model.scheme, parallel)
             self.src, rest = _positions(model, self.shape, self.pattern)
             self.rest = reachable(rest, self.module, self.shape)  # the slots outside the pattern a term can write
             self.block = np.zeros((n, nf, nf, 5))  # the cell blocks (granpde.jacobian.scatter), one per solver
