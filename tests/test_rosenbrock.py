@@ -433,7 +433,7 @@ def test_threads_split_the_band_and_agree_with_one_thread():
         out[threads, compiled] = (np.array(res.data), dict(solver.info))
     (u1, i1), (u2, i2), (u2p, i2p) = out[1, True], out[2, True], out[2, False]
     assert (i1["banded_parts"], i2["banded_parts"], i2p["banded_parts"]) == (1, 2, 2)
-    assert i2["compiled_step"] and not i2p["compiled_step"]
+    assert i2["compiled_step"] and i2["compiled_loop"] and not i2p["compiled_step"]
     assert (i2["steps"], i2["rejected"]) == (i2p["steps"], i2p["rejected"])
     assert np.abs(u2 - u2p).max() <= 1e-12 * np.abs(u2).max()
     assert 0 < np.abs(u2 - u1).max() <= 1e-10 * np.abs(u1).max()

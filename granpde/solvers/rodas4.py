@@ -297,10 +297,11 @@ def compiled_loop_module(model, jac: SparseJacobian):
 
     It imports ``rhs_split`` from the kernel module, ``rodas4_try`` from :func:`compiled_step_module`,
     ``jacobian_local`` from the analytic-Jacobian module (``jac.module``), the closure's forcing gradient
-    and the loops of :mod:`granpde.solvers.sparsity`; each is loaded (in ``sys.modules``) before.
+    and the loops of :mod:`granpde.solvers.sparsity`; each is loaded (in ``sys.modules``) before.  With the banded system in parts (``solver.threads > 1``) the parallel kernel module and try.
     """
-    kernel = model.kernels.__name__
-    ros = compiled_step_module(model).__name__
+    parts = jac.banded.parts  # > 1 (solver.threads): the parallel modules
+    kernel = (parallel_kernels(model) if parts > 1 else model.kernels).__name__
+    ros = compiled_step_module(model, parts).__name__
     grad = jac.gradient
     src = ("import numpy as np\nfrom numba import njit\n"
            f"from {kernel} import rhs_split\nfrom {ros} import rodas4_try\n"
@@ -339,7 +340,7 @@ class CompiledLoop:
     def applies(jac: SparseJacobian, step, adaptive: bool) -> bool:
         """Whether the compiled loop covers this configuration (else the Python loop runs)."""
         return (step is not None and adaptive and jac.method == "analytic" and jac.gradient is not None
-                and jac.shape[1] == jac.model.case.domain.points and jac.banded.parts == 1)
+                and jac.shape[1] == jac.model.case.domain.points)
 
     def advance(self, u, t, t_end, h, max_steps):
         b, m, tab, jac, c = self.jac.banded, self.model, self.step.tab, self.jac, self.control
