@@ -240,9 +240,68 @@ def _jacobian_source(family: closures.Family, scheme: str, parallel: bool = Fals
         L += [f"        gf{r} = gf[{r}, j]" for r in range(nf)]
         L += ["        " + line for line in face_lines]
         L += [f"        fv[{k}, j] = {val}" for k, val in enumerate(face_vals)]
-    L += [f"    return scatter(u, uf[{I_V}], dz, src, rest, blk, data, CELL[:{len(cell)}], cv, divs, FACE[:{len(face)}], fv, weights, "
-          f"UPWIND, {_DU_SCHEME[scheme]})"]
-    return "\n".join(L) + "\n"
+    ret = (f"scatter(u, uf[{I_V}], dz, src, rest, blk, data, CELL[:{len(cell)}], cv, divs, FACE[:{len(face)}], fv, weights, "
+           f"UPWIND, {_DU_SCHEME[scheme]})")
+    L += [f"    return {ret}"]
+    fused = _fused_source(family, scheme, parallel, sym, cell_lines, cell_vals, face, face_lines, face_vals,
+                          flux_names, weight_names, ret, len(cell))
+    return "\n".join(L + fused) + "\n"
+
+
+def _fused_source(family, scheme, parallel, sym, cell_lines, cell_vals, face, face_lines, face_vals, flux_names,
+                  weight_names, ret, n_cell) -> list[str]:
+    """Lines of ``rhs_split_jacobian(u, prm, mult, dz, src, rest, blk, data) -> (f, f_loc, outside)``.
+
+    ``rhs_split`` (:func:`granpde.kernels._rhs_source`'s fused body, the same lines) and
+    ``jacobian_local`` in one pass: the partial derivatives are evaluated in the rhs's own loops
+    (faces, then cells), from the face values, gradients and derivatives the rhs has just computed
+    (the same expressions as ``jacobian_local``'s operator arrays, so the same bits), and LLVM
+    evaluates the powers that both need once.  Empty (no such function) when the rhs is not the
+    fused one (a kernel the inliner does not handle).
+    """
+    from .kernels import _fused_body, _inline_pointwise, _NotInlinable
+
+    nf = len(family.fields)
+    try:
+        body = _fused_body(family, scheme, False)
+        weights = [_inline_pointwise(getattr(closures, name), {"u": lambda r: f"u[{r}, i]"}, f"_jw{k}_")
+                   for k, name in enumerate(weight_names)]
+    except _NotInlinable:
+        return []
+    heads = [k for k, line in enumerate(body) if line == "    for i in range(n):"]
+    if any(line.startswith("    d1 = ") for line in body) or not heads:
+        return []  # derivative arrays: a term evaluated on arrays
+    if parallel:
+        body = [line.replace("for i in range(n):", "for i in prange(n):") for line in body]
+    cell_at = heads[-1]
+    if face and (len(heads) < 2 or any(not line.startswith("        ") for line in body[heads[0] + 1:cell_at])):
+        return []
+    text = "\n".join(cell_lines + cell_vals + face_lines + face_vals)
+    L = ["", "", "@njit(cache=True, parallel=True)" if parallel else "@njit(cache=True)",
+         "def rhs_split_jacobian(u, prm, mult, dz, src, rest, blk, data):",
+         '    """(rhs_split(u), jacobian_local(u)\'s outside-the-pattern magnitude), J_loc\'s CSC values in data: one pass."""',
+         "    n = u.shape[1]"]
+    L += ["    " + line for line in _used_prm(text, len(sym.prm))]
+    L += [f"    cv = np.empty(({max(n_cell, 1)}, n))", f"    fv = np.empty(({max(2 * len(face), 1)}, n))",
+          f"    divs = np.zeros(({max(len(flux_names), 1)}, n))", f"    weights = np.ones(({max(len(weight_names), 1)}, n))"]
+    if not family.flux_terms:
+        L.append(f"    uf = np.zeros(({nf}, n))")
+    faces = [f"        uf{r} = uf[{r}, i]" for r in range(nf)] + [f"        gf{r} = gf[{r}, i]" for r in range(nf)]
+    faces += ["        " + line for line in face_lines]
+    faces += [f"        fv[{k}, i] = {val}" for k, val in enumerate(face_vals)]
+    cells = [f"        u{r} = u[{r}, i]" for r in range(nf)]
+    cells += ["        " + line for line in cell_lines]
+    cells += [f"        cv[{k}, i] = {val}" for k, val in enumerate(cell_vals)]
+    cells += [f"        divs[{k}, i] = div_{name}" for k, name in enumerate(flux_names)]
+    for k, (lines, expr) in enumerate(weights):
+        cells += ["        " + line for line in lines] + [f"        weights[{k}, i] = {expr}"]
+    L += body[:cell_at] + (faces if face else []) + body[cell_at:] + cells
+    L.append("    local = out")
+    L.append("    forced = local.copy()")
+    if family.forcing is not None:
+        L.append(f"    _c.{family.forcing.__name__}(u, forced, prm)")
+    L.append(f"    return forced, local, {ret}")
+    return L
 
 
 # ----------------------------------------------- the scatter, compiled once
@@ -469,7 +528,7 @@ def scatter_parallel(u, face_vel, dz, src, rest, blk, data, cell, cv, divs, face
 
 def _source_hash() -> str:
     h = hashlib.sha1()
-    for mod in ("closures.py", "stencils.py", "jacobian.py"):
+    for mod in ("closures.py", "stencils.py", "jacobian.py", "kernels.py"):  # kernels.py: rhs_split_jacobian's rhs
         h.update((_HERE / mod).read_bytes())
     return h.hexdigest()[:12]
 

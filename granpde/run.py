@@ -431,7 +431,9 @@ def kernels_cached(case) -> bool:
     if case.solver.name in ROSENBROCK and case.solver.jacobian in ("auto", "analytic") and not supported(
             fam, case.numerics.scheme, case.domain.boundary, case.domain.points):
         # the analytic Jacobian (granpde.jacobian) instead of the coloured-difference companion
-        found = found and any(cache.glob(f"{module_name(fam, case.numerics.scheme)}.jacobian_local-*.nbi"))
+        # (alone, or with the rhs in one pass: rhs_split_jacobian, the compiled loop's)
+        jac = module_name(fam, case.numerics.scheme)
+        found = found and any(any(cache.glob(f"{jac}.{fn}-*.nbi")) for fn in ("jacobian_local", "rhs_split_jacobian"))
         if (fam.forcing_gradient is not None and case.domain.boundary == "periodic" and case.numerics.scheme != "spectral"
                 and case.closure.plug_length == "fixed"):
             # and the compiled adaptive loop (granpde.solvers.rodas4.CompiledLoop) of a held forcing

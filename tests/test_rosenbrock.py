@@ -507,3 +507,22 @@ def test_parallel_jacobian_is_the_serial_one_bit_for_bit():
         assert np.array_equal(a, b), np.abs(a - b).max()
         want = SparseJacobian(model, method="central").evaluate(u)
         np.testing.assert_allclose(b, want, rtol=0, atol=1e-6 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("which", ["plug_train", "paper"])
+def test_rhs_and_jacobian_in_one_pass_are_the_two_calls(which):
+    """rhs_split_jacobian (the compiled loop's: the rhs's loops also evaluate the Jacobian's partials) gives
+    rhs_split's two arrays and jacobian_local's CSC values and outside magnitude to the bit."""
+    model = GranularFlowPDE(plug_case(points=64) if which == "plug_train" else paper_case())
+    jac = SparseJacobian(model, method="analytic")
+    u = model.initial_data()
+    rng = np.random.default_rng(4)
+    u *= 1.0 + 1e-2 * rng.standard_normal(u.shape)
+    u[1, 5:20] *= -1.0  # both upwind branches
+    f, f_loc = model.kernels.rhs_split(u, model.prm, model.mult, model.dz)
+    out = jac.module.jacobian_local(u, model.prm, model.mult, model.dz, jac.src, jac.rest, jac.block, jac.data)
+    data = np.zeros_like(jac.data)
+    g, g_loc, out2 = jac.module.rhs_split_jacobian(u, model.prm, model.mult, model.dz, jac.src, jac.rest,
+                                                   np.zeros_like(jac.block), data)
+    assert np.array_equal(f, g) and np.array_equal(f_loc, g_loc) and np.array_equal(jac.data, data) and out == out2
+    assert np.abs(data).max() > 0 and not np.array_equal(f, f_loc)

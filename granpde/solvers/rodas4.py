@@ -295,8 +295,8 @@ class CompiledStep:
 def compiled_loop_module(model, jac: SparseJacobian):
     """The cached module of ``templates/rodas_loop.py`` (``rodas_advance``) for a model and its Jacobian.
 
-    It imports ``rhs_split`` from the kernel module, ``rodas4_try`` from :func:`compiled_step_module`,
-    ``jacobian_local`` from the analytic-Jacobian module (``jac.module``), the closure's forcing gradient
+    It imports ``rodas4_try`` from :func:`compiled_step_module`, ``rhs_split_jacobian`` (the rhs and the
+    Jacobian in one pass) from the analytic-Jacobian module (``jac.module``), the closure's forcing gradient
     and the loops of :mod:`granpde.solvers.sparsity`; each is loaded (in ``sys.modules``) before.  With the banded system in parts (``solver.threads > 1``) the parallel kernel module and try.
     """
     parts = jac.banded.parts  # > 1 (solver.threads): the parallel modules
@@ -304,8 +304,8 @@ def compiled_loop_module(model, jac: SparseJacobian):
     ros = compiled_step_module(model, parts).__name__
     grad = jac.gradient
     src = ("import numpy as np\nfrom numba import njit\n"
-           f"from {kernel} import rhs_split\nfrom {ros} import rodas4_try\n"
-           f"from {jac.module.__name__} import jacobian_local\n"
+           f"from {ros} import rodas4_try\n"
+           f"from {jac.module.__name__} import rhs_split_jacobian\n"
            f"from {grad.__module__} import {grad.__name__} as forcing_gradient\n"
            "from granpde.solvers.sparsity import _csc_rmatvec, _held_shift, perturbation_rms\n"
            + template("rodas_loop"))
@@ -340,7 +340,7 @@ class CompiledLoop:
     def applies(jac: SparseJacobian, step, adaptive: bool) -> bool:
         """Whether the compiled loop covers this configuration (else the Python loop runs)."""
         return (step is not None and adaptive and jac.method == "analytic" and jac.gradient is not None
-                and jac.shape[1] == jac.model.case.domain.points)
+                and jac.shape[1] == jac.model.case.domain.points and hasattr(jac.module, "rhs_split_jacobian"))
 
     def advance(self, u, t, t_end, h, max_steps):
         b, m, tab, jac, c = self.jac.banded, self.model, self.step.tab, self.jac, self.control

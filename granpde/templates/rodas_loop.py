@@ -1,9 +1,10 @@
 """The adaptive Rosenbrock loop (Jacobian, forcing row, tries, step control, hold) in compiled code.
 
 Template: :func:`granpde.kernels.template` uses the text after the marker line, prefixed
-(:func:`granpde.solvers.rodas4.compiled_loop_module`) with the imports of ``rhs_split`` from the
-model's kernel module, ``rodas4_try`` from its compiled try (``templates/rodas4.py``),
-``jacobian_local`` from its analytic-Jacobian module, the closure's ``forcing_gradient`` and the
+(:func:`granpde.solvers.rodas4.compiled_loop_module`) with the imports of ``rodas4_try`` from its
+compiled try (``templates/rodas4.py``), ``rhs_split_jacobian`` (the kernel module's ``rhs_split`` and
+``jacobian_local`` in one pass, the same bits) from its analytic-Jacobian module, the closure's
+``forcing_gradient`` and the
 loops of :mod:`granpde.solvers.sparsity`.  The lines above the marker only name, for linters and
 editors, what the generated module provides.
 
@@ -15,7 +16,7 @@ row's calls, the tolerances, the controller, the hold) was ~0.13 ms of a 0.62 ms
 
 from numba import njit
 
-rhs_split = rodas4_try = jacobian_local = forcing_gradient = None  # generated: the imports named above
+rhs_split_jacobian = rodas4_try = forcing_gradient = None  # generated: the imports named above
 _csc_rmatvec = _held_shift = perturbation_rms = None
 
 # --- template ---
@@ -41,8 +42,7 @@ def rodas_advance(u, t, t_end, h, max_steps, expo, safety, fac_min, fac_max, fac
     while t_end - t > 1e-12 * abs(t_end):
         if done >= max_steps:
             return 3, t, h
-        f0, f_loc = rhs_split(u, prm, mult, dz)
-        got = jacobian_local(u, prm, mult, dz, src, rest, block, data)
+        f0, f_loc, got = rhs_split_jacobian(u, prm, mult, dz, src, rest, block, data)  # rhs_split, jacobian_local
         outside[0] = max(outside[0], abs(got))
         a, b = forcing_gradient(u, f_loc.reshape(nf, n), prm)
         g = _csc_rmatvec(indptr, indices, data, a.reshape(m)) + b.reshape(m)
