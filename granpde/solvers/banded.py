@@ -365,7 +365,7 @@ def solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z,
 # in parallel (numba prange; compiled only when called, i.e. for solver.threads > 1).  One part is
 # the functions above, unchanged.
 @njit(cache=True)
-def _schur_columns(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b, grp, first, last):
+def _schur_columns(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b, grp, first, last, rows):
     """:func:`band_solve_many` for one part's rows ``b`` (m, s) of the Schur columns B^{-1} E, a column group at a time.
 
     Group g is the columns ``grp[g]:grp[g + 1]`` (the unknowns of one cut or corner), nonzero on
@@ -375,12 +375,14 @@ def _schur_columns(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b, grp, first, last):
     away from it, so each pass works on a group only from its first row to where its last live
     (not all-zero) row reaches, instead of carrying the negligible middle through the whole part
     (the change is below 1e-30 of the column's largest entry, as for the negligible run of
-    :func:`_negligible_run`, which the solves skip anyway).
+    :func:`_negligible_run`, which the solves skip anyway).  ``rows[g] = (lo, hi)``: group g's
+    columns are zero outside rows lo .. hi - 1 (``(0, 0)``: everywhere).
     """
     m = Lc.shape[0]
     big = np.zeros(b.shape[1])
     for g in range(grp.size - 1):
         c0, c1 = grp[g], grp[g + 1]
+        rows[g, 0] = rows[g, 1] = 0
         if first[g] >= m:
             continue
         start = first[g]
@@ -445,14 +447,7 @@ def _schur_columns(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b, grp, first, last):
                             b[i, c] -= a * b[j, c]
                 lowest = min(lowest, max(0, j - ku))
             j -= 1
-
-
-@njit(cache=True)
-def _all_zero(z):
-    for i in range(z.size):
-        if z[i] != 0.0:
-            return False
-    return True
+        rows[g, 0], rows[g, 1] = lowest, min(reach, m - 1) + 1
 
 
 @njit(cache=True, parallel=True)
@@ -514,20 +509,28 @@ def factor_parts(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_r
         g = np.searchsorted(sgrp, E_col[e], side="right") - 1
         first[p, g] = min(first[p, g], i - plo[p])
         last[p, g] = max(last[p, g], i - plo[p])
+    rows = np.zeros((P, ng, 2), dtype=np.int64)
     for p in prange(P):
         lo, hi = plo[p], plo[p + 1]
         _schur_columns(Lc[lo:hi], Uc[lo:hi], kl, ku, ipiv[lo:hi], fptr[lo + p:hi + p + 1], frow[kl * lo:kl * hi],
-                       fval[kl * lo:kl * hi], cols[lo:hi], sgrp, first[p], last[p])
-        for k in range(s):
-            for i in range(lo, hi):
-                Z[k, i] = cols[i, k]
-            rlo, rhi = _negligible_run(Z[k, lo:hi])
-            if rhi == 0 and _all_zero(Z[k, lo:hi]):  # a column that does not reach this part
-                rlo, rhi = 0, hi - lo
-            Zr[p, k, 0], Zr[p, k, 1] = lo + rlo, lo + rhi
-            for i in range(lo + rlo, lo + rhi):
-                Z[k, i] = 0.0
-                cols[i, k] = 0.0
+                       fval[kl * lo:kl * hi], cols[lo:hi], sgrp, first[p], last[p], rows[p])
+        for g in range(ng):
+            # the columns are zero outside rows a .. b - 1 of the part: the solves skip the longer of the
+            # zero stretches before and after (the other, short one next to the part's end, they do)
+            a, b = lo + rows[p, g, 0], lo + rows[p, g, 1]
+            for k in range(sgrp[g], sgrp[g + 1]):
+                for i in range(lo, a):
+                    Z[k, i] = 0.0
+                for i in range(a, b):
+                    Z[k, i] = cols[i, k]
+                for i in range(b, hi):
+                    Z[k, i] = 0.0
+                if b <= a:
+                    Zr[p, k, 0], Zr[p, k, 1] = lo, hi
+                elif a - lo >= hi - b:
+                    Zr[p, k, 0], Zr[p, k, 1] = lo, a
+                else:
+                    Zr[p, k, 0], Zr[p, k, 1] = b, hi
     S = G.copy()
     for e in range(F_row.size):
         for k in range(s):

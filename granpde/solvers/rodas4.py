@@ -530,8 +530,14 @@ class RosenbrockSolver(SolverBase):
         model = self.pde
         if self.threads == 1:
             return SparseJacobian(model, method=self.jacobian), model.kernels
+        import os
+
         import numba
 
+        # numba's OpenMP workers sleep between parallel regions instead of spinning (set before numba loads its
+        # thread pool, unless given): spinning workers made a step at N = 4096 6-14x slower than one thread's
+        # on a machine busy with other processes (load 5-6), sleeping ones 2x faster (docs/benchmarks.md)
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
         numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
         return SparseJacobian(model, method=self.jacobian, parts=self.threads), parallel_kernels(model)
 
