@@ -190,3 +190,36 @@ def test_parts_refused_when_the_band_is_too_short():
     p = periodic_pattern(3, 12, 2)
     with pytest.raises(ValueError, match="independent bands"):
         BandedSystem(p, (3, 12), parts=2)
+
+
+def test_the_copy_for_one_band_is_the_generic_code_to_the_bit():
+    """banded_module(kl, ku): banded.py with the half-widths as constants (the loops numba compiles with
+    constant trip counts) factors and solves a periodic 3-field system exactly as the generic functions,
+    with and without row swaps, and like the dense solve."""
+    from granpde.solvers import banded
+    from granpde.solvers.rodas4 import banded_module
+
+    nf, n, w = 3, 40, 2
+    rng = np.random.default_rng(7)
+    p, data = random_values(periodic_pattern(nf, n, w), rng)
+    system = BandedSystem(p, (nf, n))
+    assert (system.kl, system.ku) == (8, 8)
+    copy = banded_module(system.kl, system.ku)
+    assert (copy.KL, copy.KU) == (8, 8) and (banded.KL, banded.KU) == (0, 0)
+    other = system.copy()
+    for shift in (0.3, 50.0):  # 0.3: rows swapped; 50: none
+        M = shift * np.eye(nf * n) - dense(p, data)
+        r = rng.standard_normal(nf * n)
+        got = []
+        for mod, s in ((banded, system), (copy, other)):
+            args = (s.pos, s.kind, s.ab, s.ipiv, s.E_val, s.F_val, s.G, s.Z, s.Sinv, s.E_row, s.E_col, s.F_row, s.F_col,
+                    s.kl, s.ku, s.Zr, s.Lc, s.Uc, s.fptr, s.frow, s.fval, s.plo, s.sgrp)
+            assert mod.factor_system(data, shift, *args) == -1
+            x = mod.solve_system(s.Lc, s.Uc, s.kl, s.ku, s.ipiv, s.fptr, s.frow, s.fval, s.F_row, s.F_col, s.F_val, s.Z,
+                                 s.Sinv, s.band_index, s.sep_index, r, s.Zr, s.plo)
+            got.append((x, s.Lc.copy(), s.Uc.copy(), s.ipiv.copy()))
+        assert (np.any(got[0][3] != np.arange(got[0][3].size))) == (shift == 0.3)
+        for a, b in zip(got[0], got[1]):
+            assert np.array_equal(a, b)
+        x = got[1][0]
+        np.testing.assert_allclose(x, np.linalg.solve(M, r), rtol=0, atol=1e-10 * np.abs(x).max() * np.linalg.cond(M))

@@ -25,6 +25,14 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit, prange
 
+#: the band's half-widths as compile-time constants: 0 here (the kl, ku arguments are used); a copy of
+#: this module generated for one band (:func:`granpde.solvers.rodas4.banded_module`) sets them, so that
+#: numba compiles the LU's and the solves' inner loops with constant trip counts (unrolled, vectorised:
+#: at kl = ku = 8, N = 256, the LU 43 -> 30 us and a solve 13.3 -> 10.2 us, the same bits;
+#: docs/benchmarks.md, issue 17 session 5)
+KL = 0
+KU = 0
+
 
 @njit(cache=True)
 def band_lu(ab, kl, ku, ipiv):
@@ -57,8 +65,36 @@ def band_lu_compact(ab, kl, ku, ipiv, Lc, Uc, fptr, frow, fval):
     return _band_lu(ab, kl, ku, ipiv, True, Lc, Uc, fptr, frow, fval)
 
 
+@njit(cache=True, inline="always")
+def _pivot(ab, j, km, kv):
+    """The largest |entry| of column j on and below the diagonal (km rows below) and its offset."""
+    jp = 0
+    big = abs(ab[j, kv])
+    for i in range(1, km + 1):
+        a = abs(ab[j, kv + i])
+        if a > big:
+            big = a
+            jp = i
+    return jp, big
+
+
+@njit(cache=True, inline="always")
+def _eliminate(ab, j, km, ju, kv):
+    """Column j's multipliers (km of them) and their update of columns j + 1 .. ju."""
+    inv = 1.0 / ab[j, kv]
+    for i in range(1, km + 1):
+        ab[j, kv + i] *= inv
+    for c in range(j + 1, ju + 1):
+        t = ab[c, kv + j - c]
+        if t != 0.0:
+            for i in range(1, km + 1):
+                ab[c, kv + j + i - c] -= ab[j, kv + i] * t
+
+
 @njit(cache=True)
 def _band_lu(ab, kl, ku, ipiv, compact, Lc, Uc, fptr, frow, fval):
+    if KL:  # a copy of this module for one band: the widths as constants
+        kl, ku = KL, KU
     m = ab.shape[0]
     kv = kl + ku
     ju = 0
@@ -69,13 +105,8 @@ def _band_lu(ab, kl, ku, ipiv, compact, Lc, Uc, fptr, frow, fval):
         fptr[0] = 0
     for j in range(m):
         km = min(kl, m - 1 - j)
-        jp = 0
-        big = abs(ab[j, kv])
-        for i in range(1, km + 1):
-            a = abs(ab[j, kv + i])
-            if a > big:
-                big = a
-                jp = i
+        # (the full columns with kl itself: a constant trip count where kl is one)
+        jp, big = _pivot(ab, j, kl, kv) if km == kl else _pivot(ab, j, km, kv)
         ipiv[j] = j + jp
         if big == 0.0:
             if bad < 0:
@@ -88,15 +119,10 @@ def _band_lu(ab, kl, ku, ipiv, compact, Lc, Uc, fptr, frow, fval):
                     a = ab[c, kv + j - c]
                     ab[c, kv + j - c] = ab[c, kv + j + jp - c]
                     ab[c, kv + j + jp - c] = a
-            if km > 0:
-                inv = 1.0 / ab[j, kv]
-                for i in range(1, km + 1):
-                    ab[j, kv + i] *= inv
-                for c in range(j + 1, ju + 1):
-                    t = ab[c, kv + j - c]
-                    if t != 0.0:
-                        for i in range(1, km + 1):
-                            ab[c, kv + j + i - c] -= ab[j, kv + i] * t
+            if km == kl and km > 0:
+                _eliminate(ab, j, kl, ju, kv)
+            elif km > 0:
+                _eliminate(ab, j, km, ju, kv)
         if compact:
             for i in range(kl):
                 Lc[j, i] = ab[j, kv + 1 + i]
@@ -150,26 +176,36 @@ def compact_solve(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b):
     """:func:`band_solve` with the factors of :func:`band_lu_compact`, in place on b (m,).
 
     The same operations in the same order on every entry (the fill-in's
-    zeros skipped), so the same result to the bit.
+    zeros skipped), so the same result to the bit.  The rows a full band
+    away from the ends loop over kl and ku themselves (constants in a copy
+    of this module for one band: :data:`KL`).
     """
+    if KL:
+        kl, ku = KL, KU
     m = Lc.shape[0]
     for j in range(m - 1):
-        lm = min(kl, m - 1 - j)
         p = ipiv[j]
         bj = b[p]
         if p != j:
             b[p] = b[j]
             b[j] = bj
-        for i in range(lm):
-            b[j + 1 + i] -= Lc[j, i] * bj
+        if j < m - 1 - kl:
+            for i in range(kl):
+                b[j + 1 + i] -= Lc[j, i] * bj
+        else:
+            for i in range(m - 1 - j):
+                b[j + 1 + i] -= Lc[j, i] * bj
     for j in range(m - 1, -1, -1):
         bj = b[j] / Uc[j, ku]
         b[j] = bj
         for p in range(fptr[j], fptr[j + 1]):
             b[frow[p]] -= fval[p] * bj
-        lo = max(0, j - ku)
-        for i in range(lo, j):
-            b[i] -= Uc[j, ku + i - j] * bj
+        if j >= ku:
+            for i in range(ku):
+                b[j - ku + i] -= Uc[j, i] * bj
+        else:
+            for i in range(j):
+                b[i] -= Uc[j, ku + i - j] * bj
 
 
 #: magnitudes below this are set to zero in :func:`band_solve_many` (see there)

@@ -226,14 +226,32 @@ def parallel_kernels(model):
     return compile_kernels(model.family, model.scheme, model.boundary, parallel=True)
 
 
-def compiled_step_module(model, threads: int = 1):
+def banded_module(kl: int, ku: int):
+    """A copy of :mod:`granpde.solvers.banded` for one band, its half-widths as constants (``KL``, ``KU``).
+
+    numba then compiles the LU's and the solves' inner loops over kl and ku with constant trip counts
+    (unrolled and vectorised); the same operations in the same order, so the same bits.  Generated
+    (:func:`granpde.kernels.load_generated`), named by the widths and a hash of ``banded.py``.
+    """
+    text = (Path(__file__).parent / "banded.py").read_text()
+    generic = "KL = 0\nKU = 0\n"
+    if text.count(generic) != 1:
+        raise RuntimeError("banded.py: the line pair 'KL = 0', 'KU = 0' that banded_module replaces is missing")
+    src = text.replace(generic, f"KL = {int(kl)}\nKU = {int(ku)}\n")
+    key = hashlib.sha1(src.encode()).hexdigest()[:12]
+    return load_generated(f"granpde_band_{int(kl)}_{int(ku)}_{key}", src)
+
+
+def compiled_step_module(model, threads: int = 1, band: tuple[int, int] | None = None):
     """The cached module of ``templates/rodas4.py`` (``rodas4_try``) for a model's kernel module.
 
     Like :func:`granpde.kernels.load_companion`, with the banded system's
     compiled factorisation and solve imported next to the kernels.
     ``threads > 1``: the parallel variant (the parallel kernel module's rhs,
     :func:`granpde.solvers.banded.factor_parts` and ``solve_parts``, the
-    stage sums in ``prange`` loops), a module of its own.
+    stage sums in ``prange`` loops), a module of its own.  ``band = (kl, ku)`` (one
+    thread): the try calls the copy of the banded functions for that band
+    (:func:`banded_module`), whose loops numba compiles with constant trip counts.
     """
     if threads > 1:
         kernel = parallel_kernels(model).__name__
@@ -242,9 +260,11 @@ def compiled_step_module(model, threads: int = 1):
                 "from granpde.solvers.banded import factor_parts as factor_system, solve_parts as solve_system\n")
     else:
         kernel = model.kernels.__name__
+        # one thread: the banded functions of the copy for this band (banded_module), when it is given
+        where = "granpde.solvers.banded" if band is None else banded_module(*band).__name__
         head = ("import numpy as np\nfrom numba import njit\nPARALLEL = False\nprange = range\n"
                 f"from {kernel} import rhs, problem_code\n"
-                "from granpde.solvers.banded import factor_system, solve_system\n")
+                f"from {where} import factor_system, solve_system\n")
     src = head + template("rodas4")
     # numba does not see a change of the banded functions it calls from another file: hash their source too
     banded_src = (Path(__file__).parent / "banded.py").read_bytes()
@@ -265,7 +285,7 @@ class CompiledStep:
         if jac.banded is None:
             raise ValueError("the compiled RODAS4 step needs the banded linear system")
         # a banded system in parts (solver.threads > 1): the parallel try
-        self.fn = compiled_step_module(model, jac.banded.parts).rodas4_try
+        self.fn = compiled_step_module(model, jac.banded.parts, band=(jac.banded.kl, jac.banded.ku)).rodas4_try
         self.model, self.jac, self.tab = model, jac, tab
         self.K = np.empty((len(tab["M"]), int(np.prod(jac.shape))))
         self.empty = np.zeros(0)
@@ -301,7 +321,7 @@ def compiled_loop_module(model, jac: SparseJacobian):
     """
     parts = jac.banded.parts  # > 1 (solver.threads): the parallel modules
     kernel = (parallel_kernels(model) if parts > 1 else model.kernels).__name__
-    ros = compiled_step_module(model, parts).__name__
+    ros = compiled_step_module(model, parts, band=(jac.banded.kl, jac.banded.ku)).__name__
     grad = jac.gradient
     src = ("import numpy as np\nfrom numba import njit\n"
            f"from {ros} import rodas4_try\n"
