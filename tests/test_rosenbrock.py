@@ -507,6 +507,11 @@ def test_parallel_jacobian_is_the_serial_one_bit_for_bit():
         assert np.array_equal(a, b), np.abs(a - b).max()
         want = SparseJacobian(model, method="central").evaluate(u)
         np.testing.assert_allclose(b, want, rtol=0, atol=1e-6 * np.abs(want).max())
+    from granpde.solvers.sparsity import _csc_rmatvec, _csc_rmatvec_parallel
+
+    a = rng.standard_normal(u.size)  # J^T a, the forcing row's (the compiled loop's with threads > 1)
+    p = par.pattern
+    assert np.array_equal(_csc_rmatvec(p.indptr, p.indices, b, a), _csc_rmatvec_parallel(p.indptr, p.indices, b, a))
 
 
 @pytest.mark.parametrize("which", ["plug_train", "paper"])

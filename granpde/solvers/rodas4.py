@@ -330,7 +330,9 @@ def compiled_loop_module(model, jac: SparseJacobian):
            f"from {ros} import rodas4_try\n"
            f"from {jac.module.__name__} import rhs_split_jacobian\n"
            f"from {grad.__module__} import {grad.__name__} as forcing_gradient\n"
-           "from granpde.solvers.sparsity import _csc_rmatvec, _held_shift, perturbation_rms\n"
+           + ("from granpde.solvers.sparsity import _csc_rmatvec_parallel as _csc_rmatvec\n" if parts > 1 else
+              "from granpde.solvers.sparsity import _csc_rmatvec\n")
+           + "from granpde.solvers.sparsity import _held_shift, perturbation_rms\n"
            + template("rodas_loop"))
     # numba does not see a change of the functions it calls from another file: hash sparsity.py too (the
     # other imports' module names carry their sources' hashes)

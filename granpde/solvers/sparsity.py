@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
+from numba import njit, prange
 from scipy.sparse.linalg import splu
 
 from ..closures import I_V
@@ -217,6 +217,19 @@ def stencil_colouring(pattern, shape) -> np.ndarray:
             best = np.empty_like(got)
             best[order] = got
     return best
+
+
+@njit(cache=True, parallel=True)
+def _csc_rmatvec_parallel(indptr, indices, data, a):
+    """:func:`_csc_rmatvec` with the columns on numba's threads (``solver.threads > 1``), the same sums."""
+    m = indptr.size - 1
+    out = np.zeros(m)
+    for j in prange(m):
+        acc = 0.0
+        for p in range(indptr[j], indptr[j + 1]):
+            acc += data[p] * a[indices[p]]
+        out[j] = acc
+    return out
 
 
 @njit(cache=True)
