@@ -252,15 +252,16 @@ def compiled_step_module(model, threads: int = 1, band: tuple[int, int] | None =
     compiled factorisation and solve imported next to the kernels.
     ``threads > 1``: the parallel variant (the parallel kernel module's rhs,
     :func:`granpde.solvers.banded.factor_parts` and ``solve_parts``, the
-    stage sums in ``prange`` loops), a module of its own.  ``band = (kl, ku)`` (one
-    thread): the try calls the copy of the banded functions for that band
+    stage sums in ``prange`` loops), a module of its own.  ``band = (kl, ku)``: the
+    try calls the copy of the banded functions for that band
     (:func:`banded_module`), whose loops numba compiles with constant trip counts.
     """
     if threads > 1:
         kernel = parallel_kernels(model).__name__
+        where = "granpde.solvers.banded" if band is None else banded_module(*band).__name__
         head = ("import numpy as np\nfrom numba import njit, prange\nPARALLEL = True\n"
                 f"from {kernel} import rhs, problem_code\n"
-                "from granpde.solvers.banded import factor_parts as factor_system, solve_parts as solve_system\n")
+                f"from {where} import factor_parts as factor_system, solve_parts as solve_system\n")
     else:
         kernel = model.kernels.__name__
         # one thread: the banded functions of the copy for this band (banded_module), when it is given
