@@ -13,6 +13,7 @@ Usage::
     python benchmarks/jam_study.py balance RUN.nc@T ...                    # momentum terms at the peak and the front
     python benchmarks/jam_study.py barrier RUN.nc ...                      # the effective-stress bound on the gap
     python benchmarks/jam_study.py peak RUN.nc@T ...                       # Pi'(c_j)(c_{j+1}-c_{j-1}) over Pi(c_{j+1})-Pi(c_{j-1})
+    python benchmarks/jam_study.py shares RUN.nc[@ZMIN] ...                # air vs wall share of the weight, plugs and bubbles
 
 ``converge``: the gap c_max - max c and the steepest front's width (max c - min c)/max|c_z| in D.
 ``balance``: each term of v_t (m/s^2) from the closures' own kernels with centred differences.
@@ -228,6 +229,36 @@ def cmd_peak(a) -> None:
               f"Pi'(c_k)(c_k+1 - c_k-1) / (Pi(c_k+1) - Pi(c_k-1)) = {chain / cons:.2f}")
 
 
+def cmd_shares(a) -> None:
+    """Share of the grains' weight carried by the air (P_z) and by the wall (tau_w) over the last third,
+    over all cells, the plugs (c > c_0) and the bubbles (c < c_0); ``RUN.nc@ZMIN``: cells with z >= ZMIN only."""
+    from granpde.io import open_run
+
+    for spec in a.files:
+        path, _, zmin = spec.partition("@")
+        ds = open_run(path)
+        case = case_of_file(ds)
+        ph = case.physics
+        n = ds.sizes["time"]
+        sl = slice(n - max(2, round(n / 3)), n)
+        c, v, P = ds["c"].values[sl], ds["v"].values[sl], ds["pressure"].values[sl]
+        z = ds["z"].values
+        dz = z[1] - z[0]
+        if case.domain.boundary == "open":
+            Pz = np.gradient(P, dz, axis=1)
+        else:
+            Pz = (np.roll(P, -1, 1) - np.roll(P, 1, 1)) / (2 * dz)
+        tau = ((1 - ph.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2
+               * (c / ph.compactness) ** ph.wall_exponent)
+        sel = np.broadcast_to(z >= float(zmin), c.shape) if zmin else np.ones(c.shape, bool)
+        weight = ph.grain_density * ph.gravity * c
+        parts = []
+        for name, m in (("all", sel), ("plugs c > c_0", sel & (c > ph.compactness)), ("bubbles c < c_0", sel & (c < ph.compactness))):
+            w = weight[m].sum()
+            parts.append(f"{name}: air {Pz[m].sum() / w:+.4f}, wall {tau[m].sum() / w:.4f}")
+        print(f"{spec}: " + "; ".join(parts))
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -253,8 +284,11 @@ def main(argv=None) -> None:
     br.add_argument("--times", default="2,4,6,8,10,12")
     p = sub.add_parser("peak")
     p.add_argument("frames", nargs="+", help="RUN.nc@T")
+    sh = sub.add_parser("shares")
+    sh.add_argument("files", nargs="+", help="RUN.nc or RUN.nc@ZMIN (m)")
     a = ap.parse_args(argv)
-    {"run": cmd_run, "converge": cmd_converge, "balance": cmd_balance, "barrier": cmd_barrier, "peak": cmd_peak}[a.cmd](a)
+    {"run": cmd_run, "converge": cmd_converge, "balance": cmd_balance, "barrier": cmd_barrier, "peak": cmd_peak,
+     "shares": cmd_shares}[a.cmd](a)
 
 
 if __name__ == "__main__":
