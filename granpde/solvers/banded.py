@@ -371,24 +371,18 @@ def solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z,
         for e in range(F_row.size):
             w[F_row[e]] -= F_val[e] * y[F_col[e]]
         xs = Sinv @ w
-        skips = False
         for k in range(s):
             x[sep_index[k]] = xs[k]
-            skips = skips or Zr[k, 1] > Zr[k, 0]
-        if not skips:  # one pass over y (the same subtractions in the same order as below)
-            for i in range(nb):
-                t = y[i]
-                for k in range(s):
-                    t -= Z[k, i] * xs[k]
-                y[i] = t
-        else:
-            for k in range(s):
-                c = xs[k]
-                zk = Z[k]
-                for i in range(Zr[k, 0]):
-                    y[i] -= zk[i] * c
-                for i in range(Zr[k, 1] if Zr[k, 1] > Zr[k, 0] else Zr[k, 0], nb):
-                    y[i] -= zk[i] * c
+        # one contiguous pass over y per Schur column, around its negligible run (a pass over y with
+        # the columns' sum per entry, kept while no column had a run, was the same subtractions in the
+        # same order but 2.6 against 1.0 us at N = 256, 61 against 15 us at N = 4096: a chain per entry)
+        for k in range(s):
+            c = xs[k]
+            zk = Z[k]
+            for i in range(Zr[k, 0]):
+                y[i] -= zk[i] * c
+            for i in range(Zr[k, 1] if Zr[k, 1] > Zr[k, 0] else Zr[k, 0], nb):
+                y[i] -= zk[i] * c
     for i in range(nb):
         x[band_index[i]] = y[i]
     return x
