@@ -576,10 +576,10 @@ def solve_parts(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, 
     s = Sinv.shape[0]
     P = plo.size - 1
     y = np.empty(nb)
-    for i in prange(nb):
-        y[i] = r[band_index[i]]
-    for p in prange(P):
+    for p in prange(P):  # (one parallel region per pass: each region wakes the workers)
         lo, hi = plo[p], plo[p + 1]
+        for i in range(lo, hi):
+            y[i] = r[band_index[i]]
         compact_solve(Lc[lo:hi], Uc[lo:hi], kl, ku, ipiv[lo:hi], fptr[lo + p:hi + p + 1], frow[kl * lo:kl * hi],
                       fval[kl * lo:kl * hi], y[lo:hi])
     x = np.empty(r.size)
@@ -604,8 +604,8 @@ def solve_parts(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, 
                 y[i] -= zk[i] * c
             for i in range(Zr[p, k, 1], hi):
                 y[i] -= zk[i] * c
-    for i in prange(nb):
-        x[band_index[i]] = y[i]
+        for i in range(lo, hi):
+            x[band_index[i]] = y[i]
     return x
 
 
