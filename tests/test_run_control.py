@@ -120,6 +120,23 @@ def _wait_for_file(path, proc, settle: float, timeout=300):
     time.sleep(settle)
 
 
+def _wait_for_stepping_on_disk(path, proc, timeout=300):
+    """Until the run (started without -q, stderr a text pipe) reports its progress, so that it is
+    stepping, then 3 io.FLUSH_SECONDS more: the writer writes and syncs its buffered output times
+    at the first output time after FLUSH_SECONDS of wall time.  (The file's size is no sign: HDF5
+    writes raw chunks before the sync that records them.)"""
+    from granpde.io import FLUSH_SECONDS
+
+    deadline = time.monotonic() + timeout
+    for line in proc.stderr:
+        if line.startswith("granpde: t = ") or time.monotonic() > deadline:
+            break
+    time.sleep(3 * FLUSH_SECONDS)
+    if proc.poll() is not None or not path.exists():
+        proc.kill()
+        raise AssertionError(f"{path}: the run ended or wrote no file before the kill ({proc.communicate()[1]!r})")
+
+
 @pytest.mark.slow
 def test_sigterm_during_a_long_compiled_interval_on_a_large_grid(tmp_path):
     """4096 points, rk4: one output interval is ~10^4 compiled steps; SIGTERM still stops the run promptly."""
@@ -287,13 +304,14 @@ def test_resume_of_a_complete_run_is_refused_unless_continued(tmp_path, granpde_
 def test_resume_after_sigkill_finds_the_part_file_and_ends_at_the_final_name(tmp_path, granpde_cli):
     out = tmp_path / "k.nc"
     part = tmp_path / "k.nc.part"
-    # ~5 s of stepping on an idle machine (64 points, 20000 intervals of 2 ms), so that the
-    # kill lands mid-run even on a fast machine (a 2 s run once finished before the kill; 5000
-    # intervals took 13 s while every output time was synced, 3 s once the writer buffered them).
-    over = ["--set", "domain.points=64", "--set", "output.t_end=40.0", "--set", "output.interval=0.002"]
-    proc = subprocess.Popen(GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), "-q", *over],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    _wait_for_file(part, proc, settle=1.0)
+    # ~5 s of stepping on an idle machine (64 points, 20000 intervals of 10 ms), so that the kill
+    # lands mid-run even on a fast machine (a 2 s run once finished before the kill).
+    over = ["--set", "domain.points=64", "--set", "output.t_end=200.0", "--set", "output.interval=0.01"]
+    proc = subprocess.Popen(GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), *over],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # killed once it is stepping and a block of output times is on disk (a fixed wait after the file
+    # appeared once killed it, on a loaded CI machine, with none written)
+    _wait_for_stepping_on_disk(part, proc)
     assert proc.poll() is None, "the run ended before it could be killed: lengthen output.t_end"
     proc.kill()
     proc.communicate()
@@ -303,7 +321,7 @@ def test_resume_after_sigkill_finds_the_part_file_and_ends_at_the_final_name(tmp
     r = granpde_cli("run", "--resume", out, "-q", timeout=900)
     assert r.returncode == 0, r.stderr
     assert out.exists() and not part.exists()
-    case = load_case(CASES / "default.toml", {"domain.points": 64, "output.t_end": 40.0, "output.interval": 0.002})
+    case = load_case(CASES / "default.toml", {"domain.points": 64, "output.t_end": 200.0, "output.interval": 0.01})
     reference = simulate(case)
     with netCDF4.Dataset(out) as nc:
         assert nc.status == "complete" and "resumed at" in nc.history
