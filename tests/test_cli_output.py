@@ -152,3 +152,15 @@ def test_the_run_command_does_not_import_xarray():
             "print(sorted(m for m in ('xarray', 'pandas', 'dask') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]", out
+
+
+@pytest.mark.parametrize("before", [True, False])
+def test_importing_the_command_line_leaves_the_garbage_collector_as_it_was(before):
+    """granpde.cli imports with the cyclic collector off (start-up), then restores it as it found it."""
+    import subprocess
+    import sys
+
+    code = (f"import gc; (gc.enable() if {before} else gc.disable()); import granpde.cli; "
+            "print(gc.isenabled(), gc.get_freeze_count() > 0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == [str(before), "True"], out

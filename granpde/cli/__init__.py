@@ -14,11 +14,22 @@ Each sub-command is a module of this package with ``add_parser(subparsers)``
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 
-from .._version import __version__, record_command
-from ..parameters import CaseError
-from . import calibrate, cases, dispersion, growth, info, plot, plugs, regime, run, sweep, verify, warmup
+# The sub-commands' imports (py-pde, scipy, numba) create some 10^5 objects and no garbage; the cyclic
+# collector's passes over them were ~0.08 s of every command's start-up (docs/benchmarks.md, issue 17
+# session 5).  So no collection while importing, then those objects frozen out of later passes.
+_GC_WAS_ENABLED = gc.isenabled()
+gc.disable()
+
+from .._version import __version__, record_command  # noqa: E402
+from ..parameters import CaseError  # noqa: E402
+from . import calibrate, cases, dispersion, growth, info, plot, plugs, regime, run, sweep, verify, warmup  # noqa: E402
+
+gc.freeze()
+if _GC_WAS_ENABLED:
+    gc.enable()
 
 __all__ = ["COMMANDS", "EXIT_BROKEN_PIPE", "build_parser", "entry", "main"]
 
