@@ -40,11 +40,11 @@ def _stage_sum(out, base, K, coef, div, i, js, cs):
     right-hand sides (C / h); zero coefficients are skipped.
 
     One thread: one pass over ``out`` per coefficient, contiguous loops that vectorise.  ``PARALLEL``:
-    one ``prange`` pass over ``out``, the coefficients gathered first (``js``, ``cs``: work arrays of the
-    stage count), each entry's sum in turn.  Each entry gets the same additions in the same order either
-    way (the same bits); but the entry-at-a-time sum is a chain through strided K rows: a Rodas5P
-    try's stage sums took 33 -> 7 us at 768 unknowns and 506 -> 203 us at 12288 with one pass per
-    coefficient (docs/benchmarks.md, issue 17 session 5).
+    the same passes over 16 contiguous chunks of ``out``, the chunks in ``prange`` (``js``, ``cs``:
+    unused).  Each entry gets the same additions in the same order either way (the same bits).  An
+    entry-at-a-time sum is a chain through strided K rows: a Rodas5P try's stage sums took 33 -> 7 us
+    at 768 unknowns and 506 -> 203 us at 12288 with one pass per coefficient (docs/benchmarks.md,
+    issue 17 session 5).
     """
     m = out.size
     if not PARALLEL:
@@ -56,18 +56,16 @@ def _stage_sum(out, base, K, coef, div, i, js, cs):
                 for q in range(m):
                     out[q] += c * K[j, q]
         return
-    na = 0
-    for j in range(i):
-        c = coef[j] / div
-        if c != 0.0:
-            js[na] = j
-            cs[na] = c
-            na += 1
-    for q in prange(m):
-        acc = base[q]
-        for t in range(na):
-            acc += cs[t] * K[js[t], q]
-        out[q] = acc
+    nch = 16  # contiguous chunks on the threads, each summed as above (the same bits as one thread's)
+    for ch in prange(nch):
+        lo, hi = ch * m // nch, (ch + 1) * m // nch
+        for q in range(lo, hi):
+            out[q] = base[q]
+        for j in range(i):
+            c = coef[j] / div
+            if c != 0.0:
+                for q in range(lo, hi):
+                    out[q] += c * K[j, q]
 
 
 @njit(cache=True)
