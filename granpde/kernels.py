@@ -60,7 +60,7 @@ def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic"
     body = None
     if fused:
         try:
-            body = _fused_body(family, scheme, is_open)
+            body = _share_powers(_fused_body(family, scheme, is_open))
         except _NotInlinable:
             body = None
     parallel = parallel and body is not None and not is_open
@@ -493,6 +493,137 @@ def _fused_body(family: closures.Family, scheme: str, is_open: bool) -> list[str
         body += [f"        a{f} += {sign} * ({expr})  # {name}" for sign, expr, name in contrib[f]]
         body.append(f"        out[{f}, i] = a{f}")
     return body
+
+
+def _share_powers(body: list[str]) -> list[str]:
+    """The fused loops' repeated powers computed once per element (the same ``pow`` call, so the same bits).
+
+    Inlined kernels repeat subexpressions (the plug train's ``(1 + uf_p)**(1/gamma)`` in two air fluxes,
+    ``(1 + p)**(1 - 1/gamma)`` in two pressure terms), and numba's ``**`` is a call to libm's ``pow``
+    that LLVM does not merge: at N = 256 ``pow`` was ~20 % of a Rosenbrock step, and sharing those two cut
+    the rhs from 17.8 to 14.5 us (docs/benchmarks.md, issue 17 session 5).  Per ``for`` loop: a power
+    (without a power inside it) that occurs in two or more of the loop's one-line statements (not inside
+    an ``if``), whose inputs no statement from its first to its last occurrence assigns, becomes
+    ``_pwK = <power>`` just before its first occurrence; each line is checked to parse to the
+    original with those powers replaced (else it is left as it was).
+    """
+    out: list[str] = []
+    k = 0
+    i = 0
+    while i < len(body):
+        out.append(body[i])
+        if not body[i].strip().startswith("for i in "):
+            i += 1
+            continue
+        indent = body[i][: len(body[i]) - len(body[i].lstrip())] + "    "
+        j = i + 1
+        while j < len(body) and body[j].startswith(indent):
+            j += 1
+        loop, k = _share_loop_powers(body[i + 1 : j], indent, k)
+        out += loop
+        i = j
+    return out
+
+
+def _powers(node) -> list:
+    """The powers (``**``) in an expression that contain no other power."""
+    found = []
+    for sub in ast.walk(node):
+        if isinstance(sub, ast.BinOp) and isinstance(sub.op, ast.Pow):
+            if not any(isinstance(x, ast.BinOp) and isinstance(x.op, ast.Pow) for x in ast.walk(sub) if x is not sub):
+                found.append(sub)
+    return found
+
+
+def _share_loop_powers(lines: list[str], indent: str, k: int) -> tuple[list[str], int]:
+    simple = {}  # line index -> parsed statement (one-line assignments at the loop's own level)
+    for n, line in enumerate(lines):
+        if line.startswith(indent + " ") or not line.strip():
+            continue  # inside a nested block
+        try:
+            tree = ast.parse(line.strip())
+        except SyntaxError:
+            continue
+        if len(tree.body) == 1 and isinstance(tree.body[0], (ast.Assign, ast.AugAssign)):
+            simple[n] = tree.body[0]
+    where: dict[str, list[int]] = {}
+    text: dict[str, str] = {}
+    for n, stmt in simple.items():
+        for node in _powers(stmt.value):
+            key = ast.dump(node)
+            where.setdefault(key, []).append(n)
+            text[key] = ast.unparse(node)
+    assigned = {}  # line index -> the names and subscripts it assigns (every line of the loop)
+    for n, line in enumerate(lines):
+        names = set()
+        try:
+            tree = ast.parse(line.strip())
+            for node in ast.walk(tree):
+                for target in getattr(node, "targets", []) + ([node.target] if isinstance(node, ast.AugAssign) else []):
+                    names |= _target_names(target)
+        except SyntaxError:
+            names.add("*")  # a block header: assume it may assign anything
+        assigned[n] = names
+    new = list(lines)
+    inserts: dict[int, list[str]] = {}
+    for key, at in where.items():
+        if len(at) < 2:
+            continue
+        node = ast.parse(text[key], mode="eval").body
+        reads = {x.id for x in ast.walk(node) if isinstance(x, ast.Name)}
+        first, last = at[0], at[-1]
+        # the occurrences' own lines may assign a name the power reads only after reading it (a += ...), but
+        # nothing in between (nor the first line, for the later ones) may change an input
+        if any(("*" in assigned[n] or assigned[n] & reads) for n in range(first, last)):
+            continue
+        name = f"_pw{k}"
+        ok = []
+        for n in sorted(set(at)):
+            candidate = new[n].replace(text[key], name)
+            want = _replaced(simple[n], key, name)
+            try:
+                got = ast.dump(ast.parse(candidate.strip()).body[0])
+            except SyntaxError:
+                got = None
+            if got != want:
+                break
+            ok.append((n, candidate))
+        else:
+            for n, candidate in ok:
+                new[n] = candidate
+                simple[n] = ast.parse(candidate.strip()).body[0]
+            inserts.setdefault(first, []).append(f"{indent}{name} = {text[key]}")
+            k += 1
+    out = []
+    for n, line in enumerate(new):
+        out += inserts.get(n, [])
+        out.append(line)
+    return out, k
+
+
+def _target_names(target) -> set:
+    """The variables an assignment target writes: a name, or the array of a subscript (not its index)."""
+    if isinstance(target, ast.Name):
+        return {target.id}
+    if isinstance(target, (ast.Subscript, ast.Attribute, ast.Starred)):
+        return _target_names(target.value)
+    if isinstance(target, (ast.Tuple, ast.List)):
+        return set().union(*(_target_names(t) for t in target.elts))
+    return {"*"}
+
+
+def _replaced(stmt, key: str, name: str) -> str:
+    """ast.dump of a statement with every power whose dump is ``key`` replaced by the name."""
+
+    class Swap(ast.NodeTransformer):
+        def visit_BinOp(self, node):
+            if ast.dump(node) == key:
+                return ast.Name(id=name, ctx=ast.Load())
+            return self.generic_visit(node)
+
+    import copy
+
+    return ast.dump(Swap().visit(copy.deepcopy(stmt)))
 
 
 def _weight(func, prefix, pre, point, array_name) -> str:

@@ -119,3 +119,55 @@ def test_parallel_rhs_is_the_serial_one_bit_for_bit(scene):
         b = getattr(par, fn)(u, model.prm, model.mult, model.dz)
         assert np.array_equal(a, b), (fn, np.abs(a - b).max())
     assert not np.array_equal(par.rhs_local(u[:, ::-1].copy(), model.prm, model.mult, model.dz), a)
+
+
+def test_repeated_powers_are_computed_once_per_element_where_that_is_the_same():
+    """kernels._share_powers: a power repeated in a loop's one-line statements becomes one temporary before
+    its first use, unless an input changes in between or it sits in an if; the lines keep their meaning."""
+    from granpde.kernels import _share_powers
+
+    body = [
+        "    for i in range(n):",
+        "        a = 1.0",
+        "        x[i] = (1.0 + u[0, i]) ** (1.0 / g) * 2.0",
+        "        y[i] = -(1.0 + u[0, i]) ** (1.0 / g) * c",   # shared with the line above
+        "        b = u[1, i] ** 3.0",
+        "        b = b + 1.0",                                # changes an input of the next one: not shared
+        "        z[i] = b ** 3.0 + u[1, i] ** 3.0",           # u[1, i] ** 3.0 is shared with b's line
+        "        w[i] = u[2, i] ** u[2, i] ** 2.0",           # nested powers: not merged textually
+        "        q[i] = u[2, i] ** 2.0",
+        "        if a > 0.0:",
+        "            r[i] = u[0, i] ** 0.5",                  # inside an if: left alone
+        "        s[i] = u[0, i] ** 0.5",
+        "        e = v[i] ** 2.0",
+        "        v[i] = e + 1.0",                             # the array it reads changes: not shared
+        "        f = v[i] ** 2.0",
+    ]
+    got = _share_powers(body)
+    text = "\n".join(got)
+    assert got[:3] == ["    for i in range(n):", "        a = 1.0", "        _pw0 = (1.0 + u[0, i]) ** (1.0 / g)"]
+    assert "x[i] = _pw0 * 2.0" in text and "y[i] = -_pw0 * c" in text
+    assert "b = _pw1" in text and "z[i] = b ** 3.0 + _pw1" in text
+    assert "r[i] = u[0, i] ** 0.5" in text and "s[i] = u[0, i] ** 0.5" in text
+    assert "w[i] = u[2, i] ** u[2, i] ** 2.0" in text or "_pw2" in text
+    assert "e = v[i] ** 2.0" in text and "f = v[i] ** 2.0" in text
+    # every statement means what it meant, the temporaries substituted back
+    import ast
+
+    def expand(lines):
+        env = {}
+        out = []
+        for line in lines:
+            s = line.strip()
+            if s.startswith("_pw"):
+                name, expr = s.split(" = ", 1)
+                env[name] = expr
+                continue
+            for name, expr in sorted(env.items(), key=lambda kv: -len(kv[0])):
+                s = s.replace(name, f"({expr})")
+            out.append(s)
+        return out
+
+    before = [ast.dump(ast.parse(s.strip())) for s in body[1:] if not s.strip().startswith("if")]
+    after = [ast.dump(ast.parse(s)) for s in expand(got[1:]) if not s.startswith("if")]
+    assert before == after
