@@ -259,11 +259,11 @@ def _fused_source(family, scheme, parallel, sym, cell_lines, cell_vals, face, fa
     evaluates the powers that both need once.  Empty (no such function) when the rhs is not the
     fused one (a kernel the inliner does not handle).
     """
-    from .kernels import _fused_body, _inline_pointwise, _NotInlinable
+    from .kernels import _fused_body, _inline_pointwise, _NotInlinable, _share_powers
 
     nf = len(family.fields)
     try:
-        body = _fused_body(family, scheme, False)
+        body = _share_powers(_fused_body(family, scheme, False))  # as kernels._rhs_source's (the same bits)
         weights = [_inline_pointwise(getattr(closures, name), {"u": lambda r: f"u[{r}, i]"}, f"_jw{k}_")
                    for k, name in enumerate(weight_names)]
     except _NotInlinable:
