@@ -28,6 +28,7 @@ import numpy as np
 from ..parameters import PARAMETERS
 
 __all__ = [
+    "MIN_INDEPENDENT",
     "PATTERN_THRESHOLD",
     "amplitude",
     "celerity_phase",
@@ -320,13 +321,45 @@ def growth_rate(ds, field: str | None = None, window: tuple[float, float] | None
     return float(np.polyfit(t[sel], np.log(rms[sel]), 1)[0])
 
 
-def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 0.05) -> dict:
+#: independent samples (last part over the rms's integrated correlation time) below which the
+#: fluctuation counts as unresolved by :func:`saturation`
+MIN_INDEPENDENT = 16.0
+
+
+def _integrated_time(x: np.ndarray) -> float:
+    """Integrated autocorrelation time of a series, in samples (>= 1).
+
+    tau = 1 + 2 sum_{k=1}^{M} rho_k with the biased sample autocorrelation rho_k
+    and Sokal's self-consistent window: the smallest M with M >= 5 tau(M).
+    When no such M exists (the series is correlated over its whole length) the
+    answer is the series' length: it holds one independent sample.
+    """
+    n = x.size
+    y = x - x.mean()
+    var = float(y @ y) / n if n else 0.0
+    if n < 4 or var <= 0.0:
+        return 1.0
+    f = np.fft.rfft(y, 2 * n)
+    rho = np.fft.irfft(f * np.conj(f), 2 * n)[:n] / (var * n)
+    taus = 1.0 + 2.0 * np.cumsum(rho[1:])
+    ok = np.nonzero(np.arange(1, n) >= 5.0 * taus)[0]
+    tau = float(taus[ok[0]]) if ok.size else float(n)
+    return min(max(tau, 1.0), float(n))
+
+
+def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 0.05, nsigma: float = 2.0) -> dict:
     """Is the amplitude statistically stationary over the last part of the run?
 
-    The last part is cut into three equal windows; the run is saturated when
-    the window means of the rms amplitude agree within ``rtol`` (relative to
-    their mean) and the amplitude changes by less than ``rtol`` over the
-    last part according to a straight-line fit.
+    Parameters
+    ----------
+    field : {"c", "v", "p"} or None
+        The plug indicator (:func:`indicator`).
+    last : float
+        Fraction of the run examined (its end).
+    rtol : float
+        Relative change of the rms amplitude accepted as stationary.
+    nsigma : float
+        Allowance for the sampling error of the statistics, in standard errors.
 
     Returns
     -------
@@ -334,7 +367,59 @@ def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 
         ``saturated`` (bool), ``amplitude`` (mean rms over the last part),
         ``window_means`` (3,), ``window_spread`` (max - min of the window
         means over their mean), ``trend`` (fitted relative change of the rms
-        over the last part).
+        over the last part); and the sampling statistics: ``fluctuation``
+        (standard deviation of the rms about the fitted line, relative),
+        ``correlation_time`` (its integrated autocorrelation time, s),
+        ``n_independent`` (the last part's length over it), ``resolved``
+        (the fluctuation is resolved: at least 4 correlation times per
+        window), ``window_mean_error`` and ``trend_error`` (the standard
+        errors of a window mean and of the trend, relative; 0 when not
+        resolved), ``spread_tolerance`` and ``trend_tolerance`` (the bounds
+        used).
+
+    Notes
+    -----
+    The last part is cut into three equal windows (by stored times).  A
+    saturated train's rms r(t) fluctuates (plugs passing, coarsening events),
+    so the window means and the straight-line trend are estimates with a
+    sampling error, and a fixed tolerance on them makes the verdict depend on
+    how often the run is stored.  The criterion therefore compares each
+    statistic with ``rtol`` plus its own standard error:
+
+    - the residual e = r - (a + b t) of the least-squares line has standard
+      deviation sigma and integrated autocorrelation time tau_int (samples,
+      :func:`_integrated_time`), so the last part's n samples hold
+      n_eff = n / tau_int independent ones;
+    - a window mean (n/3 samples) has the standard error
+      s_w = sigma sqrt(3 tau_int / n) / <r>; the spread of three such means
+      (their range) stays below 3.31 s_w with 95 % probability, the
+      allowance used is ``nsigma`` * 1.655 s_w (3.31 s_w at nsigma = 2);
+    - the relative trend b T / <r> has the standard error
+      s_b = sigma sqrt(tau_int / sum (t_i - t_mean)^2) T / <r>.
+
+    The run is saturated when <r> > 0,
+    ``window_spread < rtol + nsigma * 1.655 * s_w`` and
+    ``|trend| < rtol + nsigma * s_b``: the data show no change larger than
+    ``rtol`` beyond their sampling error.  The allowance is granted only when
+    the fluctuation is resolved in time, n_eff >= :data:`MIN_INDEPENDENT`
+    (16: each window holds at least 5 correlation times); otherwise
+    s_w = s_b = 0 and the plain bounds ``rtol`` apply.  A smooth residual
+    (an amplitude still growing, or overshooting, about the line) reads as
+    11.5-13.5 independent samples with this estimator (exponentials,
+    logistics and a sine hump over the last part), so it gets no allowance.
+
+    Both standard errors are properties of the signal, not of its sampling:
+    storing a resolved fluctuation more often raises tau_int in proportion
+    and leaves n_eff alone.  A fluctuation faster than the output interval is
+    sampled as independent values (tau_int = 1), which the errors include
+    too; one aliased to a period as long as a window cannot be told from a
+    slow change and is not saturated.  tau_int is estimated from the last
+    part alone, and is biased low when that holds few correlation times
+    (an Ornstein-Uhlenbeck rms with correlation time 0.08 s, 4 s examined,
+    stored every 0.01 s, 40 realisations: median 0.096 s, range 0.035-0.22 s,
+    against the exact 0.160 s), which makes the allowance
+    smaller, i.e. the verdict stricter; with fluctuations slower than ~1/10
+    of a window the verdict is a property of the realisation (run longer).
     """
     t = np.asarray(ds["time"].values, dtype=float)
     rms = amplitude(ds, field)["rms"]
@@ -342,15 +427,43 @@ def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 
     parts = np.array_split(idx, 3) if idx.size >= 3 else [idx]
     means = np.array([rms[p].mean() for p in parts])
     level = float(rms[idx].mean())
-    spread = float((means.max() - means.min()) / level) if level > 0 else math.inf
-    slope = np.polyfit(t[idx], rms[idx], 1)[0] if idx.size >= 2 else 0.0
-    trend = float(slope * (t[idx[-1]] - t[idx[0]]) / level) if level > 0 else math.inf
+    if level <= 0:
+        return {"saturated": False, "amplitude": level, "window_means": means.tolist(), "window_spread": math.inf,
+                "trend": math.inf, "fluctuation": 0.0, "correlation_time": 0.0, "n_independent": 0.0,
+                "resolved": False, "window_mean_error": 0.0, "trend_error": 0.0,
+                "spread_tolerance": rtol, "trend_tolerance": rtol}
+    spread = float((means.max() - means.min()) / level)
+    ts, rs = t[idx], rms[idx]
+    span = float(ts[-1] - ts[0])
+    slope, intercept = np.polyfit(ts, rs, 1) if idx.size >= 2 else (0.0, level)
+    trend = float(slope * span / level)
+    resid = rs - (slope * ts + intercept)
+    n = idx.size
+    sigma = float(resid.std())
+    tau = _integrated_time(resid)
+    n_eff = n / tau
+    resolved = bool(n >= 6 and n_eff >= MIN_INDEPENDENT)
+    s_w = s_b = 0.0
+    if resolved and sigma > 0:
+        s_w = sigma * math.sqrt(3.0 * tau / n) / level
+        s_b = sigma * math.sqrt(tau / float(((ts - ts.mean()) ** 2).sum())) * span / level
+    spread_tol = rtol + nsigma * 1.655 * s_w
+    trend_tol = rtol + nsigma * s_b
+    dt = span / (n - 1) if n > 1 else 0.0
     return {
-        "saturated": bool(level > 0 and spread < rtol and abs(trend) < rtol),
+        "saturated": bool(spread < spread_tol and abs(trend) < trend_tol),
         "amplitude": level,
         "window_means": means.tolist(),
         "window_spread": spread,
         "trend": trend,
+        "fluctuation": sigma / level,
+        "correlation_time": tau * dt,
+        "n_independent": float(n_eff),
+        "resolved": resolved,
+        "window_mean_error": s_w,
+        "trend_error": s_b,
+        "spread_tolerance": spread_tol,
+        "trend_tolerance": trend_tol,
     }
 
 

@@ -1,0 +1,99 @@
+"""plugs.saturation on synthetic rms histories: the verdict is a property of the signal, not of its sampling."""
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from granpde.analysis import plugs as dg
+
+DT = 0.01  # the fine output interval, s
+T_END = 12.0
+
+
+def run_with_rms(rms, t):
+    """A Dataset whose plug indicator c has exactly the std over z ``rms(t)``."""
+    z = (np.arange(64) + 0.5) / 64
+    c = 0.6 + np.sqrt(2.0) * rms[:, None] * np.sin(2 * np.pi * 4 * z)[None, :]
+    return xr.Dataset(
+        {"c": (("time", "z"), c), "v": (("time", "z"), 0.04 / c)},
+        coords={"time": t, "z": 0.5 * z},
+        attrs={"D": 0.01},
+    )
+
+
+def ou(t, tau, sd, seed):
+    """A stationary Ornstein-Uhlenbeck series (correlation time tau, std sd), exact on the grid t."""
+    rng = np.random.default_rng(seed)
+    a = np.exp(-(t[1] - t[0]) / tau)
+    kicks = np.sqrt(1 - a * a) * sd * rng.standard_normal(t.size)
+    x = np.empty(t.size)
+    x[0] = sd * rng.standard_normal()
+    for i in range(1, t.size):
+        x[i] = a * x[i - 1] + kicks[i]
+    return x
+
+
+@pytest.fixture(scope="module")
+def t():
+    return np.arange(0.0, T_END + DT / 2, DT)
+
+
+def test_growing_exponential_never_saturated(t):
+    for rate in (0.05, 0.3, 1.0):  # 22 %, 3.3x, 55x over the last third
+        ds = run_with_rms(1e-4 * np.exp(rate * t), t)
+        for every in (1, 6):
+            s = dg.saturation(ds.isel(time=slice(None, None, every)))
+            assert not s["saturated"], (rate, every, s)
+            assert not s["resolved"]  # a smooth residual about a line: no fluctuation to average
+            assert s["trend"] > 0.15
+
+
+# realisations where the session-4 criterion (fixed 5 % bounds) fails: seeds 15, 21, 28 (fast) and
+# 10, 23, 32 (slower) flip its verdict between the two intervals, seeds 0, 2 (fast) and 0, 14 (slower)
+# are unsaturated at both
+@pytest.mark.parametrize(("tau", "sd", "seeds"), [(0.02, 0.1, (0, 2, 15, 21, 28)), (0.08, 0.08, (0, 10, 14, 23, 32))])
+def test_stationary_fluctuation_saturated_at_both_intervals(t, tau, sd, seeds):
+    """A constant plus a stationary fluctuation (faster than, and slower than, the coarse 0.06 s
+    interval): saturated stored every 0.01 s and every 0.06 s."""
+    for seed in seeds:
+        ds = run_with_rms(0.02 * (1.0 + ou(t, tau, sd, seed)), t)
+        fine, coarse = dg.saturation(ds), dg.saturation(ds.isel(time=slice(None, None, 6)))
+        for s in (fine, coarse):
+            assert s["saturated"], (tau, seed, s)
+            assert s["resolved"]
+            assert s["fluctuation"] == pytest.approx(sd, rel=0.35)
+        if tau > 0.06:  # resolved at both intervals: the same correlation time (s) from both
+            assert fine["correlation_time"] == pytest.approx(coarse["correlation_time"], rel=0.2)
+
+
+def test_slow_trend_not_saturated(t):
+    """A 10 % linear rise over the last third with a small fast fluctuation: not saturated at either interval."""
+    last = t >= T_END * 2 / 3
+    trend = np.where(last, 0.10 * (t - T_END * 2 / 3) / (T_END / 3), 0.0)
+    ds = run_with_rms(0.02 * (1.0 + trend + ou(t, 0.02, 0.01, 0)), t)
+    for every in (1, 6):
+        s = dg.saturation(ds.isel(time=slice(None, None, every)))
+        assert not s["saturated"], (every, s)
+        assert s["trend"] == pytest.approx(0.10 / 1.05, abs=0.01)  # relative to the mean level
+        assert s["trend_tolerance"] < 0.07
+
+
+def test_smooth_overshoot_not_saturated(t):
+    """A smooth 30 % hump over the last third (an overshoot, no fluctuation): its residual about a line
+    is not noise, so no sampling allowance; not saturated at either interval."""
+    x = np.clip((t - T_END * 2 / 3) / (T_END / 3), 0.0, 1.0)
+    ds = run_with_rms(0.02 * (1.0 + 0.3 * np.sin(np.pi * x)), t)
+    for every in (1, 6):
+        s = dg.saturation(ds.isel(time=slice(None, None, every)))
+        assert not s["saturated"] and not s["resolved"], (every, s)
+        assert s["window_spread"] > 0.1 and abs(s["trend"]) < 0.01
+
+
+def test_exact_constant_and_keys(t):
+    """A constant rms: saturated with no fluctuation; the session-4 keys stay."""
+    s = dg.saturation(run_with_rms(np.full(t.size, 0.02), t))
+    assert s["saturated"] and s["trend_error"] == 0 and s["window_mean_error"] == 0
+    assert s["amplitude"] == pytest.approx(0.02, rel=1e-12)
+    for key in ("saturated", "amplitude", "window_means", "window_spread", "trend"):
+        assert key in s
+    assert dg.saturation(run_with_rms(np.zeros(t.size), t))["saturated"] is False
