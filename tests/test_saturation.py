@@ -12,7 +12,7 @@ T_END = 12.0
 
 def run_with_rms(rms, t):
     """A Dataset whose plug indicator c has exactly the std over z ``rms(t)``."""
-    z = (np.arange(64) + 0.5) / 64
+    z = (np.arange(32) + 0.5) / 32
     c = 0.6 + np.sqrt(2.0) * rms[:, None] * np.sin(2 * np.pi * 4 * z)[None, :]
     return xr.Dataset(
         {"c": (("time", "z"), c), "v": (("time", "z"), 0.04 / c)},
@@ -66,16 +66,36 @@ def test_stationary_fluctuation_saturated_at_both_intervals(t, tau, sd, seeds):
             assert fine["correlation_time"] == pytest.approx(coarse["correlation_time"], rel=0.2)
 
 
-def test_slow_trend_not_saturated(t):
-    """A 10 % linear rise over the last third with a small fast fluctuation: not saturated at either interval."""
+@pytest.mark.parametrize("rise", [0.07, 0.10])
+def test_slow_trend_not_saturated(t, rise):
+    """A linear rise over the last third (7 %, 10 %) with a small fast fluctuation: not saturated at
+    either interval.  At 7 % the window means agree within their tolerance: the trend decides."""
     last = t >= T_END * 2 / 3
-    trend = np.where(last, 0.10 * (t - T_END * 2 / 3) / (T_END / 3), 0.0)
+    trend = np.where(last, rise * (t - T_END * 2 / 3) / (T_END / 3), 0.0)
     ds = run_with_rms(0.02 * (1.0 + trend + ou(t, 0.02, 0.01, 0)), t)
     for every in (1, 6):
         s = dg.saturation(ds.isel(time=slice(None, None, every)))
         assert not s["saturated"], (every, s)
-        assert s["trend"] == pytest.approx(0.10 / 1.05, abs=0.01)  # relative to the mean level
-        assert s["trend_tolerance"] < 0.07
+        assert s["trend"] == pytest.approx(rise / (1 + rise / 2), abs=0.01)  # relative to the mean level
+        assert s["trend_tolerance"] < 0.06
+        if rise < 0.08:
+            assert s["window_spread"] < s["spread_tolerance"]
+
+
+def test_white_noise_standard_errors(t):
+    """Independent values (0.1 relative std): the errors are the textbook ones, sigma/sqrt(n/3) for a
+    window mean and sigma sqrt(T^2 / sum (t - t_mean)^2) for the trend; the bounds are rtol + 3.31 s_w
+    and rtol + 2 s_b."""
+    rng = np.random.default_rng(7)
+    ds = run_with_rms(0.02 * (1.0 + 0.1 * rng.standard_normal(t.size)), t)
+    s = dg.saturation(ds)
+    n = int((t >= T_END * 2 / 3 - 1e-9).sum())
+    tl = t[-n:]
+    assert s["window_mean_error"] == pytest.approx(0.1 / np.sqrt(n / 3), rel=0.25)
+    assert s["trend_error"] == pytest.approx(0.1 * (tl[-1] - tl[0]) / np.sqrt(((tl - tl.mean()) ** 2).sum()), rel=0.25)
+    assert s["spread_tolerance"] == pytest.approx(0.05 + 3.31 * s["window_mean_error"], rel=1e-3)
+    assert s["trend_tolerance"] == pytest.approx(0.05 + 2 * s["trend_error"], rel=1e-12)
+    assert DT <= s["correlation_time"] < 2 * DT and s["saturated"]
 
 
 def test_smooth_overshoot_not_saturated(t):
