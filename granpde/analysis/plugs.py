@@ -512,7 +512,10 @@ def summary(ds, field: str | None = None, last: float = 1 / 3, threshold: float 
     ``wavelength_over_D`` (spectrum), ``wavelength_spacing_over_D`` (mean
     plug spacing), ``celerity`` (m/s, + down, cross-correlation),
     ``celerity_phase``, ``celerity_over_v0``, ``saturated``, ``amplitude``
-    (mean rms of the indicator over the last part), ``n_plugs``, plug and
+    (mean rms of the indicator over the last part), ``amplitude_window_spread``,
+    ``amplitude_trend`` and their bounds ``amplitude_spread_tolerance``,
+    ``amplitude_trend_tolerance``, ``amplitude_fluctuation``,
+    ``amplitude_correlation_time`` (:func:`saturation`), ``n_plugs``, plug and
     bubble lengths, indicator range, conservation drifts, ``t_final``.
     """
     x, name = indicator(ds, field)
@@ -534,6 +537,10 @@ def summary(ds, field: str | None = None, last: float = 1 / 3, threshold: float 
         "amplitude": sat["amplitude"],
         "amplitude_window_spread": sat["window_spread"],
         "amplitude_trend": sat["trend"],
+        "amplitude_spread_tolerance": sat["spread_tolerance"],
+        "amplitude_trend_tolerance": sat["trend_tolerance"],
+        "amplitude_fluctuation": sat["fluctuation"],
+        "amplitude_correlation_time": sat["correlation_time"],
         "n_plugs": plugs["n_plugs"],
         "plug_length_over_D": plugs["plug_length_over_D"],
         "bubble_length_over_D": plugs["bubble_length_over_D"],

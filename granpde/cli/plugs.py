@@ -77,7 +77,8 @@ def report_text(ds, r: dict, min_amplitude: float) -> str:
     lines += [
         f"{'celerity (cross-correlation)':34s} {speed}, {direction} (phase speed of mode {m}: {r['celerity_phase']:.3g} m/s)",
         f"{'saturated':34s} {'yes' if r['saturated'] else 'no'} (window means spread {r['amplitude_window_spread']:.2g}, "
-        f"trend {r['amplitude_trend']:.2g}, relative)",
+        f"trend {r['amplitude_trend']:.2g}, relative; bounds {r['amplitude_spread_tolerance']:.2g}, "
+        f"{r['amplitude_trend_tolerance']:.2g})",
         f"{'indicator range':34s} {r['indicator_min']:.4g} .. {r['indicator_max']:.4g} {unit}",
     ]
     drifts = [f"{k.removesuffix('_drift').replace('_', ' ')} {r[k]:.2g}" for k in r if k.endswith("_drift")]
