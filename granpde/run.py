@@ -423,6 +423,10 @@ def kernels_cached(case) -> bool:
     module = compile_kernels(fam, case.numerics.scheme, case.domain.boundary)  # writes and imports; compiles nothing
     cache = Path(module.__file__).parent / "__pycache__"
     found = any(cache.glob(f"{module.__name__}.rhs-*.nbi"))
+    if case.solver.name in ROSENBROCK and case.solver.threads > 1:
+        # and the parallel kernel module (solver.threads; granpde.solvers.rodas4.parallel_kernels)
+        par = compile_kernels(fam, case.numerics.scheme, case.domain.boundary, parallel=True)
+        found = found and any(cache.glob(f"{par.__name__}.rhs_local-*.nbi"))
     prefix = COMPANIONS.get(case.solver.name)
     if case.solver.name in ROSENBROCK and case.numerics.scheme != "spectral" and case.closure.plug_length == "fixed":
         # the compiled step (granpde.solvers.rodas4.compiled_step_module) on the banded systems (a spectral
