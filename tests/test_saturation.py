@@ -44,7 +44,7 @@ def test_growing_exponential_never_saturated(t):
         for every in (1, 6):
             s = dg.saturation(ds.isel(time=slice(None, None, every)))
             assert not s["saturated"], (rate, every, s)
-            assert not s["resolved"]  # a smooth residual about a line: no fluctuation to average
+            assert s["allowance_weight"] == 0  # a smooth residual about a line: no fluctuation to average
             assert s["trend"] > 0.15
 
 
@@ -60,7 +60,7 @@ def test_stationary_fluctuation_saturated_at_both_intervals(t, tau, sd, seeds):
         fine, coarse = dg.saturation(ds), dg.saturation(ds.isel(time=slice(None, None, 6)))
         for s in (fine, coarse):
             assert s["saturated"], (tau, seed, s)
-            assert s["resolved"]
+            assert s["allowance_weight"] > 0
             assert s["fluctuation"] == pytest.approx(sd, rel=0.35)
         if tau > 0.06:  # resolved at both intervals: the same correlation time (s) from both
             assert fine["correlation_time"] == pytest.approx(coarse["correlation_time"], rel=0.2)
@@ -105,7 +105,7 @@ def test_smooth_overshoot_not_saturated(t):
     ds = run_with_rms(0.02 * (1.0 + 0.3 * np.sin(np.pi * x)), t)
     for every in (1, 6):
         s = dg.saturation(ds.isel(time=slice(None, None, every)))
-        assert not s["saturated"] and not s["resolved"], (every, s)
+        assert not s["saturated"] and s["allowance_weight"] == 0, (every, s)
         assert s["window_spread"] > 0.1 and abs(s["trend"]) < 0.01
 
 

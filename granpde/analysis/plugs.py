@@ -28,6 +28,7 @@ import numpy as np
 from ..parameters import PARAMETERS
 
 __all__ = [
+    "FULL_INDEPENDENT",
     "MIN_INDEPENDENT",
     "PATTERN_THRESHOLD",
     "amplitude",
@@ -321,9 +322,11 @@ def growth_rate(ds, field: str | None = None, window: tuple[float, float] | None
     return float(np.polyfit(t[sel], np.log(rms[sel]), 1)[0])
 
 
-#: independent samples (last part over the rms's integrated correlation time) below which the
-#: fluctuation counts as unresolved by :func:`saturation`
-MIN_INDEPENDENT = 16.0
+#: independent samples (the last part over the rms's integrated correlation time) up to which the
+#: fluctuation counts as unresolved by :func:`saturation` (no sampling allowance), and from
+#: which it counts as resolved (the full allowance); linear in between
+MIN_INDEPENDENT = 14.0
+FULL_INDEPENDENT = 24.0
 
 
 def _integrated_time(x: np.ndarray) -> float:
@@ -370,12 +373,11 @@ def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 
         over the last part); and the sampling statistics: ``fluctuation``
         (standard deviation of the rms about the fitted line, relative),
         ``correlation_time`` (its integrated autocorrelation time, s),
-        ``n_independent`` (the last part's length over it), ``resolved``
-        (the fluctuation is resolved: at least 4 correlation times per
-        window), ``window_mean_error`` and ``trend_error`` (the standard
-        errors of a window mean and of the trend, relative; 0 when not
-        resolved), ``spread_tolerance`` and ``trend_tolerance`` (the bounds
-        used).
+        ``n_independent`` (n_eff: the last part's length over it),
+        ``allowance_weight`` (w in [0, 1], below), ``resolved`` (w = 1),
+        ``window_mean_error`` and ``trend_error`` (the standard errors s_w,
+        s_b of a window mean and of the trend, relative), ``spread_tolerance``
+        and ``trend_tolerance`` (the bounds used).
 
     Notes
     -----
@@ -398,15 +400,18 @@ def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 
       s_b = sigma sqrt(tau_int / sum (t_i - t_mean)^2) T / <r>.
 
     The run is saturated when <r> > 0,
-    ``window_spread < rtol + nsigma * 1.655 * s_w`` and
-    ``|trend| < rtol + nsigma * s_b``: the data show no change larger than
-    ``rtol`` beyond their sampling error.  The allowance is granted only when
-    the fluctuation is resolved in time, n_eff >= :data:`MIN_INDEPENDENT`
-    (16: each window holds at least 5 correlation times); otherwise
-    s_w = s_b = 0 and the plain bounds ``rtol`` apply.  A smooth residual
-    (an amplitude still growing, or overshooting, about the line) reads as
-    11.5-13.5 independent samples with this estimator (exponentials,
-    logistics and a sine hump over the last part), so it gets no allowance.
+    ``window_spread < rtol + w * nsigma * 1.655 * s_w`` and
+    ``|trend| < rtol + w * nsigma * s_b``: the data show no change larger
+    than ``rtol`` beyond their sampling error.  The allowance is granted as
+    far as the fluctuation is resolved in time: w = 0 for
+    n_eff <= :data:`MIN_INDEPENDENT` (14), w = 1 for n_eff >=
+    :data:`FULL_INDEPENDENT` (24, each window then holds 8 correlation
+    times), linear in between (so that a small change in the estimated n_eff
+    moves the bounds a little, not by the whole allowance).  A smooth
+    residual (an amplitude still growing, or overshooting, about the line)
+    reads as 11.5-13.5 independent samples with this estimator
+    (exponentials, logistics and a sine hump over the last part): w = 0, and
+    the plain bounds ``rtol`` apply, as they do to a noise-free amplitude.
 
     Both standard errors are properties of the signal, not of its sampling:
     storing a resolved fluctuation more often raises tau_int in proportion
@@ -430,7 +435,7 @@ def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 
     if level <= 0:
         return {"saturated": False, "amplitude": level, "window_means": means.tolist(), "window_spread": math.inf,
                 "trend": math.inf, "fluctuation": 0.0, "correlation_time": 0.0, "n_independent": 0.0,
-                "resolved": False, "window_mean_error": 0.0, "trend_error": 0.0,
+                "resolved": False, "allowance_weight": 0.0, "window_mean_error": 0.0, "trend_error": 0.0,
                 "spread_tolerance": rtol, "trend_tolerance": rtol}
     spread = float((means.max() - means.min()) / level)
     ts, rs = t[idx], rms[idx]
@@ -442,13 +447,13 @@ def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 
     sigma = float(resid.std())
     tau = _integrated_time(resid)
     n_eff = n / tau
-    resolved = bool(n >= 6 and n_eff >= MIN_INDEPENDENT)
+    weight = min(1.0, max(0.0, (n_eff - MIN_INDEPENDENT) / (FULL_INDEPENDENT - MIN_INDEPENDENT))) if n >= 6 else 0.0
     s_w = s_b = 0.0
-    if resolved and sigma > 0:
+    if sigma > 0 and n >= 6:
         s_w = sigma * math.sqrt(3.0 * tau / n) / level
         s_b = sigma * math.sqrt(tau / float(((ts - ts.mean()) ** 2).sum())) * span / level
-    spread_tol = rtol + nsigma * 1.655 * s_w
-    trend_tol = rtol + nsigma * s_b
+    spread_tol = rtol + weight * nsigma * 1.655 * s_w
+    trend_tol = rtol + weight * nsigma * s_b
     dt = span / (n - 1) if n > 1 else 0.0
     return {
         "saturated": bool(spread < spread_tol and abs(trend) < trend_tol),
@@ -459,7 +464,8 @@ def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 
         "fluctuation": sigma / level,
         "correlation_time": tau * dt,
         "n_independent": float(n_eff),
-        "resolved": resolved,
+        "resolved": bool(weight == 1.0),
+        "allowance_weight": weight,
         "window_mean_error": s_w,
         "trend_error": s_b,
         "spread_tolerance": spread_tol,
