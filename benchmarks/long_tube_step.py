@@ -81,7 +81,8 @@ def main(argv=None):
         if args.threads > 1:
             import numba
 
-            os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as RosenbrockSolver (threads > 1)
+            if "OMP_WAIT_POLICY" not in os.environ:  # as RosenbrockSolver (threads > 1)
+                os.environ.setdefault("GOMP_SPINCOUNT", "100000")
             numba.set_num_threads(args.threads)
             kern = parallel_kernels(model)
         jac = SparseJacobian(model, method=case.solver.jacobian, parts=args.threads)

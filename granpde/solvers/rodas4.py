@@ -560,10 +560,13 @@ class RosenbrockSolver(SolverBase):
 
         import numba
 
-        # numba's OpenMP workers sleep between parallel regions instead of spinning (set before numba loads its
-        # thread pool, unless given): spinning workers made a step at N = 4096 6-14x slower than one thread's
-        # on a machine busy with other processes (load 5-6), sleeping ones 2x faster (docs/benchmarks.md)
-        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+        # numba's OpenMP workers spin a bounded while between parallel regions, then sleep (set before numba
+        # loads its thread pool, unless OMP_WAIT_POLICY or GOMP_SPINCOUNT is given).  At N = 4096 and load ~1:
+        # 5.0 ms wall per step against 7.3 ms for one thread; sleeping workers (passive) 10-11 ms, slower than
+        # one thread; on a busy machine (load 5-6) spinning ones were 4-14x slower than one thread
+        # (docs/benchmarks.md, issue 17 session 5): threads are for a run that has the machine to itself
+        if "OMP_WAIT_POLICY" not in os.environ:
+            os.environ.setdefault("GOMP_SPINCOUNT", "100000")
         numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
         return SparseJacobian(model, method=self.jacobian, parts=self.threads), parallel_kernels(model)
 
