@@ -8,9 +8,10 @@ the run's start, no ``_FillValue`` on coordinates, no string coordinates, no
 variable names that differ only in case.  A run has dimensions ``time``
 (unlimited) and ``z``; every variable carries ``units`` and ``long_name`` from
 :data:`VARIABLES`.  Stored times are written and flushed to disk in blocks, at
-least every :data:`FLUSH_SECONDS` of wall time (and when the file is closed), so
-an interrupted or stopped run keeps everything up to its last output time and a
-killed one (``kill -9``) all but the last ~FLUSH_SECONDS of them; ``status``
+least every :data:`FLUSH_SECONDS` of wall time (and when the file is closed; a
+file's first state at once), so an interrupted or stopped run keeps everything up
+to its last output time and a killed one (``kill -9``) all but the last
+~FLUSH_SECONDS of them, and at least its first state, so it can be resumed; ``status``
 says how the run ended ("running", "complete", "interrupted", "stopped").
 """
 
@@ -354,6 +355,9 @@ class NetCDFWriter:
         self.flush_seconds = float(flush_seconds)
         self._buffer: list[tuple[float, np.ndarray, dict | None]] = []
         self._last_flush = time.monotonic()
+        # times completely written; a block is written from here, so a flush that failed part-way
+        # is redone in place (not appended after its partial copy)
+        self._written = len(self.ds.dimensions["time"])
 
     @staticmethod
     def _describe(var, name):
@@ -363,22 +367,24 @@ class NetCDFWriter:
     @property
     def n_times(self) -> int:
         """Stored times, written or still in the buffer."""
-        return len(self.ds.dimensions["time"]) + len(self._buffer)
+        return self._written + len(self._buffer)
 
     def append(self, t: float, data: np.ndarray, record: dict | None = None) -> None:
         """Store the cells ``data`` (n_fields, N) at time ``t``; written and flushed with the others
-        once :attr:`flush_seconds` have passed since the last write (:meth:`flush`).
+        once :attr:`flush_seconds` have passed since the last write (:meth:`flush`).  The first
+        state of a file (its t = 0) is written at once: a run killed before its second output time
+        can then still be resumed.
 
         ``record``: the open tube's :data:`BOUNDARY_VARIABLES` at that time.
         """
         self._buffer.append((float(t), np.array(data, dtype=float, copy=True), dict(record) if record else None))
-        if time.monotonic() - self._last_flush >= self.flush_seconds:
+        if self._written == 0 or time.monotonic() - self._last_flush >= self.flush_seconds:
             self.flush()
 
     def flush(self) -> None:
         """Write the buffered states (one block per variable) and sync the file."""
         if self._buffer:
-            i = len(self.ds.dimensions["time"])
+            i = self._written
             k = len(self._buffer)
             block = np.array([b[1] for b in self._buffer])
             self.ds["time"][i : i + k] = np.array([b[0] for b in self._buffer])
@@ -390,8 +396,8 @@ class NetCDFWriter:
             if records[0] is not None:
                 for name in records[0]:
                     self.ds[name][i : i + k] = np.array([r[name] for r in records], dtype=float)
-            self._buffer = []
             self.ds.sync()
+            self._written, self._buffer = i + k, []
         self._last_flush = time.monotonic()
 
     @staticmethod

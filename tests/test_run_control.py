@@ -452,7 +452,7 @@ def test_the_writer_buffers_states_and_writes_every_one_at_close(tmp_path, bound
     w = NetCDFWriter(tmp_path / "b.nc", z, ("p", "v", "c"), {}, 2.0, boundary=boundary, flush_seconds=3600.0)
     for k, u in enumerate(states):
         w.append(0.1 * k, u, records[k] if boundary else None)
-    assert w.n_times == 5 and len(w.ds.dimensions["time"]) == 0  # all still in memory
+    assert w.n_times == 5 and len(w.ds.dimensions["time"]) == 1  # the first on disk at once, the rest in memory
     states[0][:] = 0.0  # the writer keeps its own copy
     w.close("complete", "reached t_end")
     with netCDF4.Dataset(tmp_path / "b.nc") as nc:
@@ -477,6 +477,41 @@ def test_the_writer_flushes_once_its_wall_time_is_up(tmp_path):
     w.close("interrupted", "test")
     with netCDF4.Dataset(tmp_path / "f.nc.part") as nc:
         np.testing.assert_array_equal(nc["v"][:, 0], [0.0, 1.0, 2.0])
+
+
+def test_a_flush_that_failed_part_way_is_redone_in_place(tmp_path):
+    from granpde.io import NetCDFWriter
+
+    w = NetCDFWriter(tmp_path / "r.nc", np.arange(4.0), ("p", "v"), {}, 1.0, flush_seconds=3600.0)
+    for k in range(3):
+        w.append(float(k), np.full((2, 4), float(k)))
+    P0, w.P0 = w.P0, "not a number"  # the block's pressure fails after its times, p and v are written
+    with pytest.raises(TypeError):
+        w.flush()
+    w.P0 = P0
+    assert w.n_times == 3
+    w.close("complete", "test")  # flushes the block again
+    with netCDF4.Dataset(tmp_path / "r.nc") as nc:
+        np.testing.assert_array_equal(nc["time"][:], [0.0, 1.0, 2.0])
+        np.testing.assert_array_equal(nc["pressure"][:, 0], [1.0, 2.0, 3.0])
+
+
+@pytest.mark.slow
+def test_a_run_killed_before_its_second_output_time_resumes(tmp_path, granpde_cli):
+    out, part = tmp_path / "e.nc", tmp_path / "e.nc.part"
+    # two output intervals of 200 s of physics (~5 s of stepping each, idle): killed inside the first
+    over = ["--set", "domain.points=64", "--set", "output.t_end=400.0", "--set", "output.interval=200.0"]
+    proc = subprocess.Popen(GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), *over],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _wait_for_stepping_on_disk(part, proc)
+    proc.kill()
+    proc.communicate()
+    with netCDF4.Dataset(part) as nc:
+        assert nc.status == "running" and len(nc.dimensions["time"]) == 1  # the initial state only
+    r = granpde_cli("run", "--resume", out, "-q", timeout=900)
+    assert r.returncode == 0, r.stderr
+    with netCDF4.Dataset(out) as nc:
+        assert nc.status == "complete" and len(nc.dimensions["time"]) == 3
 
 
 def test_simulate_without_the_dataset_writes_the_same_file(tmp_path):
