@@ -44,7 +44,7 @@ six stages, Sherman-Morrison and the error norm): at N = 256 the Python
 glue of :func:`rodas4_step` (about 40 calls into numpy and compiled code per
 step) cost ~20 % of the step (docs/benchmarks.md); ``compiled=False`` keeps
 the Python step (tests compare the two).  Where it applies (the plug trains:
-analytic Jacobian, held forcing, periodic, one thread) :class:`CompiledLoop`
+analytic Jacobian, held forcing, periodic; any ``threads``) :class:`CompiledLoop`
 compiles the whole adaptive loop around the tries as well
 (``templates/rodas_loop.py``; ``compiled_loop=False``: the Python loop).
 RODAS4 (Hairer & Wanner): 6 stages, order 4, embedded order 3, L-stable and
