@@ -338,6 +338,45 @@ def _face_weights(u, vel, upwind, W):
             W[j, 1], W[j, 2], W[j, 3] = 2.0 / 6.0, 5.0 / 6.0, -1.0 / 6.0
 
 
+@njit(cache=True, inline="always")
+def _cell_terms(blk, j, cell, cv, divs, vel, inv, half, inv2, du_scheme):
+    """Cell j's terms of :func:`scatter` (the ``cell`` operators) added to ``blk[j]``."""
+    for k in range(cell.shape[0]):
+        op, i, r = cell[k, 0], cell[k, 1], cell[k, 2]
+        val = cv[k, j]
+        if op == 0:
+            blk[j, i, r, 2] += val
+        elif op == 4:
+            blk[j, i, r, 2] -= divs[cell[k, 3], j] * val
+        elif op == 3:
+            h = val * inv2
+            blk[j, i, r, 3] += h
+            blk[j, i, r, 2] -= 2.0 * h
+            blk[j, i, r, 1] += h
+        elif op == 1 or du_scheme == 0:
+            h = val * half
+            blk[j, i, r, 3] += h
+            blk[j, i, r, 1] -= h
+        elif du_scheme == 1:
+            h = val * inv
+            if vel[j] >= 0.0:
+                blk[j, i, r, 2] += h
+                blk[j, i, r, 1] -= h
+            else:
+                blk[j, i, r, 3] += h
+                blk[j, i, r, 2] -= h
+        else:
+            h = val * half
+            if vel[j] >= 0.0:
+                blk[j, i, r, 2] += 3.0 * h
+                blk[j, i, r, 1] -= 4.0 * h
+                blk[j, i, r, 0] += h
+            else:
+                blk[j, i, r, 2] -= 3.0 * h
+                blk[j, i, r, 3] += 4.0 * h
+                blk[j, i, r, 4] -= h
+
+
 @njit(cache=True)
 def scatter(u, face_vel, dz, src, rest, blk, data, cell, cv, divs, face, fv, weights, upwind, du_scheme):
     """Chain rule through the difference operators of :mod:`granpde.stencils`; fills ``data``.
@@ -362,42 +401,8 @@ def scatter(u, face_vel, dz, src, rest, blk, data, cell, cv, divs, face, fv, wei
     blk[:] = 0.0
     inv, half, inv2 = 1.0 / dz, 0.5 / dz, 1.0 / (dz * dz)
     vel = u[I_V]
-    nc = cell.shape[0]
     for j in range(n):
-        for k in range(nc):
-            op, i, r = cell[k, 0], cell[k, 1], cell[k, 2]
-            val = cv[k, j]
-            if op == 0:
-                blk[j, i, r, 2] += val
-            elif op == 4:
-                blk[j, i, r, 2] -= divs[cell[k, 3], j] * val
-            elif op == 3:
-                h = val * inv2
-                blk[j, i, r, 3] += h
-                blk[j, i, r, 2] -= 2.0 * h
-                blk[j, i, r, 1] += h
-            elif op == 1 or du_scheme == 0:
-                h = val * half
-                blk[j, i, r, 3] += h
-                blk[j, i, r, 1] -= h
-            elif du_scheme == 1:
-                h = val * inv
-                if vel[j] >= 0.0:
-                    blk[j, i, r, 2] += h
-                    blk[j, i, r, 1] -= h
-                else:
-                    blk[j, i, r, 3] += h
-                    blk[j, i, r, 2] -= h
-            else:
-                h = val * half
-                if vel[j] >= 0.0:
-                    blk[j, i, r, 2] += 3.0 * h
-                    blk[j, i, r, 1] -= 4.0 * h
-                    blk[j, i, r, 0] += h
-                else:
-                    blk[j, i, r, 2] -= 3.0 * h
-                    blk[j, i, r, 3] += 4.0 * h
-                    blk[j, i, r, 4] -= h
+        _cell_terms(blk, j, cell, cv, divs, vel, inv, half, inv2, du_scheme)
     if face.shape[0]:
         W = np.empty((nf, n, 4))
         for r in range(nf):
@@ -447,43 +452,9 @@ def scatter_parallel(u, face_vel, dz, src, rest, blk, data, cell, cv, divs, face
     nf, n = u.shape
     inv, half, inv2 = 1.0 / dz, 0.5 / dz, 1.0 / (dz * dz)
     vel = u[I_V]
-    nc = cell.shape[0]
     for j in prange(n):
         blk[j] = 0.0
-        for k in range(nc):
-            op, i, r = cell[k, 0], cell[k, 1], cell[k, 2]
-            val = cv[k, j]
-            if op == 0:
-                blk[j, i, r, 2] += val
-            elif op == 4:
-                blk[j, i, r, 2] -= divs[cell[k, 3], j] * val
-            elif op == 3:
-                h = val * inv2
-                blk[j, i, r, 3] += h
-                blk[j, i, r, 2] -= 2.0 * h
-                blk[j, i, r, 1] += h
-            elif op == 1 or du_scheme == 0:
-                h = val * half
-                blk[j, i, r, 3] += h
-                blk[j, i, r, 1] -= h
-            elif du_scheme == 1:
-                h = val * inv
-                if vel[j] >= 0.0:
-                    blk[j, i, r, 2] += h
-                    blk[j, i, r, 1] -= h
-                else:
-                    blk[j, i, r, 3] += h
-                    blk[j, i, r, 2] -= h
-            else:
-                h = val * half
-                if vel[j] >= 0.0:
-                    blk[j, i, r, 2] += 3.0 * h
-                    blk[j, i, r, 1] -= 4.0 * h
-                    blk[j, i, r, 0] += h
-                else:
-                    blk[j, i, r, 2] -= 3.0 * h
-                    blk[j, i, r, 3] += 4.0 * h
-                    blk[j, i, r, 4] -= h
+        _cell_terms(blk, j, cell, cv, divs, vel, inv, half, inv2, du_scheme)
     nk = face.shape[0]
     if nk:
         W = np.empty((nf, n, 4))
