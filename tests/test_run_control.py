@@ -499,8 +499,9 @@ def test_a_flush_that_failed_part_way_is_redone_in_place(tmp_path):
 @pytest.mark.slow
 def test_a_run_killed_before_its_second_output_time_resumes(tmp_path, granpde_cli):
     out, part = tmp_path / "e.nc", tmp_path / "e.nc.part"
-    # two output intervals of 200 s of physics (~5 s of stepping each, idle): killed inside the first
-    over = ["--set", "domain.points=64", "--set", "output.t_end=400.0", "--set", "output.interval=200.0"]
+    # two output intervals of 400 s of physics (~10 s of stepping each, idle; the kill comes ~2 s in):
+    # killed inside the first
+    over = ["--set", "domain.points=64", "--set", "output.t_end=800.0", "--set", "output.interval=400.0"]
     proc = subprocess.Popen(GRANPDE + ["run", str(CASES / "default.toml"), "-o", str(out), *over],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     _wait_for_stepping_on_disk(part, proc)
