@@ -10,6 +10,10 @@ interval and subsampled every ``--every``-th time:
         and at 0.06 s, and how often the verdict flips between the two
     python benchmarks/saturation_sampling.py files RUN.nc ... [--every 1 2 6]
         both verdicts and the statistics of run files at their interval and subsampled
+    python benchmarks/saturation_sampling.py jump [--seeds 40]
+        a jump of the rms (5-20 %, at t = 10 or 11 s) on an Ornstein-Uhlenbeck fluctuation: how often
+        the current criterion and the session-5 one (noise measured about one line over the whole
+        last part, so that the jump counts as noise) call it saturated (session 6)
 """
 
 from __future__ import annotations
@@ -26,6 +30,41 @@ def session4_saturation(ds, rtol: float = 0.05) -> bool:
     """The session-4 verdict: window means within rtol and |trend| < rtol (fixed bounds)."""
     s = plugs.saturation(ds, rtol=rtol)
     return bool(s["amplitude"] > 0 and s["window_spread"] < rtol and abs(s["trend"]) < rtol)
+
+
+def session5_saturation(ds, rtol: float = 0.05, nsigma: float = 2.0) -> bool:
+    """The session-5 verdict: as the current one, but sigma and tau_int from the residual about one
+    line over the whole last part (a change between windows counts as fluctuation)."""
+    t = np.asarray(ds["time"].values, dtype=float)
+    rms = plugs.amplitude(ds)["rms"]
+    idx = plugs._last(ds, 1 / 3)
+    ts, rs = t[idx], rms[idx]
+    n, level = idx.size, float(rs.mean())
+    means = np.array([rs[p].mean() for p in np.array_split(np.arange(n), 3)])
+    spread = float((means.max() - means.min()) / level)
+    span = float(ts[-1] - ts[0])
+    slope, intercept = np.polyfit(ts, rs, 1)
+    resid = rs - (slope * ts + intercept)
+    sigma, tau = float(resid.std()), plugs._integrated_time(resid)
+    w = min(1.0, max(0.0, (n / tau - plugs.MIN_INDEPENDENT) / (plugs.FULL_INDEPENDENT - plugs.MIN_INDEPENDENT)))
+    s_w = sigma * np.sqrt(3.0 * tau / n) / level
+    s_b = sigma * np.sqrt(tau / float(((ts - ts.mean()) ** 2).sum())) * span / level
+    return bool(spread < rtol + w * nsigma * 1.655 * s_w and abs(slope * span / level) < rtol + w * nsigma * s_b)
+
+
+def jump(seeds: int) -> None:
+    t = np.arange(0.0, 12.0 + 0.005, 0.01)
+    for at in (10.0, 11.0):
+        for size in (0.05, 0.08, 0.10, 0.15, 0.20):
+            for every in (1, 6):
+                k5 = kc = 0
+                for seed in range(seeds):
+                    ds = run_with_rms(0.02 * (1.0 + ou(t, 0.02, 0.05, seed) + size * (t >= at)), t)
+                    ds = ds.isel(time=slice(None, None, every))
+                    k5 += session5_saturation(ds)
+                    kc += plugs.saturation(ds)["saturated"]
+                print(f"jump {size:.2f} at {at:g} s on OU 0.05/0.02 s, stored every {0.01 * every:.2g} s: "
+                      f"saturated session 5 {k5}/{seeds}, current {kc}/{seeds}")
 
 
 def run_with_rms(rms, t):
@@ -86,9 +125,13 @@ def main(argv=None) -> None:
     fi = sub.add_parser("files")
     fi.add_argument("paths", nargs="+")
     fi.add_argument("--every", type=int, nargs="+", default=[1, 2, 6])
+    ju = sub.add_parser("jump")
+    ju.add_argument("--seeds", type=int, default=40)
     a = ap.parse_args(argv)
     if a.cmd == "synthetic":
         synthetic(a.seeds)
+    elif a.cmd == "jump":
+        jump(a.seeds)
     else:
         files(a.paths, a.every)
 

@@ -84,3 +84,17 @@ def test_open_tube_tone_scan_runs_once_and_fits_each_window_and_range(capsys):
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| 0.")]
     assert [r.split(" | ")[0] for r in rows] == ["| 0.5", "| 0.75"]
     assert all(r.count("(") == 2 for r in rows)  # one fit per range, each with its measured -Im k
+
+
+def test_saturation_sampling_synthetic_and_jump_run(capsys):
+    """docs/plugs.md quotes both scans; the session-5 comparator differs from the current criterion only
+    in where the noise is measured, so white noise is saturated by both."""
+    import saturation_sampling as ss
+
+    ss.main(["synthetic", "--seeds", "2"])
+    ss.main(["jump", "--seeds", "2"])
+    out = capsys.readouterr().out
+    assert out.count("OU tau") == 5 and out.count("jump 0.") == 20
+    t = np.arange(0.0, 12.005, 0.01)
+    ds = ss.run_with_rms(0.02 * (1.0 + 0.1 * np.random.default_rng(3).standard_normal(t.size)), t)
+    assert ss.session5_saturation(ds) and ss.plugs.saturation(ds)["saturated"]

@@ -62,8 +62,11 @@ def test_stationary_fluctuation_saturated_at_both_intervals(t, tau, sd, seeds):
             assert s["saturated"], (tau, seed, s)
             assert s["allowance_weight"] > 0
             assert s["fluctuation"] == pytest.approx(sd, rel=0.35)
-        if tau > 0.06:  # resolved at both intervals: the same correlation time (s) from both
-            assert fine["correlation_time"] == pytest.approx(coarse["correlation_time"], rel=0.2)
+        if tau > 0.06:  # resolved at both intervals: the same errors, and correlation time (s), from both
+            assert fine["window_mean_error"] == pytest.approx(coarse["window_mean_error"], rel=0.2)
+            assert fine["trend_error"] == pytest.approx(coarse["trend_error"], rel=0.2)
+            # lags within a window only: at 0.06 s a window is 22 samples, so the estimate is coarser
+            assert fine["correlation_time"] == pytest.approx(coarse["correlation_time"], rel=0.3)
 
 
 @pytest.mark.parametrize("rise", [0.07, 0.10])
@@ -112,8 +115,27 @@ def test_smooth_overshoot_not_saturated(t):
 def test_exact_constant_and_keys(t):
     """A constant rms: saturated with no fluctuation; the session-4 keys stay."""
     s = dg.saturation(run_with_rms(np.full(t.size, 0.02), t))
-    assert s["saturated"] and s["trend_error"] == 0 and s["window_mean_error"] == 0
+    assert s["saturated"] and s["trend_error"] <= 1e-12 and s["window_mean_error"] <= 1e-12
     assert s["amplitude"] == pytest.approx(0.02, rel=1e-12)
     for key in ("saturated", "amplitude", "window_means", "window_spread", "trend"):
         assert key in s
     assert dg.saturation(run_with_rms(np.zeros(t.size), t))["saturated"] is False
+
+
+def test_a_jump_does_not_widen_its_own_bound(t):
+    """A 10 % jump at t = 11 s on a 5 % fluctuation (correlation time 0.02 s): the jump is a change, not
+    noise.  About one line over the whole last part it read as fluctuation and widened the bounds: 20 of
+    40 realisations came out saturated.  With the noise measured within the windows: 5 of 40."""
+    hits = 0
+    for seed in range(40):
+        rms = 0.02 * (1.0 + ou(t, 0.02, 0.05, seed) + 0.10 * (t >= 11.0))
+        hits += dg.saturation(run_with_rms(rms, t))["saturated"]
+    assert hits <= 8
+
+
+def test_too_few_samples_never_saturated(t):
+    """A 30 % ramp stored every 2.4 s: the last third's two samples (one window) show a trend under 5 %
+    and no spread, yet cannot show stationarity; "not saturated" below plugs.MIN_SAMPLES stored times."""
+    ds = run_with_rms(0.02 * (1.0 + 0.3 * t / T_END), t).isel(time=slice(None, None, 240))
+    assert not dg.saturation(ds)["saturated"]
+    assert dg.MIN_SAMPLES >= 6

@@ -30,6 +30,7 @@ from ..parameters import PARAMETERS
 __all__ = [
     "FULL_INDEPENDENT",
     "MIN_INDEPENDENT",
+    "MIN_SAMPLES",
     "PATTERN_THRESHOLD",
     "amplitude",
     "celerity_phase",
@@ -326,28 +327,41 @@ def growth_rate(ds, field: str | None = None, window: tuple[float, float] | None
 #: fluctuation counts as unresolved by :func:`saturation` (no sampling allowance), and from
 #: which it counts as resolved (the full allowance); linear in between
 MIN_INDEPENDENT = 14.0
+#: fewest stored times in the examined part for any verdict but "not saturated"
+MIN_SAMPLES = 9
 FULL_INDEPENDENT = 24.0
 
 
-def _integrated_time(x: np.ndarray) -> float:
+def _integrated_time(x) -> float:
     """Integrated autocorrelation time of a series, in samples (>= 1).
 
     tau = 1 + 2 sum_{k=1}^{M} rho_k with the biased sample autocorrelation rho_k
     and Sokal's self-consistent window: the smallest M with M >= 5 tau(M).
     When no such M exists (the series is correlated over its whole length) the
     answer is the series' length: it holds one independent sample.
+
+    ``x`` may also be a list of segments (zero-mean residuals of one signal):
+    their lag products are pooled, lag by lag, over the pairs inside each
+    segment, so that no lag straddles a junction between two segments; the
+    answer is then bounded by the longest segment.
     """
-    n = x.size
-    y = x - x.mean()
-    var = float(y @ y) / n if n else 0.0
-    if n < 4 or var <= 0.0:
+    segs = [np.asarray(x, dtype=float)] if isinstance(x, np.ndarray) else [np.asarray(a, dtype=float) for a in x]
+    if len(segs) == 1:
+        segs = [segs[0] - segs[0].mean()]
+    n = sum(a.size for a in segs)
+    m = max((a.size for a in segs), default=0)
+    var = sum(float(a @ a) for a in segs) / n if n else 0.0
+    if m < 4 or var <= 0.0:
         return 1.0
-    f = np.fft.rfft(y, 2 * n)
-    rho = np.fft.irfft(f * np.conj(f), 2 * n)[:n] / (var * n)
+    acov = np.zeros(m)
+    for a in segs:
+        f = np.fft.rfft(a, 2 * a.size)
+        acov[:a.size] += np.fft.irfft(f * np.conj(f), 2 * a.size)[:a.size]
+    rho = acov / (var * n)
     taus = 1.0 + 2.0 * np.cumsum(rho[1:])
-    ok = np.nonzero(np.arange(1, n) >= 5.0 * taus)[0]
-    tau = float(taus[ok[0]]) if ok.size else float(n)
-    return min(max(tau, 1.0), float(n))
+    ok = np.nonzero(np.arange(1, m) >= 5.0 * taus)[0]
+    tau = float(taus[ok[0]]) if ok.size else float(m)
+    return min(max(tau, 1.0), float(m))
 
 
 def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 0.05, nsigma: float = 2.0) -> dict:
@@ -388,10 +402,13 @@ def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 
     how often the run is stored.  The criterion therefore compares each
     statistic with ``rtol`` plus its own standard error:
 
-    - the residual e = r - (a + b t) of the least-squares line has standard
-      deviation sigma and integrated autocorrelation time tau_int (samples,
-      :func:`_integrated_time`), so the last part's n samples hold
-      n_eff = n / tau_int independent ones;
+    - the residuals e about the least-squares line a + b t, less their mean
+      in each window, pooled over the three windows, have the standard
+      deviation sigma and the integrated autocorrelation time tau_int
+      (samples, :func:`_integrated_time`, lags within a window only), so the
+      last part's n samples hold n_eff = n / tau_int independent ones.  A
+      change between windows (a merger of plugs, a jump) is thus not read as
+      fluctuation, which would widen the bounds by the change's own size;
     - a window mean (n/3 samples) has the standard error
       s_w = sigma sqrt(3 tau_int / n) / <r>; the spread of three such means
       (their range) stays below 3.31 s_w with 95 % probability, the
@@ -399,7 +416,8 @@ def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 
     - the relative trend b T / <r> has the standard error
       s_b = sigma sqrt(tau_int / sum (t_i - t_mean)^2) T / <r>.
 
-    The run is saturated when <r> > 0,
+    The run is saturated when the last part holds at least
+    :data:`MIN_SAMPLES` (9) stored times, <r> > 0,
     ``window_spread < rtol + w * nsigma * 1.655 * s_w`` and
     ``|trend| < rtol + w * nsigma * s_b``: the data show no change larger
     than ``rtol`` beyond their sampling error.  The allowance is granted as
@@ -442,21 +460,28 @@ def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 
     span = float(ts[-1] - ts[0])
     slope, intercept = np.polyfit(ts, rs, 1) if idx.size >= 2 else (0.0, level)
     trend = float(slope * span / level)
-    resid = rs - (slope * ts + intercept)
+    # The standard errors come from the residual about the line less each
+    # window's mean, so that a change between windows (a plug merger, a jump) is
+    # not counted as fluctuation, which would widen the bounds by the change's
+    # own size.  The weight takes the longer of the two correlation times: a
+    # smooth residual about the line (still growing, overshooting) reads as few
+    # independent samples there, and a change inside a window in the other.
+    line = rs - (slope * ts + intercept)
+    resid = [line[k] - line[k].mean() for k in np.array_split(np.arange(idx.size), len(parts))]
     n = idx.size
-    sigma = float(resid.std())
+    sigma = float(math.sqrt(sum(float(e @ e) for e in resid) / n))
     tau = _integrated_time(resid)
-    n_eff = n / tau
-    weight = min(1.0, max(0.0, (n_eff - MIN_INDEPENDENT) / (FULL_INDEPENDENT - MIN_INDEPENDENT))) if n >= 6 else 0.0
+    n_eff = n / max(tau, _integrated_time(line))
+    weight = min(1.0, max(0.0, (n_eff - MIN_INDEPENDENT) / (FULL_INDEPENDENT - MIN_INDEPENDENT)))
     s_w = s_b = 0.0
-    if sigma > 0 and n >= 6:
+    if sigma > 0:
         s_w = sigma * math.sqrt(3.0 * tau / n) / level
         s_b = sigma * math.sqrt(tau / float(((ts - ts.mean()) ** 2).sum())) * span / level
     spread_tol = rtol + weight * nsigma * 1.655 * s_w
     trend_tol = rtol + weight * nsigma * s_b
     dt = span / (n - 1) if n > 1 else 0.0
     return {
-        "saturated": bool(spread < spread_tol and abs(trend) < trend_tol),
+        "saturated": bool(n >= MIN_SAMPLES and spread < spread_tol and abs(trend) < trend_tol),
         "amplitude": level,
         "window_means": means.tolist(),
         "window_spread": spread,
