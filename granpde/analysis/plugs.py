@@ -436,10 +436,10 @@ def saturation(ds, field: str | None = None, last: float = 1 / 3, rtol: float = 
     and leaves n_eff alone.  A fluctuation faster than the output interval is
     sampled as independent values (tau_int = 1), which the errors include
     too; one aliased to a period as long as a window cannot be told from a
-    slow change and is not saturated.  tau_int is estimated from the last
-    part alone, and is biased low when that holds few correlation times
-    (an Ornstein-Uhlenbeck rms with correlation time 0.08 s, 4 s examined,
-    stored every 0.01 s, 40 realisations: median 0.096 s, range 0.035-0.22 s,
+    slow change and is not saturated.  tau_int is estimated within the
+    windows, and is biased low when they hold few correlation times (an
+    Ornstein-Uhlenbeck rms with correlation time 0.08 s, 4 s examined, stored
+    every 0.01 s, 40 realisations: median 0.082 s, range 0.037-0.14 s,
     against the exact 0.160 s), which makes the allowance
     smaller, i.e. the verdict stricter; with fluctuations slower than ~1/10
     of a window the verdict is a property of the realisation (run longer).
