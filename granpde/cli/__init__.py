@@ -19,17 +19,17 @@ import sys
 
 # The sub-commands' imports (py-pde, scipy, numba) create some 10^5 objects and no garbage; the cyclic
 # collector's passes over them were ~0.08 s of every command's start-up (docs/benchmarks.md, issue 17
-# session 5).  So no collection while importing, then those objects frozen out of later passes.
+# session 5).  So no collection while importing (restored even if an import fails), and the console
+# entry point freezes those objects out of later passes (a library user's process is left alone).
 _GC_WAS_ENABLED = gc.isenabled()
 gc.disable()
-
-from .._version import __version__, record_command  # noqa: E402
-from ..parameters import CaseError  # noqa: E402
-from . import calibrate, cases, dispersion, growth, info, plot, plugs, regime, run, sweep, verify, warmup  # noqa: E402
-
-gc.freeze()
-if _GC_WAS_ENABLED:
-    gc.enable()
+try:
+    from .._version import __version__, record_command
+    from ..parameters import CaseError
+    from . import calibrate, cases, dispersion, growth, info, plot, plugs, regime, run, sweep, verify, warmup
+finally:
+    if _GC_WAS_ENABLED:
+        gc.enable()
 
 __all__ = ["COMMANDS", "EXIT_BROKEN_PIPE", "build_parser", "entry", "main"]
 
@@ -61,6 +61,7 @@ def entry() -> int:
     """
     import os
 
+    gc.freeze()
     try:
         code = main()
         sys.stdout.flush()
