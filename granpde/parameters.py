@@ -236,7 +236,8 @@ PARAMETERS: dict[str, dict[str, Param]] = {
                             ERROR_NORMS),
         "threads": Param(1, "1", "rodas4/rodas5p: numba threads inside one run (the banded system in as many parts, factored "
                          "and solved in parallel; the fused rhs and the stage sums on the threads). 1: serial (a sweep runs one "
-                         "run per core); > 1 changes the results in the rounding (another separator)", _I, check=_positive),
+                         "run per core); > 1 changes the results in the rounding (another separator); a grid too short to cut into that many "
+                         "parts runs on one thread, with a warning", _I, check=_positive),
     },
     "output": {
         "t_end": Param(0.05, "s", "end time of the run", check=_positive),

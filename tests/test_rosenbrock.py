@@ -1,5 +1,6 @@
 """The Rosenbrock solver: its Jacobian, its order, its step control, its stops."""
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -426,17 +427,29 @@ def test_threads_split_the_band_and_agree_with_one_thread():
     case = plug_case(points=96, **{"output.t_end": 0.05, "output.interval": 0.05})
     model = GranularFlowPDE(case)
     out = {}
+    spin_before = os.environ.get("GOMP_SPINCOUNT")
     for threads, compiled in ((1, True), (2, True), (2, False)):
         solver = RosenbrockSolver(model, rtol=1e-7, atol=1e-10, compiled=compiled, method="rodas5p",
                                   error_norm="perturbation", threads=threads)
         res = pde.Controller(solver, t_range=(0.0, case.output.t_end), tracker=None).run(model.initial_state(), dt=1.0)
         out[threads, compiled] = (np.array(res.data), dict(solver.info))
+    # the OpenMP spin policy is set only while numba's pool starts, not left in this process's environment
+    assert os.environ.get("GOMP_SPINCOUNT") == spin_before
     (u1, i1), (u2, i2), (u2p, i2p) = out[1, True], out[2, True], out[2, False]
     assert (i1["banded_parts"], i2["banded_parts"], i2p["banded_parts"]) == (1, 2, 2)
     assert i2["compiled_step"] and i2["compiled_loop"] and not i2p["compiled_step"]
     assert (i2["steps"], i2["rejected"]) == (i2p["steps"], i2p["rejected"])
     assert np.abs(u2 - u2p).max() <= 1e-12 * np.abs(u2).max()
     assert 0 < np.abs(u2 - u1).max() <= 1e-10 * np.abs(u1).max()
+
+
+def test_threads_that_do_not_split_the_band_warn_and_run_serial():
+    """48 points cannot be cut into 8 parts wider than the band: one part, the serial kernels, a warning
+    naming solver.threads (before: silently one part with the parallel module and the thread count set)."""
+    model = GranularFlowPDE(plug_case(points=48))
+    with pytest.warns(RuntimeWarning, match="solver.threads = 8"):
+        jac, kern = RosenbrockSolver(model, threads=8)._jacobian()
+    assert jac.banded.parts == 1 and kern is model.kernels
 
 
 def test_threads_is_a_solver_parameter():

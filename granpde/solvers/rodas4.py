@@ -565,10 +565,26 @@ class RosenbrockSolver(SolverBase):
         # 5.0 ms wall per step against 7.3 ms for one thread; sleeping workers (passive) 10-11 ms, slower than
         # one thread; on a busy machine (load 5-6) spinning ones were 4-14x slower than one thread
         # (docs/benchmarks.md, issue 17 session 5): threads are for a run that has the machine to itself
-        if "OMP_WAIT_POLICY" not in os.environ:
-            os.environ.setdefault("GOMP_SPINCOUNT", "100000")
-        numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
-        return SparseJacobian(model, method=self.jacobian, parts=self.threads), parallel_kernels(model)
+        jac = SparseJacobian(model, method=self.jacobian, parts=self.threads)
+        if jac.banded is None or jac.banded.parts == 1:
+            import warnings
+
+            warnings.warn(f"solver.threads = {self.threads}: the {jac.shape[1]}-point system does not split into "
+                          f"{self.threads} parts (each needs more cells than the band reaches); running on one "
+                          "thread", RuntimeWarning, stacklevel=2)
+            return jac, model.kernels
+        # libgomp reads the policy once, when numba's pool loads it (set_num_threads launches the pool): set
+        # for that moment only, so that neither this process's later children (sweep workers) nor another
+        # OpenMP library inherit it
+        spin = "OMP_WAIT_POLICY" not in os.environ and "GOMP_SPINCOUNT" not in os.environ
+        if spin:
+            os.environ["GOMP_SPINCOUNT"] = "100000"
+        try:
+            numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
+        finally:
+            if spin:
+                del os.environ["GOMP_SPINCOUNT"]
+        return jac, parallel_kernels(model)
 
     def _controller(self, shape, dt=None):
         tab = self.tableau
