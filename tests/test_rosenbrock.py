@@ -481,6 +481,30 @@ def test_compiled_loop_is_the_python_loop(method, norm):
     assert np.array_equal(u1, u0)
 
 
+def test_compiled_loop_rejects_a_non_physical_try_as_the_python_loop(monkeypatch):
+    """A strong v mode (1 m/s) from a first try of 1 s: two tries leave the physical states (the
+    controller's ``failed``: h times FAC_BAD, no error estimate) before the err > 1 rejections.  The
+    compiled loop restates that branch (templates/rodas_loop.py): the same steps, rejections and bits."""
+    case = plug_case(points=48, **{"output.t_end": 0.05, "output.interval": 0.05, "initial.modes": [
+        {"field": "c", "n": 3, "amplitude": 0.03}, {"field": "v", "n": 2, "amplitude": 1.0}]})
+    model = GranularFlowPDE(case)
+    bad = []
+    failed = StepController.failed
+    monkeypatch.setattr(StepController, "failed", lambda self, h: (bad.append(h), failed(self, h))[1])
+    out = {}
+    for loop in (True, False):
+        solver = RosenbrockSolver(model, rtol=1e-7, atol=1e-10, method="rodas5p", error_norm="perturbation",
+                                  compiled_loop=loop)
+        res = pde.Controller(solver, t_range=(0.0, case.output.t_end), tracker=None).run(model.initial_state(), dt=1.0)
+        out[loop] = (np.array(res.data), dict(solver.info))
+    (u1, i1), (u0, i0) = out[True], out[False]
+    assert i1["compiled_loop"] and not i0["compiled_loop"]
+    assert len(bad) == 2  # the Python loop's (the compiled one does not call the Python controller)
+    keys = ("steps", "rejected", "jacobians", "factorisations")
+    assert [i1[k] for k in keys] == [i0[k] for k in keys]
+    assert np.array_equal(u1, u0)
+
+
 def test_compiled_loop_in_chunks_of_one_step_is_the_same():
     """Chunked under a run control (one step per compiled call, polled in between) = one call per interval."""
     from granpde.solvers import control
@@ -499,7 +523,9 @@ def test_compiled_loop_in_chunks_of_one_step_is_the_same():
             ctl.poll = lambda t=None, polls=polls: polls.append(t)
             with control.active(ctl):
                 stepper(state, 0.0, 0.05)
-            assert len(polls) == solver.info["steps"]  # one step per call
+            # one step per call, polled between calls; not after the one that reaches t_end (a stop
+            # request there would discard the finished interval)
+            assert len(polls) == solver.info["steps"] - 1
         got.append((state.data.copy(), solver.info["steps"]))
     assert got[0][1] == got[1][1] >= 3
     assert np.array_equal(got[0][0], got[1][0])

@@ -429,7 +429,8 @@ class StepController:
         self._state_abs = np.full(nf, self.atol)
 
     def tolerances(self, u):
-        """``(abs_f, rel)``: the error scale at the step from u is ``abs_f + rel max(|u|, |u_new|)``, abs_f per field."""
+        """``(abs_f, rel)``: the error scale at the step from u is ``abs_f + rel max(|u|, |u_new|)``, abs_f per field
+        (restated in ``templates/rodas_loop.py``)."""
         if self.norm == "state":
             return self._state_abs, self.rtol
         S = self.field_scale
@@ -458,7 +459,11 @@ class StepController:
         self.rejected = False
 
     def judge(self, h_try: float, err: float) -> bool:
-        """Accept or reject a try of size ``h_try`` with error norm ``err``; sets :attr:`h`."""
+        """Accept or reject a try of size ``h_try`` with error norm ``err``; sets :attr:`h`.
+
+        Restated in ``templates/rodas_loop.py`` (the compiled loop cannot call this object); a change
+        here is a change there, guarded by ``test_compiled_loop_is_the_python_loop``.
+        """
         if not self.adaptive:
             return True
         fac = SAFETY * err**-self.expo if err > 0 else FAC_MAX
@@ -472,7 +477,8 @@ class StepController:
         return False
 
     def failed(self, h_try: float):
-        """The try left the physical states: cut the step."""
+        """The try left the physical states: cut the step (restated in ``templates/rodas_loop.py``,
+        guarded by ``test_compiled_loop_rejects_a_non_physical_try_as_the_python_loop``)."""
         self.h = FAC_BAD * h_try
         self.rejected = True
 
@@ -676,9 +682,9 @@ class RosenbrockSolver(SolverBase):
                 info["factorisations"] += int(counts[3] - before[3])
                 if status == 1:
                     raise stop(t, u.ravel(), loop.u_new.ravel().copy() if counts[4] else None)
-                ctl.poll(t)
-                if status == 0:
+                if status == 0:  # t_end reached: no poll, which could discard the finished interval
                     break
+                ctl.poll(t)
             state.data[:] = u
             return t_end
 

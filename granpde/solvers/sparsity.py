@@ -518,6 +518,8 @@ class SparseJacobian:
     def hold(self, u: np.ndarray, u_new: np.ndarray) -> np.ndarray:
         """u_new (flat, changed in place and returned) moved along e_v so that the mean the forcing holds keeps its value at u.
 
+        Restated in ``templates/rodas_loop.py`` (``_held_shift``) for the compiled loop.
+
         A held-mean forcing is ``F = -(n . f)/(n . e_v)`` with n the gradient
         of the held quantity Phi (the grain flux <c v> of the plug train, <v>
         of the paper's model), so ``a = dF/df`` (the closure's
