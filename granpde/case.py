@@ -134,6 +134,9 @@ class Case:
         if law == "inertial" and self.physics.grain_viscosity != PARAMETERS["physics"]["grain_viscosity"].default:
             raise CaseError("physics.grain_viscosity: not used with physics.viscosity_law = \"inertial\" (eta = "
                             "grain_viscosity_number rho_s d (g d)^(1/2)); give one of them")
+        if self.numerics.contact_pressure != "chain" and self.closure.model != "plug_train":
+            raise CaseError("numerics.contact_pressure: applies to closure.model = \"plug_train\" only (the paper model has no "
+                            "contact pressure)")
         beta = self.physics.dense_viscosity_exponent
         if beta > 0 and self.closure.model != "plug_train":
             raise CaseError("physics.dense_viscosity_exponent: applies to closure.model = \"plug_train\" only")

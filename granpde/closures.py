@@ -173,6 +173,20 @@ class FluxTerm:
     field: int
     flux: Callable
     weight: Callable | None = None
+    #: the face state the flux is evaluated on: ``"reconstructed"`` (the family's: ``upwind_faces`` rows
+    #: upwind-reconstructed, the others averaged), ``"average"`` (every row averaged onto the face,
+    #: (u_j + u_{j+1})/2), or ``"cells"`` (the flux evaluated on the cells and averaged onto the face,
+    #: F_{j+1/2} = (F(u_j) + F(u_{j+1}))/2, so that its difference is the centred difference of F at the
+    #: cells; such a flux must not read ``gf``)
+    faces: str = "reconstructed"
+
+    def __post_init__(self):
+        if self.faces not in FACE_STATES:
+            raise ValueError(f"FluxTerm.faces: one of {FACE_STATES}, got {self.faces!r}")
+
+
+#: the face states of :class:`FluxTerm` (``FluxTerm.faces``)
+FACE_STATES = ("reconstructed", "average", "cells")
 
 
 # --- air pressure -----------------------------------------------------------
@@ -428,6 +442,20 @@ def granular_pressure(u, d1, du, d2, prm):
 
 
 @njit(cache=True)
+def flux_contact(uf, gf, prm):
+    """Pi(c) = Pi_0 c/(c_max - c) on the faces, Pa (:func:`granular_stress`): the contact pressure as a
+    flux of grain momentum, -(Pi_{j+1/2} - Pi_{j-1/2})/(dz rho_s c_j) (``numerics.contact_pressure``
+    = faces or cells: conservative, where ``granular_pressure`` is its chain rule at the cell)."""
+    return prm[K_PI0] * uf[I_C] / (prm[K_CMAX] - uf[I_C])
+
+
+@njit(cache=True)
+def weight_inverse_density(u, prm):
+    """1/(rho_s c): a stress gradient per unit grain mass."""
+    return 1.0 / (prm[K_RHO] * u[I_C])
+
+
+@njit(cache=True)
 def grain_stress_variable(u, d1, du, d2, prm):
     """-(b/(kappa c_0)) E[v v_z] (times the weight c_0/c): advective, upwinded."""
     return -prm[K_B] * prm[K_EGS] / (prm[K_KAPPA] * prm[K_C0]) * (u[I_V] * du[I_V])
@@ -577,7 +605,8 @@ def plug_train_family(case) -> Family:
         ),
     ]
     terms = [term for term in catalogue if getattr(t, term.name)]
-    if ph.granular_pressure > 0:
+    contact = case.numerics.contact_pressure
+    if ph.granular_pressure > 0 and contact == "chain":
         terms.append(Term("granular_pressure", I_V, granular_pressure, (("d1", I_C),)))
     if case.eta > 0 and ph.dense_viscosity_exponent > 0:
         terms.append(Term("grain_viscosity", I_V, grain_viscosity_dense, (("d1", I_C), ("d1", I_V), ("d2", I_V))))
@@ -590,6 +619,10 @@ def plug_train_family(case) -> Family:
     if t.pressure_diffusion:
         flux.append(FluxTerm("pressure_diffusion", I_P, flux_air_darcy_mean if shared else flux_air_darcy, weight_air_mass))
     flux.append(FluxTerm("grain_continuity", I_C, flux_grain, None))
+    if ph.granular_pressure > 0 and contact != "chain":
+        # conservative and centred: Pi of the face-averaged c (faces), or Pi at the cells averaged (cells)
+        faces = {"faces": "average", "cells": "cells"}[contact]
+        flux.append(FluxTerm("granular_pressure", I_V, flux_contact, weight_inverse_density, faces=faces))
     mode = case.forcing.mode
     forcing = force_grain_flux if mode == "flow_rate" else FORCINGS[mode]
     return Family(

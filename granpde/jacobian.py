@@ -94,6 +94,7 @@ class _Symbols:
         mk = lambda names: [sympy.Symbol(s, real=True) for s in names]  # noqa: E731
         self.u, self.d1, self.du, self.d2 = (mk(_names(p, nf)) for p in ("u", "d1_", "du_", "d2_"))
         self.uf, self.gf = mk(_names("uf", nf)), mk(_names("gf", nf))
+        self.ua = mk(_names("ua", nf))  # face values of a flux on averaged faces, or on the cells (FluxTerm.faces)
         self.prm = mk(_names("prm_", len(closures.CONSTANTS) + 64))
 
     def term(self, term):
@@ -103,8 +104,9 @@ class _Symbols:
             expr = _traced(term.weight, self.shim)(_Rows(self.u), _Rows(self.prm)) * expr
         return expr
 
-    def flux(self, flux):
-        return _traced(flux, self.shim)(_Rows(self.uf), _Rows(self.gf), _Rows(self.prm))
+    def flux(self, flux, faces="reconstructed"):
+        uf = self.uf if faces == "reconstructed" else self.ua
+        return _traced(flux, self.shim)(_Rows(uf), _Rows(self.gf), _Rows(self.prm))
 
     def weight(self, weight):
         return _traced(weight, self.shim)(_Rows(self.u), _Rows(self.prm))
@@ -126,6 +128,9 @@ def _used_prm(text: str, count: int) -> list[str]:
 # ------------------------------------------------------------------ generation
 #: operator codes of the cell items (:func:`scatter`)
 OP_LOCAL, OP_D1, OP_DU, OP_D2, OP_WEIGHT = range(5)
+#: face value of a face item (:func:`scatter`): the face average, the upwind reconstruction
+#: (``face_upwind3``), or the flux evaluated on the two cells and averaged (``FluxTerm.faces = "cells"``)
+FACE_AVERAGE, FACE_UPWIND, FACE_CELLS = range(3)
 
 
 def _items(family: closures.Family, sym):
@@ -133,11 +138,14 @@ def _items(family: closures.Family, sym):
 
     cell: ``(op, i, r, flux_index, expr)`` (``OP_WEIGHT``: the flux term's
     weight derivative, times -div F of flux ``flux_index``); face:
-    ``(i, r, weight_index, dF/duf_r, dF/dgf_r)`` (weight_index -1: no weight).
+    ``(i, r, weight_index, face_kind, dF/duf_r, dF/dgf_r)`` (weight_index -1: no weight; face_kind
+    ``FACE_*``; with ``FACE_CELLS`` the partial is the flux's at the cell, and dF/dgf must be 0).
     """
+    from .kernels import flux_label
+
     sympy = sym.sympy
     nf = len(family.fields)
-    flux_names = list(dict.fromkeys(term.flux.__name__ for term in family.flux_terms))
+    flux_names = list(dict.fromkeys(flux_label(term) for term in family.flux_terms))
     weight_names = list(dict.fromkeys(t.weight.__name__ for t in family.flux_terms if t.weight is not None))
     cell, face = [], []
     for term in family.terms:
@@ -151,19 +159,28 @@ def _items(family: closures.Family, sym):
             if d != 0:
                 cell.append(({"d1": OP_D1, "du": OP_DU, "d2": OP_D2}[arr], term.field, r, -1, d))
     for term in family.flux_terms:
-        f = flux_names.index(term.flux.__name__)
+        f = flux_names.index(flux_label(term))
         if term.weight is not None:
             w = sym.weight(term.weight)
             for r in range(nf):
                 d = sympy.diff(w, sym.u[r])
                 if d != 0:
                     cell.append((OP_WEIGHT, term.field, r, f, d))
-        F = sym.flux(getattr(closures, term.flux.__name__))
+        F = sym.flux(term.flux, term.faces)
         k = weight_names.index(term.weight.__name__) if term.weight is not None else -1
+        uf = sym.uf if term.faces == "reconstructed" else sym.ua
         for r in range(nf):
-            a, b = sympy.diff(F, sym.uf[r]), sympy.diff(F, sym.gf[r])
+            a, b = sympy.diff(F, uf[r]), sympy.diff(F, sym.gf[r])
+            if term.faces == "cells":
+                if b != 0:
+                    raise ValueError(f"{term.flux.__name__}: a flux on the cells (faces = \"cells\") must not read gf")
+                kind = FACE_CELLS
+            elif term.faces == "average" or r not in family.upwind_faces:
+                kind = FACE_AVERAGE
+            else:
+                kind = FACE_UPWIND
             if a != 0 or b != 0:
-                face.append((term.field, r, k, a, b))
+                face.append((term.field, r, k, kind, a, b))
     return cell, face, flux_names, weight_names
 
 
@@ -176,13 +193,15 @@ def _jacobian_source(family: closures.Family, scheme: str, parallel: bool = Fals
     (``solver.threads > 1``): the two loops as ``prange`` loops and
     :func:`scatter_parallel` (the same values to the bit).
     """
+    from .kernels import flux_label
+
     nf = len(family.fields)
     sym = _Symbols(nf)
     sympy = sym.sympy
     cell, face, flux_names, weight_names = _items(family, sym)
     needs = sorted({need for term in family.terms for need in term.needs})
     cell_lines, cell_vals = _code(sympy, [it[-1] for it in cell])
-    face_exprs = [e for it in face for e in it[3:]]
+    face_exprs = [e for it in face for e in it[4:]]
     face_lines, face_vals = _code(sympy, face_exprs) if face_exprs else ([], [])
     body_text = "\n".join(cell_lines + cell_vals + face_lines + face_vals)
     table = lambda rows: "np.array([" + ", ".join(f"[{', '.join(map(str, r))}]" for r in rows) + "], dtype=np.int64)"  # noqa: E731
@@ -194,7 +213,7 @@ def _jacobian_source(family: closures.Family, scheme: str, parallel: bool = Fals
         "from granpde.jacobian import scatter_parallel as scatter" if parallel else "from granpde.jacobian import scatter",
         "",
         f"CELL = {table([it[:4] for it in cell] or [[0, 0, 0, -1]])}  # op, i, r, flux",
-        f"FACE = {table([it[:3] for it in face] or [[0, 0, -1]])}  # i, r, weight",
+        f"FACE = {table([it[:4] for it in face] or [[0, 0, -1, 0]])}  # i, r, weight, face kind",
         f"UPWIND = np.array({[int(r in family.upwind_faces) for r in range(nf)]}, dtype=np.int64)",
         "",
         "",
@@ -221,10 +240,18 @@ def _jacobian_source(family: closures.Family, scheme: str, parallel: bool = Fals
                 L.append(f"    uf[{row}] = _s.face_average(u[{row}])")
         for row in family.upwind_faces:
             L.append(f"    uf[{row}] = _s.face_upwind3(u[{row}], uf[{I_V}])")
+        if any(term.faces == "average" for term in family.flux_terms):
+            L.append(f"    ua = np.zeros(({nf}, n))")
+            L += [f"    ua[{row}] = _s.face_average(u[{row}])" for row in range(nf)]
         for row in range(nf):
             L.append(f"    gf[{row}] = _s.face_gradient(u[{row}], dz)")
+        terms = {flux_label(term): term for term in family.flux_terms}
         for k, name in enumerate(flux_names):
-            L.append(f"    divs[{k}] = _s.face_divergence(_c.{name}(uf, gf, prm), dz)")
+            term = terms[name]
+            F = f"_c.{term.flux.__name__}({ {'reconstructed': 'uf', 'average': 'ua', 'cells': 'u'}[term.faces] }, gf, prm)"
+            if term.faces == "cells":
+                F = f"_s.face_average({F})"
+            L.append(f"    divs[{k}] = _s.face_divergence({F}, dz)")
         for k, name in enumerate(weight_names):
             L.append(f"    weights[{k}] = _c.{name}(u, prm)")
     L += [f"    cv = np.empty(({max(len(cell), 1)}, n))", f"    fv = np.empty(({max(2 * len(face), 1)}, n))"]
@@ -237,6 +264,7 @@ def _jacobian_source(family: closures.Family, scheme: str, parallel: bool = Fals
     if face:
         L.append(f"    for j in {loop}(n):")
         L += [f"        uf{r} = uf[{r}, j]" for r in range(nf)]
+        L += _face_state_lines(family, "j", "uf", "ua")
         L += [f"        gf{r} = gf[{r}, j]" for r in range(nf)]
         L += ["        " + line for line in face_lines]
         L += [f"        fv[{k}, j] = {val}" for k, val in enumerate(face_vals)]
@@ -286,7 +314,8 @@ def _fused_source(family, scheme, parallel, sym, cell_lines, cell_vals, face, fa
           f"    divs = np.zeros(({max(len(flux_names), 1)}, n))", f"    weights = np.ones(({max(len(weight_names), 1)}, n))"]
     if not family.flux_terms:
         L.append(f"    uf = np.zeros(({nf}, n))")
-    faces = [f"        uf{r} = uf[{r}, i]" for r in range(nf)] + [f"        gf{r} = gf[{r}, i]" for r in range(nf)]
+    faces = [f"        uf{r} = uf[{r}, i]" for r in range(nf)] + _face_state_lines(family, "i", "uf", "ua")
+    faces += [f"        gf{r} = gf[{r}, i]" for r in range(nf)]
     faces += ["        " + line for line in face_lines]
     faces += [f"        fv[{k}, i] = {val}" for k, val in enumerate(face_vals)]
     cells = [f"        u{r} = u[{r}, i]" for r in range(nf)]
@@ -302,6 +331,21 @@ def _fused_source(family, scheme, parallel, sym, cell_lines, cell_vals, face, fa
         L.append(f"    _c.{family.forcing.__name__}(u, forced, prm)")
     L.append(f"    return forced, local, {ret}")
     return L
+
+
+def _face_state_lines(family, j, uf, ua) -> list[str]:
+    """Bindings of the symbols ``ua{r}`` in a face loop at index ``j``: the averaged face values (the
+    ``ua`` array for the upwind rows, ``uf`` holds the others), or the cell values for a flux on the cells.
+    (A family has flux terms of one kind besides the reconstructed ones: checked.)"""
+    kinds = {term.faces for term in family.flux_terms} - {"reconstructed"}
+    if not kinds:
+        return []
+    if len(kinds) > 1:
+        raise ValueError(f"flux terms on more than one kind of face state besides the reconstructed one: {sorted(kinds)}")
+    nf = len(family.fields)
+    if kinds == {"cells"}:
+        return [f"        ua{r} = u[{r}, {j}]" for r in range(nf)]
+    return [f"        ua{r} = {ua if r in family.upwind_faces else uf}[{r}, {j}]" for r in range(nf)]
 
 
 # ----------------------------------------------- the scatter, compiled once
@@ -388,7 +432,10 @@ def scatter(u, face_vel, dz, src, rest, blk, data, cell, cv, divs, face, fv, wei
     and d2_centred, ``OP_WEIGHT`` a flux term's d(weight)/du_r times
     ``-divs[flux]``.  ``face[k] = (i, r, weight)`` with dF/d(uf_r) =
     ``fv[2k]``, dF/d(gf_r) = ``fv[2k+1]`` on face j + 1/2, in the cell
-    update ``-w (F_j - F_{j-1})/dz`` (``weights[weight]``, or 1 for -1).
+    update ``-w (F_j - F_{j-1})/dz`` (``weights[weight]``, or 1 for -1);
+    ``face[k, 3]`` the face value (``FACE_AVERAGE``, ``FACE_UPWIND``: the weights of
+    ``face_upwind3`` of row r, or ``FACE_CELLS``: ``fv[2k]`` is the partial on cell j, and the
+    face flux the average of the two cells').
 
     The sums go to the cell blocks ``blk[j, i, r, off + 2]`` = J[(i, j), (r,
     j + off)] (a work array (N, n_fields, n_fields, 5): every write of cell j
@@ -410,17 +457,23 @@ def scatter(u, face_vel, dz, src, rest, blk, data, cell, cv, divs, face, fv, wei
         for j in range(n):
             j1 = (j + 1) % n
             for k in range(face.shape[0]):
-                i, r, w = face[k, 0], face[k, 1], face[k, 2]
+                i, r, w, kind = face[k, 0], face[k, 1], face[k, 2], face[k, 3]
                 alpha, beta = fv[2 * k, j], fv[2 * k + 1, j]
                 wj, wj1 = (weights[w, j], weights[w, j1]) if w >= 0 else (1.0, 1.0)
                 a, b = -wj * inv, wj1 * inv
                 # row j: -w_j/dz dF_j; row j + 1: +w_{j+1}/dz dF_j (a zero weight adds an exact zero)
-                if alpha != 0.0:
-                    # face weight q (upwind: the four of the reconstruction; else the two of the average)
+                if kind == 2:
+                    # F_j = (f(u_j) + f(u_{j+1}))/2, fv the partial of f at the cells: of cell j - 1 + q, q = 1, 2
+                    for q in range(1, 3):
+                        c = 0.5 * fv[2 * k, (j + q - 1) % n]
+                        blk[j, i, r, q + 1] += a * c
+                        blk[j1, i, r, q] += b * c
+                elif alpha != 0.0:
+                    # face weight q (upwind: the four of the reconstruction; else the two of the average, 1/2)
                     # of cell j - 1 + q: slot q + 1 of row j, slot q of row j + 1 (each slot gets one term)
-                    q0, q1 = (0, 4) if upwind[r] != 0 else (1, 3)
+                    q0, q1 = (0, 4) if kind == 1 else (1, 3)
                     for q in range(q0, q1):
-                        c = alpha * W[r, j, q]
+                        c = alpha * W[r, j, q] if kind == 1 else alpha * 0.5
                         blk[j, i, r, q + 1] += a * c
                         blk[j1, i, r, q] += b * c
                 if beta != 0.0:
@@ -469,14 +522,18 @@ def scatter_parallel(u, face_vel, dz, src, rest, blk, data, cell, cv, divs, face
                 if left:
                     fc = j - 1 if j > 0 else n - 1
                 for k in range(nk):
-                    i, r, w = face[k, 0], face[k, 1], face[k, 2]
+                    i, r, w, kind = face[k, 0], face[k, 1], face[k, 2], face[k, 3]
                     alpha, beta = fv[2 * k, fc], fv[2 * k + 1, fc]
                     wt = weights[w, j] if w >= 0 else 1.0
                     a = wt * inv if left else -wt * inv
-                    if alpha != 0.0:
-                        q0, q1 = (0, 4) if upwind[r] != 0 else (1, 3)
+                    if kind == 2:
+                        for q in range(1, 3):
+                            c = 0.5 * fv[2 * k, (fc + q - 1) % n]
+                            blk[j, i, r, q if left else q + 1] += a * c
+                    elif alpha != 0.0:
+                        q0, q1 = (0, 4) if kind == 1 else (1, 3)
                         for q in range(q0, q1):
-                            c = alpha * W[r, fc, q]
+                            c = alpha * W[r, fc, q] if kind == 1 else alpha * 0.5
                             blk[j, i, r, q if left else q + 1] += a * c
                     if beta != 0.0:
                         g = beta * inv
@@ -508,7 +565,7 @@ def module_name(family: closures.Family, scheme: str, parallel: bool = False) ->
     """Name of the generated module of a family and scheme: a hash of what its source depends on."""
     name = lambda fn: None if fn is None else fn.__name__  # noqa: E731
     key = repr((family.fields, [(t.field, name(t.kernel), t.needs, name(t.weight)) for t in family.terms],
-                [(t.field, name(t.flux), name(t.weight)) for t in family.flux_terms], family.upwind_faces, scheme))
+                [(t.field, name(t.flux), name(t.weight), t.faces) for t in family.flux_terms], family.upwind_faces, scheme))
     return ("granpde_ajacp_" if parallel else "granpde_ajac_") + hashlib.sha1((key + _source_hash()).encode()).hexdigest()[:16]
 
 
@@ -573,7 +630,7 @@ def reachable(rest, module, shape) -> np.ndarray:
     for op, i, r, _ in module.CELL:
         for off in reach[int(op)]:
             can[i, r, off + 2] = True
-    for i, r, _ in module.FACE:
-        for off in range(-2, 3) if module.UPWIND[r] else (-1, 0, 1):
+    for i, r, _, kind in module.FACE:
+        for off in range(-2, 3) if kind == FACE_UPWIND else (-1, 0, 1):
             can[i, r, off + 2] = True
     return rest[can.reshape(-1)[rest % (nf * nf * 5)]].astype(np.int64)

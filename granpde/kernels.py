@@ -162,20 +162,33 @@ def _flux_source(family: closures.Family, is_open: bool = False) -> list[str]:
         lines.append(f"    _s.row_set(uf, {row}, _s.face_upwind3(u[{row}], uf[{I_V}]))")
     if is_open and family.upwind_faces:
         lines.append(f"    _b.outlet_faces(uf, u, prm, {tuple(family.upwind_faces)!r})")
+    if any(term.faces == "average" for term in family.flux_terms):
+        lines.append(f"    ua = np.empty(({nf}, n))  # every row averaged onto the faces")
+        lines += [f"    _s.row_set(ua, {row}, _s.face_average(u[{row}]))" for row in range(nf)]
     for row in range(nf):
         lines.append(f"    _s.row_set(gf, {row}, _s.face_gradient(u[{row}], dz))")
     done = set()
     for term in family.flux_terms:
-        name = term.flux.__name__
-        if name not in done:
-            lines.append(f"    F_{name} = _c.{name}(uf, gf, prm)")
-            lines.append(f"    div_{name} = _s.face_divergence(F_{name}, dz)")
-            done.add(name)
-        expr = f"div_{name}"
+        name, label = term.flux.__name__, flux_label(term)
+        if label not in done:
+            if term.faces == "cells":
+                lines.append(f"    F_{label} = _s.face_average(_c.{name}(u, gf, prm))  # evaluated on the cells")
+            else:
+                lines.append(f"    F_{label} = _c.{name}({'ua' if term.faces == 'average' else 'uf'}, gf, prm)")
+            lines.append(f"    div_{label} = _s.face_divergence(F_{label}, dz)")
+            done.add(label)
+        expr = f"div_{label}"
         if term.weight is not None:
             expr = f"_c.{term.weight.__name__}(u, prm) * {expr}"
         lines.append(f"    _s.row_add(out, {term.field}, {expr}, -1.0)  # {term.name} (flux form)")
     return lines
+
+
+def flux_label(term: closures.FluxTerm) -> str:
+    """The name of a flux term's face flux in generated code: its function's, with the face state
+    (:attr:`granpde.closures.FluxTerm.faces`) appended unless it is the family's reconstruction."""
+    name = term.flux.__name__
+    return name if term.faces == "reconstructed" else f"{name}_{term.faces}"
 
 
 def _open_source(family: closures.Family) -> list[str]:
@@ -443,7 +456,11 @@ def _fused_body(family: closures.Family, scheme: str, is_open: bool) -> list[str
         if I_V in family.upwind_faces:
             raise _NotInlinable("the upwind reconstruction reads the face speed")
         pre += [f"    uf = np.empty(({nf}, n))", f"    gf = np.empty(({nf}, n))"]
-        names = list(dict.fromkeys(term.flux.__name__ for term in family.flux_terms))
+        kinds = {flux_label(term): term for term in family.flux_terms}
+        names = list(kinds)
+        averaged = any(term.faces == "average" for term in family.flux_terms)
+        if averaged:
+            pre.append(f"    ua = np.empty(({nf}, n))  # the upwind rows averaged onto the faces")
         pre += [f"    F_{name} = np.empty(n)" for name in names]
         faces = []
         for row in range(nf):
@@ -453,18 +470,32 @@ def _fused_body(family: closures.Family, scheme: str, is_open: bool) -> list[str
         for row in family.upwind_faces:
             faces += _inline_stencil(stencils.face_upwind3, {"u": lambda _, r=row: f"u[{r}, {_}]",
                                      "vel": lambda _: f"uf[{I_V}, {_}]"}, f"uf[{row}, i]", f"_fu{row}_", hoisted)
+            if averaged:
+                faces += _inline_stencil(stencils.face_average, {"u": lambda _, r=row: f"u[{r}, {_}]"},
+                                         f"ua[{row}, i]", f"_fc{row}_", hoisted)
         for row in range(nf):
             faces += _inline_stencil(stencils.face_gradient, {"u": lambda _, r=row: f"u[{r}, {_}]"},
                                      f"gf[{row}, i]", f"_fg{row}_", hoisted)
         fluxes, after = [], []
-        face = {"uf": lambda r: f"uf[{r}, i]", "gf": lambda r: f"gf[{r}, i]"}
         for name in names:
-            func = getattr(closures, name)
+            term = kinds[name]
+            func = term.flux
             try:
+                if term.faces == "cells":  # (F(u_i) + F(u_{i+1}))/2: face_average's expression of the cell values
+                    la, ea = _inline_pointwise(func, {"uf": lambda r: f"u[{r}, i]"}, f"_f_{name}_a_")
+                    lb, eb = _inline_pointwise(func, {"uf": lambda r: f"u[{r}, (i + 1) % n]"}, f"_f_{name}_b_")
+                    fluxes += la + lb + [f"F_{name}[i] = 0.5 * (({ea}) + ({eb}))"]
+                    continue
+                up = term.faces != "average"
+                face = {"uf": lambda r, up=up: f"uf[{r}, i]" if up or r not in family.upwind_faces else f"ua[{r}, i]",
+                        "gf": lambda r: f"gf[{r}, i]"}
                 lines, expr = _inline_pointwise(func, face, f"_f_{name}_")
                 fluxes += lines + [f"F_{name}[i] = {expr}"]
             except _NotInlinable:
-                after.append(f"    F_{name} = _c.{name}(uf, gf, prm)")
+                if term.faces == "average":
+                    raise  # ua holds only the upwind rows here: the array form
+                call = f"_c.{func.__name__}(uf, gf, prm)"
+                after.append(f"    F_{name} = " + (f"_s.face_average({call.replace('(uf,', '(u,')})" if term.faces == "cells" else call))
         loops = ["    for i in range(n):"] + [f"        {s}" for s in faces]
         if is_open and family.upwind_faces:
             loops.append(f"    _b.outlet_faces(uf, u, prm, {tuple(family.upwind_faces)!r})")
@@ -473,7 +504,7 @@ def _fused_body(family: closures.Family, scheme: str, is_open: bool) -> list[str
         loops += [f"        {s}" for s in fluxes] + after
         done = set()
         for k, term in enumerate(family.flux_terms):
-            name = term.flux.__name__
+            name = flux_label(term)
             if name not in done:
                 point += _inline_stencil(stencils.face_divergence, {"flux": lambda idx, m=name: f"F_{m}[{idx}]"},
                                          f"div_{name}", f"_fd_{name}_", hoisted)

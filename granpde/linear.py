@@ -123,10 +123,14 @@ def _flux_matrix(model, k, dz, A) -> None:
     face = [
         stencils.face_symbol("upwind3" if j in fam.upwind_faces else "average", k, dz, sign) for j in range(nf)
     ]
+    average = stencils.face_symbol("average", k, dz)
     for term in fam.flux_terms:
         lin = flux_linearisation(term, u0, model.prm)
         for j in range(nf):
-            A[:, term.field, j] -= div * (lin["uf"][j] * face[j] + lin["gf"][j] * grad)
+            # faces = "average" or "cells" (FluxTerm.faces): the face average of the values or of the
+            # flux on the cells, whose linearisations at the uniform state coincide
+            fj = face[j] if term.faces == "reconstructed" else average
+            A[:, term.field, j] -= div * (lin["uf"][j] * fj + lin["gf"][j] * grad)
 
 
 def matrix(model, k, discrete: bool = False) -> np.ndarray:

@@ -213,6 +213,9 @@ PARAMETERS: dict[str, dict[str, Param]] = {
     },
     "numerics": {
         "scheme": Param("upwind2", "", "spatial scheme: centred 2nd order with 1st/2nd-order upwind advection, all centred, or pseudo-spectral", _C, SCHEMES),
+        "contact_pressure": Param("chain", "", "plug train: the contact-pressure force -Pi(c)_z/(rho_s c) as the chain rule Pi'(c_j) (c_{j+1} - c_{j-1})/(2 dz) "
+                                  "at the cell (chain), or conservative and centred: the difference of Pi((c_j + c_{j+1})/2) on the faces (faces) "
+                                  "or (Pi(c_{j+1}) - Pi(c_{j-1}))/(2 dz) (cells); the same linear theory", _C, ("chain", "faces", "cells")),
     },
     "initial": {
         "modes": Param([], "", "Fourier modes [{field, n, amplitude, phase}] added to the basic state (amplitude relative: p to P_0, v to v_0, c to c_0)", "modes"),

@@ -116,7 +116,8 @@ def jacobian_sparsity(model, forcing: bool = True):
             if term.weight is not None and _reads_field(term, j, u0, model.prm, "weight"):
                 offsets.add(0)
             if _reads_field(term, j, u0, model.prm, "uf"):
-                offsets |= set(range(-2, 3)) if j in fam.upwind_faces else {-1, 0, 1}
+                upwind = j in fam.upwind_faces and getattr(term, "faces", "reconstructed") == "reconstructed"
+                offsets |= set(range(-2, 3)) if upwind else {-1, 0, 1}
             if _reads_field(term, j, u0, model.prm, "gf"):
                 offsets |= {-1, 0, 1}
             if offsets:
