@@ -14,6 +14,7 @@ Usage::
     python benchmarks/jam_study.py barrier RUN.nc ...                      # the effective-stress bound on the gap
     python benchmarks/jam_study.py peak RUN.nc@T ...                       # Pi'(c_j)(c_{j+1}-c_{j-1}) over Pi(c_{j+1})-Pi(c_{j-1})
     python benchmarks/jam_study.py shares RUN.nc[@ZMIN] ...                # air vs wall share of the weight, plugs and bubbles
+    python benchmarks/jam_study.py summary RUN.nc ...                      # the train: plugs, lengths, celerity, saturation, gap, front
 
 ``converge``: the gap c_max - max c and the steepest front's width (max c - min c)/max|c_z| in D.
 ``balance``: each term of v_t (m/s^2) from the closures' own kernels with centred differences.
@@ -92,10 +93,18 @@ def terms(case, u, dz) -> dict:
     d1, d2 = _derivatives(u, dz)
     w = C.weight_inverse_c.py_func(u, prm)
     visc = C.grain_viscosity_dense if case.physics.dense_viscosity_exponent > 0 else C.grain_viscosity
+    form = case.numerics.contact_pressure
+    if form == "chain":
+        contact = C.granular_pressure.py_func(u, d1, d1, d2, prm)
+    else:  # the conservative forms (numerics.contact_pressure): the face stress, differenced
+        Pi = C.granular_stress.py_func
+        c = u[2]
+        face = Pi(0.5 * (c + np.roll(c, -1)), prm) if form == "faces" else 0.5 * (Pi(c, prm) + Pi(np.roll(c, -1), prm))
+        contact = -(face - np.roll(face, 1)) / dz / (prm[C.K_RHO] * c)
     return {
         "inertia -v v_z": C.grain_advection.py_func(u, d1, d1, d2, prm),
         "air -P_z/(rho_s c)": C.pressure_gradient_variable.py_func(u, d1, d1, d2, prm),
-        "contact -Pi'(c) c_z/(rho_s c)": C.granular_pressure.py_func(u, d1, d1, d2, prm),
+        f"contact -Pi(c)_z/(rho_s c) ({form})": contact,
         "grain stress -(b/(kappa c)) v v_z": C.grain_stress_variable.py_func(u, d1, d1, d2, prm) * w,
         "wall + gravity": C.wall_stress_compaction.py_func(u, d1, d1, d2, prm) * w + case.physics.gravity,
         "viscous": visc.py_func(u, d1, d1, d2, prm),
@@ -229,6 +238,28 @@ def cmd_peak(a) -> None:
               f"Pi'(c_k)(c_k+1 - c_k-1) / (Pi(c_k+1) - Pi(c_k-1)) = {chain / cons:.2f}")
 
 
+def cmd_summary(a) -> None:
+    """One line per run: plugs.summary's train (plug count, lambda, lengths, celerity, saturation) and the gap,
+    the steepest front's width and the lowest c of the last third."""
+    from granpde.analysis import plugs
+    from granpde.io import open_run
+
+    for f in a.files:
+        ds = open_run(f)
+        case = case_of_file(ds)
+        s = plugs.summary(ds)
+        c = ds["c"].values[-1]
+        dz = case.D * case.domain.length_over_D / c.size
+        cz = (np.roll(c, -1) - np.roll(c, 1)) / (2 * dz)
+        width = (c.max() - c.min()) / np.abs(cz).max()
+        low = ds["c"].values[-max(2, ds.sizes["time"] // 3):].min()
+        print(f"{Path(f).name} ({case.numerics.contact_pressure}, {c.size} points): t_final {s['t_final']:.3f} s, "
+              f"{s['n_plugs']} plugs, lambda/D {s['wavelength_over_D']:.2f} (spacing {s['wavelength_spacing_over_D']:.2f}), "
+              f"plugs {s['plug_length_over_D']:.2f} D, bubbles {s['bubble_length_over_D']:.2f} D, celerity/v0 "
+              f"{s['celerity'] / case.v0:.3f}, saturated {s['saturated']}, gap {case.physics.max_compactness - c.max():.4f}, "
+              f"front {width / case.D:.3f} D ({width / dz:.1f} cells), min c (last third) {low:.3f}")
+
+
 def cmd_shares(a) -> None:
     """Share of the grains' weight carried by the air (P_z) and by the wall (tau_w) over the last third,
     over all cells, the plugs (c > c_0) and the bubbles (c < c_0); ``RUN.nc@ZMIN``: cells with z >= ZMIN only."""
@@ -286,9 +317,11 @@ def main(argv=None) -> None:
     p.add_argument("frames", nargs="+", help="RUN.nc@T")
     sh = sub.add_parser("shares")
     sh.add_argument("files", nargs="+", help="RUN.nc or RUN.nc@ZMIN (m)")
+    sm = sub.add_parser("summary")
+    sm.add_argument("files", nargs="+")
     a = ap.parse_args(argv)
     {"run": cmd_run, "converge": cmd_converge, "balance": cmd_balance, "barrier": cmd_barrier, "peak": cmd_peak,
-     "shares": cmd_shares}[a.cmd](a)
+     "shares": cmd_shares, "summary": cmd_summary}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -487,7 +487,7 @@ def test_shipped_sweeps_are_valid(name):
         assert W[0] == pytest.approx(0.3e-3) and W[-1] == pytest.approx(6e-3) and spec.shape == (12, 2)
 
 
-@pytest.mark.parametrize("name", ["confirm_1368", "confirm_1368_dense"])
+@pytest.mark.parametrize("name", ["confirm_1368", "confirm_1368_dense", "confirm_125_cells"])
 def test_confirm_sweep_is_calibration_confirms_jobs(name):
     """cases/sweeps/confirm_1368.toml runs the 13 conditions of benchmarks/calibration_confirm.py with the
     constants of benchmarks/results/calibration_fit_1368.json (the run files are kept for --from-sweep)."""
@@ -505,12 +505,14 @@ def test_confirm_sweep_is_calibration_confirms_jobs(name):
     sweep = load_sweep(CASES / "sweeps" / f"{name}.toml")
     points = sweep.points()
     got = np.array(sorted((p.case.physics.grain_diameter, p.case.physics.mass_flow_rate) for p in points))
-    assert got.shape == (13, 2)
-    assert np.allclose(got, sorted(spec[:2] for spec in jobs.values()), rtol=1e-12, atol=0)
+    want = sorted(spec[:2] for name_, spec in jobs.items() if not name.endswith("125_cells") or name_.startswith("d125"))
+    assert got.shape == (6 if name.endswith("125_cells") else 13, 2)
+    assert np.allclose(got, want, rtol=1e-12, atol=0)
     for p in points:
         assert all(p.case.get(k) == v for k, v in fit["params"].items())
         assert p.case.domain.length_over_D == 50.0 and p.case.initial.noise_amplitude == 1e-3
         assert p.case.physics.dense_viscosity_exponent == (2.0 if name.endswith("dense") else 0.0)
+        assert p.case.numerics.contact_pressure == ("cells" if name.endswith("cells") else "chain")
     assert sweep.keep_runs
 
 
