@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/banded_vs_lapack.py
+    python benchmarks/banded_vs_lapack.py [--rounds 2] [--calls 200]
 
 The band part B of ``shift I - J`` (cell-major ordering, half-width 8) is
 factored and solved by LAPACK's ``dgbtrf``/``dgbtrs`` (through scipy) and by
@@ -12,6 +12,7 @@ batches, two rounds), so that the other processes of a shared machine
 disturb it less than wall time.
 """
 
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -42,7 +43,12 @@ def best(fn, n=200):
     return min(times)
 
 
-def main():
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--rounds", type=int, default=2, help="timing rounds (default 2)")
+    ap.add_argument("--calls", type=int, default=200, help="calls per batch (default 200; SuperLU a quarter)")
+    args = ap.parse_args(argv)
+    calls, lu_calls = args.calls, max(1, args.calls // 4)
     case, u = wp.saturated_plug_state()
     model = GranularFlowPDE(case)
     jac = SparseJacobian(model, central=False)
@@ -73,13 +79,13 @@ def main():
     band_solve(factored, kl, ku, ipiv, x2)
     print(f"N = {n}, half-width {kl}: LAPACK and compiled solutions differ by {np.abs(x1 - x2).max() / np.abs(x1).max():.1e}")
     Ms = sp.csc_matrix(M)
-    for _ in range(2):
+    for _ in range(args.rounds):
         res = {
-            "lapack_dgbtrf_us": best(lambda: lapack.dgbtrf(ab_lapack, kl, ku)),
-            "lapack_dgbtrs_us": best(lambda: lapack.dgbtrs(lu, kl, ku, b, piv)),
-            "band_lu_us (incl. copy)": best(lambda: band_lu(ab_mine.copy(), kl, ku, ipiv)),
-            "band_solve_us (incl. copy)": best(lambda: band_solve(factored, kl, ku, ipiv, b.copy())),
-            "superlu_factor_periodic_us": best(lambda: splu(Ms, permc_spec="NATURAL"), 50),
+            "lapack_dgbtrf_us": best(lambda: lapack.dgbtrf(ab_lapack, kl, ku), calls),
+            "lapack_dgbtrs_us": best(lambda: lapack.dgbtrs(lu, kl, ku, b, piv), calls),
+            "band_lu_us (incl. copy)": best(lambda: band_lu(ab_mine.copy(), kl, ku, ipiv), calls),
+            "band_solve_us (incl. copy)": best(lambda: band_solve(factored, kl, ku, ipiv, b.copy()), calls),
+            "superlu_factor_periodic_us": best(lambda: splu(Ms, permc_spec="NATURAL"), lu_calls),
         }
         print({k: round(v * 1e6, 1) for k, v in res.items()})
 

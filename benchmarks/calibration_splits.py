@@ -38,10 +38,13 @@ def stratified_splits(runs_by_group: list[list[int]], count: int, seed: int = 15
     return [first] + [pool[i] for i in sorted(pick)]
 
 
-def run(calib_path: str, count: int, objective: str | None = None, predictor: str | None = None) -> dict:
+def run(calib_path: str, count: int, objective: str | None = None, predictor: str | None = None,
+        search: dict | None = None) -> dict:
+    """``search``: overrides of the file's search (``grid_points``, ``starts``, ``max_evaluations``)."""
     from granpde.analysis import calibrate as cal
 
     over = {k: v for k, v in (("objective", objective), ("predictor", predictor)) if v}
+    over.update(search or {})
     calib = cal.load_calibration(calib_path, over or None)
     groups: dict[float, list[int]] = {}
     for r in calib.runs:
@@ -92,19 +95,22 @@ def table(path: str) -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("calibration", nargs="?")
     ap.add_argument("--splits", type=int, default=8)
     ap.add_argument("--objective", choices=("chi2", "abs"), help="override the calibration file's objective")
     ap.add_argument("--predictor", choices=("temporal", "open_tube"), help="override the calibration file's predictor")
+    for key in ("grid_points", "starts", "max_evaluations"):
+        ap.add_argument(f"--{key.replace('_', '-')}", type=int, help=f"override the calibration file's {key}")
     ap.add_argument("-o", "--output")
     ap.add_argument("--table", metavar="RESULTS.json")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.table:
         print(table(args.table))
         return
-    res = run(args.calibration, args.splits, args.objective, args.predictor)
+    search = {k: getattr(args, k) for k in ("grid_points", "starts", "max_evaluations") if getattr(args, k) is not None}
+    res = run(args.calibration, args.splits, args.objective, args.predictor, search)
     text = json.dumps(res, indent=1, default=lambda x: None)
     if args.output:
         Path(args.output).write_text(text + "\n")

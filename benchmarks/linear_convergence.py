@@ -7,12 +7,12 @@ log2(e_N / e_2N).
 
 Usage::
 
-    python benchmarks/linear_convergence.py [cases/paper_fig3.toml]
+    python benchmarks/linear_convergence.py [cases/paper_fig3.toml] [--points 100,200,400,800,1600]
 """
 
 from __future__ import annotations
 
-import sys
+import argparse
 
 import numpy as np
 
@@ -20,10 +20,13 @@ from granpde import linear, load_case
 
 
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    case = load_case(argv[0] if argv else "cases/paper_fig3.toml")
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("case", nargs="?", default="cases/paper_fig3.toml")
+    ap.add_argument("--points", default="100,200,400,800,1600", help="grids N (default 100,200,400,800,1600)")
+    args = ap.parse_args(argv)
+    case = load_case(args.case)
     k = 2 * np.pi * np.array([1, 2, 4]) / case.length
-    points = (100, 200, 400, 800, 1600)
+    points = tuple(int(n) for n in args.points.split(","))
     exact = linear.dispersion(case, k)[0][0]
     print(f"case {case.name}: kD = {np.array2string(k * case.D, precision=4)}, omega_i = {np.array2string(exact.imag, precision=6)} 1/s")
     print(f"{'scheme':9s} " + " ".join(f"{'N=' + str(n):>10s}" for n in points) + "   observed orders")

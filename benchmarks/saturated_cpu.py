@@ -3,7 +3,7 @@ Jacobian, scipy's BDF; for a machine whose load makes wall times meaningless.
 
 Usage::
 
-    python benchmarks/saturated_cpu.py [--json] [--rk45] [--no-forward]
+    python benchmarks/saturated_cpu.py [--json] [--rk45] [--no-forward] [--window T]
 
 Each solve goes through ``work_precision.solve`` (the path of ``granpde
 run``) and is timed with ``time.process_time`` (this process's CPU time:
@@ -37,12 +37,16 @@ def main(argv=None):
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--rk45", action="store_true", help="also py-pde's RK45 at rtol 1e-8 (~30 s of CPU idle)")
     ap.add_argument("--no-forward", action="store_true", help="leave out rodas4 with forward differences")
+    ap.add_argument("--window", type=float, default=None,
+                    help="s of flow from the saturated state (default: work_precision.SATURATED_WINDOW, 1 s)")
     args = ap.parse_args(argv)
     todo = [s for s in SETTINGS if not (args.no_forward and s[1].get("jacobian") == "forward")]
     if args.rk45:
         todo.append(("pypde-rk45", {"rtol": 1e-8}))
     load0 = os.getloadavg()[0]
     case, u0 = wp.saturated_plug_state()
+    if args.window is not None:
+        case = case.with_overrides({"output.t_end": args.window, "output.interval": args.window})
     ref, info = wp.reference(case, 0, "saturated_quick", initial=u0)
     runs = []
     for name, settings in todo:
