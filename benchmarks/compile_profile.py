@@ -46,13 +46,17 @@ class _Listener(event.Listener):
 
 
 def main(argv) -> int:
-    event.register("numba:compile", _Listener())
-    from granpde.cli import main as granpde_main
+    listener = _Listener()
+    event.register("numba:compile", listener)
+    try:
+        from granpde.cli import main as granpde_main
 
-    t1 = time.perf_counter()
-    print(f"imports {t1 - T0:.2f} s", flush=True)
-    code = granpde_main(argv)
-    t2 = time.perf_counter()
+        t1 = time.perf_counter()
+        print(f"imports {t1 - T0:.2f} s", flush=True)
+        code = granpde_main(argv)
+        t2 = time.perf_counter()
+    finally:  # a caller's process (a test) keeps no listener
+        event.unregister("numba:compile", listener)
     print(f"granpde {t2 - t1:.2f} s, of it compiling {sum(r[2] for r in _rows):.2f} s ({len(_rows)} compilations)")
     agg: dict = {}
     for me, parent, excl, incl, _ in _rows:

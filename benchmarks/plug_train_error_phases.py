@@ -13,7 +13,9 @@ its 0.1 % white noise) is run to each time of ``TIMES`` by one stepper
 I/O); at each time the perturbation-norm difference
 (``work_precision.rel_error``) to a reference trajectory is printed with the
 step count and the drift of <c v>.  The reference is rodas4 at rtol 1e-9
-(state norm, held flux; ~80 s of CPU), kept in ``--reference`` (npz); its
+(state norm, held flux; ~80 s of CPU), kept in ``--reference`` (npz; a file
+there for other times, e.g. the shipped 60 s one under a shorter ``--t-end``,
+is used only if its times match and is never overwritten); its
 final state is 1.4e-7 from the rtol-1e-10 run of
 ``plug_train_sensitivity.py`` (session 3), the accuracy of this
 measurement.  The final state is also compared with that rtol-1e-10 run when
@@ -82,7 +84,10 @@ def main(argv=None):
     else:
         wp.log("reference trajectory: rodas4 at rtol 1e-9 (about 80 s of CPU)")
         ref, steps, cpu = trajectory(case, "rodas4", "state", 1e-9, times=times)
-        np.savez(args.reference, times=times, u=ref, steps=steps, cpu=cpu)
+        if args.reference.exists():  # another span's reference (the shipped 60 s one by default): kept
+            wp.log(f"  {args.reference} holds other times: not overwritten")
+        else:
+            np.savez(args.reference, times=times, u=ref, steps=steps, cpu=cpu)
     final = RESULTS / "issue17_s3_plug_train_sensitivity.npz"
     final = np.load(final)["rtol_1e-10"] if final.exists() and times[-1] == 60.0 else None
     out = []
