@@ -37,7 +37,7 @@ from numba import njit, prange
 
 from . import closures
 from .closures import I_V
-from .kernels import cache_dir, load_generated
+from .kernels import _fast_powers, cache_dir, load_generated
 
 __all__ = ["block_layout", "compile_jacobian_kernels", "module_name", "reachable", "scatter", "scatter_parallel", "supported"]
 
@@ -273,7 +273,8 @@ def _jacobian_source(family: closures.Family, scheme: str, parallel: bool = Fals
     L += [f"    return {ret}"]
     fused = _fused_source(family, scheme, parallel, sym, cell_lines, cell_vals, face, face_lines, face_vals,
                           flux_names, weight_names, ret, len(cell))
-    return "\n".join(L + fused) + "\n"
+    # the powers as the rhs's (kernels._rhs_source): rhs_split_jacobian's rhs has the rhs module's bits
+    return "\n".join(_fast_powers(L + fused)) + "\n"
 
 
 def _fused_source(family, scheme, parallel, sym, cell_lines, cell_vals, face, face_lines, face_vals, flux_names,

@@ -21,6 +21,7 @@ import importlib.util
 import inspect
 import math
 import os
+import re
 import sys
 import textwrap
 from importlib import resources
@@ -45,7 +46,7 @@ def cache_dir() -> Path:
 
 
 def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic", fused: bool = True,
-                parallel: bool = False) -> str:
+                parallel: bool = False, fast_pow: bool = True) -> str:
     """Source of ``rhs(state, prm, mult, dz)`` for the family's enabled terms.
 
     ``fused``: one loop over the cells with the kernels' bodies inlined (:func:`_fused_body`); else
@@ -55,12 +56,16 @@ def _rhs_source(family: closures.Family, scheme: str, boundary: str = "periodic"
     the periodic body becomes ``_cells`` (evaluated on the state padded with ghost cells,
     :mod:`granpde.boundary`, and returning the face fluxes too) and ``rhs_local`` crops it to the
     cells and adds the time derivatives of the boundary-flux integrals (:func:`_open_source`).
+    ``fast_pow``: the fused loops' powers with a loop-invariant exponent as :func:`granpde.stencils.pow_fast`
+    (:func:`_fast_powers`; within ~1 ulp of libm's ``pow``, not the same bits).
     """
     is_open = boundary == "open"
     body = None
     if fused:
         try:
             body = _share_powers(_fused_body(family, scheme, is_open))
+            if fast_pow:
+                body = _fast_powers(body)
         except _NotInlinable:
             body = None
     parallel = parallel and body is not None and not is_open
@@ -552,6 +557,128 @@ def _share_powers(body: list[str]) -> list[str]:
             j += 1
         loop, k = _share_loop_powers(body[i + 1 : j], indent, k)
         out += loop
+        i = j
+    return out
+
+
+def _fast_powers(lines: list[str]) -> list[str]:
+    """Every loop's powers with a loop-invariant, non-literal exponent as :func:`granpde.stencils.pow_fast`.
+
+    ``A ** B`` in a ``for`` loop's one-line statements, B made of constants, ``prm[k]`` and names the
+    loop does not assign (``1.0 / prm[3]``, ``prm_15``), becomes ``_s.pow_fast(A, _fpK)`` with
+    ``_fpK = _s.pow_plan(B)`` just before the loop: the plug train's three ``pow`` calls per cell were
+    ~60 % of its right-hand side (docs/benchmarks.md, issue 17 session 6).  Not the same bits as libm's
+    ``pow`` (within ~1 ulp near x = 1, (|e| - 1) ulp for an integral e: :func:`granpde.stencils.pow_fast`).
+    Powers with a literal exponent (``u2**(-2)``, ``x ** 2.0``) are left to numba and LLVM.
+    """
+    out: list[str] = []
+    k = 0
+    i = 0
+    while i < len(lines):
+        head = lines[i]
+        m = re.match(r"^(\s*)for (\w+) in p?range\(", head)
+        if not m:
+            out.append(head)
+            i += 1
+            continue
+        indent = m.group(1)
+        j = i + 1
+        while j < len(lines) and (lines[j].startswith(indent + " ") or not lines[j].strip()):
+            j += 1
+        body = lines[i + 1 : j]
+        assigned = {m.group(2)}
+        for line in body:
+            try:
+                tree = ast.parse(line.strip())
+            except SyntaxError:
+                continue
+            for node in ast.walk(tree):
+                for target in getattr(node, "targets", []) + ([node.target] if isinstance(node, ast.AugAssign) else []):
+                    assigned |= _target_names(target)
+        plans: dict[str, str] = {}
+        # names the loop assigns once, to an invariant expression (sympy's ``t_2 = 1.0/prm_3``): their
+        # expression is the plan's exponent (the same value, computed before the loop)
+        once: dict[str, ast.expr] = {}
+        count: dict[str, int] = {}
+        for line in body:
+            try:
+                tree = ast.parse(line.strip())
+            except SyntaxError:
+                continue
+            for node in ast.walk(tree):
+                for target in getattr(node, "targets", []) + ([node.target] if isinstance(node, ast.AugAssign) else []):
+                    for name in _target_names(target):
+                        count[name] = count.get(name, 0) + 1
+            stmt = tree.body[0] if len(tree.body) == 1 else None
+            if (isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and isinstance(stmt.targets[0], ast.Name)
+                    and not line.startswith(indent + "     ")):
+                once[stmt.targets[0].id] = stmt.value
+
+        def invariant(node) -> bool:
+            if isinstance(node, ast.Constant):
+                return isinstance(node.value, (int, float))
+            if isinstance(node, ast.Name):
+                if node.id not in assigned:
+                    return True
+                return count.get(node.id) == 1 and node.id in once and invariant(once[node.id])
+            if isinstance(node, ast.Subscript):
+                return (isinstance(node.value, ast.Name) and node.value.id == "prm" and "prm" not in assigned
+                        and isinstance(node.slice, ast.Constant))
+            if isinstance(node, ast.UnaryOp):
+                return invariant(node.operand)
+            if isinstance(node, ast.BinOp):
+                return invariant(node.left) and invariant(node.right)
+            return False
+
+        def _expand(node):
+            """The exponent with the loop's invariant names replaced by their expressions."""
+
+            class Sub(ast.NodeTransformer):
+                def visit_Name(self, name):
+                    if name.id in assigned:
+                        return ast.copy_location(_expand(once[name.id]), name)
+                    return name
+
+            import copy
+
+            return Sub().visit(copy.deepcopy(node))
+
+        class Swap(ast.NodeTransformer):
+            def visit_BinOp(self, node):
+                self.generic_visit(node)
+                e = node.right
+                if (isinstance(node.op, ast.Pow) and invariant(e)
+                        and any(isinstance(x, (ast.Name, ast.Subscript)) for x in ast.walk(e))):
+                    key = ast.unparse(_expand(e))
+                    if key not in plans:
+                        plans[key] = f"_fp{k + len(plans)}"
+                    return ast.Call(func=ast.Attribute(value=ast.Name(id="_s", ctx=ast.Load()), attr="pow_fast",
+                                                       ctx=ast.Load()),
+                                    args=[node.left, ast.Name(id=plans[key], ctx=ast.Load())], keywords=[])
+                return node
+
+        new = []
+        for line in body:
+            code, sep, comment = line.partition("  # ")
+            if "**" not in code:
+                new.append(line)
+                continue
+            try:
+                tree = ast.parse(code.strip())
+            except SyntaxError:
+                new.append(line)
+                continue
+            before = len(plans)
+            tree = Swap().visit(tree)
+            if len(plans) == before and ast.unparse(tree) == ast.unparse(ast.parse(code.strip())):
+                new.append(line)
+                continue
+            pad = code[: len(code) - len(code.lstrip())]
+            new.append(pad + ast.unparse(tree) + (sep + comment if sep else ""))
+        out += [f"{indent}{name} = _s.pow_plan({key})" for key, name in plans.items()]
+        k += len(plans)
+        out.append(head)
+        out += new
         i = j
     return out
 

@@ -268,3 +268,78 @@ def face_symbol(op: str, k, dz: float | None, upwind_sign: float = 1.0):
     if op == "divergence":
         return (1.0 - 1.0 / e) / dz
     raise ValueError(f"unknown face operator {op!r}")
+
+
+# ------------------------------------------------------------ powers in the fused loops
+#: |x - 1| up to which :func:`pow_fast` sums the binomial series (9 terms: the remainder is below 1e-18)
+POW_SERIES_REACH = 2.0**-7
+#: the largest |e| of an integral exponent :func:`pow_fast` takes by multiplications
+POW_INTEGRAL_MAX = 64.0
+
+
+@njit(cache=True)
+def pow_plan(e):
+    """What :func:`pow_fast` needs of a loop-invariant exponent e, computed once per loop.
+
+    ``(kind, e, c_0 .. c_8)``: kind 1 for an integral e with |e| <= :data:`POW_INTEGRAL_MAX`
+    (multiplications), 2 for |e| <= 2 otherwise (the binomial series near x = 1, c_k = binom(e, k)),
+    0 else (libm's pow).
+    """
+    kind = 0.0
+    if e == np.floor(e) and abs(e) <= POW_INTEGRAL_MAX:
+        kind = 1.0
+    elif abs(e) <= 2.0:
+        kind = 2.0
+    c1 = e
+    c2 = c1 * (e - 1.0) / 2.0
+    c3 = c2 * (e - 2.0) / 3.0
+    c4 = c3 * (e - 3.0) / 4.0
+    c5 = c4 * (e - 4.0) / 5.0
+    c6 = c5 * (e - 5.0) / 6.0
+    c7 = c6 * (e - 6.0) / 7.0
+    c8 = c7 * (e - 7.0) / 8.0
+    return (kind, e, 1.0, c1, c2, c3, c4, c5, c6, c7, c8)
+
+
+@njit(cache=True)
+def pow_fast(x, plan):
+    """``x ** e`` with ``plan = pow_plan(e)``, without libm's ``pow`` where that is safe.
+
+    numba's ``**`` is a call to libm's ``pow`` (~11 ns here, and no vectorisation around it): the
+    plug train's three per cell were ~60 % of its right-hand side (docs/benchmarks.md, issue 17
+    session 6).  Integral e (|e| <= 64): binary powering, relative error below (|e| - 1) ulp (``pow``:
+    0.52 ulp); 1/x^|e| for e < 0, libm's ``pow`` where x^|e| is 0.  |e| <= 2 and |x - 1| <= 2^-7 (the
+    air's ``(1 + p)^(1/gamma)``, p ~ 1e-3): the binomial series sum_k binom(e, k) t^k, t = x - 1 (exact
+    there), by Horner to k = 8 (the remainder is below binom(e, 9) 2^-63 < 1e-18; within ~1 ulp).
+    Else, and for every non-finite input, libm's ``pow``.
+    """
+    kind = plan[0]
+    if kind == 1.0:
+        e = plan[1]
+        k = int(abs(e))
+        r = 1.0
+        b = x
+        while k:
+            if k & 1:
+                r *= b
+            k >>= 1
+            if k:
+                b *= b
+        if e >= 0.0:
+            return r
+        if r != 0.0:
+            return 1.0 / r
+        return x ** e
+    if kind == 2.0:
+        t = x - 1.0
+        if abs(t) <= POW_SERIES_REACH:
+            s = plan[10]
+            s = s * t + plan[9]
+            s = s * t + plan[8]
+            s = s * t + plan[7]
+            s = s * t + plan[6]
+            s = s * t + plan[5]
+            s = s * t + plan[4]
+            s = s * t + plan[3]
+            return s * t + plan[2]
+    return x ** plan[1]

@@ -10,6 +10,7 @@ import types
 
 import numpy as np
 import pytest
+from numba import njit
 
 from granpde import boundary, closures, load_case, stencils
 from granpde.kernels import _rhs_source
@@ -52,6 +53,36 @@ def test_fused_rhs_is_the_kernels_sum_bit_for_bit(scene):
     u[:, :n] *= 1.0 + 1e-2 * rng.standard_normal((u.shape[0], n))
     u[closures.I_V, : n // 3] *= -1.0  # grains rising in part of the tube: both upwind branches
     fused = model.kernels.rhs_local(u, model.prm, model.mult, model.dz)
+    ref = reference_rhs_local(model)(u, model.prm, model.mult, model.dz)
+    # the shipped module's powers are kernels._fast_powers' (within a few ulp of libm's pow; the v equation
+    # cancels: 6.7e-13 of its largest term at the plug train's saturated state)
+    scale = np.abs(ref).max(axis=1, keepdims=True)
+    assert np.all(np.abs(fused - ref) <= 1e-11 * scale), (np.abs(fused - ref) / scale).max()
+
+
+def _exact_powers_module(model):
+    """The fused kernel module with libm's pow (``_rhs_source(fast_pow=False)``), compiled under its own name."""
+    import hashlib
+
+    from granpde.kernels import load_generated
+
+    src = _rhs_source(model.family, model.scheme, model.boundary, fast_pow=False)
+    assert "pow_fast" not in src and "for i in range(n):" in src
+    return load_generated("granpde_test_exactpow_" + hashlib.sha1(src.encode()).hexdigest()[:16], src)
+
+
+@pytest.mark.slow  # compiles a kernel variant of its own per scene (libm's pow in the fused loops)
+@pytest.mark.parametrize("scene", ["paper", "plug_train", "open_tube"])
+def test_fused_rhs_with_libm_powers_is_the_kernels_sum_bit_for_bit(scene):
+    """The inliner itself: with libm's pow (no _fast_powers) the fused loop is the array form to the bit."""
+    name, overrides = SCENES[scene]
+    model = GranularFlowPDE(load_case(CASES / name, overrides))
+    u = model.initial_data()
+    rng = np.random.default_rng(1)
+    n = model.n_cells
+    u[:, :n] *= 1.0 + 1e-2 * rng.standard_normal((u.shape[0], n))
+    u[closures.I_V, : n // 3] *= -1.0
+    fused = _exact_powers_module(model).rhs_local(u, model.prm, model.mult, model.dz)
     ref = reference_rhs_local(model)(u, model.prm, model.mult, model.dz)
     assert np.array_equal(fused, ref), np.abs(fused - ref).max()
 
@@ -171,3 +202,90 @@ def test_repeated_powers_are_computed_once_per_element_where_that_is_the_same():
     before = [ast.dump(ast.parse(s.strip())) for s in body[1:] if not s.strip().startswith("if")]
     after = [ast.dump(ast.parse(s)) for s in expand(got[1:]) if not s.startswith("if")]
     assert before == after
+
+
+def test_loop_invariant_powers_become_pow_fast_and_keep_their_meaning():
+    """kernels._fast_powers: a power whose exponent the loop does not change (constants, prm[k], names set
+    before the loop or once in it to such an expression) is _s.pow_fast with a plan made before the loop;
+    literal exponents, exponents the loop changes and lines outside loops are left alone."""
+    import ast
+
+    from granpde.kernels import _fast_powers
+
+    lines = [
+        "    g = prm[3]",
+        "    y0 = u[0, 0] ** g",                                   # not in a loop
+        "    for i in range(n):",
+        "        t_2 = 1.0/prm_3",                                 # assigned once, invariant (sympy's CSE)
+        "        a = (1.0 + u[0, i]) ** (1.0 / prm[3])  # air",
+        "        b = u[1, i] ** t_2 + u[2, i] ** g",
+        "        c = u[1, i] ** 2.0 + u[1, i]**(-2)",               # literal exponents
+        "        k = u[2, i]",
+        "        d = u[0, i] ** k",                                # the loop assigns k
+        "        if a > 0.0:",
+        "            e = u[0, i] ** (1.0 / prm[3])",               # in an if: still a statement of the loop
+    ]
+    got = _fast_powers(lines)
+    text = "\n".join(got)
+    assert got[1] == "    y0 = u[0, 0] ** g"
+    plans = {ln.split(" = ", 1)[0].strip(): ln.split("pow_plan(", 1)[1][:-1] for ln in got if "pow_plan(" in ln}
+    assert sorted(plans.values()) == ["1.0 / prm[3]", "1.0 / prm_3", "g"]
+    assert got.index("    for i in range(n):") > max(got.index(ln) for ln in got if "pow_plan(" in ln)
+    assert "# air" in text and "        c = u[1, i] ** 2.0 + u[1, i]**(-2)" in got
+    assert "d = u[0, i] ** k" in text
+    assert text.count("_s.pow_fast(") == 4
+
+    # each rewritten statement is the original with pow_fast(x, plan) for x ** e
+    def restore(line):
+        for name, expo in plans.items():
+            line = line.replace(f", {name})", f", ({expo}))")
+        return line.replace("_s.pow_fast(", "_pow(")
+
+    class Back(ast.NodeTransformer):
+        def visit_Call(self, node):
+            self.generic_visit(node)
+            if isinstance(node.func, ast.Name) and node.func.id == "_pow":
+                return ast.BinOp(left=node.args[0], op=ast.Pow(), right=node.args[1])
+            return node
+
+    body = [ln.replace("** t_2", "** (1.0/prm_3)") for ln in lines[3:] if not ln.strip().startswith("if")]
+    out = [ln for ln in got if ln.startswith("        ") and not ln.strip().startswith("if")]
+    assert [ast.dump(ast.parse(ln.split("  #")[0].strip())) for ln in body] == [
+        ast.dump(Back().visit(ast.parse(restore(ln).split("  #")[0].strip()))) for ln in out]
+
+
+@njit(cache=True)
+def _libm_pow(xs, e):
+    out = np.empty(xs.size)
+    for i in range(xs.size):
+        out[i] = xs[i] ** e
+    return out
+
+
+@pytest.mark.parametrize("e", [1 / 1.4, 1 - 1 / 1.4, 0.5, -1.7, 2.0, 20.0, -2.0, 3.0, 0.0, 2.5, 65.0])
+def test_pow_fast_is_libm_pow_within_its_bound(e):
+    """stencils.pow_fast: near x = 1 (the series) within 1 ulp of x ** e, integral e within (|e| - 1) ulp, the
+    rest (and every special value) libm's pow itself."""
+    from granpde.stencils import POW_SERIES_REACH, pow_fast, pow_plan
+
+    rng = np.random.default_rng(3)
+    plan = pow_plan(e)
+    near = 1.0 + (2.0 * rng.random(4000) - 1.0) * POW_SERIES_REACH
+    far = np.concatenate([rng.random(500) * 3.0, 1.0 + POW_SERIES_REACH * (1.0 + rng.random(200))])
+    special = np.array([0.0, -0.0, 1.0, np.inf, np.nan, -2.0, 1e-300, 1e300])
+    integral = e == np.floor(e) and abs(e) <= 64
+    bound = max(abs(e) - 1.0, 1.0) if integral else 1.0
+    for xs, exact in ((near, not integral and abs(e) > 2.0), (far, not integral), (special, not integral)):
+        want = _libm_pow(xs, e)  # numba's **, libm's pow (numpy's array power differs in the last bit)
+        got = np.array([pow_fast(x, plan) for x in xs])
+        same = np.isnan(want) == np.isnan(got)
+        assert same.all()
+        ok = ~np.isnan(want)
+        if exact:
+            assert np.array_equal(got[ok], want[ok])
+        else:
+            fin = ok & np.isfinite(want) & (want != 0.0)
+            assert np.all(got[ok & ~fin] == want[ok & ~fin])
+            assert np.all(np.abs(got[fin] - want[fin]) <= bound * np.spacing(np.abs(want[fin])))
+    if not integral and abs(e) <= 2.0:
+        assert plan[0] == 2.0  # the series (|e| <= 2, not integral)

@@ -1,7 +1,7 @@
 """The fused right-hand side against the array form on every shipped scene and the closure options.
 
-:mod:`tests.test_kernels` checks two scenes in the default suite; this runs the same bit-for-bit
-comparison over every case file that describes a scene (not the calibration or sweep files) and
+:mod:`tests.test_kernels` checks two scenes in the default suite; this runs the same
+comparison (to a few ulp: the fast powers) over every case file that describes a scene (not the calibration or sweep files) and
 over the options that change the generated rhs (scheme, capillary law, air weight share, the open
 tube's exits), each on 64 cells.  Every case compiles its own kernel variant: slow.
 """
@@ -49,4 +49,7 @@ def test_fused_rhs_of_every_scene_is_the_kernels_sum(name, overrides):
     u[closures.I_V, n // 2:] *= -1.0  # both upwind branches
     fused = model.kernels.rhs_local(u, model.prm, model.mult, model.dz)
     ref = reference_rhs_local(model)(u, model.prm, model.mult, model.dz)
-    assert np.array_equal(fused, ref), np.abs(fused - ref).max()
+    # the fused loops' powers are kernels._fast_powers' (within a few ulp of libm's; the inliner alone, with
+    # libm's pow, is compared bit for bit in test_kernels)
+    scale = np.abs(ref).max(axis=1, keepdims=True)
+    assert np.all(np.abs(fused - ref) <= 1e-11 * scale), (np.abs(fused - ref) / scale).max()

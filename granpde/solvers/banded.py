@@ -33,6 +33,12 @@ from numba import njit, prange
 KL = 0
 KU = 0
 
+#: numba's fastmath flags of the solves: multiply-adds fused (one rounding, and the latency of one
+#: instruction on the solves' chain of dependent rows: a solve at N = 256 14.5 -> 10.7 us with the
+#: diagonal's reciprocal; docs/benchmarks.md, issue 17 session 6).  Not for the LU and the Schur
+#: columns, which it made slower.
+CONTRACT = {"contract"}
+
 
 @njit(cache=True)
 def band_lu(ab, kl, ku, ipiv):
@@ -52,7 +58,7 @@ def band_lu_compact(ab, kl, ku, ipiv, Lc, Uc, fptr, frow, fval):
     """:func:`band_lu`, each finished column also copied into the compact factors of :func:`compact_solve`.
 
     ``Lc[j, i - 1]`` = L[j + i, j] (i = 1 .. kl), ``Uc[j, q]`` = U[j - ku + q, j]
-    (q = ku: the diagonal), and the pivoting's fill-in above U's band (rows
+    (q < ku; ``Uc[j, ku]`` = 1/U[j, j], the diagonal's reciprocal, 0 for a zero pivot), and the pivoting's fill-in above U's band (rows
     j - kl - ku .. j - ku - 1 of column j) as a list per column: the
     nonzeros of column j are ``frow[fptr[j]:fptr[j + 1]]``, ``fval[...]``.
     ``ab`` holds 2 kl + ku + 1 slots per column, of which a solve without
@@ -126,8 +132,10 @@ def _band_lu(ab, kl, ku, ipiv, compact, Lc, Uc, fptr, frow, fval):
         if compact:
             for i in range(kl):
                 Lc[j, i] = ab[j, kv + 1 + i]
-            for q in range(ku + 1):
+            for q in range(ku):
                 Uc[j, q] = ab[j, kl + q]
+            # the diagonal's reciprocal: the solves multiply (a division was on their critical path)
+            Uc[j, ku] = 1.0 / ab[j, kv] if ab[j, kv] != 0.0 else 0.0
             if swapped:
                 for q in range(kl):
                     a = ab[j, q]
@@ -149,7 +157,7 @@ def upper_width(kl, ku, ipiv):
     return ku
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=CONTRACT)
 def band_solve(ab, kl, ku, ipiv, b):
     """Solve with the factors of :func:`band_lu`, in place on b (m,) ."""
     m = ab.shape[0]
@@ -165,13 +173,13 @@ def band_solve(ab, kl, ku, ipiv, b):
         for i in range(1, lm + 1):
             b[j + i] -= ab[j, kv + i] * bj
     for j in range(m - 1, -1, -1):
-        bj = b[j] / ab[j, kv]
+        bj = b[j] * (1.0 / ab[j, kv])  # as compact_solve's (the stored reciprocal)
         b[j] = bj
         for i in range(max(0, j - uw), j):
             b[i] -= ab[j, kv + i - j] * bj
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=CONTRACT)
 def compact_solve(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b):
     """:func:`band_solve` with the factors of :func:`band_lu_compact`, in place on b (m,).
 
@@ -196,7 +204,7 @@ def compact_solve(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b):
             for i in range(m - 1 - j):
                 b[j + 1 + i] -= Lc[j, i] * bj
     for j in range(m - 1, -1, -1):
-        bj = b[j] / Uc[j, ku]
+        bj = b[j] * Uc[j, ku]
         b[j] = bj
         for p in range(fptr[j], fptr[j + 1]):
             b[frow[p]] -= fval[p] * bj
@@ -242,7 +250,7 @@ def band_solve_many(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b):
                 for c in range(k):
                     b[j + 1 + i, c] -= a * b[j, c]
     for j in range(m - 1, -1, -1):
-        inv = 1.0 / Uc[j, ku]
+        inv = Uc[j, ku]
         for c in range(k):
             x = b[j, c] * inv
             b[j, c] = x if abs(x) >= TINY else 0.0
@@ -352,7 +360,7 @@ def _negligible_run(z):
     return lo, hi
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=CONTRACT)
 def solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr, plo):
     """x = M^{-1} r with the factors of :func:`factor_system`; r and x in the state's (field-major) order.
 
@@ -451,7 +459,7 @@ def _schur_columns(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b, grp, first, last, 
         lowest = start  # no row above this one can be nonzero yet
         j = min(reach, m - 1)
         while j >= 0 and j >= lowest:
-            inv = 1.0 / Uc[j, ku]
+            inv = Uc[j, ku]
             live = False
             for c in range(c0, c1):
                 x = b[j, c] * inv
