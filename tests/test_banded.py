@@ -216,7 +216,8 @@ def test_the_copy_for_one_band_is_the_generic_code_to_the_bit():
                     s.kl, s.ku, s.Zr, s.Lc, s.Uc, s.fptr, s.frow, s.fval, s.plo, s.sgrp)
             assert mod.factor_system(data, shift, *args) == -1
             x = mod.solve_system(s.Lc, s.Uc, s.kl, s.ku, s.ipiv, s.fptr, s.frow, s.fval, s.F_row, s.F_col, s.F_val, s.Z,
-                                 s.Sinv, s.band_index, s.sep_index, r, s.Zr, s.plo)
+                                 s.Sinv, s.band_index, s.sep_index, r, s.Zr, s.plo, np.empty(s.Lc.shape[0]),
+                                 np.empty(r.size))
             got.append((x, s.Lc.copy(), s.Uc.copy(), s.ipiv.copy()))
         assert (np.any(got[0][3] != np.arange(got[0][3].size))) == (shift == 0.3)
         for a, b in zip(got[0], got[1]):

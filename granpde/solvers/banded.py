@@ -361,24 +361,31 @@ def _negligible_run(z):
 
 
 @njit(cache=True, fastmath=CONTRACT)
-def solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr, plo):
+def solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr, plo,
+                 y, x):
     """x = M^{-1} r with the factors of :func:`factor_system`; r and x in the state's (field-major) order.
 
-    ``plo`` unused (one part; the signature of :func:`solve_parts`)."""
+    ``y`` (nb,): work; ``x`` (r.size,): the result, returned (the caller's arrays: at N = 256 the two
+    allocations per solve, the copy of the result and the BLAS call for ``Sinv w`` were ~1.5 us of a
+    10.7 us solve; docs/benchmarks.md, issue 17 session 6).  ``plo`` unused (one part; the signature of
+    :func:`solve_parts`)."""
     nb = Lc.shape[0]
     s = Sinv.shape[0]
-    y = np.empty(nb)
     for i in range(nb):
         y[i] = r[band_index[i]]
     compact_solve(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, y)
-    x = np.empty(r.size)
     if s:
         w = np.empty(s)
         for k in range(s):
             w[k] = r[sep_index[k]]
         for e in range(F_row.size):
             w[F_row[e]] -= F_val[e] * y[F_col[e]]
-        xs = Sinv @ w
+        xs = np.empty(s)
+        for k in range(s):
+            t = 0.0
+            for q in range(s):
+                t += Sinv[k, q] * w[q]
+            xs[k] = t
         for k in range(s):
             x[sep_index[k]] = xs[k]
         # one contiguous pass over y per Schur column, around its negligible run (a pass over y with
@@ -578,19 +585,17 @@ def factor_parts(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_r
 
 
 @njit(cache=True, parallel=True)
-def solve_parts(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr, plo):
+def solve_parts(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr, plo,
+                y, x):
     """:func:`solve_system` with the factors of :func:`factor_parts`, the parts in parallel."""
-    nb = Lc.shape[0]
     s = Sinv.shape[0]
     P = plo.size - 1
-    y = np.empty(nb)
     for p in prange(P):  # (one parallel region per pass: each region wakes the workers)
         lo, hi = plo[p], plo[p + 1]
         for i in range(lo, hi):
             y[i] = r[band_index[i]]
         compact_solve(Lc[lo:hi], Uc[lo:hi], kl, ku, ipiv[lo:hi], fptr[lo + p:hi + p + 1], frow[kl * lo:kl * hi],
                       fval[kl * lo:kl * hi], y[lo:hi])
-    x = np.empty(r.size)
     w = np.empty(s)
     for k in range(s):
         w[k] = r[sep_index[k]]
@@ -762,6 +767,7 @@ class BandedSystem:
 
     def solve(self, r: np.ndarray) -> np.ndarray:
         fn = solve_system if self.parts == 1 else solve_parts
+        r = np.ascontiguousarray(r, dtype=float)
         return fn(self.Lc, self.Uc, self.kl, self.ku, self.ipiv, self.fptr, self.frow, self.fval, self.F_row, self.F_col,
-                  self.F_val, self.Z, self.Sinv, self.band_index, self.sep_index, np.ascontiguousarray(r, dtype=float),
-                  self.Zr, self.plo)
+                  self.F_val, self.Z, self.Sinv, self.band_index, self.sep_index, r, self.Zr, self.plo,
+                  np.empty(self.Lc.shape[0]), np.empty(r.size))

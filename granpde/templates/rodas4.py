@@ -94,9 +94,10 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
     held = g.size > 0
     z = np.zeros(0)
     denom = 1.0
+    yw = np.empty(Lc.shape[0])  # the solves' work array
     if held:
         z = solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index,
-                         ev, Zr, plo)
+                         ev, Zr, plo, yw, np.empty(m))
         denom = 1.0 - _dot(g, z)
     s = Mw.size
     Y = np.empty(m)
@@ -118,12 +119,11 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
                 return 1, 0.0
             _stage_sum(r, fi, K, C[i], h, i, js, cs)
         xs = solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index,
-                          r, Zr, plo)
+                          r, Zr, plo, yw, K[i])  # into K's row
         if held:
             w = _dot(g, xs) / denom
             for q in range(m):
                 xs[q] += z[q] * w
-        K[i] = xs
     # u_new = u + sum_j m_j K_j and the error E K (into r, free now), one contiguous pass per stage (the
     # same sums in the same order as entry by entry: see _stage_sum)
     for q in range(m):
