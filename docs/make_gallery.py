@@ -123,13 +123,13 @@ def main(argv=None) -> int:
     _, plugs = g.granpde("plugs", plug)
     g.figure("The saturated train, co-moving", "plug_saturated_comoving.png",
              "The last 20 s in the frame moving with the measured celerity: the plugs stand still, their shape "
-             "and spacing can be read; profiles below.", [c0, c2, f"granpde plugs {plug}"], plugs)
+             "and spacing can be read; profiles below.", [c0, c2, f"granpde plugs {g.show(plug)}"], plugs)
     c3, _ = g.granpde("plot", plug, "--spectrum", "-o", I / "plug_spectrum.png")
     _, growth = g.granpde("growth", plug)
     g.figure("Spectrum: growth and saturation of each mode", "plug_spectrum.png",
              "Left: amplitude of the strongest Fourier modes against t (straight lines on the log axis: linear "
              "growth; plateaus: saturation). Right: the k-omega power with the lines omega = v_0 k and omega = c k "
-             "(measured celerity).", [c0, c3, f"granpde growth {plug}"], growth)
+             "(measured celerity).", [c0, c3, f"granpde growth {g.show(plug)}"], growth)
     gif = W / "plug_train.gif"
     c4, out = g.granpde("plot", plug, "--t", "40:60", "--movie", gif)
     from PIL import Image

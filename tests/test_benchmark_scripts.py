@@ -567,23 +567,42 @@ def test_dedalus_growth_and_plug_train_scripts_run():
 
 
 # ------------------------------------------------------------ docs/make_gallery.py
-@slow
-def test_make_gallery_commands_figures_and_page(tmp_path):
+def _make_gallery():
     sys.path.insert(0, str(ROOT / "docs"))
     try:
         import make_gallery
     finally:
         sys.path.remove(str(ROOT / "docs"))
+    return make_gallery
 
-    g = make_gallery.Gallery(tmp_path / "work", tmp_path / "docs")
-    shown, out = g.granpde("dispersion", "paper_fig3", "--rows", "0")
-    assert shown == "granpde dispersion paper_fig3 --rows 0" and out.strip()
-    assert g.granpde("run", "default", "-o", tmp_path / "work" / "x.nc", reuse=g.docs) == (
-        "granpde run default -o gallery_work/x.nc", "")
-    g.figure("A title", "a.png", "Some text.", [shown], out)
-    g.write()
-    page = (tmp_path / "docs" / "gallery.md").read_text()
-    assert page.startswith("# Gallery") and "## A title" in page and "![A title](gallery/a.png)" in page
-    assert "printed:" in page and out.strip().splitlines()[0] in page
+
+@slow
+def test_make_gallery_writes_the_page_from_tiny_runs_it_reuses(tmp_path, granpde_inproc):
+    """main() end to end: the runs it would make are made tiny beforehand in its work folder (it reuses a run
+    whose file exists), so every plot, analysis command and the page itself are its own."""
+    make_gallery = _make_gallery()
+    work, docs = tmp_path / "work", tmp_path / "docs"
+    work.mkdir()
+    kd = ["--kD", "0:5:51", "--rows", "0"]
+    pre = [["dispersion", "paper_fig3", *kd, "-o", work / "published.nc"],
+           ["dispersion", "paper_fig3", "--set", "closure.wall_stress_sign=resistive", *kd, "-o", work / "resistive.nc"],
+           ["verify", "growth_check", "--modes", "1,3", "--set", "domain.points=70", "--set", "output.t_end=0.05",
+            "-o", work / "verify.nc"],
+           ["run", "default", "-q", "--set", "domain.points=32", "--set", "output.t_end=0.004",
+            "--set", "output.interval=0.002", "-o", work / "default.nc"],
+           # the page plots 0-25 s and 40-60 s of the plug train: 60 s kept, on 32 points of 12.5 D
+           ["run", "plug_train", "-q", "--set", "domain.points=32", "--set", "domain.length_over_D=12.5",
+            "--set", "output.interval=0.5", "-o", work / "plug_train.nc"]]
+    for args in pre:
+        r = granpde_inproc(*args)
+        assert r.returncode in (0, 1), r.stderr
+    assert make_gallery.main(["--work", str(work), "--docs", str(docs)]) == 0
+    page = (docs / "gallery.md").read_text()
+    images = [line.split("](gallery/")[1].rstrip(")") for line in page.splitlines() if line.startswith("![")]
+    assert len(images) == page.count("\n## ") == 8
+    assert all((docs / "gallery" / name).stat().st_size > 0 for name in images)
+    assert "granpde plot gallery_work/plug_train.nc --t 40:60 --frame comoving -o docs/gallery/plug_saturated_comoving.png" in page
+    assert str(tmp_path) not in page  # the page quotes gallery_work/ and docs/gallery/, not this machine's folders
+    g = make_gallery.Gallery(work, docs)
     with pytest.raises(SystemExit, match="failed"):
         g.granpde("run", "no_such_case")
