@@ -445,7 +445,10 @@ def thread_sweeps(monkeypatch):
 
     import granpde.sweep
 
-    client = Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None)
+    # one thread: once (16:37 UTC, session 6; not reproduced in two reruns on empty caches) two runs at once in
+    # one process met CPython 3.11's "SystemError: AST constructor recursion depth mismatch" (worker processes
+    # do not share an interpreter)
+    client = Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None)
     real = granpde.sweep.run_sweep
     seen = []
 
