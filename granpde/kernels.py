@@ -24,6 +24,7 @@ import os
 import re
 import sys
 import textwrap
+import threading
 from importlib import resources
 from pathlib import Path
 
@@ -33,6 +34,12 @@ from .closures import I_V
 __all__ = ["cache_dir", "compile_kernels", "load_companion", "load_generated", "template"]
 
 _HERE = Path(__file__).parent
+
+#: held while a module's source is generated.  CPython 3.11.0-3.11.7 can raise "SystemError: AST
+#: constructor recursion depth mismatch" when two threads build ASTs at once (python/cpython#106905,
+#: fixed in 3.11.8), as in-process (threaded) dask workers generating their kernels do; the generator's
+#: ast.parse calls are therefore made one thread at a time
+_AST_LOCK = threading.Lock()
 
 
 def cache_dir() -> Path:
@@ -861,6 +868,8 @@ def compile_kernels(family: closures.Family, scheme: str, boundary: str = "perio
     compiled once and cached on disk.  ``boundary``: ``domain.boundary``.
     ``parallel``: a second module whose fused ``rhs_local`` runs its loops on
     numba's threads (``solver.threads > 1``; :func:`_rhs_source`)."""
-    src = _rhs_source(family, scheme, boundary, parallel=parallel) + "".join(template(name) for name in KERNEL_TEMPLATES)
+    with _AST_LOCK:
+        src = _rhs_source(family, scheme, boundary, parallel=parallel)
+    src += "".join(template(name) for name in KERNEL_TEMPLATES)
     key = hashlib.sha1((src + _source_hash()).encode()).hexdigest()[:16]
     return load_generated(f"granpde_rhs_{key}", src)
