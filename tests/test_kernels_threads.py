@@ -34,7 +34,7 @@ def test_the_generators_asts_are_built_under_one_lock(monkeypatch):
     def generate():
         try:
             kernels.compile_kernels(model.family, model.scheme)
-        except Exception as exc:  # noqa: BLE001 - reported below
+        except Exception as exc:  # reported below
             errors.append(exc)
 
     threads = [threading.Thread(target=generate) for _ in range(4)]
