@@ -826,15 +826,37 @@ def _source_hash() -> str:
 _LOADED: dict[str, object] = {}
 
 
+#: what in a generated module's source calls an FFT in compiled code (numpy.fft directly, or a stencil that does)
+FFT_MARKERS = ("fft", "apply_multiplier", "spectral_d1_hat", "spectral_d2_hat")
+
+
+def defer_numba_extensions() -> None:
+    """Skip numba's loading of every installed extension (entry points ``numba_extensions``) in this process.
+
+    numba imports them all on its first compilation or cache load; here that is rocket_fft (numpy.fft in
+    compiled code), ~45 ms of every ``granpde run`` start-up although only the spectral scheme, the
+    plug-length filter and ETDRK4 use it (docs/benchmarks.md, issue 17 session 6).  After this call
+    :func:`load_generated` imports rocket_fft itself for a module whose source calls an FFT
+    (:data:`FFT_MARKERS`).  For the command line (:func:`granpde.cli.entry`, ``granpde run``), not for a
+    library user's process, whose own numba code may need other extensions.
+    """
+    from numba.core import entrypoints
+
+    entrypoints._already_initialized = True
+
+
 def load_generated(name: str, src: str):
     """Import generated source as module ``name`` from the kernel cache directory.
 
     The file is (re)written atomically when missing or different, so that
     numba's ``cache=True`` finds its machine code next to it on the next run;
-    modules are kept per process.
+    modules are kept per process.  A source that calls an FFT (:data:`FFT_MARKERS`) has rocket_fft
+    imported first (numba's FFT support; numba loads it by itself unless :func:`defer_numba_extensions`).
     """
     if name in _LOADED:
         return _LOADED[name]
+    if any(marker in src for marker in FFT_MARKERS):
+        import rocket_fft  # noqa: F401  (registers numpy.fft for numba)
     path = cache_dir() / f"{name}.py"
     if not path.exists() or path.read_text() != src:
         tmp = path.with_suffix(f".{os.getpid()}.tmp")

@@ -289,3 +289,30 @@ def test_pow_fast_is_libm_pow_within_its_bound(e):
             assert np.all(np.abs(got[fin] - want[fin]) <= bound * np.spacing(np.abs(want[fin])))
     if not integral and abs(e) <= 2.0:
         assert plan[0] == 2.0  # the series (|e| <= 2, not integral)
+
+
+@pytest.mark.slow  # a process of its own (~3 s), and the spectral kernel module compiled there if not cached
+def test_a_run_without_numbas_extensions_imports_rocket_fft_only_for_a_kernel_that_calls_an_fft():
+    """kernels.defer_numba_extensions (what ``granpde run`` calls): numba loads no extension by itself, and
+    load_generated imports rocket_fft for a module whose source calls an FFT (the spectral scheme), which
+    then compiles and runs; the plug train's kernels load without it."""
+    import subprocess
+    import sys
+
+    code = f"""
+import sys
+import numpy as np
+from granpde.kernels import defer_numba_extensions
+defer_numba_extensions()
+from granpde import load_case
+from granpde.model import GranularFlowPDE
+m = GranularFlowPDE(load_case({str(CASES / 'plug_train.toml')!r}, {{'domain.points': 64}}))
+m.kernels.rhs(m.initial_data(), m.prm, m.mult, m.dz)
+assert 'rocket_fft' not in sys.modules
+m = GranularFlowPDE(load_case({str(CASES / 'default.toml')!r}, {{'domain.points': 64, 'numerics.scheme': 'spectral'}}))
+assert 'rocket_fft' in sys.modules
+assert np.all(np.isfinite(m.kernels.rhs(m.initial_data(), m.prm, m.mult, m.dz)))
+print('ok')
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]

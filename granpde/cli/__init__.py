@@ -61,6 +61,10 @@ def entry() -> int:
     """
     import os
 
+    if sys.argv[1:2] == ["run"]:  # numba's extensions (rocket_fft) only where a run's kernels call an FFT
+        from ..kernels import defer_numba_extensions
+
+        defer_numba_extensions()
     gc.freeze()
     try:
         code = main()
