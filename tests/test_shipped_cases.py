@@ -11,8 +11,12 @@ from .conftest import CASES
 SHIPPED = sorted(p for p in CASES.rglob("*.toml") if not {"hard", "calibration", "sweeps"} & set(p.parts))
 
 
-# the ten Table 1 scenes share their kernels: one runs in the default suite, the rest in the slow set
-PARAMS = [pytest.param(p, marks=pytest.mark.slow) if p.parent.name == "table1" and p.name != "run01.toml" else p
+# the ten Table 1 scenes share their kernels: one runs in the default suite, the rest in the slow set;
+# open_tube_table1.toml (an open tube with the dense-limit viscosity and the free exit) compiles a kernel
+# variant no other default test compiles: slow
+SLOW = {"open_tube_table1.toml"}
+PARAMS = [pytest.param(p, marks=pytest.mark.slow)
+          if (p.parent.name == "table1" and p.name != "run01.toml") or p.name in SLOW else p
           for p in SHIPPED]
 
 

@@ -1,0 +1,493 @@
+"""Plug trains in the experiments' own geometry (issue 15, session 6): the Table 1 conditions in a 1 m open tube.
+
+The runs: ``cases/open_tube_table1.toml`` (run 1's conditions; 1 m = 333 D of 3 mm tube, both ends at
+P_atm, fed at the top with band-limited inlet noise, the 1,3,6,8 fit's constants of
+``benchmarks/results/calibration_fit_1368.json``, beta = 2, free exit) and the sweep
+``cases/sweeps/open_tube_table1.toml`` over the seven distinct Table 1 conditions.
+
+Usage::
+
+    python benchmarks/open_tube_table1.py linear [-o JSON]            # open-tube predictor, temporal fastest mode
+    python benchmarks/open_tube_table1.py measure RUN.nc [RUN.nc ...] [--stations 0.25 0.5 0.75] [--t-from T]
+        [--t-to T] [--window W] [--observe S] [-o JSON]                          # stations: spacing, celerity, lengths, shares
+    python benchmarks/open_tube_table1.py table RESULTS.json [--linear JSON] [--periodic DIR]   # the comparison
+    python benchmarks/open_tube_table1.py resolution RESULTS.json      # two grids at one condition
+
+``measure``, at each station z_s (m) over the stored times t >= t_from:
+
+- *spatial*: the profiles in the window [z_s - W/2, z_s + W/2] (W in D, default 40 D); a plug is a run of
+  cells above the profile's (min + max)/2 (as ``granpde plugs``), kept only if it lies wholly inside the
+  window; spacing = the distance between consecutive plug centres, plug length = the run's length, bubble
+  length = the gap between consecutive plugs (each pooled over times: mean and standard deviation);
+- *temporal*: the compactness at z_s against time; a passage is a run of times above the series'
+  (min + max)/2, its centre the c-weighted mean time; the period T = the time between consecutive
+  passages; the celerity = the summed shifts of the cross-correlation between consecutive window
+  profiles (each searched within half the mean spacing) over the time they span; lambda_t = celerity x T;
+- *counts*: plugs passing z_s in each observation window of ``--observe`` s (default 6 s: 1500 images at
+  250 Hz, the experiments' record) against the predictors' omega S/(2 pi);
+- *weight*: over the window's cells and the times, the share of the grains' weight rho_s c g carried by
+  the air (dP/dz) and by the wall (the wall stress of the closure), overall, in the plugs (c > c_0) and in
+  the bubbles (c < c_0).
+
+``table`` prints, per condition: the open-tube predictor, the temporal fastest mode, session 5's periodic
+saturated train (benchmarks/results/calibration_confirm_table1_dense_1024), each station's measurement and
+Table 1's lambda/D +- sigma; and "within one plug count" under three definitions (docs/plugs.md, session 6):
+over the tube (|L/lambda - L/lambda_lin| <= 1), over the periodic box of session 5 (50 D) and over the
+observation window (|count - omega_lin S/2 pi| <= 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+CASE = ROOT / "cases/open_tube_table1.toml"
+FIT = ROOT / "benchmarks/results/calibration_fit_1368.json"
+PERIODIC = ROOT / "benchmarks/results/calibration_confirm_table1_dense_1024"
+TABLE1 = ROOT / "data/table1.csv"
+#: the seven distinct Table 1 conditions: name -> (d (m), W (kg/s), Table 1 runs)
+CONDITIONS = {
+    "run01": (256e-6, 0.52e-3, (1, 2)),
+    "run03": (256e-6, 0.55e-3, (3,)),
+    "run04": (256e-6, 0.67e-3, (4,)),
+    "run05": (256e-6, 0.39e-3, (5,)),
+    "run06": (159e-6, 0.60e-3, (6, 7)),
+    "run08": (159e-6, 0.80e-3, (8, 9)),
+    "run10": (159e-6, 0.74e-3, (10,)),
+}
+BOX_D = 50.0  # session 5's periodic box, in D
+
+
+def table1() -> dict:
+    rows = {}
+    for line in TABLE1.read_text().splitlines():
+        if line.startswith(("#", "run")):
+            continue
+        f = line.split(",")
+        rows[int(f[0])] = (float(f[8]), float(f[9]))
+    return rows
+
+
+def case_for(name: str, over: dict | None = None):
+    from granpde.case import load_case
+
+    d, W, _ = CONDITIONS[name]
+    return load_case(CASE, {"physics.grain_diameter": d, "physics.mass_flow_rate": W, **(over or {})})
+
+
+def condition_of(case) -> str:
+    d, W = case.physics.grain_diameter, case.physics.mass_flow_rate
+    for name, (dd, ww, _) in CONDITIONS.items():
+        if abs(dd - d) < 1e-9 and abs(ww - W) < 1e-9:
+            return name
+    return f"d{d * 1e6:.0f}_W{W * 1e3:.2f}"
+
+
+# --------------------------------------------------------------------------- linear
+def linear_rows(names=None) -> dict:
+    """Per condition: the open-tube predictor and the temporal fastest mode at the case's basic state."""
+    from granpde import linear
+    from granpde.analysis import regime
+
+    out = {}
+    for name in names or CONDITIONS:
+        case = case_for(name)
+        D, v0 = case.D, case.v0
+        ot = linear.open_tube_mode(case)
+        fa = regime.fastest(case)
+        k_t = fa["kD"] / D
+        out[name] = {
+            "v0": v0,
+            "open_character": ot["character"],
+            "open_lambda_over_D": ot["wavelength"] / D,
+            "open_omega": ot["omega"],
+            "open_celerity_over_v0": ot["celerity"] / v0,
+            "open_spatial_growth": ot["spatial_growth"],
+            "absolute_growth": float(np.imag(ot["omega0"])) if np.isfinite(ot["omega0"]) else math.nan,
+            "group_velocity_over_v0": ot["group_velocity"] / v0,
+            "temporal_lambda_over_D": fa["lambda_over_D"],
+            "temporal_growth": fa["growth"],
+            "temporal_celerity_over_v0": fa["celerity_over_v0"],
+            "temporal_omega": fa["celerity"] * k_t,
+        }
+    return out
+
+
+def cmd_linear(a) -> None:
+    rows = linear_rows(a.conditions)
+    print("condition | character | open-tube: lambda/D, omega (rad/s), celerity/v0, -Im k (1/m) | absolute growth (1/s) "
+          "| group velocity/v0 | temporal: lambda/D, omega (rad/s), growth (1/s), celerity/v0")
+    for name, r in rows.items():
+        print(f"{name} | {r['open_character']} | {r['open_lambda_over_D']:.3f}, {r['open_omega']:.2f}, "
+              f"{r['open_celerity_over_v0']:.3f}, {r['open_spatial_growth']:.2f} | {r['absolute_growth']:.4f} | "
+              f"{r['group_velocity_over_v0']:.3f} | {r['temporal_lambda_over_D']:.3f}, {r['temporal_omega']:.2f}, "
+              f"{r['temporal_growth']:.3f}, {r['temporal_celerity_over_v0']:.3f}")
+    if a.output:
+        Path(a.output).write_text(json.dumps(rows, indent=1))
+
+
+# --------------------------------------------------------------------------- measure
+def _runs_above(x: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) of the runs of True in x (not periodic), stop exclusive."""
+    e = np.diff(np.concatenate(([0], x.astype(np.int8), [0])))
+    return list(zip(np.nonzero(e == 1)[0], np.nonzero(e == -1)[0]))
+
+
+def window_plugs(profile: np.ndarray, dz: float) -> dict:
+    """Plugs wholly inside a (non-periodic) window profile: centres, lengths, bubble lengths (m)."""
+    x = np.asarray(profile, dtype=float)
+    thr = 0.5 * (x.min() + x.max())
+    runs = [(s, e) for s, e in _runs_above(x > thr) if s > 0 and e < x.size]
+    centres, lengths = [], []
+    for s, e in runs:
+        w = x[s:e] - thr
+        centres.append(((np.arange(s, e) + 0.5) * w).sum() / w.sum() * dz)
+        lengths.append((e - s) * dz)
+    bubbles = [(runs[i + 1][0] - runs[i][1]) * dz for i in range(len(runs) - 1)]
+    return {"centres": np.array(centres), "lengths": np.array(lengths), "bubbles": np.array(bubbles)}
+
+
+def passages(t: np.ndarray, series: np.ndarray, threshold: float | None = None) -> np.ndarray:
+    """Centre times of the plugs passing a station: runs of times above ``threshold`` (default: the series'
+    (min + max)/2); a run cut by either end of the series is left out."""
+    x = np.asarray(series, dtype=float)
+    thr = 0.5 * (x.min() + x.max()) if threshold is None else threshold
+    out = []
+    for s, e in _runs_above(x > thr):
+        if s == 0 or e == x.size:
+            continue
+        w = x[s:e] - thr
+        out.append((t[s:e] * w).sum() / w.sum())
+    return np.array(out)
+
+
+def shift(a: np.ndarray, b: np.ndarray, max_shift: int) -> float:
+    """Shift s (samples, sub-sample by a parabola) with b_j ~ a_(j - s), |s| <= max_shift: the maximum over s of the
+    mean of a_j b_(j+s) over the overlap (not periodic)."""
+    a = a - a.mean()
+    b = b - b.mean()
+    lags = np.arange(-max_shift, max_shift + 1)
+    corr = np.array([np.dot(a[max(0, -k):a.size - max(0, k)], b[max(0, k):b.size - max(0, -k)]) / (a.size - abs(k))
+                     for k in lags])
+    j = int(np.argmax(corr))
+    frac = 0.0
+    if 0 < j < lags.size - 1:
+        y0, y1, y2 = corr[j - 1], corr[j], corr[j + 1]
+        den = y0 - 2 * y1 + y2
+        frac = 0.5 * (y0 - y2) / den if den != 0 else 0.0
+    return float(lags[j] + frac)
+
+
+def window_celerity(t: np.ndarray, profiles: np.ndarray, dz: float, max_shift: int) -> float:
+    """Pattern speed in a window (m/s, + down).  A first estimate from the shifts between consecutive window
+    profiles (each within ``max_shift`` cells, about half a spacing); then the mean of the shifts between
+    profiles K outputs apart, K chosen so that the pattern moves about 0.3 of a spacing (0.6 max_shift) in
+    between (fewer sub-cell errors per distance)."""
+    n = len(profiles)
+    first = sum(shift(profiles[i], profiles[i + 1], max_shift) for i in range(n - 1)) / (n - 1)
+    K = int(min(n - 1, max(1, 0.6 * max_shift / max(abs(first), 1e-12))))
+    dt = t[1] - t[0]
+    shifts = [shift(profiles[i], profiles[i + K], max_shift) for i in range(0, n - K, max(1, K // 4))]
+    return float(np.mean(shifts) * dz / (K * dt))
+
+
+def station(ds, case, z_s: float, t_from: float, window_D: float = 40.0, observe: float = 6.0) -> dict:
+    """Every statistic of one station (module docstring), over the stored times from ``t_from`` on."""
+    D = case.D
+    z = np.asarray(ds["z"].values, dtype=float)
+    dz = float(z[1] - z[0])
+    t_all = np.asarray(ds["time"].values, dtype=float)
+    it = np.nonzero(t_all >= t_from - 1e-9)[0]
+    t = t_all[it]
+    c = np.asarray(ds["c"].values, dtype=float)[it]
+    ph = case.physics
+    # spatial, in the window
+    jw = np.nonzero(np.abs(z - z_s) <= 0.5 * window_D * D)[0]
+    spacing, plug_len, bubble_len = [], [], []
+    for prof in c[:, jw]:
+        wp = window_plugs(prof, dz)
+        spacing.extend(np.diff(wp["centres"]))
+        plug_len.extend(wp["lengths"])
+        bubble_len.extend(wp["bubbles"])
+    # temporal, at the station
+    js = int(np.argmin(np.abs(z - z_s)))
+    # the passages over the stored series from 1 s before t_from (a plug under way at t_from is counted), with
+    # the threshold of the measuring times; kept from t_from on
+    ie = np.nonzero(t_all >= t_from - 1.0 - 1e-9)[0]
+    series = np.asarray(ds["c"].values[:, js], dtype=float)
+    thr = 0.5 * (c[:, js].min() + c[:, js].max())
+    times = passages(t_all[ie], series[ie], thr)
+    times = times[times >= t[0]]
+    periods = np.diff(times)
+    T = float(np.mean(periods)) if periods.size else math.nan
+    half = 0.5 * (float(np.mean(spacing)) if spacing else 5 * D)
+    cel = window_celerity(t, c[:, jw], dz, max(1, int(half / dz)))
+    # counts in observation windows
+    counts = []
+    t0 = t[0]
+    while t0 + observe <= t[-1] + 1e-9:
+        counts.append(int(((times >= t0) & (times < t0 + observe)).sum()))
+        t0 += observe
+    # weight shares over the window
+    cw = c[:, jw]
+    v = np.asarray(ds["v"].values, dtype=float)[it][:, jw]
+    P = np.asarray(ds["pressure"].values, dtype=float)[it]
+    Pz = np.gradient(P, dz, axis=1)[:, jw]
+    tau_w = ((1 - ph.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2
+             * (cw / ph.compactness) ** ph.wall_exponent)
+    weight = ph.grain_density * ph.gravity * cw
+    shares = {}
+    for part, m in (("all", np.ones(cw.shape, bool)), ("plugs", cw > ph.compactness), ("bubbles", cw < ph.compactness)):
+        w = weight[m].sum()
+        shares[part] = {"air": float(Pz[m].sum() / w), "wall": float(tau_w[m].sum() / w)}
+    arr = lambda a: np.asarray(a, dtype=float) / D  # noqa: E731
+    sp, pl, bl = arr(spacing), arr(plug_len), arr(bubble_len)
+    nan = math.nan
+    return {
+        "z": float(z[js]),
+        "t_from": float(t[0]),
+        "t_to": float(t[-1]),
+        "profiles": int(t.size),
+        "spacing_over_D": float(sp.mean()) if sp.size else nan,
+        "spacing_std_over_D": float(sp.std()) if sp.size else nan,
+        "spacing_samples": int(sp.size),
+        "plug_length_over_D": float(pl.mean()) if pl.size else nan,
+        "plug_length_std_over_D": float(pl.std()) if pl.size else nan,
+        "bubble_length_over_D": float(bl.mean()) if bl.size else nan,
+        "bubble_length_std_over_D": float(bl.std()) if bl.size else nan,
+        "passages": int(times.size),
+        "period": T,
+        "period_std": float(np.std(periods)) if periods.size else nan,
+        "frequency_omega": 2 * math.pi / T if np.isfinite(T) else nan,
+        "celerity_over_v0": cel / case.v0,
+        "lambda_t_over_D": cel * T / D,
+        "observe": observe,
+        "counts": counts,
+        "c_min": float(c[:, js].min()),
+        "c_max": float(c[:, js].max()),
+        "rms_c": float(c[:, js].std()),
+        "shares": shares,
+    }
+
+
+def case_of(ds):
+    """The case a run file was made with (its ``case_json``)."""
+    from granpde.case import Case
+
+    return Case(json.loads(ds.attrs["case_json"]), text=ds.attrs.get("case_text", ""), name=ds.attrs.get("case_name", "case"))
+
+
+def measure_file(path, stations, t_from, window_D, observe, t_to=None) -> dict:
+    from granpde.io import open_run
+
+    ds = open_run(path)
+    if t_to is not None:
+        ds = ds.sel(time=slice(None, t_to + 1e-9))
+    out = measure(ds, stations, t_from, window_D, observe)
+    out["file"] = str(path)
+    return out
+
+
+def measure(ds, stations, t_from, window_D=40.0, observe=6.0) -> dict:
+    """The station statistics of one run Dataset (stations as fractions of the length)."""
+    case = case_of(ds)
+    L = case.length
+    t_end = float(ds["time"].values[-1])
+    # rms of c along the tube over the measuring times: where the train saturates
+    c = np.asarray(ds["c"].values, dtype=float)
+    t = np.asarray(ds["time"].values, dtype=float)
+    sel = t >= t_from
+    rms = c[sel].std(axis=0)
+    z = np.asarray(ds["z"].values, dtype=float)
+    prof = {f"{zz:.2f}": float(rms[int(np.argmin(np.abs(z - zz)))]) for zz in np.arange(0.05, L, 0.05)}
+    feed = {}
+    for key in ("grain_flux_in", "grain_flux_out"):
+        if key in ds:  # kg/s
+            feed[key] = float(np.asarray(ds[key].values, dtype=float)[sel].mean())
+    if "P_outlet" in ds:  # the mean pressure gradient over the tube and the air's share of the weight
+        grad = float((np.asarray(ds["P_outlet"].values, dtype=float)[sel] - case.physics.p_atm).mean() / L)
+        feed["air_share_tube"] = grad / (case.physics.grain_density * case.physics.gravity * float(c[sel].mean()))
+    feed["c_exit"] = float(c[sel][:, z >= L - 0.05].mean())
+    return {
+        "condition": condition_of(case),
+        "W": case.physics.mass_flow_rate,
+        **feed,
+        "points": int(case.domain.points),
+        "dz_over_D": float((z[1] - z[0]) / case.D),
+        "t_end": t_end,
+        "complete": bool(abs(t_end - case.output.t_end) < 1e-6),
+        "v0": case.v0,
+        "rms_c_along_tube": prof,
+        "stations": [station(ds, case, s * L, t_from, window_D, observe) for s in stations],
+    }
+
+
+def cmd_measure(a) -> None:
+    res = {}
+    for path in a.runs:
+        r = measure_file(path, a.stations, a.t_from, a.window, a.observe, a.t_to)
+        res[f"{r['condition']}_{r['points']}"] = r
+        print(f"{path}: {r['condition']}, {r['points']} points (dz = D/{1 / r['dz_over_D']:.1f}), t_end {r['t_end']:g} s, "
+              f"complete {r['complete']}")
+        print(f"  feed {r.get('grain_flux_in', math.nan) * 1e3:.4f} g/s in, {r.get('grain_flux_out', math.nan) * 1e3:.4f} out "
+              f"(W = {r['W'] * 1e3:.2f}); mean c over the last 5 cm {r['c_exit']:.4f}; air share over the tube "
+              f"{r.get('air_share_tube', math.nan):+.2e}")
+        print("  rms of c along the tube (t >= t_from): " + ", ".join(f"{k} m {v:.4f}" for k, v in r["rms_c_along_tube"].items()))
+        for s in r["stations"]:
+            sh = s["shares"]
+            print(f"  z = {s['z']:.3f} m: spacing {s['spacing_over_D']:.2f} +- {s['spacing_std_over_D']:.2f} D "
+                  f"({s['spacing_samples']} gaps); plugs {s['plug_length_over_D']:.2f} +- {s['plug_length_std_over_D']:.2f} D, "
+                  f"bubbles {s['bubble_length_over_D']:.2f} +- {s['bubble_length_std_over_D']:.2f} D; "
+                  f"{s['passages']} passages, T {s['period']:.3f} +- {s['period_std']:.3f} s (omega {s['frequency_omega']:.2f} rad/s), "
+                  f"celerity {s['celerity_over_v0']:.3f} v0, lambda_t {s['lambda_t_over_D']:.2f} D; "
+                  f"counts per {s['observe']:g} s {s['counts']}; c {s['c_min']:.3f}-{s['c_max']:.3f} (rms {s['rms_c']:.4f}); "
+                  f"air/wall: all {sh['all']['air']:+.4f}/{sh['all']['wall']:.4f}, plugs {sh['plugs']['air']:+.4f}/"
+                  f"{sh['plugs']['wall']:.4f}, bubbles {sh['bubbles']['air']:+.4f}/{sh['bubbles']['wall']:.4f}")
+    if a.output:
+        old = json.loads(Path(a.output).read_text()) if Path(a.output).exists() and a.append else {}
+        old.update(res)
+        Path(a.output).write_text(json.dumps(old, indent=1))
+
+
+# --------------------------------------------------------------------------- table
+def periodic_rows(directory=PERIODIC) -> dict:
+    """Session 5's saturated periodic trains (beta = 2, 1024 points on 50 D, 30 s), by condition."""
+    out = {}
+    for name in CONDITIONS:
+        f = Path(directory) / f"t1_{name}.json"
+        if f.exists():
+            r = json.loads(f.read_text())
+            out[name] = r
+    return out
+
+
+def within(lam, lam_lin, length_D) -> bool:
+    """|length/lam - length/lam_lin| <= 1: within one plug count over a length (in D)."""
+    return bool(abs(length_D / lam - length_D / lam_lin) <= 1.0 + 1e-9)
+
+
+def comparison(res: dict, lin: dict, periodic: dict, points: int | None = None) -> list[dict]:
+    meas = table1()
+    rows = []
+    for key, r in res.items():
+        name = r["condition"]
+        if name not in CONDITIONS or (points is not None and r["points"] != points):
+            continue
+        li = lin[name]
+        L_D = r["points"] * r["dz_over_D"]
+        pr = periodic.get(name, {})
+        for s in r["stations"]:
+            lam = s["spacing_over_D"]
+            row = {"key": key, "condition": name, "z": s["z"], "lambda": lam, "lambda_std": s["spacing_std_over_D"],
+                   "lambda_t": s["lambda_t_over_D"], "celerity": s["celerity_over_v0"], "omega": s["frequency_omega"],
+                   "plug": s["plug_length_over_D"], "bubble": s["bubble_length_over_D"], "counts": s["counts"],
+                   "observe": s["observe"], "wall": s["shares"]["all"]["wall"], "air": s["shares"]["all"]["air"],
+                   "open": li["open_lambda_over_D"], "open_omega": li["open_omega"], "temporal": li["temporal_lambda_over_D"],
+                   "temporal_omega": li["temporal_omega"], "periodic": pr.get("wavelength_spacing_over_D"),
+                   "periodic_spectrum": pr.get("wavelength_over_D"), "periodic_celerity": pr.get("celerity_over_v0"),
+                   "measured": [meas[i] for i in CONDITIONS[name][2]], "tube_D": L_D}
+            for pred in ("open", "temporal"):
+                lp = row[pred]
+                row[f"within_tube_{pred}"] = within(lam, lp, L_D)
+                row[f"within_box_{pred}"] = within(lam, lp, BOX_D)
+                n_lin = row[f"{pred}_omega"] * s["observe"] / (2 * math.pi)
+                row[f"count_{pred}"] = n_lin
+                row[f"within_count_{pred}"] = bool(s["counts"]) and all(abs(n - n_lin) <= 1.0 + 1e-9 for n in s["counts"])
+                row[f"within_count_mean_{pred}"] = bool(s["counts"]) and abs(float(np.mean(s["counts"])) - n_lin) <= 1.0 + 1e-9
+            row["within_sigma"] = [abs(lam - m) <= sg for m, sg in row["measured"]]
+            rows.append(row)
+    return rows
+
+
+def _f(x, digits=2) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def cmd_table(a) -> None:
+    res = json.loads(Path(a.results).read_text())
+    lin = json.loads(Path(a.linear).read_text()) if a.linear else linear_rows()
+    rows = comparison(res, lin, periodic_rows(a.periodic), a.points)
+    print("condition | z (m) | lambda/D spacing (std) | lambda_t/D | celerity/v0 | omega (rad/s) | plug / bubble (D) | wall, air "
+          "| open-tube lambda/D, omega | temporal lambda/D, omega | periodic (s5): spacing (spectrum), celerity/v0 | Table 1 lambda/D +- sigma (within) "
+          "| within one: tube (open/temp), 50 D box (open/temp), count per observe (open/temp: every window; mean)")
+    for r in rows:
+        m = ", ".join(f"{x:.1f} +- {s:.1f} ({'yes' if w else 'no'})" for (x, s), w in zip(r["measured"], r["within_sigma"]))
+        yn = lambda b: "yes" if b else "no"  # noqa: E731
+        print(f"{r['condition']} | {r['z']:.3f} | {r['lambda']:.2f} ({r['lambda_std']:.2f}) | {r['lambda_t']:.2f} | "
+              f"{r['celerity']:.3f} | {r['omega']:.2f} | {r['plug']:.2f} / {r['bubble']:.2f} | {r['wall']:.3f}, {r['air']:+.4f} | "
+              f"{r['open']:.2f}, {r['open_omega']:.2f} | {r['temporal']:.2f}, {r['temporal_omega']:.2f} | "
+              f"{_f(r['periodic'])} ({_f(r['periodic_spectrum'])}), {_f(r['periodic_celerity'], 3)} | {m} | "
+              f"{yn(r['within_tube_open'])}/{yn(r['within_tube_temporal'])}, {yn(r['within_box_open'])}/{yn(r['within_box_temporal'])}, "
+              f"counts {r['counts']} vs {r['count_open']:.1f}/{r['count_temporal']:.1f}: "
+              f"{yn(r['within_count_open'])}/{yn(r['within_count_temporal'])}; mean {yn(r['within_count_mean_open'])}/"
+              f"{yn(r['within_count_mean_temporal'])}")
+    for zz in sorted({round(r["z"], 3) for r in rows}):
+        sel = [r for r in rows if round(r["z"], 3) == zz]
+        tot = len(sel)
+        print(f"z = {zz:.3f} m, {tot} conditions: within one over the tube open {sum(r['within_tube_open'] for r in sel)}, "
+              f"temporal {sum(r['within_tube_temporal'] for r in sel)}; over 50 D open {sum(r['within_box_open'] for r in sel)}, "
+              f"temporal {sum(r['within_box_temporal'] for r in sel)}; count in every window open "
+              f"{sum(r['within_count_open'] for r in sel)}, temporal {sum(r['within_count_temporal'] for r in sel)}; "
+              f"mean count open {sum(r['within_count_mean_open'] for r in sel)}, temporal "
+              f"{sum(r['within_count_mean_temporal'] for r in sel)}; lambda/D {min(r['lambda'] for r in sel):.2f}-"
+              f"{max(r['lambda'] for r in sel):.2f}, lambda/open {min(r['lambda'] / r['open'] for r in sel):.2f}-"
+              f"{max(r['lambda'] / r['open'] for r in sel):.2f}; Table 1 within sigma "
+              f"{sum(sum(r['within_sigma']) for r in sel)} of {sum(len(r['within_sigma']) for r in sel)} runs")
+
+
+def cmd_resolution(a) -> None:
+    res = json.loads(Path(a.results).read_text())
+    by = {}
+    for r in res.values():
+        by.setdefault(r["condition"], []).append(r)
+    for name, rs in by.items():
+        if len(rs) < 2:
+            continue
+        rs.sort(key=lambda r: r["points"])
+        for i, s in enumerate(rs[0]["stations"]):
+            parts = []
+            for r in rs:
+                q = r["stations"][i]
+                parts.append(f"{r['points']} points: spacing {q['spacing_over_D']:.2f} +- {q['spacing_std_over_D']:.2f} D, "
+                             f"plugs {q['plug_length_over_D']:.2f}, bubbles {q['bubble_length_over_D']:.2f} D, "
+                             f"celerity {q['celerity_over_v0']:.3f} v0, omega {q['frequency_omega']:.2f}, c {q['c_min']:.3f}-{q['c_max']:.3f}")
+            print(f"{name} z = {s['z']:.3f} m: " + " | ".join(parts))
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    li = sub.add_parser("linear")
+    li.add_argument("--conditions", nargs="+", choices=list(CONDITIONS))
+    li.add_argument("-o", "--output")
+    me = sub.add_parser("measure")
+    me.add_argument("runs", nargs="+")
+    me.add_argument("--stations", type=float, nargs="+", default=[0.25, 0.5, 0.75],
+                    help="stations as fractions of the tube's length")
+    me.add_argument("--t-from", type=float, default=30.0, help="start of the measuring times, s")
+    me.add_argument("--t-to", type=float, help="end of the measuring times, s (default: the run's end)")
+    me.add_argument("--window", type=float, default=40.0, help="spatial window around each station, in D")
+    me.add_argument("--observe", type=float, default=6.0, help="observation window for plug counts, s")
+    me.add_argument("-o", "--output")
+    me.add_argument("--append", action="store_true", help="add to an existing JSON")
+    ta = sub.add_parser("table")
+    ta.add_argument("results")
+    ta.add_argument("--linear")
+    ta.add_argument("--periodic", default=str(PERIODIC))
+    ta.add_argument("--points", type=int)
+    re_ = sub.add_parser("resolution")
+    re_.add_argument("results")
+    a = ap.parse_args(argv)
+    {"linear": cmd_linear, "measure": cmd_measure, "table": cmd_table, "resolution": cmd_resolution}[a.cmd](a)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,105 @@
+"""benchmarks/open_tube_table1.py: the station measurements on a synthetic train of known spacing, plug length and
+speed, the plug-count definitions, and the shipped case and sweep (the conditions and constants docs/plugs.md names)."""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from granpde import load_case
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import open_tube_table1 as ot  # noqa: E402
+
+LAM, PLUG, CEL = 0.03, 0.02, 0.04  # m, m, m/s: 10 D spacing, 6.67 D plugs, period 0.75 s
+
+
+def synthetic(points=1000, t_end=20.0, dt=0.02):
+    """A train c = c_0 + 0.02 tanh(8 (cos(2 pi (z - CEL t)/LAM) - cos(pi PLUG/LAM))) moving down at CEL, v = v_0, P = P_atm."""
+    case = load_case(ot.CASE, {"domain.points": points})
+    z = (np.arange(points) + 0.5) * case.length / points
+    t = np.arange(0.0, t_end + dt / 2, dt)
+    ph = 2 * np.pi * (z[None, :] - CEL * t[:, None]) / LAM
+    c = 0.6 + 0.02 * np.tanh(8 * (np.cos(ph) - math.cos(math.pi * PLUG / LAM)))
+    v = np.full_like(c, case.v0)
+    ds = xr.Dataset({"c": (("time", "z"), c), "v": (("time", "z"), v), "p": (("time", "z"), 0 * c),
+                     "pressure": (("time", "z"), np.full_like(c, case.physics.p_atm))},
+                    coords={"time": t, "z": z},
+                    attrs={"D": case.D, "v0": case.v0, "case_json": json.dumps(case.as_dict()), "case_text": case.text})
+    return case, ds
+
+
+def test_stations_measure_the_synthetic_trains_spacing_lengths_speed_and_counts():
+    case, ds = synthetic()
+    r = ot.measure(ds, [0.25, 0.5], t_from=2.0, window_D=40.0, observe=6.0)
+    D = case.D
+    assert r["condition"] == "run01" and r["points"] == 1000 and r["complete"] is False
+    for s in r["stations"]:
+        assert s["spacing_over_D"] == pytest.approx(LAM / D, abs=0.02)
+        assert s["spacing_std_over_D"] < 0.4  # one cell, D/3
+        assert s["plug_length_over_D"] == pytest.approx(PLUG / D, abs=0.35)
+        assert s["bubble_length_over_D"] == pytest.approx((LAM - PLUG) / D, abs=0.35)
+        assert s["period"] == pytest.approx(LAM / CEL, rel=1e-3)
+        assert s["celerity_over_v0"] == pytest.approx(CEL / case.v0, rel=1e-2)
+        assert s["lambda_t_over_D"] == pytest.approx(LAM / D, rel=1e-2)
+        assert s["counts"] == [8, 8, 8]  # 6 s / 0.75 s per window, three windows in 2-20 s
+        assert s["shares"]["all"]["air"] == 0.0
+        # wall stress over weight with v = v_0 and n = 2 is c/c_0, pooled over the window's cells
+        assert s["shares"]["plugs"]["wall"] > 1.0 > s["shares"]["bubbles"]["wall"]
+
+
+def test_window_plugs_drops_plugs_cut_by_the_window_edges():
+    x = np.array([1, 1, 0, 0, 1, 1, 1, 0, 0, 1, 0, 0, 1], float)
+    wp = ot.window_plugs(x, 1.0)
+    assert wp["lengths"].tolist() == [3.0, 1.0]
+    assert wp["centres"].tolist() == [5.5, 9.5]
+    assert wp["bubbles"].tolist() == [2.0]
+
+
+def test_shift_has_the_sign_of_a_downward_train():
+    z = np.linspace(0, 10, 1001)
+    a = np.sin(2 * np.pi * z) * np.exp(-((z - 5) / 2) ** 2)
+    b = np.sin(2 * np.pi * (z - 0.1)) * np.exp(-((z - 5.1) / 2) ** 2)  # a moved 10 samples down
+    assert ot.shift(a, b, 40) == pytest.approx(10.0, abs=0.3)
+    assert ot.shift(b, a, 40) == pytest.approx(-10.0, abs=0.3)
+
+
+def test_within_one_plug_count_over_a_length():
+    # 333 D of tube: 5.9 D gives 56.4 plugs, 6.0 D 55.5 (within one), 6.1 D 54.6 (not)
+    assert ot.within(6.0, 5.9, 333.3) and not ot.within(6.1, 5.9, 333.3)
+    # over 50 D the same 6.1 D is within one (8.20 against 8.47), 10 D is not (5 against 8.47)
+    assert ot.within(6.1, 5.9, 50.0) and not ot.within(10.0, 5.9, 50.0)
+
+
+def test_comparison_counts_windows_against_the_predicted_frequency():
+    case, ds = synthetic(t_end=14.0)
+    res = {"run01_1000": ot.measure(ds, [0.5], t_from=2.0)}
+    omega = 2 * math.pi * CEL / LAM  # 8 plugs per 6 s
+    lin = {"run01": {"open_lambda_over_D": 10.0, "open_omega": omega, "temporal_lambda_over_D": 5.9, "temporal_omega": 2.5 * omega}}
+    (row,) = ot.comparison(res, lin, {})
+    assert row["within_tube_open"] and row["within_box_open"] and row["within_count_open"]
+    assert not row["within_tube_temporal"] and not row["within_box_temporal"] and not row["within_count_temporal"]
+    assert row["measured"] == [(7.1, 1.7), (8.9, 1.3)] and row["within_sigma"] == [False, True]  # 10 D: run 2 (8.9 +- 1.3), not run 1 (7.1 +- 1.7)
+
+
+def test_shipped_case_and_sweep_are_the_seven_conditions_with_the_1368_fit():
+    from granpde.sweep import load_sweep
+
+    fit = json.loads(ot.FIT.read_text())
+    sweep = load_sweep(ROOT / "cases" / "sweeps" / "open_tube_table1.toml")
+    got = sorted((p.case.physics.grain_diameter, p.case.physics.mass_flow_rate) for p in sweep.points())
+    assert np.allclose(got, sorted(v[:2] for v in ot.CONDITIONS.values()), rtol=1e-12, atol=0)
+    for p in sweep.points():
+        c = p.case
+        assert all(c.get(k) == v for k, v in fit["params"].items())
+        assert c.domain.boundary == "open" and c.length == 1.0 and c.outlet.condition == "atmospheric"
+        assert c.physics.dense_viscosity_exponent == 2.0 and c.inlet.perturbation == "noise"
+    assert sweep.keep_runs
+    # the table's measured values are data/table1.csv's
+    assert ot.table1()[4] == (3.1, 0.8) and len(ot.table1()) == 10
