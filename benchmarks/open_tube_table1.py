@@ -9,7 +9,7 @@ Usage::
 
     python benchmarks/open_tube_table1.py linear [-o JSON]            # open-tube predictor, temporal fastest mode
     python benchmarks/open_tube_table1.py measure RUN.nc [RUN.nc ...] [--stations 0.25 0.5 0.75] [--t-from T]
-        [--t-to T] [--window W] [--observe S] [-o JSON]                          # stations: spacing, celerity, lengths, shares
+        [--t-to T] [--window W] [--observe S] [--at-saturation] [-o JSON]                          # stations: spacing, celerity, lengths, shares
     python benchmarks/open_tube_table1.py table RESULTS.json [--linear JSON] [--periodic DIR]   # the comparison
     python benchmarks/open_tube_table1.py resolution RESULTS.json      # two grids at one condition
 
@@ -123,10 +123,10 @@ def linear_rows(names=None) -> dict:
 
 def cmd_linear(a) -> None:
     rows = linear_rows(a.conditions)
-    print("condition | character | open-tube: lambda/D, omega (rad/s), celerity/v0, -Im k (1/m) | absolute growth (1/s) "
+    print("condition | v0 (m/s) | character | open-tube: lambda/D, omega (rad/s), celerity/v0, -Im k (1/m) | absolute growth (1/s) "
           "| group velocity/v0 | temporal: lambda/D, omega (rad/s), growth (1/s), celerity/v0")
     for name, r in rows.items():
-        print(f"{name} | {r['open_character']} | {r['open_lambda_over_D']:.3f}, {r['open_omega']:.2f}, "
+        print(f"{name} | {r['v0']:.4f} | {r['open_character']} | {r['open_lambda_over_D']:.3f}, {r['open_omega']:.2f}, "
               f"{r['open_celerity_over_v0']:.3f}, {r['open_spatial_growth']:.2f} | {r['absolute_growth']:.4f} | "
               f"{r['group_velocity_over_v0']:.3f} | {r['temporal_lambda_over_D']:.3f}, {r['temporal_omega']:.2f}, "
               f"{r['temporal_growth']:.3f}, {r['temporal_celerity_over_v0']:.3f}")
@@ -285,19 +285,20 @@ def case_of(ds):
     return Case(json.loads(ds.attrs["case_json"]), text=ds.attrs.get("case_text", ""), name=ds.attrs.get("case_name", "case"))
 
 
-def measure_file(path, stations, t_from, window_D, observe, t_to=None) -> dict:
+def measure_file(path, stations, t_from, window_D, observe, t_to=None, at_saturation=False) -> dict:
     from granpde.io import open_run
 
     ds = open_run(path)
     if t_to is not None:
         ds = ds.sel(time=slice(None, t_to + 1e-9))
-    out = measure(ds, stations, t_from, window_D, observe)
+    out = measure(ds, stations, t_from, window_D, observe, at_saturation)
     out["file"] = str(path)
     return out
 
 
-def measure(ds, stations, t_from, window_D=40.0, observe=6.0) -> dict:
-    """The station statistics of one run Dataset (stations as fractions of the length)."""
+def measure(ds, stations, t_from, window_D=40.0, observe=6.0, at_saturation=False) -> dict:
+    """The station statistics of one run Dataset (stations as fractions of the length; ``at_saturation``: one
+    more, 20 D below the first z where the rms of c reaches 0.9 of its plateau)."""
     case = case_of(ds)
     L = case.length
     t_end = float(ds["time"].values[-1])
@@ -308,6 +309,12 @@ def measure(ds, stations, t_from, window_D=40.0, observe=6.0) -> dict:
     rms = c[sel].std(axis=0)
     z = np.asarray(ds["z"].values, dtype=float)
     prof = {f"{zz:.2f}": float(rms[int(np.argmin(np.abs(z - zz)))]) for zz in np.arange(0.05, L, 0.05)}
+    # where the train saturates: the first z at which the rms of c reaches 0.9 of its plateau (the median over the
+    # lower half of the tube); the "saturation" station is 20 D below it (its 40 D window starts there)
+    plateau = float(np.median(rms[z >= 0.5 * L]))
+    z_sat = float(z[int(np.argmax(rms >= 0.9 * plateau))])
+    labels = [f"z = {x:g} L" for x in stations] + (["saturation + 20 D"] if at_saturation else [])
+    stations = [*stations, (z_sat + 20 * case.D) / L] if at_saturation else list(stations)
     feed = {}
     for key in ("grain_flux_in", "grain_flux_out"):
         if key in ds:  # kg/s
@@ -321,25 +328,34 @@ def measure(ds, stations, t_from, window_D=40.0, observe=6.0) -> dict:
         "W": case.physics.mass_flow_rate,
         **feed,
         "points": int(case.domain.points),
+        "length": float(L),
         "dz_over_D": float((z[1] - z[0]) / case.D),
         "t_end": t_end,
         "complete": bool(abs(t_end - case.output.t_end) < 1e-6),
         "v0": case.v0,
         "rms_c_along_tube": prof,
-        "stations": [station(ds, case, s * L, t_from, window_D, observe) for s in stations],
+        "rms_plateau": plateau,
+        "z_saturation": z_sat,
+        "stations": [{"label": lab, **station(ds, case, x * L, t_from, window_D, observe)} for lab, x in zip(labels, stations)],
     }
+
+
+def key_of(r: dict) -> str:
+    """A results key: condition and points, and the length when it is not the 1 m tube."""
+    return f"{r['condition']}_{r['points']}" + ("" if abs(r["length"] - 1.0) < 1e-12 else f"_L{r['length']:g}")
 
 
 def cmd_measure(a) -> None:
     res = {}
     for path in a.runs:
-        r = measure_file(path, a.stations, a.t_from, a.window, a.observe, a.t_to)
-        res[f"{r['condition']}_{r['points']}"] = r
-        print(f"{path}: {r['condition']}, {r['points']} points (dz = D/{1 / r['dz_over_D']:.1f}), t_end {r['t_end']:g} s, "
+        r = measure_file(path, a.stations, a.t_from, a.window, a.observe, a.t_to, a.at_saturation)
+        res[key_of(r)] = r
+        print(f"{path}: {r['condition']}, {r['length']:g} m, {r['points']} points (dz = D/{1 / r['dz_over_D']:.1f}), t_end {r['t_end']:g} s, "
               f"complete {r['complete']}")
         print(f"  feed {r.get('grain_flux_in', math.nan) * 1e3:.4f} g/s in, {r.get('grain_flux_out', math.nan) * 1e3:.4f} out "
               f"(W = {r['W'] * 1e3:.2f}); mean c over the last 5 cm {r['c_exit']:.4f}; air share over the tube "
               f"{r.get('air_share_tube', math.nan):+.2e}")
+        print(f"  the train saturates (rms of c at 0.9 of its plateau {r['rms_plateau']:.4f}) at z = {r['z_saturation']:.3f} m")
         print("  rms of c along the tube (t >= t_from): " + ", ".join(f"{k} m {v:.4f}" for k, v in r["rms_c_along_tube"].items()))
         for s in r["stations"]:
             sh = s["shares"]
@@ -379,14 +395,14 @@ def comparison(res: dict, lin: dict, periodic: dict, points: int | None = None) 
     rows = []
     for key, r in res.items():
         name = r["condition"]
-        if name not in CONDITIONS or (points is not None and r["points"] != points):
+        if name not in CONDITIONS or (points is not None and r["points"] != points) or abs(r["length"] - 1.0) > 1e-12:
             continue
         li = lin[name]
         L_D = r["points"] * r["dz_over_D"]
         pr = periodic.get(name, {})
         for s in r["stations"]:
             lam = s["spacing_over_D"]
-            row = {"key": key, "condition": name, "z": s["z"], "lambda": lam, "lambda_std": s["spacing_std_over_D"],
+            row = {"key": key, "condition": name, "z": s["z"], "label": s.get("label", f"z = {s['z']:.3f} m"), "lambda": lam, "lambda_std": s["spacing_std_over_D"],
                    "lambda_t": s["lambda_t_over_D"], "celerity": s["celerity_over_v0"], "omega": s["frequency_omega"],
                    "plug": s["plug_length_over_D"], "bubble": s["bubble_length_over_D"], "counts": s["counts"],
                    "observe": s["observe"], "wall": s["shares"]["all"]["wall"], "air": s["shares"]["all"]["air"],
@@ -429,10 +445,10 @@ def cmd_table(a) -> None:
               f"counts {r['counts']} vs {r['count_open']:.1f}/{r['count_temporal']:.1f}: "
               f"{yn(r['within_count_open'])}/{yn(r['within_count_temporal'])}; mean {yn(r['within_count_mean_open'])}/"
               f"{yn(r['within_count_mean_temporal'])}")
-    for zz in sorted({round(r["z"], 3) for r in rows}):
-        sel = [r for r in rows if round(r["z"], 3) == zz]
+    for lab in dict.fromkeys(r["label"] for r in rows):
+        sel = [r for r in rows if r["label"] == lab]
         tot = len(sel)
-        print(f"z = {zz:.3f} m, {tot} conditions: within one over the tube open {sum(r['within_tube_open'] for r in sel)}, "
+        print(f"{lab}, {tot} conditions: within one over the tube open {sum(r['within_tube_open'] for r in sel)}, "
               f"temporal {sum(r['within_tube_temporal'] for r in sel)}; over 50 D open {sum(r['within_box_open'] for r in sel)}, "
               f"temporal {sum(r['within_box_temporal'] for r in sel)}; count in every window open "
               f"{sum(r['within_count_open'] for r in sel)}, temporal {sum(r['within_count_temporal'] for r in sel)}; "
@@ -447,7 +463,7 @@ def cmd_resolution(a) -> None:
     res = json.loads(Path(a.results).read_text())
     by = {}
     for r in res.values():
-        by.setdefault(r["condition"], []).append(r)
+        by.setdefault(f"{r['condition']}, {r['length']:g} m", []).append(r)
     for name, rs in by.items():
         if len(rs) < 2:
             continue
@@ -478,6 +494,8 @@ def main(argv=None) -> None:
     me.add_argument("--observe", type=float, default=6.0, help="observation window for plug counts, s")
     me.add_argument("-o", "--output")
     me.add_argument("--append", action="store_true", help="add to an existing JSON")
+    me.add_argument("--at-saturation", action="store_true",
+                    help="one more station, 20 D below where the rms of c reaches 0.9 of its plateau")
     ta = sub.add_parser("table")
     ta.add_argument("results")
     ta.add_argument("--linear")

@@ -39,7 +39,7 @@ def test_stations_measure_the_synthetic_trains_spacing_lengths_speed_and_counts(
     case, ds = synthetic()
     r = ot.measure(ds, [0.25, 0.5], t_from=2.0, window_D=40.0, observe=6.0)
     D = case.D
-    assert r["condition"] == "run01" and r["points"] == 1000 and r["complete"] is False
+    assert r["condition"] == "run01" and r["points"] == 1000 and r["complete"] is False and ot.key_of(r) == "run01_1000"
     for s in r["stations"]:
         assert s["spacing_over_D"] == pytest.approx(LAM / D, abs=0.02)
         assert s["spacing_std_over_D"] < 0.4  # one cell, D/3
@@ -103,3 +103,16 @@ def test_shipped_case_and_sweep_are_the_seven_conditions_with_the_1368_fit():
     assert sweep.keep_runs
     # the table's measured values are data/table1.csv's
     assert ot.table1()[4] == (3.1, 0.8) and len(ot.table1()) == 10
+
+
+def test_table_of_the_shipped_results_prints_the_counts_docs_quote(capsys):
+    """docs/plugs.md (session 6) quotes `open_tube_table1.py table` on the shipped results: it must still print them."""
+    res, lin = ot.ROOT / "benchmarks" / "results" / "open_tube_table1.json", ot.ROOT / "benchmarks" / "results" / "open_tube_table1_linear.json"
+    ot.main(["table", str(res), "--linear", str(lin)])
+    out = capsys.readouterr().out
+    assert "run01 | 0.250 |" in out and "saturation + 20 D" in out
+    rows = ot.comparison(json.loads(res.read_text()), json.loads(lin.read_text()), ot.periodic_rows())
+    # no station of any condition is within one plug count over the tube, of either predictor
+    assert rows and not any(r["within_tube_open"] or r["within_tube_temporal"] for r in rows)
+    ot.main(["resolution", str(ot.ROOT / "benchmarks" / "results" / "open_tube_table1_resolution.json")])
+    assert "1667 points" in capsys.readouterr().out
