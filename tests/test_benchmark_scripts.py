@@ -417,6 +417,8 @@ def test_jam_study_run_and_its_analyses(tmp_path, capsys):
     assert pi <= sigma <= bound
     ratio = float(run("peak", f"{nc}@0.1").rsplit("= ", 1)[1])
     assert 0.5 < ratio < 2.0
+    out = run("summary", str(nc))  # the train's line (plugs.summary), gap and front
+    assert "r04.nc (chain, 64 points): t_final 0.100 s" in out and float(out.split("gap ")[1].split(",")[0]) == pytest.approx(rec["gap_last"], abs=1e-4)
     # air and wall carry the weight: their shares sum to one
     out = run("shares", str(nc))
     air, wall = (float(out.split("all: air ")[1].split(",")[0]), float(out.split(", wall ")[1].split(";")[0]))
