@@ -308,8 +308,19 @@ def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_
         cols[E_row[e], E_col[e]] = E_val[e]
     band_solve_many(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, cols)  # B^{-1} E, all columns in one pass
     for k in range(s):
-        Z[k] = cols[:, k]
-        lo, hi = _negligible_run(Z[k])
+        zk = Z[k]
+        big = small = abs(cols[0, k]) if nb else 0.0
+        for i in range(nb):
+            a = cols[i, k]
+            zk[i] = a
+            a = abs(a)
+            if a > big:
+                big = a
+            if a < small:
+                small = a
+        # a column without a negligible entry (the periodic corners' at N = 256) has no run to look for: the
+        # copy finds that (a factorisation 79 -> 73 us at N = 256; docs/benchmarks.md, issue 17 session 6)
+        lo, hi = _negligible_run(zk) if small < NEGLIGIBLE * big else (0, 0)
         Zr[k, 0], Zr[k, 1] = lo, hi
         for i in range(lo, hi):
             Z[k, i] = 0.0
