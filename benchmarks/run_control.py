@@ -62,6 +62,9 @@ def ctrlc_trial(case: str, extra: list[str], delay: float, out: Path) -> dict:
         old.unlink(missing_ok=True)
     pid, fd = pty.fork()
     if pid == 0:  # child: the pty is its controlling terminal, it is the foreground group
+        # as an interactive shell starts a job: SIGINT at its default, even when this benchmark was started
+        # in the background (`cmd &` in a script ignores SIGINT, and an ignored signal stays ignored across exec)
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
         os.execvp(argv[0], argv)
     buf = bytearray()
     start = time.monotonic()

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -431,7 +432,13 @@ def test_run_control_ctrl_c_in_a_pty_and_one_broken_input(tmp_path, capsys):
     import run_control as rc
 
     out = tmp_path / "rc.json"
-    assert rc.main(["--only", "ctrlc", "--trials", "1", "--case", "default", "--json", str(out)]) == 0
+    # started from a background job (`cmd &` in a script) the benchmark inherits SIGINT ignored; its pty child
+    # must still get Ctrl-C (before the fix the run ignored it and finished: exit 0)
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        assert rc.main(["--only", "ctrlc", "--trials", "1", "--case", "default", "--json", str(out)]) == 0
+    finally:
+        signal.signal(signal.SIGINT, old)
     (trial,) = json.loads(out.read_text())["ctrlc default.toml"]
     assert trial["ok"], trial
     assert "Ctrl-C default.toml: 1/1 ok" in capsys.readouterr().out
