@@ -157,15 +157,14 @@ def test_the_run_command_does_not_import_xarray():
 @pytest.mark.parametrize("before", [True, False])
 @pytest.mark.parametrize("fails", [False, True])
 def test_importing_the_command_line_leaves_the_garbage_collector_as_it_was(before, fails):
-    """granpde.cli imports with the cyclic collector off (start-up), then restores it as it found it,
-    also when a sub-command's import fails; only the console entry point freezes objects, so a
-    library user's (or pytest's) objects are not moved to the permanent generation."""
+    """granpde.cli imports with the cyclic collector off (start-up), freezes what the imports made, then
+    restores the collector as it found it, also when a sub-command's import fails (then no freeze)."""
     import subprocess
     import sys
 
     code = (f"import gc, sys; (gc.enable() if {before} else gc.disable())\n"
             + ("sys.modules['granpde.cli.warmup'] = None\n" if fails else "")
             + "try:\n    import granpde.cli\nexcept ImportError:\n    print('failed', end=' ')\n"
-            "print(gc.isenabled(), gc.get_freeze_count())")
+            "print(gc.isenabled(), gc.get_freeze_count() > 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.split() == (["failed"] if fails else []) + [str(before), "0"], out
+    assert out.split() == (["failed", str(before), "False"] if fails else [str(before), "True"]), out

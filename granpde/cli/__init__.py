@@ -19,14 +19,18 @@ import sys
 
 # The sub-commands' imports (py-pde, scipy, numba) create some 10^5 objects and no garbage; the cyclic
 # collector's passes over them were ~0.08 s of every command's start-up (docs/benchmarks.md, issue 17
-# session 5).  So no collection while importing (restored even if an import fails), and the console
-# entry point freezes those objects out of later passes (a library user's process is left alone).
+# session 5).  So no collection while importing (restored even if an import fails), then those objects
+# frozen out of later passes.  The freeze has to come before the collector is re-enabled (a freeze in
+# the entry point came after the first collection had already gone over them: +70 ms of import), so it
+# also freezes a library user's objects alive at that moment: they are only never collected.
 _GC_WAS_ENABLED = gc.isenabled()
 gc.disable()
 try:
     from .._version import __version__, record_command
     from ..parameters import CaseError
     from . import calibrate, cases, dispersion, growth, info, plot, plugs, regime, run, sweep, verify, warmup
+
+    gc.freeze()
 finally:
     if _GC_WAS_ENABLED:
         gc.enable()
@@ -65,7 +69,6 @@ def entry() -> int:
         from ..kernels import defer_numba_extensions
 
         defer_numba_extensions()
-    gc.freeze()
     try:
         code = main()
         sys.stdout.flush()
