@@ -37,7 +37,7 @@ from numba import njit, prange
 
 from . import closures
 from .closures import I_V
-from .kernels import _fast_powers, cache_dir, load_generated
+from .kernels import _AST_LOCK, _fast_powers, cache_dir, load_generated
 
 __all__ = ["block_layout", "compile_jacobian_kernels", "module_name", "reachable", "scatter", "scatter_parallel", "supported"]
 
@@ -584,7 +584,11 @@ def compile_jacobian_kernels(family: closures.Family, scheme: str, parallel: boo
         raise ValueError(f"no analytic Jacobian: {why}")
     module = module_name(family, scheme, parallel)
     path = cache_dir() / f"{module}.py"
-    src = path.read_text() if path.exists() else _jacobian_source(family, scheme, parallel)
+    if path.exists():
+        src = path.read_text()
+    else:
+        with _AST_LOCK:  # the generator parses (ast) one thread at a time: kernels._AST_LOCK
+            src = _jacobian_source(family, scheme, parallel)
     return load_generated(module, src)
 
 

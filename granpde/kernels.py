@@ -35,11 +35,12 @@ __all__ = ["cache_dir", "compile_kernels", "load_companion", "load_generated", "
 
 _HERE = Path(__file__).parent
 
-#: held while a module's source is generated.  CPython 3.11.0-3.11.7 can raise "SystemError: AST
-#: constructor recursion depth mismatch" when two threads build ASTs at once (python/cpython#106905,
-#: fixed in 3.11.8), as in-process (threaded) dask workers generating their kernels do; the generator's
-#: ast.parse calls are therefore made one thread at a time
-_AST_LOCK = threading.Lock()
+#: held while a module's source is generated (the rhs here, the analytic Jacobian in
+#: :mod:`granpde.jacobian`) and while a generated module is written and imported.  CPython 3.11.0-3.11.7
+#: can raise "SystemError: AST constructor recursion depth mismatch" when two threads build ASTs at once
+#: (python/cpython#106905, fixed in 3.11.8), as in-process (threaded) dask workers generating their
+#: kernels do; and two threads writing the same new module raced on its temporary file
+_AST_LOCK = threading.RLock()
 
 
 def cache_dir() -> Path:
@@ -575,7 +576,7 @@ def _fast_powers(lines: list[str]) -> list[str]:
     loop does not assign (``1.0 / prm[3]``, ``prm_15``), becomes ``_s.pow_fast(A, _fpK)`` with
     ``_fpK = _s.pow_plan(B)`` just before the loop: the plug train's three ``pow`` calls per cell were
     ~60 % of its right-hand side (docs/benchmarks.md, issue 17 session 6).  Not the same bits as libm's
-    ``pow`` (within ~1 ulp near x = 1, (|e| - 1) ulp for an integral e: :func:`granpde.stencils.pow_fast`).
+    ``pow`` (within ~1 ulp near x = 1, |e| ulp for an integral e: :func:`granpde.stencils.pow_fast`).
     Powers with a literal exponent (``u2**(-2)``, ``x ** 2.0``) are left to numba and LLVM.
     """
     out: list[str] = []
@@ -593,29 +594,34 @@ def _fast_powers(lines: list[str]) -> list[str]:
         while j < len(lines) and (lines[j].startswith(indent + " ") or not lines[j].strip()):
             j += 1
         body = lines[i + 1 : j]
-        assigned = {m.group(2)}
-        for line in body:
-            try:
-                tree = ast.parse(line.strip())
-            except SyntaxError:
-                continue
-            for node in ast.walk(tree):
-                for target in getattr(node, "targets", []) + ([node.target] if isinstance(node, ast.AugAssign) else []):
-                    assigned |= _target_names(target)
+        # what the loop assigns, from the whole loop parsed at once: a nested loop's target or a statement
+        # over several lines is seen too (line by line they do not parse); a loop that does not parse
+        # as a block is left as it is
+        try:
+            block = ast.parse(textwrap.dedent("\n".join([head] + body)))
+        except SyntaxError:
+            out += lines[i:j]
+            i = j
+            continue
+        assigned: set[str] = set()
+        count: dict[str, int] = {}
+        for node in ast.walk(block):
+            targets = list(getattr(node, "targets", []))
+            if isinstance(node, (ast.AugAssign, ast.AnnAssign, ast.For, ast.comprehension, ast.NamedExpr)):
+                targets.append(node.target)
+            for target in targets:
+                for name in _target_names(target):
+                    assigned.add(name)
+                    count[name] = count.get(name, 0) + 1
         plans: dict[str, str] = {}
         # names the loop assigns once, to an invariant expression (sympy's ``t_2 = 1.0/prm_3``): their
         # expression is the plan's exponent (the same value, computed before the loop)
         once: dict[str, ast.expr] = {}
-        count: dict[str, int] = {}
         for line in body:
             try:
                 tree = ast.parse(line.strip())
             except SyntaxError:
                 continue
-            for node in ast.walk(tree):
-                for target in getattr(node, "targets", []) + ([node.target] if isinstance(node, ast.AugAssign) else []):
-                    for name in _target_names(target):
-                        count[name] = count.get(name, 0) + 1
             stmt = tree.body[0] if len(tree.body) == 1 else None
             if (isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and isinstance(stmt.targets[0], ast.Name)
                     and not line.startswith(indent + "     ")):
@@ -855,19 +861,22 @@ def load_generated(name: str, src: str):
     """
     if name in _LOADED:
         return _LOADED[name]
-    if any(marker in src for marker in FFT_MARKERS):
-        import rocket_fft  # noqa: F401  (registers numpy.fft for numba)
-    path = cache_dir() / f"{name}.py"
-    if not path.exists() or path.read_text() != src:
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(src)
-        os.replace(tmp, path)
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    _LOADED[name] = module
-    return module
+    with _AST_LOCK:  # one thread writes and imports a module; the others then find it loaded
+        if name in _LOADED:
+            return _LOADED[name]
+        if any(marker in src for marker in FFT_MARKERS):
+            import rocket_fft  # noqa: F401  (registers numpy.fft for numba)
+        path = cache_dir() / f"{name}.py"
+        if not path.exists() or path.read_text() != src:
+            tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
+            tmp.write_text(src)
+            os.replace(tmp, path)
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+        _LOADED[name] = module
+        return module
 
 
 def load_companion(model, prefix: str, names: str, name: str):

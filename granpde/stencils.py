@@ -307,8 +307,10 @@ def pow_fast(x, plan):
 
     numba's ``**`` is a call to libm's ``pow`` (~11 ns here, and no vectorisation around it): the
     plug train's three per cell were ~60 % of its right-hand side (docs/benchmarks.md, issue 17
-    session 6).  Integral e (|e| <= 64): binary powering, relative error below (|e| - 1) ulp (``pow``:
-    0.52 ulp); 1/x^|e| for e < 0, libm's ``pow`` where x^|e| is 0.  |e| <= 2 and |x - 1| <= 2^-7 (the
+    session 6).  Integral e (|e| <= 64): binary powering, relative error below |e| ulp (``pow``:
+    0.52 ulp; the reciprocal adds its own half ulp for e < 0: 0.50 ulp at e = -1, 1.41 at -2, measured
+    against mpmath); 1/x^|e| for e < 0 where x^|e| is a normal number, libm's ``pow`` where it is 0,
+    subnormal or overflows.  |e| <= 2 and |x - 1| <= 2^-7 (the
     air's ``(1 + p)^(1/gamma)``, p ~ 1e-3): the binomial series sum_k binom(e, k) t^k, t = x - 1 (exact
     there), by Horner to k = 8 (the remainder is below binom(e, 9) 2^-63 < 1e-18; within ~1 ulp).
     Else, and for every non-finite input, libm's ``pow``.
@@ -327,7 +329,9 @@ def pow_fast(x, plan):
                 b *= b
         if e >= 0.0:
             return r
-        if r != 0.0:
+        # 1/x^|e| only where x^|e| is a normal number: an overflowed (inf) or subnormal x^|e| would
+        # give 0 or an inexact reciprocal where libm's pow gives the subnormal (or huge) result
+        if 2.2250738585072014e-308 <= abs(r) < np.inf:
             return 1.0 / r
         return x ** e
     if kind == 2.0:

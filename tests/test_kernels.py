@@ -44,7 +44,7 @@ SCENES = {
 
 
 @pytest.mark.parametrize("scene", slow_except(list(SCENES), {"paper", "plug_train"}))
-def test_fused_rhs_is_the_kernels_sum_bit_for_bit(scene):
+def test_fused_rhs_is_the_kernels_sum_to_rounding(scene):
     name, overrides = SCENES[scene]
     model = GranularFlowPDE(load_case(CASES / name, overrides))
     u = model.initial_data()
@@ -254,6 +254,30 @@ def test_loop_invariant_powers_become_pow_fast_and_keep_their_meaning():
         ast.dump(Back().visit(ast.parse(restore(ln).split("  #")[0].strip()))) for ln in out]
 
 
+def test_powers_whose_exponent_a_nested_loop_or_a_long_statement_changes_stay_powers():
+    """What the loop assigns is read from the loop parsed as a whole: a nested loop's target and a
+    statement over two lines (which do not parse line by line) change the exponent, so their powers stay
+    ``**`` (hoisted, k would be undefined before the loop and e the value from before it)."""
+    from granpde.kernels import _fast_powers
+
+    lines = [
+        "    e = 2.5",
+        "    for i in range(n):",
+        "        for k in range(3):",
+        "            a[i] += u[0, i] ** k",
+        "        e = max(u[1, i],",
+        "                0.5)",
+        "        b[i] = u[0, i] ** e",
+        "        c[i] = u[0, i] ** prm[2]",
+    ]
+    got = _fast_powers(lines)
+    assert "            a[i] += u[0, i] ** k" in got and "        b[i] = u[0, i] ** e" in got
+    assert [ln for ln in got if "pow_plan(" in ln] == ["    _fp0 = _s.pow_plan(prm[2])"]
+    # a loop that does not parse as a block is left as it is
+    broken = ["    for i in range(n):", "        a[i] = (u[0, i] ** prm[2]"]
+    assert _fast_powers(broken) == broken
+
+
 @njit(cache=True)
 def _libm_pow(xs, e):
     out = np.empty(xs.size)
@@ -264,17 +288,18 @@ def _libm_pow(xs, e):
 
 @pytest.mark.parametrize("e", [1 / 1.4, 1 - 1 / 1.4, 0.5, -1.7, 2.0, 20.0, -2.0, 3.0, 0.0, 2.5, 65.0])
 def test_pow_fast_is_libm_pow_within_its_bound(e):
-    """stencils.pow_fast: near x = 1 (the series) within 1 ulp of x ** e, integral e within (|e| - 1) ulp, the
-    rest (and every special value) libm's pow itself."""
+    """stencils.pow_fast: near x = 1 (the series) within 1 ulp of x ** e, integral e within |e| ulp, the
+    rest (and every special value, and a subnormal result of a negative power) libm's pow itself."""
     from granpde.stencils import POW_SERIES_REACH, pow_fast, pow_plan
 
     rng = np.random.default_rng(3)
     plan = pow_plan(e)
     near = 1.0 + (2.0 * rng.random(4000) - 1.0) * POW_SERIES_REACH
     far = np.concatenate([rng.random(500) * 3.0, 1.0 + POW_SERIES_REACH * (1.0 + rng.random(200))])
-    special = np.array([0.0, -0.0, 1.0, np.inf, np.nan, -2.0, 1e-300, 1e300])
+    # 1e160 ** -2 is the subnormal 1e-320 (1e160 ** 2 overflows: its reciprocal would be 0)
+    special = np.array([0.0, -0.0, 1.0, np.inf, np.nan, -2.0, 1e-300, 1e300, 1e160, 1e16])
     integral = e == np.floor(e) and abs(e) <= 64
-    bound = max(abs(e) - 1.0, 1.0) if integral else 1.0
+    bound = max(abs(e), 1.0) if integral else 1.0
     for xs, exact in ((near, not integral and abs(e) > 2.0), (far, not integral), (special, not integral)):
         want = _libm_pow(xs, e)  # numba's **, libm's pow (numpy's array power differs in the last bit)
         got = np.array([pow_fast(x, plan) for x in xs])

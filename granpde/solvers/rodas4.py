@@ -575,9 +575,9 @@ class RosenbrockSolver(SolverBase):
         if jac.banded is None or jac.banded.parts == 1:
             import warnings
 
-            warnings.warn(f"solver.threads = {self.threads}: the {jac.shape[1]}-point system does not split into "
-                          f"{self.threads} parts (each needs more cells than the band reaches); running on one "
-                          "thread", RuntimeWarning, stacklevel=2)
+            warnings.warn(f"solver.threads = {self.threads}: the {jac.shape[1]}-point system is not banded (SuperLU) "
+                          f"or too short to split into {self.threads} parts (each needs more cells than the band "
+                          "reaches); running on one thread", RuntimeWarning, stacklevel=2)
             return jac, model.kernels
         # libgomp reads the policy once, when numba's pool loads it (set_num_threads launches the pool): set
         # for that moment only, so that neither this process's later children (sweep workers) nor another
@@ -588,8 +588,8 @@ class RosenbrockSolver(SolverBase):
         try:
             numba.set_num_threads(min(self.threads, numba.config.NUMBA_NUM_THREADS))
         finally:
-            if spin:
-                del os.environ["GOMP_SPINCOUNT"]
+            if spin:  # (pop: another thread starting a threaded run may have removed it already)
+                os.environ.pop("GOMP_SPINCOUNT", None)
         return jac, parallel_kernels(model)
 
     def _controller(self, shape, dt=None):
