@@ -68,6 +68,7 @@ def jump(seeds: int) -> None:
 
 
 def run_with_rms(rms, t):
+    """A Dataset whose plug indicator c has exactly the std over z ``rms(t)`` (tests/test_saturation.py too)."""
     z = (np.arange(32) + 0.5) / 32
     c = 0.6 + np.sqrt(2.0) * rms[:, None] * np.sin(2 * np.pi * 4 * z)[None, :]
     return xr.Dataset({"c": (("time", "z"), c), "v": (("time", "z"), 0.04 / c)},
@@ -75,6 +76,7 @@ def run_with_rms(rms, t):
 
 
 def ou(t, tau, sd, seed):
+    """A stationary Ornstein-Uhlenbeck series (correlation time tau, std sd), exact on the grid t."""
     rng = np.random.default_rng(seed)
     a = np.exp(-(t[1] - t[0]) / tau)
     kicks = np.sqrt(1 - a * a) * sd * rng.standard_normal(t.size)

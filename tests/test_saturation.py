@@ -1,36 +1,19 @@
 """plugs.saturation on synthetic rms histories: the verdict is a property of the signal, not of its sampling."""
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
-import xarray as xr
 
 from granpde.analysis import plugs as dg
 
+# the synthetic histories are the benchmark's own (benchmarks/saturation_sampling.py), stated once
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from saturation_sampling import ou, run_with_rms
+
 DT = 0.01  # the fine output interval, s
 T_END = 12.0
-
-
-def run_with_rms(rms, t):
-    """A Dataset whose plug indicator c has exactly the std over z ``rms(t)``."""
-    z = (np.arange(32) + 0.5) / 32
-    c = 0.6 + np.sqrt(2.0) * rms[:, None] * np.sin(2 * np.pi * 4 * z)[None, :]
-    return xr.Dataset(
-        {"c": (("time", "z"), c), "v": (("time", "z"), 0.04 / c)},
-        coords={"time": t, "z": 0.5 * z},
-        attrs={"D": 0.01},
-    )
-
-
-def ou(t, tau, sd, seed):
-    """A stationary Ornstein-Uhlenbeck series (correlation time tau, std sd), exact on the grid t."""
-    rng = np.random.default_rng(seed)
-    a = np.exp(-(t[1] - t[0]) / tau)
-    kicks = np.sqrt(1 - a * a) * sd * rng.standard_normal(t.size)
-    x = np.empty(t.size)
-    x[0] = sd * rng.standard_normal()
-    for i in range(1, t.size):
-        x[i] = a * x[i - 1] + kicks[i]
-    return x
 
 
 @pytest.fixture(scope="module")
