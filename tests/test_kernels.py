@@ -43,15 +43,22 @@ SCENES = {
 }
 
 
-@pytest.mark.parametrize("scene", slow_except(list(SCENES), {"paper", "plug_train"}))
-def test_fused_rhs_is_the_kernels_sum_to_rounding(scene):
+def _scene_and_rough_state(scene):
+    """A shipped scene's model and its initial state roughened by 1 %, with the grains rising in the first
+    third of the tube (both upwind branches)."""
     name, overrides = SCENES[scene]
     model = GranularFlowPDE(load_case(CASES / name, overrides))
     u = model.initial_data()
     rng = np.random.default_rng(1)
     n = model.n_cells
     u[:, :n] *= 1.0 + 1e-2 * rng.standard_normal((u.shape[0], n))
-    u[closures.I_V, : n // 3] *= -1.0  # grains rising in part of the tube: both upwind branches
+    u[closures.I_V, : n // 3] *= -1.0
+    return model, u
+
+
+@pytest.mark.parametrize("scene", slow_except(list(SCENES), {"paper", "plug_train"}))
+def test_fused_rhs_is_the_kernels_sum_to_rounding(scene):
+    model, u = _scene_and_rough_state(scene)
     fused = model.kernels.rhs_local(u, model.prm, model.mult, model.dz)
     ref = reference_rhs_local(model)(u, model.prm, model.mult, model.dz)
     # the shipped module's powers are kernels._fast_powers' (within a few ulp of libm's pow; the v equation
@@ -75,13 +82,7 @@ def _exact_powers_module(model):
 @pytest.mark.parametrize("scene", ["paper", "plug_train", "open_tube"])
 def test_fused_rhs_with_libm_powers_is_the_kernels_sum_bit_for_bit(scene):
     """The inliner itself: with libm's pow (no _fast_powers) the fused loop is the array form to the bit."""
-    name, overrides = SCENES[scene]
-    model = GranularFlowPDE(load_case(CASES / name, overrides))
-    u = model.initial_data()
-    rng = np.random.default_rng(1)
-    n = model.n_cells
-    u[:, :n] *= 1.0 + 1e-2 * rng.standard_normal((u.shape[0], n))
-    u[closures.I_V, : n // 3] *= -1.0
+    model, u = _scene_and_rough_state(scene)
     fused = _exact_powers_module(model).rhs_local(u, model.prm, model.mult, model.dz)
     ref = reference_rhs_local(model)(u, model.prm, model.mult, model.dz)
     assert np.array_equal(fused, ref), np.abs(fused - ref).max()
