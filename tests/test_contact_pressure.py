@@ -22,7 +22,7 @@ from granpde.parameters import MODEL_FIELDS
 from granpde.solvers.sparsity import SparseJacobian
 
 from .conftest import CASES
-from .test_rosenbrock import numerical_jacobian, plug_case
+from .test_rosenbrock import analytic_against_central, numerical_jacobian, plug_case
 
 RUN04 = CASES / "table1" / "run04.toml"
 MODES = ("chain", "faces", "cells")
@@ -196,13 +196,10 @@ def test_analytic_jacobian_and_grid_linearisation(mode):
     rng = np.random.default_rng(11)
     u = u * (1.0 + 1e-3 * rng.standard_normal(u.shape)) + 1e-4 * rng.standard_normal(u.shape) * model.basic_state_scale()[:, None]
     u[I_C, 5:7] = case.physics.max_compactness - np.array([0.02, 0.015])  # a two-cell peak
-    analytic = SparseJacobian(model, method="analytic")
-    got = analytic.local(u).toarray()
-    want = SparseJacobian(model, method="central").local(u).toarray()
-    assert np.abs(got - want).max() < 1e-8 * np.abs(want).max()
-    assert analytic.outside == 0.0
+    err, outside = analytic_against_central(model, u)
+    assert err < 1e-8 and outside == 0.0
     full = numerical_jacobian(model, u)
-    assert np.abs(analytic.dense(u) - full).max() < 1e-6 * np.abs(full).max()
+    assert np.abs(SparseJacobian(model, method="analytic").dense(u) - full).max() < 1e-6 * np.abs(full).max()
     chain = SparseJacobian(GranularFlowPDE(plug_case(points=24)), method="analytic").dense(u)
     assert np.abs(chain - full).max() > 1e-4 * np.abs(full).max()  # the forms differ off the uniform state
     J_lin, J_num = linear.grid_jacobian(model), linear.numerical_jacobian(model)
