@@ -1,11 +1,12 @@
 """The open tube's steady state with a constant inlet against its ODE in z, on three grids.
 
-    python benchmarks/open_tube_steady.py [--set outlet.grains=free_exit ...]
+    python benchmarks/open_tube_steady.py [--set outlet.grains=free_exit ...] [--points 100 200 400]
 
 The scene of tests/test_open_tube.py::test_steady_state_matches_its_ode_in_z
 (cases/open_tube.toml at 5 g/s, wall exponent 5, 0.1 m, c_in = 0.58); prints
 max |c - c_ODE| and max |p - p_ODE| at t = 2 s for 100, 200 and 400 cells,
 with the case's outlet (``outlet.grains`` of cases/open_tube.toml unless set).
+``--points`` replaces the three grids (the tests run one coarse grid).
 """
 
 import argparse
@@ -29,9 +30,10 @@ OVER = {"inlet.speed": "feed", "inlet.perturbation": "none", "inlet.amplitude": 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--points", type=int, nargs="+", default=[100, 200, 400], help="the grids (cells)")
     args = ap.parse_args(argv)
     extra = parse_overrides(args.set)
-    for n in (100, 200, 400):
+    for n in args.points:
         case = load_case(ROOT / "cases" / "open_tube.toml", {**OVER, **extra, "domain.points": n})
         sol, q = steady_ode(case, 0.58)
         ds = simulate(case)

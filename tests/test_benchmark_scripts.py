@@ -12,9 +12,11 @@ tests are skipped without it; the granpde side of the peer runs anyway.
 
 from __future__ import annotations
 
+import ast
 import json
 import math
 import os
+import re
 import signal
 import sys
 from pathlib import Path
@@ -40,11 +42,66 @@ def _json_lines(out: str) -> list:
     return [json.loads(line) for line in out.splitlines() if line.startswith(("{", "["))]
 
 
+def _code_references(source: str) -> tuple[set, list]:
+    """The modules a test file imports, and its string constants outside docstrings and comments.
+
+    A comment or a docstring that mentions a script does not run it, so neither counts.
+    """
+    tree = ast.parse(source)
+    docstrings = {id(node.value) for node in ast.walk(tree) if isinstance(node, ast.Expr)
+                  and isinstance(node.value, ast.Constant) and isinstance(node.value.value, str)}
+    imported, strings = set(), []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            imported.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            imported.add(node.module.split(".")[0])
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+            strings.append(node.value)
+    return imported, strings
+
+
+def scripts_no_test_runs(test_sources, scripts) -> list[str]:
+    """The scripts (paths) that no test imports or names as a module or a file in its code."""
+    imported, strings = set(), []
+    for src in test_sources:
+        i, s = _code_references(src)
+        imported |= i
+        strings += s
+    named = set(strings)
+    files = "\n".join(strings)
+
+    def used(f: Path) -> bool:
+        return f.stem in imported or f.stem in named or re.search(rf"(^|[/\s\"']){re.escape(f.name)}", files, re.M)
+
+    return [f.name for f in scripts if not used(f)]
+
+
+# scripts that run only in Dedalus's own virtualenv, started as subprocesses by a module the tests import
+# (test_dedalus_growth_and_plug_train_scripts_run, when Dedalus is installed)
+STARTED_BY = {"dedalus_growth.py": "work_precision.py", "dedalus_plug_train.py": "dedalus_plug.py"}
+
+
 def test_every_script_is_run_by_a_test():
-    """A new script in benchmarks/ (or docs/make_gallery.py) comes with a test that names it (and runs it)."""
-    tests = "".join(f.read_text() for f in Path(__file__).parent.glob("test_*.py"))
+    """A new script in benchmarks/ (or docs/make_gallery.py) comes with a test that imports or runs it."""
+    tests = [f.read_text() for f in Path(__file__).parent.glob("test_*.py")]
     scripts = [*(ROOT / "benchmarks").glob("*.py"), ROOT / "docs" / "make_gallery.py"]
-    assert [f.name for f in scripts if f.stem not in tests] == []
+    assert scripts_no_test_runs(tests, [f for f in scripts if f.name not in STARTED_BY]) == []
+    for script, starter in STARTED_BY.items():
+        assert scripts_no_test_runs([(ROOT / "benchmarks" / starter).read_text()], [ROOT / "benchmarks" / script]) == []
+        assert scripts_no_test_runs(tests, [ROOT / "benchmarks" / starter]) == []
+
+
+def test_the_script_guard_ignores_comments_and_docstrings():
+    script = [Path("benchmarks/new_study.py")]
+    for src in ('"""new_study is run elsewhere."""\n', "# new_study\nx = 1\n",
+                'def f():\n    """see new_study.py"""\n'):
+        assert scripts_no_test_runs([src], script) == ["new_study.py"]
+    for src in ("import new_study\n", "from new_study import main\n", 'm = importlib.import_module("new_study")\n',
+                'subprocess.run([sys.executable, str(ROOT / "benchmarks" / "new_study.py")])\n',
+                'subprocess.run(["python", "benchmarks/new_study.py", "--quick"])\n'):
+        assert scripts_no_test_runs([src], script) == []
+    assert scripts_no_test_runs(['x = "old_new_study.py"\n'], script) == ["new_study.py"]
 
 
 # ------------------------------------------------------------ linear theory, data
@@ -153,6 +210,23 @@ def test_linear_convergence_prints_an_order_per_scheme(capsys):
 
 
 # ------------------------------------------------------------------- solvers
+@slow
+def test_hard_cases_runs_one_solver_on_one_case_in_its_subprocess_and_tabulates(tmp_path, capsys):
+    import hard_cases
+
+    out = tmp_path / "hard.json"
+    assert hard_cases.main(["--solvers", "rodas4", "--cases", "large_pressure", "--timeout", "300",
+                            "--json", str(out)]) in (0, None)
+    (rec,) = json.loads(out.read_text())["results"]
+    # the case's documented diagnosis: rodas4 stops with the step size collapsed on the pressure
+    assert rec["solver"] == "rodas4" and rec["case"] == "large_pressure" and rec["outcome"] == "pass"
+    assert "step size fell below" in rec["report"]
+    text = capsys.readouterr().out
+    assert "| rodas4 | 1/1 | - |" in text and "| rodas4 | large_pressure | pass |" in text
+    hard_cases.main(["--report", str(out)])
+    assert "| rodas4 | large_pressure | pass |" in capsys.readouterr().out
+
+
 @slow
 def test_verify_solvers_row_of_rk4(capsys):
     import verify_solvers
@@ -370,6 +444,19 @@ def test_open_tube_reflection_of_the_relaxed_exit(capsys):
     for line in lines:
         pct = float(line.split("reflection ")[1].split(" %")[0])
         assert 0 <= pct < 100
+
+
+@slow
+def test_open_tube_steady_against_its_ode_on_a_coarse_grid(capsys):
+    import open_tube_steady
+
+    open_tube_steady.main(["--points", "50", "--set", "outlet.grains=free_exit"])
+    (line,) = capsys.readouterr().out.splitlines()
+    assert line.startswith("free_exit, N = 50: ")
+    dc = float(line.split("max|c - c_ode| = ")[1].split(",")[0])
+    steady = float(line.split("steady to ")[1])
+    # second order in p on a smooth steady state: 3.7e-8 on 100 cells (tests/test_open_tube.py)
+    assert dc < 1e-6 and steady < 1e-8
 
 
 def test_open_tube_selection_measures_and_predicts(tmp_path, granpde_inproc, capsys):
