@@ -12,6 +12,7 @@ Usage::
         [--t-to T] [--window W] [--observe S] [--at-saturation] [-o JSON]                          # stations: spacing, celerity, lengths, shares
     python benchmarks/open_tube_table1.py table RESULTS.json [--linear JSON] [--periodic DIR]   # the comparison
     python benchmarks/open_tube_table1.py resolution RESULTS.json      # two grids at one condition
+    python benchmarks/open_tube_table1.py heldout RESULTS.json [--train 1,3,6,8] [--points N] [--json]  # held-out score
 
 ``measure``, at each station z_s (m) over the stored times t >= t_from:
 
@@ -477,6 +478,108 @@ def cmd_resolution(a) -> None:
                              f"celerity {q['celerity_over_v0']:.3f} v0, omega {q['frequency_omega']:.2f}, c {q['c_min']:.3f}-{q['c_max']:.3f}")
             print(f"{name} z = {s['z']:.3f} m: " + " | ".join(parts))
 
+# --------------------------------------------------------------------------- heldout
+TRAIN = (1, 3, 6, 8)  # the calibration's training runs (benchmarks/results/calibration_fit_1368.json)
+
+
+def run_condition(run: int) -> str | None:
+    """The condition (CONDITIONS key) a Table 1 run was made at."""
+    return next((name for name, (_, _, runs) in CONDITIONS.items() if run in runs), None)
+
+
+def pick_results(res: dict, points: int | None = None) -> dict:
+    """One 1 m result per condition: the one on ``points`` cells, else the finest grid."""
+    out = {}
+    for r in res.values():
+        name = r["condition"]
+        if name not in CONDITIONS or abs(r["length"] - 1.0) > 1e-12 or (points is not None and r["points"] != points):
+            continue
+        if name not in out or r["points"] > out[name]["points"]:
+            out[name] = r
+    return out
+
+
+def score(pred: dict, meas: dict, runs) -> dict:
+    """Predictions (run -> lambda/D) against Table 1 (run -> (lambda/D, sigma)) over ``runs``: per run the error
+    pred - measured (D) and whether |error| <= sigma (the measured standard deviation of that run); the count
+    within and the mean |error|.  Runs without a prediction are listed as missing and left out of both."""
+    rows, missing = [], []
+    for run in runs:
+        if pred.get(run) is None or not math.isfinite(pred[run]):
+            missing.append(run)
+            continue
+        m, sg = meas[run]
+        err = pred[run] - m
+        rows.append({"run": run, "predicted": pred[run], "measured": m, "sigma": sg, "error": err,
+                     "within_sigma": bool(abs(err) <= sg + 1e-9)})
+    return {"rows": rows, "missing": missing, "n": len(rows), "within_sigma": sum(r["within_sigma"] for r in rows),
+            "mean_abs_error": float(np.mean([abs(r["error"]) for r in rows])) if rows else math.nan}
+
+
+def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None) -> dict:
+    """The held-out score of the nonlinear open-tube predictor at every station (label): the model's mean plug
+    spacing at the station of the run's condition, over the Table 1 runs not in ``train``; against the constant
+    predictor (the mean measured lambda/D of the training runs) and against two constants at the model's own level
+    (the mean of its predictions over the held-out runs, and over the training runs): a model that beats the
+    second but not the first has only its level right, not the trend across conditions."""
+    chosen = pick_results(res, points)
+    train = tuple(sorted(train))
+    held = [run for run in sorted(meas) if run not in train]
+    const = float(np.mean([meas[run][0] for run in train]))
+    labels = list(dict.fromkeys(s["label"] for r in chosen.values() for s in r["stations"]))
+    out = {"train": list(train), "heldout": held, "constant": const,
+           "grids": {name: {"points": r["points"], "dz_over_D": r["dz_over_D"]} for name, r in sorted(chosen.items())},
+           "constant_score": score(dict.fromkeys(held, const), meas, held), "stations": {}}
+    for lab in labels:
+        pred, where = {}, {}
+        for run in meas:
+            r = chosen.get(run_condition(run))
+            s = next((s for s in r["stations"] if s["label"] == lab), None) if r else None
+            if s is not None:
+                pred[run] = s["spacing_over_D"]
+                where[run] = {"z": s["z"], "t_from": s["t_from"], "t_to": s["t_to"], "points": r["points"]}
+        model = score(pred, meas, held)
+        have = [r["run"] for r in model["rows"]]  # the constants are scored on the same runs as the model
+        level_held = float(np.mean([pred[run] for run in have])) if have else math.nan
+        tr = [pred[run] for run in train if run in pred]
+        level_train = float(np.mean(tr)) if tr else math.nan
+        out["stations"][lab] = {
+            "model": model, "where": where, "constant_score": score(dict.fromkeys(have, const), meas, have),
+            "level_heldout": level_held, "level_heldout_score": score(dict.fromkeys(have, level_held), meas, have),
+            "level_train": level_train, "level_train_score": score(dict.fromkeys(have, level_train), meas, have),
+            "train_score": score(pred, meas, train)}
+    return out
+
+
+def cmd_heldout(a) -> None:
+    res = json.loads(Path(a.results).read_text())
+    train = tuple(int(x) for x in a.train.split(","))
+    out = heldout(res, table1(), train, a.points)
+    if a.json:
+        print(json.dumps(out))
+        return
+    print(f"train {','.join(map(str, out['train']))}; held out {','.join(map(str, out['heldout']))}; grids: "
+          + ", ".join(f"{k} {g['points']} (D/{1 / g['dz_over_D']:.0f})" for k, g in out["grids"].items()))
+    cs = out["constant_score"]
+    print(f"constant predictor (the training mean, {out['constant']:.2f} D): {cs['within_sigma']} of {cs['n']} within "
+          f"+-sigma, mean |error| {cs['mean_abs_error']:.2f} D")
+    for lab, st in out["stations"].items():
+        m = st["model"]
+        print(f"{lab}: " + "; ".join(f"run {r['run']} {r['predicted']:.2f} vs {r['measured']:.1f} +- {r['sigma']:.1f} "
+                                     f"({r['error']:+.2f} D, {'yes' if r['within_sigma'] else 'no'})" for r in m["rows"])
+              + (f"; missing {m['missing']}" if m["missing"] else ""))
+        w = sorted({(v["t_from"], v["t_to"]) for v in st["where"].values()})
+        c = st["constant_score"]
+        print(f"  model: {m['within_sigma']} of {m['n']} within +-sigma, mean |error| {m['mean_abs_error']:.2f} D; "
+              f"constant {out['constant']:.2f} D on the same runs: {c['within_sigma']} of {c['n']}, {c['mean_abs_error']:.2f} D; "
+              f"at the model's level over the held-out runs ({st['level_heldout']:.2f} D): "
+              f"{st['level_heldout_score']['within_sigma']} of {st['level_heldout_score']['n']}, "
+              f"{st['level_heldout_score']['mean_abs_error']:.2f} D; at its level over the training runs "
+              f"({st['level_train']:.2f} D): {st['level_train_score']['within_sigma']} of {st['level_train_score']['n']}, "
+              f"{st['level_train_score']['mean_abs_error']:.2f} D; training runs {st['train_score']['within_sigma']} of "
+              f"{st['train_score']['n']}, {st['train_score']['mean_abs_error']:.2f} D; windows (s) "
+              + ", ".join(f"{t0:.2f}-{t1:.2f}" for t0, t1 in w))
+
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -503,8 +606,14 @@ def main(argv=None) -> None:
     ta.add_argument("--points", type=int)
     re_ = sub.add_parser("resolution")
     re_.add_argument("results")
+    ho = sub.add_parser("heldout")
+    ho.add_argument("results")
+    ho.add_argument("--train", default=",".join(map(str, TRAIN)), help="training runs (the fit's), comma-separated")
+    ho.add_argument("--points", type=int, help="use the results on this grid (default: the finest per condition)")
+    ho.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    {"linear": cmd_linear, "measure": cmd_measure, "table": cmd_table, "resolution": cmd_resolution}[a.cmd](a)
+    {"linear": cmd_linear, "measure": cmd_measure, "table": cmd_table, "resolution": cmd_resolution,
+     "heldout": cmd_heldout}[a.cmd](a)
 
 
 if __name__ == "__main__":

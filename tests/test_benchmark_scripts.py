@@ -478,6 +478,27 @@ def test_open_tube_selection_measures_and_predicts(tmp_path, granpde_inproc, cap
     assert "measured spectrum peak" in out and f"predicted (open_tube_mode, {p['character']})" in out
 
 
+def test_open_tube_table1_heldout_on_a_tiny_results_file(tmp_path, capsys):
+    """`open_tube_table1.py heldout`: two conditions (runs 1, 2 and 10 of Table 1), one station each."""
+    import open_tube_table1 as ot
+
+    st = lambda lam: [{"label": "saturation + 20 D", "z": 0.3, "t_from": 25.0, "t_to": 40.0, "spacing_over_D": lam}]  # noqa: E731
+    res = {"run01_6667": {"condition": "run01", "points": 6667, "length": 1.0, "dz_over_D": 0.05, "stations": st(8.0)},
+           "run10_6667": {"condition": "run10", "points": 6667, "length": 1.0, "dz_over_D": 0.05, "stations": st(9.0)}}
+    f = tmp_path / "res.json"
+    f.write_text(json.dumps(res))
+    ot.main(["heldout", str(f)])
+    out = capsys.readouterr().out
+    # run 2: 8.0 against 8.9 +- 1.3 (within); run 10: 9.0 against 6.5 +- 2.0 (not); runs 4, 5, 7, 9 missing
+    assert "run 2 8.00 vs 8.9 +- 1.3 (-0.90 D, yes); run 10 9.00 vs 6.5 +- 2.0 (+2.50 D, no); missing [4, 5, 7, 9]" in out
+    assert "model: 1 of 2 within +-sigma, mean |error| 1.70 D" in out and "the training mean, 6.85 D" in out
+    ot.main(["heldout", str(f), "--json", "--train", "1,3,6,8"])
+    got = json.loads(capsys.readouterr().out)
+    m = got["stations"]["saturation + 20 D"]["model"]
+    assert m["within_sigma"] == 1 and m["n"] == 2 and m["mean_abs_error"] == pytest.approx(1.7)
+    assert got["grids"] == {"run01": {"points": 6667, "dz_over_D": 0.05}, "run10": {"points": 6667, "dz_over_D": 0.05}}
+
+
 # ------------------------------------------------------------ jam study
 @slow
 def test_jam_study_run_and_its_analyses(tmp_path, capsys):

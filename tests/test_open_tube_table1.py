@@ -116,3 +116,55 @@ def test_table_of_the_shipped_results_prints_the_counts_docs_quote(capsys):
     assert rows and not any(r["within_tube_open"] or r["within_tube_temporal"] for r in rows)
     ot.main(["resolution", str(ot.ROOT / "benchmarks" / "results" / "open_tube_table1_resolution.json")])
     assert "1667 points" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ the held-out score (session 7)
+#: synthetic Table 1 (run -> lambda/D, sigma) and model spacings (condition -> lambda/D) with known scores
+MEAS = {1: (7.0, 1.0), 2: (9.0, 1.0), 3: (5.0, 0.5), 4: (3.0, 1.0), 5: (8.0, 5.0), 6: (5.0, 2.0), 7: (4.0, 1.0),
+        8: (11.0, 1.5), 9: (8.5, 0.5), 10: (6.5, 2.0)}
+MODEL = {"run01": 8.5, "run03": 6.0, "run04": 4.5, "run05": 12.0, "run06": 5.5, "run08": 9.0, "run10": 6.5}
+
+
+def _results(model, points=6667, label="saturation + 20 D", skip=()):
+    return {f"{name}_{points}": {"condition": name, "points": points, "length": 1.0, "dz_over_D": 3333 / points / 10,
+                                 "stations": [{"label": label, "z": 0.3, "t_from": 25.0, "t_to": 40.0, "spacing_over_D": lam}]}
+            for name, lam in model.items() if name not in skip}
+
+
+def test_heldout_scores_within_sigma_per_run_and_the_mean_absolute_error():
+    """Held out 2,4,5,7,9,10: run 2 -0.5 D (within 1.0), run 4 +1.5 (not, 1.0), run 5 +4.0 (within 5.0), run 7 +1.5
+    (not within its own 1.0, although within run 6's 2.0 at the same condition), run 9 +0.5 (on its sigma 0.5: within),
+    run 10 0.0: 4 of 6, mean |error| 8/6 D (the signed mean would be 7/6)."""
+    out = ot.heldout(_results(MODEL), MEAS)
+    assert out["train"] == [1, 3, 6, 8] and out["heldout"] == [2, 4, 5, 7, 9, 10]
+    st = out["stations"]["saturation + 20 D"]
+    m = st["model"]
+    assert [r["run"] for r in m["rows"]] == [2, 4, 5, 7, 9, 10] and m["missing"] == []
+    assert [r["within_sigma"] for r in m["rows"]] == [True, False, True, False, True, True]
+    assert [r["error"] for r in m["rows"]] == pytest.approx([-0.5, 1.5, 4.0, 1.5, 0.5, 0.0])
+    assert m["within_sigma"] == 4 and m["n"] == 6 and m["mean_abs_error"] == pytest.approx(8 / 6)
+    # the constant predictor: the mean of the training runs' measurements (7.0 D, not 6.7 over all ten)
+    assert out["constant"] == pytest.approx(7.0)
+    for cs in (out["constant_score"], st["constant_score"]):
+        assert cs["within_sigma"] == 2 and cs["mean_abs_error"] == pytest.approx(2.0)  # runs 5 and 10; 12/6 D
+    # the constants at the model's level: its mean over the held-out runs (46/6 D) and over the training runs (7.25 D)
+    assert st["level_heldout"] == pytest.approx(46 / 6) and st["level_train"] == pytest.approx(7.25)
+    lt = st["level_train_score"]  # 7.25 against 9, 3, 8, 4, 8.5, 6.5: within for runs 5 and 10 only
+    assert lt["within_sigma"] == 2 and lt["mean_abs_error"] == pytest.approx((1.75 + 4.25 + 0.75 + 3.25 + 1.25 + 0.75) / 6)
+    # the training runs' own score: 1 +1.5 (no), 3 +1.0 (no), 6 +0.5 (yes), 8 -2.0 (no)
+    assert st["train_score"]["within_sigma"] == 1 and st["train_score"]["mean_abs_error"] == pytest.approx(5.0 / 4)
+
+
+def test_heldout_leaves_out_missing_conditions_and_picks_the_grid():
+    res = {**_results({"run01": 7.5}, points=3333), **_results(MODEL, skip=("run04",))}  # the coarse one first
+    out = ot.heldout(res, MEAS)
+    m = out["stations"]["saturation + 20 D"]["model"]
+    assert m["missing"] == [4] and m["n"] == 5 and m["within_sigma"] == 4
+    assert m["mean_abs_error"] == pytest.approx(6.5 / 5)
+    assert out["stations"]["saturation + 20 D"]["constant_score"]["n"] == 5  # the constants on the model's runs
+    assert out["grids"]["run01"]["points"] == 6667  # the finest grid by default
+    m = ot.heldout(res, MEAS, points=3333)["stations"]["saturation + 20 D"]["model"]
+    assert [r["run"] for r in m["rows"]] == [2] and m["rows"][0]["error"] == pytest.approx(-1.5)
+    # another training split: the constant and the held-out runs follow it
+    out = ot.heldout(_results(MODEL), MEAS, train=(1, 4, 6, 8))
+    assert out["heldout"] == [2, 3, 5, 7, 9, 10] and out["constant"] == pytest.approx(6.5)
