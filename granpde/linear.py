@@ -668,21 +668,11 @@ def pinch_point(case_or_model, steps: int = 200) -> dict:
         temporal growth, or no pinch found) or ``absolute`` (a pinch with
         omega_0,i > 0), ``k_continued`` (where the continuation ended, 1/m).
     """
-    from scipy.optimize import minimize_scalar
-
     model = _as_model(case_or_model)
     D = model.case.D
     A = polynomial_matrix(model)
-    kD = np.logspace(-4, 3, 1401)
-    g = top_growth(model, kD / D)
-    i = int(np.argmax(g))
-    lo, hi = kD[max(i - 1, 0)] / D, kD[min(i + 1, kD.size - 1)] / D
-    res = minimize_scalar(lambda x: -float(top_growth(model, [x])[0]), bounds=(lo, hi), method="bounded",
-                          options={"xatol": 1e-12 * hi})
-    kmax = float(res.x)
-    lam = np.linalg.eigvals(A[0] + kmax * A[1] + kmax**2 * A[2])
-    lam, dl = _branch_derivative(A, kmax + 0j, lam[np.argmax(lam.real)])
-    vg, temporal = float((1j * dl).real), float(lam.real)
+    top = _temporal(A, D)
+    kmax, vg, temporal, lam = top["k_max"], top["group_velocity"], top["temporal_growth"], top["lam_max"]
     k = kmax + 0j
     for V in np.linspace(vg, 0.0, steps + 1)[1:]:
         for _ in range(50):
