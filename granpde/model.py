@@ -6,16 +6,120 @@ enabled terms of :mod:`granpde.closures`, cached on disk).
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import inspect
+import os
+import re
+import sys
+import threading
+from pathlib import Path
+
 import numpy as np
 import pde
 from pde.pdes.base import PDEBase
 
-from . import boundary, closures, stencils
+from . import boundary, closures, kernels, stencils
 from .closures import I_V
-from .kernels import compile_kernels
 from .parameters import CaseError
 
-__all__ = ["GranularFlowPDE"]
+__all__ = ["GranularFlowPDE", "kernel_module"]
+
+_HERE = Path(__file__).parent
+
+
+# ------------------------------------------- the kernel module's name remembered across processes
+class _NoKey(Exception):
+    """A family value without a canonical description: no memo key."""
+
+
+def _describe(value, modules: set):
+    """A canonical, process-independent description of a family's value (for :func:`_memo_key`).  A
+    function is its module and qualified name (the module added to ``modules``); a dataclass its class
+    and fields; lists and tuples their items; anything else raises :class:`_NoKey`."""
+    if value is None or type(value) in (bool, int, float, str):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return tuple(_describe(v, modules) for v in value)
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return (type(value).__module__, type(value).__qualname__,
+                tuple((f.name, _describe(getattr(value, f.name), modules)) for f in dataclasses.fields(value)))
+    func = getattr(value, "py_func", value)
+    if inspect.isfunction(func) and "<" not in func.__qualname__:  # not a lambda nor a function in a function
+        modules.add(func.__module__)
+        return ("function", func.__module__, func.__qualname__)
+    raise _NoKey(repr(value))
+
+
+#: the memo's own format (a change here that changes what a key means: another number)
+_MEMO_FORMAT = "1"
+
+
+def _memo_key(family: closures.Family, scheme: str, boundary: str, parallel: bool) -> str | None:
+    """The key under which :func:`kernel_module` remembers the name of a family's kernel module, so that a
+    later process loads it without generating its source again (~50 ms of every ``granpde run``: the AST
+    passes of :func:`granpde.kernels._rhs_source`).
+
+    A hash of everything the source depends on: the family described by :func:`_describe` (fields,
+    terms, functions by module and name, switches), the scheme, the boundary and ``parallel``; the text
+    of every module of the ``granpde`` package directory (the generator, the physics whose function
+    sources it inlines, the constants their globals name: more than the source reads) and of the kernel
+    templates; the Python version (``ast.unparse``).  None (no memo: the source is generated) when the
+    family refers to anything else: a function outside the package's top-level modules, a lambda or a
+    local function, an object without a canonical description.
+    """
+    modules: set = set()
+    try:
+        desc = _describe(family, modules)
+    except _NoKey:
+        return None
+    if any(not m.startswith("granpde.") or m.count(".") != 1 or not (_HERE / f"{m.split('.')[1]}.py").exists()
+           for m in modules):
+        return None
+    h = hashlib.sha1(repr((_MEMO_FORMAT, sys.version, desc, scheme, boundary, bool(parallel))).encode())
+    for path in sorted(_HERE.glob("*.py")):
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    for name in kernels.KERNEL_TEMPLATES:
+        h.update(kernels.template(name).encode())
+    return h.hexdigest()[:24]
+
+
+def _memo_path(key: str) -> Path:
+    return kernels.cache_dir() / f"granpde_rhs_memo_{key}.txt"
+
+
+def _remembered(key: str | None):
+    """``(name, source)`` of the kernel module remembered under ``key``, or None.  The module's file must
+    still be the source its name is the hash of (as :func:`granpde.kernels.compile_kernels` names it)."""
+    if key is None:
+        return None
+    try:
+        name = _memo_path(key).read_text().strip()
+        if not re.fullmatch(r"granpde_rhs_[0-9a-f]{16}", name):
+            return None
+        src = (kernels.cache_dir() / f"{name}.py").read_text()
+    except OSError:
+        return None
+    if name != f"granpde_rhs_{hashlib.sha1((src + kernels._source_hash()).encode()).hexdigest()[:16]}":
+        return None
+    return name, src
+
+
+def kernel_module(family: closures.Family, scheme: str, boundary: str = "periodic", parallel: bool = False):
+    """:func:`granpde.kernels.compile_kernels`, with the module's name remembered under :func:`_memo_key`
+    (a file in the kernel cache directory): a process that finds it loads the module without generating
+    its source again.  The same module either way."""
+    memo = _memo_key(family, scheme, boundary, parallel)
+    found = _remembered(memo)
+    if found is not None:
+        return kernels.load_generated(*found)
+    module = kernels.compile_kernels(family, scheme, boundary, parallel=parallel)
+    if memo is not None:
+        path = _memo_path(memo)
+        tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
+        tmp.write_text(module.__name__ + "\n")
+        os.replace(tmp, path)
+    return module
 
 
 class GranularFlowPDE(PDEBase):
@@ -60,7 +164,7 @@ class GranularFlowPDE(PDEBase):
         self.z = self.grid.axes_coords[0][:n]
         k = stencils.grid_wavenumbers(n, self.dz)
         self.mult = np.exp(-case.physics.plug_length_a * k)
-        self.kernels = compile_kernels(self.family, self.scheme, self.boundary)
+        self.kernels = kernel_module(self.family, self.scheme, self.boundary)
         self.rhs_kernel = self.kernels.rhs
         self.prm = closures.constants(case)
         if self.boundary == "open":

@@ -342,3 +342,82 @@ print('ok')
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
+
+# ------------------------------------------------ the kernel module's name remembered (model._memo_key)
+def _memo_scene(tmp_path, monkeypatch, overrides=None):
+    from granpde import kernels, model
+
+    monkeypatch.setenv("GRANPDE_CACHE_DIR", str(tmp_path))  # an empty kernel cache
+    monkeypatch.setattr(kernels, "_LOADED", {})  # and no module loaded from another one yet
+    scene = GranularFlowPDE(load_case(CASES / "plug_train.toml", {"domain.points": 16, **(overrides or {})}))
+    return kernels, model, scene
+
+
+def test_a_remembered_kernel_module_is_loaded_without_generating_its_source(tmp_path, monkeypatch):
+    """The second kernel_module of a family finds the module's name under its memo key: the same
+    module (the same source), without _rhs_source; a remembered name whose file is not the source its
+    name hashes (edited) is not used: the source is generated again."""
+    kernels, model, scene = _memo_scene(tmp_path, monkeypatch)
+    first = scene.kernels
+    key = model._memo_key(scene.family, scene.scheme, scene.boundary, False)
+    assert key is not None and model._memo_path(key).read_text().strip() == first.__name__
+    assert first.__name__ == kernels.compile_kernels(scene.family, scene.scheme, scene.boundary).__name__
+    real = kernels._rhs_source
+    calls = []
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(kernels, "_rhs_source", counted)
+    kernels._LOADED.pop(first.__name__)
+    again = model.kernel_module(scene.family, scene.scheme, scene.boundary)
+    assert again.__name__ == first.__name__ and not calls
+    # the file under the remembered name no longer its name's source: generated again, and rewritten
+    path = tmp_path / f"{first.__name__}.py"
+    path.write_text(path.read_text() + "\nX = 1\n")
+    kernels._LOADED.pop(first.__name__)
+    third = model.kernel_module(scene.family, scene.scheme, scene.boundary)
+    assert calls and third.__name__ == first.__name__ and not hasattr(third, "X")
+
+
+def test_the_memo_key_changes_with_everything_the_source_depends_on(tmp_path, monkeypatch):
+    """Another scheme, boundary, parallel flag, family (a switched-off term), Python, or the text of
+    any module of the package: another key; a family function from outside the package (a ufunc, a
+    function of another module), or a lambda: no key (the source is generated)."""
+    import dataclasses
+    import shutil
+    from pathlib import Path
+
+    kernels, model, scene = _memo_scene(tmp_path, monkeypatch)
+    fam, key = scene.family, model._memo_key
+    base = key(fam, scene.scheme, "periodic", False)
+    assert base == key(closures.family(scene.case), scene.scheme, "periodic", False)  # no addresses in it
+    other = GranularFlowPDE(load_case(CASES / "plug_train.toml", {"domain.points": 16, "terms.wall_stress": False}))
+    keys = {base, key(fam, "upwind1", "periodic", False), key(fam, scene.scheme, "open", False),
+            key(fam, scene.scheme, "periodic", True), key(other.family, scene.scheme, "periodic", False)}
+    assert len(keys) == 5
+    monkeypatch.setattr(model.sys, "version", model.sys.version + " (another)")
+    assert key(fam, scene.scheme, "periodic", False) not in keys
+    monkeypatch.setattr(model.sys, "version", model.sys.version.removesuffix(" (another)"))
+    # one changed byte in any module of the package directory: parameters.py (which closures' constants
+    # come from), closures.py, kernels.py, and run.py (which the generator does not read: a conservative key)
+    here = model._HERE
+    for name in ("parameters.py", "closures.py", "kernels.py", "run.py"):
+        copy = tmp_path / f"pkg_{name}"
+        shutil.copytree(here, copy, ignore=shutil.ignore_patterns("__pycache__"))
+        (copy / name).write_text((copy / name).read_text() + "\n# changed\n")
+        monkeypatch.setattr(model, "_HERE", copy)
+        assert key(fam, scene.scheme, "periodic", False) not in keys, name
+    monkeypatch.setattr(model, "_HERE", Path(here))
+    assert key(fam, scene.scheme, "periodic", False) == base
+    for func in (np.sin, _python):  # a ufunc; a function of another module (this one)
+        outside = dataclasses.replace(fam.terms[0], kernel=func)
+        assert key(dataclasses.replace(fam, terms=[outside, *fam.terms[1:]]), scene.scheme, "periodic", False) is None
+    # a lambda, even one of the physics module (no name identifies its source)
+    anon = eval("lambda u, prm: u[0]", vars(closures))
+    assert anon.__module__ == "granpde.closures"
+    lam = dataclasses.replace(fam.terms[0], weight=anon)
+    assert key(dataclasses.replace(fam, terms=[lam, *fam.terms[1:]]), scene.scheme, "periodic", False) is None

@@ -529,6 +529,62 @@ def test_compiled_loop_in_chunks_of_one_step_is_the_same():
         got.append((state.data.copy(), solver.info["steps"]))
     assert got[0][1] == got[1][1] >= 3
     assert np.array_equal(got[0][0], got[1][0])
+
+
+def test_compiled_loop_guesses_the_first_step_as_the_python_loop_without_rhs_split(monkeypatch):
+    """No dt: the first step is the controller's initial guess from f(u).  The compiled loop takes f(u) from
+    its own rhs_split_jacobian (CompiledLoop.rhs; the kernel module's rhs_split is not called, nor in the
+    warm-up): the same first step, steps and bits as the Python loop, which calls rhs_split."""
+    case = plug_case(points=48, **{"output.t_end": 0.05, "output.interval": 0.05})
+    model = GranularFlowPDE(case)
+    u = model.initial_data()
+    first = []
+    initial = StepController.initial
+    monkeypatch.setattr(StepController, "initial", lambda self, *a: (first.append(initial(self, *a)), first[-1])[1])
+    out = {}
+    for loop in (False, True):
+        solver = RosenbrockSolver(model, rtol=1e-7, atol=1e-10, method="rodas5p", error_norm="perturbation",
+                                  compiled_loop=loop)
+        if loop:
+            monkeypatch.setattr(model.kernels, "rhs_split", None)  # (the Python loop's, above)
+            solver.warm_up(u, None)
+        state = model.state_from_data(u.copy())
+        solver.make_stepper(state)(state, 0.0, 0.05)
+        out[loop] = (state.data.copy(), solver.info["steps"], solver.info["compiled_loop"])
+    assert len(first) == 2 and first[0] == first[1] and first[0] < 0.05
+    assert out[True][2] and not out[False][2] and out[True][1] == out[False][1] >= 3
+    assert np.array_equal(out[True][0], out[False][0])
+
+def test_generated_solver_modules_are_kept_per_process_while_their_files_are_unchanged(tmp_path):
+    """rodas4._kept: make() once for a key while the files it reads keep their stamps; a rewritten file
+    builds again.  The kept step and loop modules are the ones built from scratch (the same names)."""
+    from granpde.solvers import rodas4
+
+    src = tmp_path / "src.py"
+    src.write_text("A = 1\n")
+    made = []
+
+    def make():
+        made.append(1)
+        return object()
+
+    first = rodas4._kept(("test", 1), (src,), make)
+    assert rodas4._kept(("test", 1), (src,), make) is first and len(made) == 1
+    assert rodas4._kept(("test", 2), (src,), make) is not first and len(made) == 2  # another key
+    os.utime(src, ns=(os.stat(src).st_atime_ns, os.stat(src).st_mtime_ns + 1))  # touched: another stamp
+    assert rodas4._kept(("test", 1), (src,), make) is not first and len(made) == 3
+    names = set()
+    for over in ({}, {"terms.wall_stress": False}):  # two kernel modules: each its own step and loop modules
+        model = GranularFlowPDE(plug_case(points=16, **over))
+        RosenbrockSolver(model, method="rodas5p", error_norm="perturbation").make_stepper(model.initial_state())
+        jac = SparseJacobian(model, method="analytic")
+        band = (jac.banded.kl, jac.banded.ku)
+        step, loop = rodas4.compiled_step_module(model, 1, band), rodas4.compiled_loop_module(model, jac)
+        assert step.__name__ == rodas4._compiled_step_module(model, 1, band).__name__
+        assert loop.__name__ == rodas4._compiled_loop_module(model, jac).__name__
+        assert rodas4.banded_module(*band).__name__ == rodas4._banded_module(*band).__name__
+        names |= {step.__name__, loop.__name__}
+    assert len(names) == 4
 @pytest.mark.slow  # compiles the parallel Jacobian module
 def test_parallel_jacobian_is_the_serial_one_bit_for_bit():
     """solver.threads > 1: the analytic Jacobian's loops and its scatter (jacobian.scatter_parallel, each cell's

@@ -73,12 +73,14 @@ BIT Numer. Math. 63, 27 (2023) (Rodas5P).
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
 
 import numpy as np
 from pde.solvers.base import SolverBase
 
-from ..kernels import compile_kernels, load_generated, template
+from ..kernels import load_generated, template
+from ..model import kernel_module
 from ..parameters import ERROR_NORMS
 from . import control as run_control
 from .checks import NonPhysicalState, describe_problem, state_summary
@@ -225,8 +227,29 @@ def rodas4_step(rhs, solve, u, f0, h, tab, K, inadmissible):
 
 
 def parallel_kernels(model):
-    """The model's kernel module with the fused rhs on numba's threads (:func:`granpde.kernels.compile_kernels`)."""
-    return compile_kernels(model.family, model.scheme, model.boundary, parallel=True)
+    """The model's kernel module with the fused rhs on numba's threads (:func:`granpde.model.kernel_module`)."""
+    return kernel_module(model.family, model.scheme, model.boundary, parallel=True)
+
+
+_HERE = Path(__file__).parent
+_TEMPLATES = _HERE.parent / "templates"
+#: the generated modules of :func:`banded_module`, :func:`compiled_step_module` and :func:`compiled_loop_module`
+#: already built in this process: key -> (the files' stamps, module)
+_MODULES: dict = {}
+
+
+def _kept(key, files, make):
+    """``make()`` once per process for ``key`` while the files it reads keep their stamps (modification time
+    in ns, size, inode: what Python's own import checks, and more): reading and hashing banded.py,
+    sparsity.py and the templates again was ~1 ms of every ``make_stepper`` (a sweep's, the benchmark's
+    solves).  A changed file builds the module's source again (then a new name, as before)."""
+    stamp = tuple((st.st_mtime_ns, st.st_size, st.st_ino) for st in map(os.stat, files))
+    hit = _MODULES.get(key)
+    if hit is not None and hit[0] == stamp:
+        return hit[1]
+    module = make()
+    _MODULES[key] = (stamp, module)
+    return module
 
 
 def banded_module(kl: int, ku: int):
@@ -236,7 +259,11 @@ def banded_module(kl: int, ku: int):
     (unrolled and vectorised); the same operations in the same order, so the same bits.  Generated
     (:func:`granpde.kernels.load_generated`), named by the widths and a hash of ``banded.py``.
     """
-    text = (Path(__file__).parent / "banded.py").read_text()
+    return _kept(("band", int(kl), int(ku)), (_HERE / "banded.py",), lambda: _banded_module(kl, ku))
+
+
+def _banded_module(kl: int, ku: int):
+    text = (_HERE / "banded.py").read_text()
     generic = "KL = 0\nKU = 0\n"
     if text.count(generic) != 1:
         raise RuntimeError("banded.py: the line pair 'KL = 0', 'KU = 0' that banded_module replaces is missing")
@@ -256,6 +283,12 @@ def compiled_step_module(model, threads: int = 1, band: tuple[int, int] | None =
     try calls the copy of the banded functions for that band
     (:func:`banded_module`), whose loops numba compiles with constant trip counts.
     """
+    kernel = (parallel_kernels(model) if threads > 1 else model.kernels).__name__
+    files = (_HERE / "banded.py", _TEMPLATES / "rodas4.py")
+    return _kept(("step", kernel, threads > 1, band), files, lambda: _compiled_step_module(model, threads, band))
+
+
+def _compiled_step_module(model, threads: int, band):
     if threads > 1:
         kernel = parallel_kernels(model).__name__
         where = "granpde.solvers.banded" if band is None else banded_module(*band).__name__
@@ -271,7 +304,7 @@ def compiled_step_module(model, threads: int = 1, band: tuple[int, int] | None =
                 f"from {where} import factor_system, solve_system\n")
     src = head + template("rodas4")
     # numba does not see a change of the banded functions it calls from another file: hash their source too
-    banded_src = (Path(__file__).parent / "banded.py").read_bytes()
+    banded_src = (_HERE / "banded.py").read_bytes()
     key = hashlib.sha1(src.encode() + banded_src).hexdigest()[:12]
     return load_generated(f"granpde_ros_{kernel.rsplit('_', 1)[-1]}_{key}", src)
 
@@ -325,6 +358,15 @@ def compiled_loop_module(model, jac: SparseJacobian):
     """
     parts = jac.banded.parts  # > 1 (solver.threads): the parallel modules
     kernel = (parallel_kernels(model) if parts > 1 else model.kernels).__name__
+    grad = jac.gradient
+    key = ("loop", kernel, parts > 1, jac.banded.kl, jac.banded.ku, jac.module.__name__, grad.__module__, grad.__name__)
+    files = (_HERE / "banded.py", _HERE / "sparsity.py", _TEMPLATES / "rodas4.py", _TEMPLATES / "rodas_loop.py")
+    return _kept(key, files, lambda: _compiled_loop_module(model, jac))
+
+
+def _compiled_loop_module(model, jac: SparseJacobian):
+    parts = jac.banded.parts
+    kernel = (parallel_kernels(model) if parts > 1 else model.kernels).__name__
     ros = compiled_step_module(model, parts, band=(jac.banded.kl, jac.banded.ku)).__name__
     grad = jac.gradient
     src = ("import numpy as np\nfrom numba import njit\n"
@@ -337,7 +379,7 @@ def compiled_loop_module(model, jac: SparseJacobian):
            + template("rodas_loop"))
     # numba does not see a change of the functions it calls from another file: hash sparsity.py too (the
     # other imports' module names carry their sources' hashes)
-    key = hashlib.sha1(src.encode() + (Path(__file__).parent / "sparsity.py").read_bytes()).hexdigest()[:12]
+    key = hashlib.sha1(src.encode() + (_HERE / "sparsity.py").read_bytes()).hexdigest()[:12]
     return load_generated(f"granpde_rosloop_{kernel.rsplit('_', 1)[-1]}_{key}", src)
 
 
@@ -367,6 +409,14 @@ class CompiledLoop:
         """Whether the compiled loop covers this configuration (else the Python loop runs)."""
         return (step is not None and adaptive and jac.method == "analytic" and jac.gradient is not None
                 and jac.shape[1] == jac.model.case.domain.points and hasattr(jac.module, "rhs_split_jacobian"))
+
+    def rhs(self, u):
+        """f(u) (n_fields, N), from the loop's own ``rhs_split_jacobian`` (the kernel module's ``rhs_split``
+        to the bit): the initial step-size guess then loads no other compiled function (~30 ms of start-up)."""
+        status, _, _ = self.advance(u, 0.0, 0.0, 0.0, -1)
+        if status != 4:
+            raise RuntimeError(f"rodas_advance: f(u) only, but status {status}")
+        return self.u_new.copy()
 
     def advance(self, u, t, t_end, h, max_steps):
         b, m, tab, jac, c = self.jac.banded, self.model, self.step.tab, self.jac, self.control
@@ -604,7 +654,6 @@ class RosenbrockSolver(SolverBase):
         model = self.pde
         u = np.ascontiguousarray(data, dtype=float)
         jac, kern = self._jacobian()
-        f0, f_loc = kern.rhs_split(u, model.prm, model.mult, model.dz)
         if self.compiled and self.compiled_loop and jac.banded is not None:
             step = CompiledStep(model, jac, self.tableau)
             if CompiledLoop.applies(jac, step, self.adaptive):
@@ -612,6 +661,7 @@ class RosenbrockSolver(SolverBase):
                 # Jacobian, the try and the banded functions on their own as well cost ~0.1-0.3 s of start-up
                 CompiledLoop(model, jac, step, self._controller(jac.shape)).advance(u.copy(), 0.0, 1e-9, 1e-9, 1)
                 return
+        f0, f_loc = kern.rhs_split(u, model.prm, model.mult, model.dz)
         jac.evaluate(u)
         g = jac.forcing_row(u.ravel(), None, f_loc)
         jac.solver(1.0 / (1e-6 * self.tableau["gamma"]), g)(np.asarray(f0, dtype=float).ravel())
@@ -644,6 +694,11 @@ class RosenbrockSolver(SolverBase):
         loop = (CompiledLoop(model, jac, fast, control)
                 if self.compiled_loop and CompiledLoop.applies(jac, fast, self.adaptive) else None)
         self.info["compiled_loop"] = loop is not None
+        # where the compiled loop applies, the Python loop (its reference, compiled_loop=False) takes f(u) and J_loc
+        # from the loop's one pass (rhs_split_jacobian) too: that pass and rhs_split + jacobian_local differ
+        # in the last bit of some Jacobian entries at some states (4.5e-13 of entries ~1e3, seen on the plug
+        # train after one step), so with the two calls the loops' bit-for-bit comparison depended on them
+        one_pass = CompiledLoop.applies(jac, fast, self.adaptive)
         method = self.method
 
         def rhs(x):
@@ -669,8 +724,7 @@ class RosenbrockSolver(SolverBase):
             u = np.ascontiguousarray(state.data, dtype=float).copy()
             ctl = run_control.current()
             if control.h is None and t_end - t > 1e-12 * abs(t_end):
-                f0 = kern.rhs_split(u, prm, mult, dz)[0].ravel()
-                control.h = control.initial(u.ravel(), f0, t_end - t)
+                control.h = control.initial(u.ravel(), loop.rhs(u).ravel(), t_end - t)
             counts = loop.counts
             # chunks of compiled steps of ~CHUNK_SECONDS each, the run control polled in between
             for k in ctl.chunks(1 << 62):
@@ -696,11 +750,16 @@ class RosenbrockSolver(SolverBase):
             # (a remainder of a few ulps left by summing steps is not a step)
             while t_end - t > 1e-12 * abs(t_end):
                 ctl.poll(t)  # a stop request (signal) or progress, once per step
-                f0, f_loc = kern.rhs_split(u.reshape(shape), prm, mult, dz)
-                f0 = f0.ravel()
                 # a fresh Jacobian every step: RODAS4 is not a W-method (with one
                 # kept over 3 steps it took 8x the steps: docs/benchmarks.md)
-                jac.evaluate(u.reshape(shape))
+                if one_pass:
+                    f0, f_loc, got = jac.module.rhs_split_jacobian(u.reshape(shape), prm, mult, dz, jac.src, jac.rest,
+                                                                   jac.block, jac.data)
+                    jac.outside = max(jac.outside, abs(got))
+                else:
+                    f0, f_loc = kern.rhs_split(u.reshape(shape), prm, mult, dz)
+                    jac.evaluate(u.reshape(shape))
+                f0 = f0.ravel()
                 g = jac.forcing_row(u, None, f_loc)
                 info["jacobians"] += 1
                 if control.h is None:

@@ -31,11 +31,16 @@ def rodas_advance(u, t, t_end, h, max_steps, expo, safety, fac_min, fac_max, fac
     3 ``max_steps`` taken, 1 the step fell below 1e-14 (1 + |t|) (``counts[4]`` = 1 when the last try
     left the physical states, whose state is then in u_new), 2 a zero pivot.  ``counts`` += accepted
     steps, rejected tries, Jacobians, factorisations; ``outside[0]``: the largest Jacobian entry met
-    outside the pattern.
+    outside the pattern.  ``max_steps < 0``: no step, f(u) into u_new (status 4; for the initial
+    step-size guess, which would otherwise load the kernel module's ``rhs_split`` for one call).
     """
     nf, n = u.shape
     m = nf * n
     x = u.reshape(m)
+    if max_steps < 0:
+        f0, f_loc, got = rhs_split_jacobian(u, prm, mult, dz, src, rest, block, data)
+        u_new[:, :] = f0
+        return 4, t, h
     abs_f = state_abs.copy()
     rel = rtol
     done = 0
