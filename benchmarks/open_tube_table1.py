@@ -11,7 +11,7 @@ Usage::
     python benchmarks/open_tube_table1.py measure RUN.nc [RUN.nc ...] [--stations 0.25 0.5 0.75] [--t-from T]
         [--t-to T] [--window W] [--observe S] [--at-saturation] [-o JSON]                          # stations: spacing, celerity, lengths, shares
     python benchmarks/open_tube_table1.py table RESULTS.json [--linear JSON] [--periodic DIR]   # the comparison
-    python benchmarks/open_tube_table1.py resolution RESULTS.json      # two grids at one condition
+    python benchmarks/open_tube_table1.py resolution RESULTS.json [MORE.json ...]  # two grids at one condition
     python benchmarks/open_tube_table1.py heldout RESULTS.json [--train 1,3,6,8] [--points N] [--json]  # held-out score
 
 ``measure``, at each station z_s (m) over the stored times t >= t_from:
@@ -461,7 +461,9 @@ def cmd_table(a) -> None:
 
 
 def cmd_resolution(a) -> None:
-    res = json.loads(Path(a.results).read_text())
+    res = {}
+    for f in a.results:  # several files: the grids of one condition may be in different ones
+        res.update({f"{f}:{k}": v for k, v in json.loads(Path(f).read_text()).items()})
     by = {}
     for r in res.values():
         by.setdefault(f"{r['condition']}, {r['length']:g} m", []).append(r)
@@ -473,7 +475,7 @@ def cmd_resolution(a) -> None:
             parts = []
             for r in rs:
                 q = r["stations"][i]
-                parts.append(f"{r['points']} points: spacing {q['spacing_over_D']:.2f} +- {q['spacing_std_over_D']:.2f} D, "
+                parts.append(f"{r['points']} points (z {q['z']:.3f} m, t {q['t_from']:.2f}-{q['t_to']:.2f} s): spacing {q['spacing_over_D']:.2f} +- {q['spacing_std_over_D']:.2f} D, "
                              f"plugs {q['plug_length_over_D']:.2f}, bubbles {q['bubble_length_over_D']:.2f} D, "
                              f"celerity {q['celerity_over_v0']:.3f} v0, omega {q['frequency_omega']:.2f}, c {q['c_min']:.3f}-{q['c_max']:.3f}")
             print(f"{name} z = {s['z']:.3f} m: " + " | ".join(parts))
@@ -512,8 +514,11 @@ def score(pred: dict, meas: dict, runs) -> dict:
         err = pred[run] - m
         rows.append({"run": run, "predicted": pred[run], "measured": m, "sigma": sg, "error": err,
                      "within_sigma": bool(abs(err) <= sg + 1e-9)})
+    p, m = np.array([r["predicted"] for r in rows]), np.array([r["measured"] for r in rows])
+    # the trend: Pearson r of predicted against measured (nan for fewer than 3 runs or a constant predictor)
+    corr = float(np.corrcoef(p, m)[0, 1]) if len(rows) > 2 and np.ptp(p) > 0 and np.ptp(m) > 0 else math.nan
     return {"rows": rows, "missing": missing, "n": len(rows), "within_sigma": sum(r["within_sigma"] for r in rows),
-            "mean_abs_error": float(np.mean([abs(r["error"]) for r in rows])) if rows else math.nan}
+            "mean_abs_error": float(np.mean([abs(r["error"]) for r in rows])) if rows else math.nan, "correlation": corr}
 
 
 def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None) -> dict:
@@ -570,7 +575,8 @@ def cmd_heldout(a) -> None:
               + (f"; missing {m['missing']}" if m["missing"] else ""))
         w = sorted({(v["t_from"], v["t_to"]) for v in st["where"].values()})
         c = st["constant_score"]
-        print(f"  model: {m['within_sigma']} of {m['n']} within +-sigma, mean |error| {m['mean_abs_error']:.2f} D; "
+        print(f"  model: {m['within_sigma']} of {m['n']} within +-sigma, mean |error| {m['mean_abs_error']:.2f} D, "
+              f"correlation with the measured {m['correlation']:+.2f}; "
               f"constant {out['constant']:.2f} D on the same runs: {c['within_sigma']} of {c['n']}, {c['mean_abs_error']:.2f} D; "
               f"at the model's level over the held-out runs ({st['level_heldout']:.2f} D): "
               f"{st['level_heldout_score']['within_sigma']} of {st['level_heldout_score']['n']}, "
@@ -605,7 +611,7 @@ def main(argv=None) -> None:
     ta.add_argument("--periodic", default=str(PERIODIC))
     ta.add_argument("--points", type=int)
     re_ = sub.add_parser("resolution")
-    re_.add_argument("results")
+    re_.add_argument("results", nargs="+")
     ho = sub.add_parser("heldout")
     ho.add_argument("results")
     ho.add_argument("--train", default=",".join(map(str, TRAIN)), help="training runs (the fit's), comma-separated")

@@ -143,10 +143,13 @@ def test_heldout_scores_within_sigma_per_run_and_the_mean_absolute_error():
     assert [r["within_sigma"] for r in m["rows"]] == [True, False, True, False, True, True]
     assert [r["error"] for r in m["rows"]] == pytest.approx([-0.5, 1.5, 4.0, 1.5, 0.5, 0.0])
     assert m["within_sigma"] == 4 and m["n"] == 6 and m["mean_abs_error"] == pytest.approx(8 / 6)
+    pred, meas = [8.5, 4.5, 12.0, 5.5, 9.0, 6.5], [9.0, 3.0, 8.0, 4.0, 8.5, 6.5]
+    assert m["correlation"] == pytest.approx(np.corrcoef(pred, meas)[0, 1]) and 0.8 < m["correlation"] < 1
     # the constant predictor: the mean of the training runs' measurements (7.0 D, not 6.7 over all ten)
     assert out["constant"] == pytest.approx(7.0)
     for cs in (out["constant_score"], st["constant_score"]):
         assert cs["within_sigma"] == 2 and cs["mean_abs_error"] == pytest.approx(2.0)  # runs 5 and 10; 12/6 D
+        assert math.isnan(cs["correlation"])  # a constant has no trend
     # the constants at the model's level: its mean over the held-out runs (46/6 D) and over the training runs (7.25 D)
     assert st["level_heldout"] == pytest.approx(46 / 6) and st["level_train"] == pytest.approx(7.25)
     lt = st["level_train_score"]  # 7.25 against 9, 3, 8, 4, 8.5, 6.5: within for runs 5 and 10 only
