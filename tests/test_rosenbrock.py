@@ -411,6 +411,43 @@ def test_compiled_step_is_the_python_step(which):
     assert np.abs(u1 - u0).max() <= 1e-12 * np.abs(u0).max()
 
 
+def test_compiled_step_with_a_tableau_that_is_not_stiffly_accurate_is_the_python_step():
+    """The compiled try's shortcut u_new = Y + K[s-1], err = K[s-1] holds only for a stiffly accurate tableau
+    (M = A[s-1] + e_{s-1}, E = e_{s-1}: RODAS4, Rodas5P); other weights take the general sums, as the Python
+    step (fixed steps of a RODAS4 with changed weights M and error weights E)."""
+    case = plug_case(points=48, **{"output.t_end": 0.01, "output.interval": 0.01})
+    model = GranularFlowPDE(case)
+    other_m = {**RODAS4, "M": RODAS4["M"] * (1.0 + 1e-2 * np.arange(6))}
+    other_e = {**RODAS4, "E": np.array([0.0, 0.0, 0.0, 0.0, 0.1, 1.0])}  # M as RODAS4's: only E is not e_{s-1}
+    for tab in (other_m, other_e):
+        out = {}
+        for compiled in (True, False):
+            solver = RosenbrockSolver(model, rtol=1e-6, atol=1e-9, compiled=compiled, compiled_loop=False)
+            solver.tableau = tab
+            res = pde.Controller(solver, t_range=(0.0, case.output.t_end), tracker=None).run(model.initial_state(),
+                                                                                             dt=2e-3)
+            out[compiled] = (np.array(res.data), dict(solver.info))
+        (u1, i1), (u0, i0) = out[True], out[False]
+        assert i1["compiled_step"] and not i0["compiled_step"]
+        # the error estimate sets the steps (adaptive): the same steps and rejections, the same states
+        assert (i1["steps"], i1["rejected"]) == (i0["steps"], i0["rejected"])
+        assert np.abs(u1 - u0).max() <= 1e-12 * np.abs(u0).max()
+
+def test_the_compiled_trys_finiteness_check():
+    """templates/rodas4.py's _all_finite (a stage whose rhs is not finite fails the try): np.all(np.isfinite)."""
+    from granpde.solvers import rodas4
+
+    model = GranularFlowPDE(plug_case(points=16))
+    jac = SparseJacobian(model, method="analytic")
+    check = rodas4.compiled_step_module(model, 1, band=(jac.banded.kl, jac.banded.ku))._all_finite
+    a = np.linspace(-1.0, 1.0, 48)
+    assert check(a) and check(np.zeros(0))
+    for bad in (np.nan, np.inf, -np.inf):
+        for where in (0, 17, 47):
+            b = a.copy()
+            b[where] = bad
+            assert not check(b)
+
 def test_keep_heap_is_idempotent():
     """The malloc thresholds are set once per process (a no-op off glibc); the answer does not change."""
     from granpde.solvers.heap import keep_heap

@@ -34,6 +34,15 @@ def _dot(a, b):
     return acc
 
 
+@njit(cache=True)
+def _all_finite(a):
+    """np.all(np.isfinite(a)) without the temporary boolean array (one per stage of every try)."""
+    for q in range(a.size):
+        if not np.isfinite(a[q]):
+            return False
+    return True
+
+
 @njit(cache=True, parallel=PARALLEL)
 def _stage_sum(out, base, K, coef, div, i, js, cs):
     """out = base + sum_{j < i} (coef[j] / div) K[j]; ``div`` is 1 for the stage states (A) and h for the
@@ -114,7 +123,7 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
                 out[:] = Y
                 return 1, 0.0
             fi = rhs(Y2, prm, mult, dz).reshape(m)
-            if not np.all(np.isfinite(fi)):
+            if not _all_finite(fi):
                 out[:] = Y
                 return 1, 0.0
             _stage_sum(r, fi, K, C[i], h, i, js, cs)
@@ -124,21 +133,37 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
             w = _dot(g, xs) / denom
             for q in range(m):
                 xs[q] += z[q] * w
-    # u_new = u + sum_j m_j K_j and the error E K (into r, free now), one contiguous pass per stage (the
-    # same sums in the same order as entry by entry: see _stage_sum)
-    for q in range(m):
-        out[q] = x0[q]
-        r[q] = 0.0
-    for j in range(s):
-        mj = Mw[j]
-        ej = E[j]
+    # u_new = u + sum_j m_j K_j and the error E K.  A stiffly accurate tableau in the transformed form (RODAS4,
+    # Rodas5P: M = A[s - 1] + e_{s-1}, E = e_{s-1}) has u_new = Y + K[s - 1], Y the last stage's state (the same
+    # additions in the same order: M's zero entries add +-0, M[s - 1] = 1), and E K = K[s - 1]: one pass
+    # instead of 2 s (~8 us of a Rodas5P try at 768 unknowns)
+    last = s - 1
+    stiff = s > 1 and Mw[last] == 1.0 and E[last] == 1.0
+    for j in range(last):
+        if Mw[j] != A[last, j] or E[j] != 0.0:
+            stiff = False
+    if stiff:
         for q in range(m):
-            out[q] += mj * K[j, q]
-            r[q] += ej * K[j, q]
+            out[q] = Y[q] + K[last, q]
+        err_vec = K[last]
+    else:
+        # one contiguous pass per stage (the same sums in the same order as entry by entry: see _stage_sum)
+        for q in range(m):
+            out[q] = x0[q]
+            r[q] = 0.0
+        for j in range(s):
+            mj = Mw[j]
+            ej = E[j]
+            for q in range(m):
+                out[q] += mj * K[j, q]
+                r[q] += ej * K[j, q]
+        err_vec = r
     acc = 0.0
-    for q in range(m):
-        sc = atol[q // n] + rtol * max(abs(x0[q]), abs(out[q]))
-        acc += (r[q] / sc) ** 2
+    for f in range(nf):  # (the entries in their order: a field's atol without an integer division per entry)
+        af = atol[f]
+        for q in range(f * n, (f + 1) * n):
+            sc = af + rtol * max(abs(x0[q]), abs(out[q]))
+            acc += (err_vec[q] / sc) ** 2
     if not np.isfinite(acc) or problem_code(u_new, prm):
         return 1, 0.0
     return 0, np.sqrt(acc / m)
