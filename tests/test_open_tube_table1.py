@@ -171,3 +171,16 @@ def test_heldout_leaves_out_missing_conditions_and_picks_the_grid():
     # another training split: the constant and the held-out runs follow it
     out = ot.heldout(_results(MODEL), MEAS, train=(1, 4, 6, 8))
     assert out["heldout"] == [2, 3, 5, 7, 9, 10] and out["constant"] == pytest.approx(6.5)
+
+
+def test_heldout_of_the_shipped_d20_results_gives_the_score_docs_quote():
+    """docs/plugs.md (session 7) and the README quote `heldout` on the shipped D/20 results."""
+    res = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_d20.json").read_text())
+    out = ot.heldout(res, ot.table1())
+    assert set(out["grids"]) == set(ot.CONDITIONS) and {g["points"] for g in out["grids"].values()} == {6667}
+    st = out["stations"]["saturation + 20 D"]
+    m = st["model"]
+    assert m["within_sigma"] == 3 and m["n"] == 6 and round(m["mean_abs_error"], 2) == 1.91 and round(m["correlation"], 2) == -0.10
+    assert out["constant_score"]["within_sigma"] == 2 and round(out["constant_score"]["mean_abs_error"], 2) == 2.02
+    assert st["level_heldout_score"]["within_sigma"] == 4 and round(st["level_heldout"], 2) == 7.61
+    assert {(w["t_from"], w["t_to"]) for w in st["where"].values()} == {(25.0, 40.0)}
