@@ -417,15 +417,16 @@ def kernels_cached(case) -> bool:
     solver's generated loops); else the first call compiles them (seconds to minutes)."""
     from .closures import family
     from .jacobian import module_name, supported
-    from .kernels import compile_kernels
+    from .model import kernel_module
 
     fam = family(case)
-    module = compile_kernels(fam, case.numerics.scheme, case.domain.boundary)  # writes and imports; compiles nothing
+    # writes and imports; compiles nothing (and, remembered, generates nothing: model.kernel_module)
+    module = kernel_module(fam, case.numerics.scheme, case.domain.boundary)
     cache = Path(module.__file__).parent / "__pycache__"
     found = any(cache.glob(f"{module.__name__}.rhs-*.nbi"))
     if case.solver.name in ROSENBROCK and case.solver.threads > 1:
         # and the parallel kernel module (solver.threads; granpde.solvers.rodas4.parallel_kernels)
-        par = compile_kernels(fam, case.numerics.scheme, case.domain.boundary, parallel=True)
+        par = kernel_module(fam, case.numerics.scheme, case.domain.boundary, parallel=True)
         found = found and any(cache.glob(f"{par.__name__}.rhs_local-*.nbi"))
     prefix = COMPANIONS.get(case.solver.name)
     if case.solver.name in ROSENBROCK and case.numerics.scheme != "spectral" and case.closure.plug_length == "fixed":

@@ -183,17 +183,17 @@ def test_relaxed_exit_is_the_free_exit_loaded_towards_the_basic_stress():
 
 def test_kernels_cached_looks_at_the_open_module(monkeypatch):
     """run.kernels_cached asks for the open tube's kernel module, not the periodic one."""
-    from granpde import kernels
+    from granpde import model
     from granpde.run import kernels_cached
 
     seen = []
-    real = kernels.compile_kernels
+    real = model.kernel_module
 
     def spy(family, scheme, boundary="periodic"):
         seen.append(boundary)
         return real(family, scheme, boundary)
 
-    monkeypatch.setattr(kernels, "compile_kernels", spy)
+    monkeypatch.setattr(model, "kernel_module", spy)
     kernels_cached(_case(domain__points=32))
     assert seen == ["open"]
 
