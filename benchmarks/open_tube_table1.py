@@ -471,14 +471,20 @@ def cmd_resolution(a) -> None:
         if len(rs) < 2:
             continue
         rs.sort(key=lambda r: r["points"])
-        for i, s in enumerate(rs[0]["stations"]):
+        for s in rs[0]["stations"]:
+            # stations paired by their label (z = 0.25 m, sat + 20 D, ...), not by their place in the list
+            key = lambda q: q.get("label") or f"z = {q['z']:.4f} m"  # noqa: E731
+            qs = [next((q for q in r["stations"] if key(q) == key(s)), None) for r in rs]
+            if any(q is None for q in qs):
+                continue
             parts = []
-            for r in rs:
-                q = r["stations"][i]
+            for r, q in zip(rs, qs):
                 parts.append(f"{r['points']} points (z {q['z']:.3f} m, t {q['t_from']:.2f}-{q['t_to']:.2f} s): spacing {q['spacing_over_D']:.2f} +- {q['spacing_std_over_D']:.2f} D, "
                              f"plugs {q['plug_length_over_D']:.2f}, bubbles {q['bubble_length_over_D']:.2f} D, "
                              f"celerity {q['celerity_over_v0']:.3f} v0, omega {q['frequency_omega']:.2f}, c {q['c_min']:.3f}-{q['c_max']:.3f}")
-            print(f"{name} z = {s['z']:.3f} m: " + " | ".join(parts))
+            same = len({(round(q["t_from"], 6), round(q["t_to"], 6)) for q in qs}) == 1
+            print(f"{name} z = {s['z']:.3f} m: " + " | ".join(parts)
+                  + ("" if same else " [windows differ: not a grid comparison]"))
 
 # --------------------------------------------------------------------------- heldout
 TRAIN = (1, 3, 6, 8)  # the calibration's training runs (benchmarks/results/calibration_fit_1368.json)

@@ -118,6 +118,26 @@ def test_table_of_the_shipped_results_prints_the_counts_docs_quote(capsys):
     assert "1667 points" in capsys.readouterr().out
 
 
+def test_resolution_pairs_stations_by_label_and_flags_different_windows(tmp_path, capsys):
+    """Two grids of one condition whose station lists differ in order and length, one with another window."""
+    def st(label, z, lam, t_from=25.0):
+        return {"label": label, "z": z, "t_from": t_from, "t_to": 40.0, "spacing_over_D": lam, "spacing_std_over_D": 1.0,
+                "plug_length_over_D": 5.0, "bubble_length_over_D": 1.0, "celerity_over_v0": 0.9, "frequency_omega": 10.0,
+                "c_min": 0.5, "c_max": 0.63}
+    coarse = {"condition": "run01", "length": 1.0, "points": 3333,
+              "stations": [st("z = 0.25 L", 0.25, 7.5), st("z = 0.5 L", 0.5, 9.7), st("saturation + 20 D", 0.26, 7.7, 19.7)]}
+    fine = {"condition": "run01", "length": 1.0, "points": 6667,
+            "stations": [st("saturation + 20 D", 0.30, 8.1), st("z = 0.25 L", 0.25, 7.6)]}
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps({"run01_3333": coarse}))
+    b.write_text(json.dumps({"run01_6667": fine}))
+    ot.main(["resolution", str(a), str(b)])
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2  # z = 0.5 L has no partner on the fine grid
+    assert "spacing 7.50" in lines[0] and "spacing 7.60" in lines[0] and "windows differ" not in lines[0]
+    assert "spacing 7.70" in lines[1] and "spacing 8.10" in lines[1] and lines[1].endswith("[windows differ: not a grid comparison]")
+
+
 # ------------------------------------------------------------------ the held-out score (session 7)
 #: synthetic Table 1 (run -> lambda/D, sigma) and model spacings (condition -> lambda/D) with known scores
 MEAS = {1: (7.0, 1.0), 2: (9.0, 1.0), 3: (5.0, 0.5), 4: (3.0, 1.0), 5: (8.0, 5.0), 6: (5.0, 2.0), 7: (4.0, 1.0),
