@@ -314,6 +314,13 @@ def measure(ds, stations, t_from, window_D=40.0, observe=6.0, at_saturation=Fals
     # lower half of the tube); the "saturation" station is 20 D below it (its 40 D window starts there)
     plateau = float(np.median(rms[z >= 0.5 * L]))
     z_sat = float(z[int(np.argmax(rms >= 0.9 * plateau))])
+    # a train that grows from the inlet to a saturated amplitude has a plateau: an rms over the lower half that is
+    # nearly uniform and well above the inlet's.  A standing or unfilled pattern has none, and "saturation + 20 D"
+    # is then not a station past a saturated train's growth.
+    inlet = float(np.median(rms[z <= 0.1 * L]))
+    lo, hi = np.percentile(rms[z >= 0.5 * L], [10, 90])
+    spread = float((hi - lo) / plateau) if plateau > 0 else math.inf
+    found = bool(plateau > 2.0 * inlet and spread < 0.5)
     labels = [f"z = {x:g} L" for x in stations] + (["saturation + 20 D"] if at_saturation else [])
     stations = [*stations, (z_sat + 20 * case.D) / L] if at_saturation else list(stations)
     feed = {}
@@ -336,6 +343,9 @@ def measure(ds, stations, t_from, window_D=40.0, observe=6.0, at_saturation=Fals
         "v0": case.v0,
         "rms_c_along_tube": prof,
         "rms_plateau": plateau,
+        "rms_inlet": inlet,
+        "rms_plateau_spread": spread,
+        "saturation_found": found,
         "z_saturation": z_sat,
         "stations": [{"label": lab, **station(ds, case, x * L, t_from, window_D, observe)} for lab, x in zip(labels, stations)],
     }
@@ -357,6 +367,10 @@ def cmd_measure(a) -> None:
               f"(W = {r['W'] * 1e3:.2f}); mean c over the last 5 cm {r['c_exit']:.4f}; air share over the tube "
               f"{r.get('air_share_tube', math.nan):+.2e}")
         print(f"  the train saturates (rms of c at 0.9 of its plateau {r['rms_plateau']:.4f}) at z = {r['z_saturation']:.3f} m")
+        if not r["saturation_found"]:
+            print(f"  WARNING: no plateau of the rms (lower half {r['rms_plateau']:.4f}, its 10-90 % spread "
+                  f"{r['rms_plateau_spread']:.2f} of it; inlet {r['rms_inlet']:.4f}): the 'saturation' station is not "
+                  "past a saturated train's growth")
         print("  rms of c along the tube (t >= t_from): " + ", ".join(f"{k} m {v:.4f}" for k, v in r["rms_c_along_tube"].items()))
         for s in r["stations"]:
             sh = s["shares"]

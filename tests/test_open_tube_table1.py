@@ -54,6 +54,24 @@ def test_stations_measure_the_synthetic_trains_spacing_lengths_speed_and_counts(
         assert s["shares"]["plugs"]["wall"] > 1.0 > s["shares"]["bubbles"]["wall"]
 
 
+def test_saturation_station_only_past_a_growth_along_the_tube():
+    """A train whose amplitude grows linearly to z = 0.3 m saturates where it reaches 0.9 of its plateau; a train of
+    one amplitude everywhere (the synthetic one, or a standing pattern) has no growth, and measure says so."""
+    case, ds = synthetic()
+    flat = ot.measure(ds, [0.5], t_from=2.0, at_saturation=True)
+    assert flat["saturation_found"] is False
+    env = np.minimum(1.0, ds["z"].values / 0.3)
+    grown = ds.assign(c=0.6 + (ds["c"] - 0.6) * env[None, :])
+    r = ot.measure(grown, [0.5], t_from=2.0, at_saturation=True)
+    assert r["saturation_found"] is True and r["rms_inlet"] < 0.2 * r["rms_plateau"]
+    assert r["z_saturation"] == pytest.approx(0.27, abs=0.005)
+    assert r["stations"][-1]["label"] == "saturation + 20 D" and r["stations"][-1]["z"] == pytest.approx(0.27 + 20 * case.D, abs=0.005)
+    # grown, but with an amplitude that comes and goes along the lower half (a pattern with no plateau)
+    z = ds["z"].values
+    patchy = ds.assign(c=0.6 + (ds["c"] - 0.6) * (env * np.where(np.sin(2 * np.pi * z / 0.2) > 0, 1.0, 0.2))[None, :])
+    assert ot.measure(patchy, [0.5], t_from=2.0, at_saturation=True)["saturation_found"] is False
+
+
 def test_window_plugs_drops_plugs_cut_by_the_window_edges():
     x = np.array([1, 1, 0, 0, 1, 1, 1, 0, 0, 1, 0, 0, 1], float)
     wp = ot.window_plugs(x, 1.0)
