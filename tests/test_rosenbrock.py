@@ -55,7 +55,7 @@ def test_colouring_separates_columns_sharing_a_row():
         cols = dense[:, colour == c]
         assert np.all(cols.sum(axis=1) <= 1), c
     # a periodic band of half-width 2 in three coupled fields needs few colours, whatever N
-    band = sp.diags([1] * 5, [-2, -1, 0, 1, 2], shape=(90, 90)).tolil()
+    band = sp.diags([1.0] * 5, [-2, -1, 0, 1, 2], shape=(90, 90)).tolil()
     assert colour_columns(sp.kron(np.ones((3, 3)), band)).max() + 1 <= 15
 
 
