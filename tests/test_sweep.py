@@ -525,7 +525,7 @@ def test_dask_jobqueue_slurm_job_script():
     cluster = SLURMCluster(cores=4, processes=4, memory="8GB", walltime="02:00:00", queue="normal",
                            job_extra_directives=["--account=granular"],
                            job_script_prologue=["export GRANPDE_CACHE_DIR=$HOME/.cache/granpde"],
-                           scheduler_options={"host": "127.0.0.1"}, worker_extra_args=["--nthreads", "1"])
+                           scheduler_options={"host": "127.0.0.1", "dashboard_address": None}, worker_extra_args=["--nthreads", "1"])
     try:
         script = cluster.job_script()
     finally:
