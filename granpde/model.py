@@ -77,10 +77,14 @@ def _memo_key(family: closures.Family, scheme: str, boundary: str, parallel: boo
            for m in modules):
         return None
     h = hashlib.sha1(repr((_MEMO_FORMAT, sys.version, desc, scheme, boundary, bool(parallel))).encode())
-    for path in sorted(_HERE.glob("*.py")):
-        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
-    for name in kernels.KERNEL_TEMPLATES:
-        h.update(kernels.template(name).encode())
+    try:
+        # the package's modules: not an editor's hidden files (a lock file ``.#closures.py`` is a dangling link)
+        for path in sorted(p for p in _HERE.glob("*.py") if not p.name.startswith(".") and p.is_file()):
+            h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+        for name in kernels.KERNEL_TEMPLATES:
+            h.update(kernels.template(name).encode())
+    except OSError:  # no key, no memo: the source is generated as before
+        return None
     return h.hexdigest()[:24]
 
 
@@ -117,8 +121,11 @@ def kernel_module(family: closures.Family, scheme: str, boundary: str = "periodi
     if memo is not None:
         path = _memo_path(memo)
         tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
-        tmp.write_text(module.__name__ + "\n")
-        os.replace(tmp, path)
+        try:
+            tmp.write_text(module.__name__ + "\n")
+            os.replace(tmp, path)
+        except OSError:  # a cache that can be read but not written: the memo only saves time
+            tmp.unlink(missing_ok=True)
     return module
 
 

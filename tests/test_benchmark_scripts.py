@@ -89,7 +89,9 @@ def test_every_script_is_run_by_a_test():
     assert scripts_no_test_runs(tests, [f for f in scripts if f.name not in STARTED_BY]) == []
     for script, starter in STARTED_BY.items():
         assert scripts_no_test_runs([(ROOT / "benchmarks" / starter).read_text()], [ROOT / "benchmarks" / script]) == []
-        assert scripts_no_test_runs(tests, [ROOT / "benchmarks" / starter]) == []
+        # the starter itself is imported by a test (this file's own STARTED_BY names it as a string: not enough)
+        imported = set().union(*(_code_references(src)[0] for src in tests))
+        assert Path(starter).stem in imported, starter
 
 
 def test_the_script_guard_ignores_comments_and_docstrings():

@@ -421,3 +421,40 @@ def test_the_memo_key_changes_with_everything_the_source_depends_on(tmp_path, mo
     assert anon.__module__ == "granpde.closures"
     lam = dataclasses.replace(fam.terms[0], weight=anon)
     assert key(dataclasses.replace(fam, terms=[lam, *fam.terms[1:]]), scene.scheme, "periodic", False) is None
+
+
+def test_the_memo_never_stops_a_model_an_editor_file_or_a_read_only_cache(tmp_path, monkeypatch):
+    """An editor's lock file in the package (``.#closures.py``, a dangling link) is not a module of the key;
+    an unreadable module gives no key; a memo that cannot be written leaves the model built (review s7)."""
+    import shutil
+    from pathlib import Path
+
+    kernels, model, scene = _memo_scene(tmp_path, monkeypatch)
+    fam, key = scene.family, model._memo_key
+    base = key(fam, scene.scheme, "periodic", False)
+    copy = tmp_path / "pkg"
+    shutil.copytree(model._HERE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    (copy / ".#closures.py").symlink_to("someone@host.4242:1700000000")
+    monkeypatch.setattr(model, "_HERE", copy)
+    assert key(fam, scene.scheme, "periodic", False) == base
+    (copy / "zz_broken.py").symlink_to(copy / "missing.py")  # not hidden, not a file: skipped too
+    assert key(fam, scene.scheme, "periodic", False) == base
+    real_read = Path.read_bytes
+    monkeypatch.setattr(Path, "read_bytes", lambda p: (_ for _ in ()).throw(PermissionError(13, "denied", str(p)))
+                        if p.name == "run.py" else real_read(p))
+    assert key(fam, scene.scheme, "periodic", False) is None
+    monkeypatch.setattr(Path, "read_bytes", real_read)
+    monkeypatch.setattr(model, "_HERE", Path(model.__file__).parent)
+    model._memo_path(base).unlink()
+    real_write = Path.write_text
+
+    def read_only(p, *a, **k):
+        if "granpde_rhs_memo_" in p.name:
+            raise PermissionError(30, "Read-only file system", str(p))
+        return real_write(p, *a, **k)
+
+    monkeypatch.setattr(Path, "write_text", read_only)
+    kernels._LOADED.clear()
+    again = model.kernel_module(fam, scene.scheme, scene.boundary)
+    assert again.__name__ == scene.kernels.__name__ and not model._memo_path(base).exists()
+    assert not list(tmp_path.glob("granpde_rhs_memo_*.tmp"))

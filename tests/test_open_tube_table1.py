@@ -66,10 +66,14 @@ def test_saturation_station_only_past_a_growth_along_the_tube():
     assert r["saturation_found"] is True and r["rms_inlet"] < 0.2 * r["rms_plateau"]
     assert r["z_saturation"] == pytest.approx(0.27, abs=0.005)
     assert r["stations"][-1]["label"] == "saturation + 20 D" and r["stations"][-1]["z"] == pytest.approx(0.27 + 20 * case.D, abs=0.005)
-    # grown, but with an amplitude that comes and goes along the lower half (a pattern with no plateau)
+    # grown well above the inlet's rms, but with an amplitude that comes and goes along the lower half (a pattern
+    # with no plateau: only the spread says so)
     z = ds["z"].values
-    patchy = ds.assign(c=0.6 + (ds["c"] - 0.6) * (env * np.where(np.sin(2 * np.pi * z / 0.2) > 0, 1.0, 0.2))[None, :])
-    assert ot.measure(patchy, [0.5], t_from=2.0, at_saturation=True)["saturation_found"] is False
+    L = float(case.length)
+    patch = np.where((z >= 0.5 * L) & (np.sin(2 * np.pi * z / 0.2) < -0.5), 0.4, 1.0)  # a third of the lower half
+    p = ot.measure(ds.assign(c=0.6 + (ds["c"] - 0.6) * (env * patch)[None, :]), [0.5], t_from=2.0, at_saturation=True)
+    assert p["rms_plateau"] > 2.0 * p["rms_inlet"] and p["rms_plateau_spread"] > 0.5
+    assert p["saturation_found"] is False
 
 
 def test_window_plugs_drops_plugs_cut_by_the_window_edges():

@@ -419,7 +419,12 @@ def test_compiled_step_with_a_tableau_that_is_not_stiffly_accurate_is_the_python
     model = GranularFlowPDE(case)
     other_m = {**RODAS4, "M": RODAS4["M"] * (1.0 + 1e-2 * np.arange(6))}
     other_e = {**RODAS4, "E": np.array([0.0, 0.0, 0.0, 0.0, 0.1, 1.0])}  # M as RODAS4's: only E is not e_{s-1}
-    for tab in (other_m, other_e):
+    # each of the shortcut's conditions alone (review s7): an inner weight, the last weight, the last error weight
+    inner_m = {**RODAS4, "M": np.array(RODAS4["M"], dtype=float)}
+    inner_m["M"][2] *= 1.01
+    last_m = {**RODAS4, "M": np.r_[np.array(RODAS4["M"], dtype=float)[:-1], 0.5]}
+    half_e = {**RODAS4, "E": 0.5 * np.eye(6)[5]}
+    for tab in (other_m, other_e, inner_m, last_m, half_e):
         out = {}
         for compiled in (True, False):
             solver = RosenbrockSolver(model, rtol=1e-6, atol=1e-9, compiled=compiled, compiled_loop=False)
@@ -571,13 +576,18 @@ def test_compiled_loop_in_chunks_of_one_step_is_the_same():
 def test_compiled_loop_guesses_the_first_step_as_the_python_loop_without_rhs_split(monkeypatch):
     """No dt: the first step is the controller's initial guess from f(u).  The compiled loop takes f(u) from
     its own rhs_split_jacobian (CompiledLoop.rhs; the kernel module's rhs_split is not called, nor in the
-    warm-up): the same first step, steps and bits as the Python loop, which calls rhs_split."""
+    warm-up): the same first step, steps and bits as the Python loop (which, with the compiled try and the
+    analytic Jacobian, takes f(u) from rhs_split_jacobian too); and that f(u) is the kernel module's
+    rhs_split to the bit."""
     case = plug_case(points=48, **{"output.t_end": 0.05, "output.interval": 0.05})
     model = GranularFlowPDE(case)
     u = model.initial_data()
     first = []
     initial = StepController.initial
-    monkeypatch.setattr(StepController, "initial", lambda self, *a: (first.append(initial(self, *a)), first[-1])[1])
+    f0s = []
+    monkeypatch.setattr(StepController, "initial",
+                        lambda self, *a: (f0s.append(a[1].copy()), first.append(initial(self, *a)), first[-1])[2])
+    f_split = model.kernels.rhs_split(u.copy(), model.prm, model.mult, model.dz)[0].ravel()
     out = {}
     for loop in (False, True):
         solver = RosenbrockSolver(model, rtol=1e-7, atol=1e-10, method="rodas5p", error_norm="perturbation",
@@ -589,6 +599,7 @@ def test_compiled_loop_guesses_the_first_step_as_the_python_loop_without_rhs_spl
         solver.make_stepper(state)(state, 0.0, 0.05)
         out[loop] = (state.data.copy(), solver.info["steps"], solver.info["compiled_loop"])
     assert len(first) == 2 and first[0] == first[1] and first[0] < 0.05
+    assert np.array_equal(f0s[0], f_split) and np.array_equal(f0s[1], f_split)
     assert out[True][2] and not out[False][2] and out[True][1] == out[False][1] >= 3
     assert np.array_equal(out[True][0], out[False][0])
 
@@ -649,7 +660,8 @@ def test_parallel_jacobian_is_the_serial_one_bit_for_bit():
 @pytest.mark.parametrize("which", ["plug_train", "paper"])
 def test_rhs_and_jacobian_in_one_pass_are_the_two_calls(which):
     """rhs_split_jacobian (the compiled loop's: the rhs's loops also evaluate the Jacobian's partials) gives
-    rhs_split's two arrays and jacobian_local's CSC values and outside magnitude to the bit."""
+    rhs_split's two arrays and jacobian_local's CSC values and outside magnitude to the bit at this state (not
+    at every state: the Jacobian's values can differ in the last bit, docs/benchmarks.md, session 7)."""
     model = GranularFlowPDE(plug_case(points=64) if which == "plug_train" else paper_case())
     jac = SparseJacobian(model, method="analytic")
     u = model.initial_data()
