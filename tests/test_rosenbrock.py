@@ -628,8 +628,8 @@ def test_generated_solver_modules_are_kept_per_process_while_their_files_are_unc
         jac = SparseJacobian(model, method="analytic")
         band = (jac.banded.kl, jac.banded.ku)
         step, loop = rodas4.compiled_step_module(model, 1, band), rodas4.compiled_loop_module(model, jac)
-        assert step.__name__ == rodas4._compiled_step_module(model, 1, band).__name__
-        assert loop.__name__ == rodas4._compiled_loop_module(model, jac).__name__
+        assert step.__name__ == rodas4._compiled_step_module(model.kernels.__name__, 1, band).__name__
+        assert loop.__name__ == rodas4._compiled_loop_module(model, jac, model.kernels.__name__).__name__
         assert rodas4.banded_module(*band).__name__ == rodas4._banded_module(*band).__name__
         names |= {step.__name__, loop.__name__}
     assert len(names) == 4

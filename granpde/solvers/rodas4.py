@@ -285,20 +285,17 @@ def compiled_step_module(model, threads: int = 1, band: tuple[int, int] | None =
     """
     kernel = (parallel_kernels(model) if threads > 1 else model.kernels).__name__
     files = (_HERE / "banded.py", _TEMPLATES / "rodas4.py")
-    return _kept(("step", kernel, threads > 1, band), files, lambda: _compiled_step_module(model, threads, band))
+    return _kept(("step", kernel, threads > 1, band), files, lambda: _compiled_step_module(kernel, threads, band))
 
 
-def _compiled_step_module(model, threads: int, band):
+def _compiled_step_module(kernel: str, threads: int, band):
+    # the banded functions of the copy for this band (banded_module), when it is given
+    where = "granpde.solvers.banded" if band is None else banded_module(*band).__name__
     if threads > 1:
-        kernel = parallel_kernels(model).__name__
-        where = "granpde.solvers.banded" if band is None else banded_module(*band).__name__
         head = ("import numpy as np\nfrom numba import njit, prange\nPARALLEL = True\n"
                 f"from {kernel} import rhs, problem_code\n"
                 f"from {where} import factor_parts as factor_system, solve_parts as solve_system\n")
     else:
-        kernel = model.kernels.__name__
-        # one thread: the banded functions of the copy for this band (banded_module), when it is given
-        where = "granpde.solvers.banded" if band is None else banded_module(*band).__name__
         head = ("import numpy as np\nfrom numba import njit\nPARALLEL = False\nprange = range\n"
                 f"from {kernel} import rhs, problem_code\n"
                 f"from {where} import factor_system, solve_system\n")
@@ -361,12 +358,11 @@ def compiled_loop_module(model, jac: SparseJacobian):
     grad = jac.gradient
     key = ("loop", kernel, parts > 1, jac.banded.kl, jac.banded.ku, jac.module.__name__, grad.__module__, grad.__name__)
     files = (_HERE / "banded.py", _HERE / "sparsity.py", _TEMPLATES / "rodas4.py", _TEMPLATES / "rodas_loop.py")
-    return _kept(key, files, lambda: _compiled_loop_module(model, jac))
+    return _kept(key, files, lambda: _compiled_loop_module(model, jac, kernel))
 
 
-def _compiled_loop_module(model, jac: SparseJacobian):
+def _compiled_loop_module(model, jac: SparseJacobian, kernel: str):
     parts = jac.banded.parts
-    kernel = (parallel_kernels(model) if parts > 1 else model.kernels).__name__
     ros = compiled_step_module(model, parts, band=(jac.banded.kl, jac.banded.ku)).__name__
     grad = jac.gradient
     src = ("import numpy as np\nfrom numba import njit\n"
