@@ -851,6 +851,17 @@ def defer_numba_extensions() -> None:
     entrypoints._already_initialized = True
 
 
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``path`` through a temporary file of this process and thread and ``os.replace``: a reader (another
+    process or thread) sees the old file or the whole new one, never a part."""
+    tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def load_generated(name: str, src: str):
     """Import generated source as module ``name`` from the kernel cache directory.
 
@@ -868,9 +879,7 @@ def load_generated(name: str, src: str):
             import rocket_fft  # noqa: F401  (registers numpy.fft for numba)
         path = cache_dir() / f"{name}.py"
         if not path.exists() or path.read_text() != src:
-            tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
-            tmp.write_text(src)
-            os.replace(tmp, path)
+            write_atomic(path, src)
         spec = importlib.util.spec_from_file_location(name, path)
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module

@@ -9,10 +9,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import inspect
-import os
 import re
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -119,13 +117,10 @@ def kernel_module(family: closures.Family, scheme: str, boundary: str = "periodi
         return kernels.load_generated(*found)
     module = kernels.compile_kernels(family, scheme, boundary, parallel=parallel)
     if memo is not None:
-        path = _memo_path(memo)
-        tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
         try:
-            tmp.write_text(module.__name__ + "\n")
-            os.replace(tmp, path)
+            kernels.write_atomic(_memo_path(memo), module.__name__ + "\n")
         except OSError:  # a cache that can be read but not written: the memo only saves time
-            tmp.unlink(missing_ok=True)
+            pass
     return module
 
 
