@@ -28,7 +28,7 @@ gc.disable()
 try:
     from .._version import __version__, record_command
     from ..parameters import CaseError
-    from . import calibrate, cases, dispersion, growth, info, plot, plugs, regime, run, sweep, verify, warmup
+    from . import cache, calibrate, cases, dispersion, growth, info, plot, plugs, regime, run, sweep, verify, warmup
 
     gc.freeze()
 finally:
@@ -38,7 +38,7 @@ finally:
 __all__ = ["COMMANDS", "EXIT_BROKEN_PIPE", "build_parser", "entry", "main"]
 
 #: sub-commands, in the order ``granpde --help`` lists them
-COMMANDS = (run, info, dispersion, verify, plugs, regime, calibrate, sweep, plot, growth, cases, warmup)
+COMMANDS = (run, info, dispersion, verify, plugs, regime, calibrate, sweep, plot, growth, cases, warmup, cache)
 
 
 def build_parser() -> argparse.ArgumentParser:
