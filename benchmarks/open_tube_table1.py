@@ -12,7 +12,8 @@ Usage::
         [--t-to T] [--window W] [--observe S] [--at-saturation] [-o JSON]                          # stations: spacing, celerity, lengths, shares
     python benchmarks/open_tube_table1.py table RESULTS.json [--linear JSON] [--periodic DIR]   # the comparison
     python benchmarks/open_tube_table1.py resolution RESULTS.json [MORE.json ...]  # two grids at one condition
-    python benchmarks/open_tube_table1.py heldout RESULTS.json [--train 1,3,6,8] [--points N] [--json]  # held-out score
+    python benchmarks/open_tube_table1.py heldout RESULTS.json [--train 1,3,6,8] [--points N] [--length L] [--json]
+    python benchmarks/open_tube_table1.py grids RESULTS.json [MORE.json ...] [--label "saturation + 20 D"]  # one station, every grid
 
 ``measure``, at each station z_s (m) over the stored times t >= t_from:
 
@@ -509,12 +510,12 @@ def run_condition(run: int) -> str | None:
     return next((name for name, (_, _, runs) in CONDITIONS.items() if run in runs), None)
 
 
-def pick_results(res: dict, points: int | None = None) -> dict:
-    """One 1 m result per condition: the one on ``points`` cells, else the finest grid."""
+def pick_results(res: dict, points: int | None = None, length: float = 1.0) -> dict:
+    """One result per condition in the tube of ``length`` (m): the one on ``points`` cells, else the finest grid."""
     out = {}
     for r in res.values():
         name = r["condition"]
-        if name not in CONDITIONS or abs(r["length"] - 1.0) > 1e-12 or (points is not None and r["points"] != points):
+        if name not in CONDITIONS or abs(r["length"] - length) > 1e-12 or (points is not None and r["points"] != points):
             continue
         if name not in out or r["points"] > out[name]["points"]:
             out[name] = r
@@ -541,18 +542,19 @@ def score(pred: dict, meas: dict, runs) -> dict:
             "mean_abs_error": float(np.mean([abs(r["error"]) for r in rows])) if rows else math.nan, "correlation": corr}
 
 
-def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None) -> dict:
+def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None, length: float = 1.0) -> dict:
     """The held-out score of the nonlinear open-tube predictor at every station (label): the model's mean plug
     spacing at the station of the run's condition, over the Table 1 runs not in ``train``; against the constant
     predictor (the mean measured lambda/D of the training runs) and against two constants at the model's own level
     (the mean of its predictions over the held-out runs, and over the training runs): a model that beats the
-    second but not the first has only its level right, not the trend across conditions."""
-    chosen = pick_results(res, points)
+    second but not the first has only its level right, not the trend across conditions.  ``length``: the tube's
+    (m; session 8's D/40 runs are in a 0.6 m tube)."""
+    chosen = pick_results(res, points, length)
     train = tuple(sorted(train))
     held = [run for run in sorted(meas) if run not in train]
     const = float(np.mean([meas[run][0] for run in train]))
     labels = list(dict.fromkeys(s["label"] for r in chosen.values() for s in r["stations"]))
-    out = {"train": list(train), "heldout": held, "constant": const,
+    out = {"train": list(train), "heldout": held, "constant": const, "length": float(length),
            "grids": {name: {"points": r["points"], "dz_over_D": r["dz_over_D"]} for name, r in sorted(chosen.items())},
            "constant_score": score(dict.fromkeys(held, const), meas, held), "stations": {}}
     for lab in labels:
@@ -579,11 +581,12 @@ def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None) -> di
 def cmd_heldout(a) -> None:
     res = json.loads(Path(a.results).read_text())
     train = tuple(int(x) for x in a.train.split(","))
-    out = heldout(res, table1(), train, a.points)
+    out = heldout(res, table1(), train, a.points, a.length)
     if a.json:
         print(json.dumps(out))
         return
-    print(f"train {','.join(map(str, out['train']))}; held out {','.join(map(str, out['heldout']))}; grids: "
+    print(f"train {','.join(map(str, out['train']))}; held out {','.join(map(str, out['heldout']))}; "
+          f"{out['length']:g} m tube; grids: "
           + ", ".join(f"{k} {g['points']} (D/{1 / g['dz_over_D']:.0f})" for k, g in out["grids"].items()))
     cs = out["constant_score"]
     print(f"constant predictor (the training mean, {out['constant']:.2f} D): {cs['within_sigma']} of {cs['n']} within "
@@ -605,6 +608,35 @@ def cmd_heldout(a) -> None:
               f"{st['level_train_score']['mean_abs_error']:.2f} D; training runs {st['train_score']['within_sigma']} of "
               f"{st['train_score']['n']}, {st['train_score']['mean_abs_error']:.2f} D; windows (s) "
               + ", ".join(f"{t0:.2f}-{t1:.2f}" for t0, t1 in w))
+
+
+# --------------------------------------------------------------------------- grids
+def grids(res: dict, label: str = "saturation + 20 D") -> dict:
+    """Per condition, one station (``label``) on every grid and tube of ``res``, coarsest first: the grid (cells
+    per D), the tube's length, the station's z, the window and the spacing.  Unlike ``resolution`` it puts
+    different tubes and windows side by side (each row says which), so what is comparable has to be read off."""
+    out = {}
+    for r in res.values():
+        s = next((s for s in r["stations"] if s["label"] == label), None)
+        if s is None or r["condition"] not in CONDITIONS:
+            continue
+        out.setdefault(r["condition"], []).append(
+            {"per_D": round(1.0 / r["dz_over_D"]), "points": r["points"], "length": r["length"], "z": s["z"],
+             "t_from": s["t_from"], "t_to": s["t_to"], "spacing_over_D": s["spacing_over_D"],
+             "z_saturation": r.get("z_saturation")})
+    for rows in out.values():
+        rows.sort(key=lambda q: (q["per_D"], q["length"], q["t_from"]))
+    return {name: out[name] for name in CONDITIONS if name in out}
+
+
+def cmd_grids(a) -> None:
+    res = {}
+    for f in a.results:
+        res.update({f"{f}:{k}": v for k, v in json.loads(Path(f).read_text()).items()})
+    for name, rows in grids(res, a.label).items():
+        print(f"{name} ({a.label}): " + " | ".join(
+            f"D/{q['per_D']} {q['length']:g} m, t {q['t_from']:g}-{q['t_to']:g} s: z {q['z']:.3f} m, {q['spacing_over_D']:.2f} D"
+            for q in rows))
 
 
 def main(argv=None) -> None:
@@ -636,10 +668,14 @@ def main(argv=None) -> None:
     ho.add_argument("results")
     ho.add_argument("--train", default=",".join(map(str, TRAIN)), help="training runs (the fit's), comma-separated")
     ho.add_argument("--points", type=int, help="use the results on this grid (default: the finest per condition)")
+    ho.add_argument("--length", type=float, default=1.0, help="the tube's length, m (default 1: the experiments')")
     ho.add_argument("--json", action="store_true")
+    gr = sub.add_parser("grids")
+    gr.add_argument("results", nargs="+")
+    gr.add_argument("--label", default="saturation + 20 D", help="the station (its label in the results)")
     a = ap.parse_args(argv)
     {"linear": cmd_linear, "measure": cmd_measure, "table": cmd_table, "resolution": cmd_resolution,
-     "heldout": cmd_heldout}[a.cmd](a)
+     "heldout": cmd_heldout, "grids": cmd_grids}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -499,6 +499,17 @@ def test_open_tube_table1_heldout_on_a_tiny_results_file(tmp_path, capsys):
     m = got["stations"]["saturation + 20 D"]["model"]
     assert m["within_sigma"] == 1 and m["n"] == 2 and m["mean_abs_error"] == pytest.approx(1.7)
     assert got["grids"] == {"run01": {"points": 6667, "dz_over_D": 0.05}, "run10": {"points": 6667, "dz_over_D": 0.05}}
+    # the same results in a 0.6 m tube: read with --length 0.6 (the default 1 m tube has none of them)
+    f.write_text(json.dumps({k + "_L0.6": {**r, "length": 0.6} for k, r in res.items()}))
+    ot.main(["heldout", str(f), "--length", "0.6"])
+    out = capsys.readouterr().out
+    assert "0.6 m tube" in out and "model: 1 of 2 within +-sigma, mean |error| 1.70 D" in out
+    ot.main(["heldout", str(f), "--json"])
+    assert json.loads(capsys.readouterr().out)["stations"] == {}
+    ot.main(["grids", str(f)])
+    assert capsys.readouterr().out.splitlines() == [
+        "run01 (saturation + 20 D): D/20 0.6 m, t 25-40 s: z 0.300 m, 8.00 D",
+        "run10 (saturation + 20 D): D/20 0.6 m, t 25-40 s: z 0.300 m, 9.00 D"]
 
 
 # ------------------------------------------------------------ jam study

@@ -215,6 +215,48 @@ def test_heldout_leaves_out_missing_conditions_and_picks_the_grid():
     assert out["heldout"] == [2, 3, 5, 7, 9, 10] and out["constant"] == pytest.approx(6.5)
 
 
+def test_heldout_reads_the_tube_of_the_given_length():
+    """Session 8's D/40 runs are in a 0.6 m tube: ``length`` picks them, the 1 m results are left out (and the
+    other way round by default); within one length the finest grid is still the one used."""
+    short = {k + "_L0.6": {**r, "length": 0.6} for k, r in _results({"run01": 9.5, "run10": 6.0}, points=8000).items()}
+    coarse = {k + "_L0.6": {**r, "length": 0.6} for k, r in _results({"run01": 1.0}, points=4000).items()}
+    res = {**coarse, **_results(MODEL), **short}
+    m = ot.heldout(res, MEAS, length=0.6)["stations"]["saturation + 20 D"]["model"]
+    # run 2: 9.5 against 9.0 (+0.5, within 1.0); run 10: 6.0 against 6.5 (-0.5, within 2.0); the rest missing
+    assert [r["run"] for r in m["rows"]] == [2, 10] and m["missing"] == [4, 5, 7, 9]
+    assert [r["error"] for r in m["rows"]] == pytest.approx([0.5, -0.5]) and m["within_sigma"] == 2
+    out = ot.heldout(res, MEAS, length=0.6)
+    assert out["length"] == 0.6 and out["grids"]["run01"]["points"] == 8000
+    m = ot.heldout(res, MEAS)["stations"]["saturation + 20 D"]["model"]  # the 1 m tube: as without the short runs
+    assert m["n"] == 6 and m["within_sigma"] == 4 and m["mean_abs_error"] == pytest.approx(8 / 6)
+
+
+def test_grids_puts_one_station_of_every_grid_and_tube_side_by_side(tmp_path, capsys):
+    def entry(points, length, lam, z, t_from, extra=()):
+        sts = [{"label": "saturation + 20 D", "z": z, "t_from": t_from, "t_to": t_from + 15, "spacing_over_D": lam},
+               *({"label": lab, "z": 0.25, "t_from": t_from, "t_to": t_from + 15, "spacing_over_D": 1.0} for lab in extra)]
+        return {"condition": "run01", "points": points, "length": length, "dz_over_D": length / points / 3e-3,
+                "z_saturation": z - 0.06, "stations": sts}
+    a = {"run01_6667": entry(6667, 1.0, 8.07, 0.296, 25.0, ["z = 0.25 L"]), "run01_3333": entry(3333, 1.0, 7.67, 0.262, 25.0)}
+    b = {"run06_8000_L0.6": {**entry(8000, 0.6, 7.0, 0.4, 21.0), "condition": "run06"},
+         "run01_8000_L0.6": entry(8000, 0.6, 8.5, 0.31, 21.0),
+         "run01_4000_L0.6": {**entry(4000, 0.6, 9.9, 0.3, 21.0), "stations": []}}  # no such station: left out
+    out = ot.grids({**b, **a})
+    assert list(out) == ["run01", "run06"]  # Table 1's order of the conditions
+    assert [(q["per_D"], q["length"]) for q in out["run01"]] == [(10, 1.0), (20, 1.0), (40, 0.6)]  # coarse first
+    assert [q["spacing_over_D"] for q in out["run01"]] == [7.67, 8.07, 8.5]
+    assert out["run01"][2]["z"] == 0.31 and out["run01"][2]["t_from"] == 21.0 and out["run01"][2]["z_saturation"] == pytest.approx(0.25)
+    assert [q["spacing_over_D"] for q in ot.grids(a, "z = 0.25 L")["run01"]] == [1.0]
+    fa, fb = tmp_path / "a.json", tmp_path / "b.json"
+    fa.write_text(json.dumps(a))
+    fb.write_text(json.dumps(b))
+    ot.main(["grids", str(fa), str(fb)])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == ("run01 (saturation + 20 D): D/10 1 m, t 25-40 s: z 0.262 m, 7.67 D | D/20 1 m, t 25-40 s: z 0.296 m, "
+                        "8.07 D | D/40 0.6 m, t 21-36 s: z 0.310 m, 8.50 D")
+    assert lines[1].startswith("run06 (saturation + 20 D): D/40 0.6 m") and len(lines) == 2
+
+
 def test_heldout_of_the_shipped_d20_results_gives_the_score_docs_quote():
     """docs/plugs.md (session 7) and the README quote `heldout` on the shipped D/20 results."""
     res = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_d20.json").read_text())
