@@ -224,3 +224,39 @@ def test_the_copy_for_one_band_is_the_generic_code_to_the_bit():
             assert np.array_equal(a, b)
         x = got[1][0]
         np.testing.assert_allclose(x, np.linalg.solve(M, r), rtol=0, atol=1e-10 * np.abs(x).max() * np.linalg.cond(M))
+
+
+@pytest.mark.parametrize("m", [17, 18, 19, 26, 200])
+def test_the_solves_window_for_kl_8_is_the_loops_to_the_bit(m):
+    """compact_solve of banded_module(8, 8), whose full rows keep the rows they update in registers
+    (_forward8, _backward8; bands of more than 17 rows), against the generic loops to the bit and against
+    band_solve and the dense solve: with row swaps and the pivoting's fill-in, and without (a dominant
+    diagonal), from the shortest band that takes the window (18 rows; 17 takes the loops) up."""
+    from granpde.solvers.rodas4 import banded_module
+
+    copy = banded_module(8, 8)
+    kl = ku = 8
+    rng = np.random.default_rng(m)
+    for dominant in (False, True):
+        A = np.zeros((m, m))
+        for i in range(m):
+            for j in range(max(0, i - kl), min(m, i + ku + 1)):
+                A[i, j] = rng.standard_normal() + (20.0 if dominant and i == j else 0.0)
+        ab = np.zeros((m, 2 * kl + ku + 1))
+        for j in range(m):
+            for i in range(max(0, j - ku), min(m, j + kl + 1)):
+                ab[j, kl + ku + i - j] = A[i, j]
+        ref, ipiv = ab.copy(), np.zeros(m, dtype=np.int64)
+        assert band_lu(ref, kl, ku, ipiv) == -1
+        Lc, Uc, fptr = np.zeros((m, kl)), np.zeros((m, ku + 1)), np.zeros(m + 1, dtype=np.int64)
+        frow, fval = np.zeros(m * kl, dtype=np.int64), np.zeros(m * kl)
+        assert band_lu_compact(ab, kl, ku, np.zeros(m, dtype=np.int64), Lc, Uc, fptr, frow, fval) == -1
+        assert (fptr[-1] > 0) != dominant and (ipiv != np.arange(m)).any() != dominant
+        for _ in range(3):
+            b = rng.standard_normal(m)
+            x, y, z = b.copy(), b.copy(), b.copy()
+            band_solve(ref, kl, ku, ipiv, x)
+            compact_solve(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, y)
+            copy.compact_solve(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, z)
+            assert np.array_equal(y, z) and np.array_equal(x, z)
+            np.testing.assert_allclose(A @ z, b, rtol=0, atol=1e-9 * np.abs(b).max() * np.linalg.cond(A))

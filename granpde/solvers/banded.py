@@ -186,12 +186,16 @@ def compact_solve(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b):
     The same operations in the same order on every entry (the fill-in's
     zeros skipped), so the same result to the bit.  The rows a full band
     away from the ends loop over kl and ku themselves (constants in a copy
-    of this module for one band: :data:`KL`).
+    of this module for one band: :data:`KL`); for kl = ku = 8 those rows
+    keep the rows they update in registers (:func:`_forward8`,
+    :func:`_backward8`).
     """
     if KL:
         kl, ku = KL, KU
     m = Lc.shape[0]
-    for j in range(m - 1):
+    window = KL == 8 and KU == 8 and m > 2 * KL + 1  # the band of three fields and a two-cell stencil
+    j0 = _forward8(Lc, ipiv, b) if window else 0  # the full rows in registers: rows j0 .. on as loops
+    for j in range(j0, m - 1):
         p = ipiv[j]
         bj = b[p]
         if p != j:
@@ -203,7 +207,8 @@ def compact_solve(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b):
         else:
             for i in range(m - 1 - j):
                 b[j + 1 + i] -= Lc[j, i] * bj
-    for j in range(m - 1, -1, -1):
+    j1 = _backward8(Uc, fptr, frow, fval, b) if window else m - 1  # rows j1 .. 0 as loops
+    for j in range(j1, -1, -1):
         bj = b[j] * Uc[j, ku]
         b[j] = bj
         for p in range(fptr[j], fptr[j + 1]):
@@ -214,6 +219,74 @@ def compact_solve(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b):
         else:
             for i in range(j):
                 b[i] -= Uc[j, ku + i - j] * bj
+
+
+# The solves' passes for kl = ku = 8 with the nine rows a step reads and updates held in locals
+# (registers), not re-read from b: a pass over b is a chain of dependent rows (row j + 1 needs b[j + 1]
+# from row j's update), which through memory costs a store and its reload on every row (~10 cycles
+# a row), in registers one fused multiply-add.  The same operations on every entry in the same order
+# as the loops of compact_solve, so the same bits (tests); 6.5 -> 4.4 us a solve at N = 256
+# (docs/benchmarks.md, issue 17 session 8).
+@njit(cache=True, fastmath=CONTRACT)
+def _forward8(Lc, ipiv, b):
+    """The forward pass of :func:`compact_solve` (kl = 8) over its full rows 0 .. m - 10; returns m - 9,
+    the first row left to the loops.  A row swap spills the window to b, swaps there and reloads it."""
+    m = Lc.shape[0]
+    J = m - 9
+    x0, x1, x2, x3, x4, x5, x6, x7, x8 = b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7], b[8]
+    for j in range(J):
+        p = ipiv[j]
+        if p != j:
+            b[j], b[j + 1], b[j + 2], b[j + 3], b[j + 4], b[j + 5], b[j + 6], b[j + 7], b[j + 8] = \
+                x0, x1, x2, x3, x4, x5, x6, x7, x8
+            t = b[p]
+            b[p] = b[j]
+            b[j] = t
+            x0, x1, x2, x3, x4, x5, x6, x7, x8 = \
+                b[j], b[j + 1], b[j + 2], b[j + 3], b[j + 4], b[j + 5], b[j + 6], b[j + 7], b[j + 8]
+        bj = x0
+        b[j] = bj
+        L = Lc[j]
+        x0 = x1 - L[0] * bj
+        x1 = x2 - L[1] * bj
+        x2 = x3 - L[2] * bj
+        x3 = x4 - L[3] * bj
+        x4 = x5 - L[4] * bj
+        x5 = x6 - L[5] * bj
+        x6 = x7 - L[6] * bj
+        x7 = x8 - L[7] * bj
+        x8 = b[j + 9]
+    b[J], b[J + 1], b[J + 2], b[J + 3], b[J + 4], b[J + 5], b[J + 6], b[J + 7], b[J + 8] = \
+        x0, x1, x2, x3, x4, x5, x6, x7, x8
+    return J
+
+
+@njit(cache=True, fastmath=CONTRACT)
+def _backward8(Uc, fptr, frow, fval, b):
+    """The backward pass of :func:`compact_solve` (ku = 8) over its full rows m - 1 .. 8; returns 7, the
+    first row left to the loops.  The window is rows j - 8 .. j; the pivoting's fill-in (rows j - 16 ..
+    j - 9, below the window) goes to b, before its rows enter the window."""
+    m = Uc.shape[0]
+    x0, x1, x2, x3, x4, x5, x6, x7, x8 = b[m - 9], b[m - 8], b[m - 7], b[m - 6], b[m - 5], b[m - 4], b[m - 3], \
+        b[m - 2], b[m - 1]
+    for j in range(m - 1, 7, -1):
+        U = Uc[j]
+        bj = x8 * U[8]
+        b[j] = bj
+        for p in range(fptr[j], fptr[j + 1]):
+            b[frow[p]] -= fval[p] * bj
+        x8 = x7 - U[7] * bj
+        x7 = x6 - U[6] * bj
+        x6 = x5 - U[5] * bj
+        x5 = x4 - U[4] * bj
+        x4 = x3 - U[3] * bj
+        x3 = x2 - U[2] * bj
+        x2 = x1 - U[1] * bj
+        x1 = x0 - U[0] * bj
+        if j > 8:
+            x0 = b[j - 9]
+    b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7] = x1, x2, x3, x4, x5, x6, x7, x8
+    return 7
 
 
 #: magnitudes below this are set to zero in :func:`band_solve_many` (see there)
@@ -371,6 +444,13 @@ def _negligible_run(z):
     return lo, hi
 
 
+@njit(cache=True, fastmath=CONTRACT, inline="always")
+def _axpy_tail(y, z, c):
+    """y -= z c over two views of the same length, indexed from 0 (a loop that vectorises)."""
+    for i in range(y.size):
+        y[i] -= z[i] * c
+
+
 @njit(cache=True, fastmath=CONTRACT)
 def solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index, r, Zr, plo,
                  y, x):
@@ -401,14 +481,19 @@ def solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z,
             x[sep_index[k]] = xs[k]
         # one contiguous pass over y per Schur column, around its negligible run (a pass over y with
         # the columns' sum per entry, kept while no column had a run, was the same subtractions in the
-        # same order but 2.6 against 1.0 us at N = 256, 61 against 15 us at N = 4096: a chain per entry)
+        # same order but 2.6 against 1.0 us at N = 256, 61 against 15 us at N = 4096: a chain per entry).
+        # The pass after the run goes over views that start at the run's end: a loop from a start that
+        # LLVM cannot prove non-negative keeps numba's negative-index check on every entry and is not
+        # vectorised (2.65 against 0.51 us for the six columns at N = 256, the same bits;
+        # docs/benchmarks.md, issue 17 session 8)
         for k in range(s):
             c = xs[k]
             zk = Z[k]
-            for i in range(Zr[k, 0]):
+            lo = Zr[k, 0]
+            for i in range(lo):
                 y[i] -= zk[i] * c
-            for i in range(Zr[k, 1] if Zr[k, 1] > Zr[k, 0] else Zr[k, 0], nb):
-                y[i] -= zk[i] * c
+            hi = Zr[k, 1] if Zr[k, 1] > lo else lo
+            _axpy_tail(y[hi:], zk[hi:], c)
     for i in range(nb):
         x[band_index[i]] = y[i]
     return x
@@ -624,10 +709,9 @@ def solve_parts(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, 
         for k in range(s):
             c = xs[k]
             zk = Z[k]
-            for i in range(lo, Zr[p, k, 0]):
-                y[i] -= zk[i] * c
-            for i in range(Zr[p, k, 1], hi):
-                y[i] -= zk[i] * c
+            a, b = Zr[p, k, 0], Zr[p, k, 1]
+            _axpy_tail(y[lo:a], zk[lo:a], c)  # (views: see solve_system)
+            _axpy_tail(y[b:hi], zk[b:hi], c)
         for i in range(lo, hi):
             x[band_index[i]] = y[i]
     return x
