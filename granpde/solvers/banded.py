@@ -71,6 +71,12 @@ def band_lu_compact(ab, kl, ku, ipiv, Lc, Uc, fptr, frow, fval):
     return _band_lu(ab, kl, ku, ipiv, True, Lc, Uc, fptr, frow, fval)
 
 
+# Unsigned indices: an index that LLVM cannot prove non-negative (``kv + j - c``, a position read from an
+# array) gets numba's negative-index check (wrap-around) on every access, which also keeps a loop from
+# vectorising.  The LU's updates, the factorisation's scatter and the Schur columns' backward pass index
+# with ``np.uint64`` (no check) where the index is known to be >= 0: the same operations, the same bits;
+# at N = 256 the LU 37 -> 29 us, the scatter 8.9 -> 7.5 us, band_solve_many 32 -> 30 us (docs/benchmarks.md,
+# issue 17 session 8).  (Slices as views instead cost an NRT reference count each: the LU 82 us.)
 @njit(cache=True, inline="always")
 def _pivot(ab, j, km, kv):
     """The largest |entry| of column j on and below the diagonal (km rows below) and its offset."""
@@ -91,10 +97,11 @@ def _eliminate(ab, j, km, ju, kv):
     for i in range(1, km + 1):
         ab[j, kv + i] *= inv
     for c in range(j + 1, ju + 1):
-        t = ab[c, kv + j - c]
+        o = np.uint64(kv + j - c)  # >= 0 (unsigned: see above _pivot)
+        t = ab[c, o]
         if t != 0.0:
             for i in range(1, km + 1):
-                ab[c, kv + j + i - c] -= ab[j, kv + i] * t
+                ab[c, o + np.uint64(i)] -= ab[j, kv + i] * t
 
 
 @njit(cache=True)
@@ -122,9 +129,10 @@ def _band_lu(ab, kl, ku, ipiv, compact, Lc, Uc, fptr, frow, fval):
             if jp != 0:
                 swapped = True
                 for c in range(j, ju + 1):
-                    a = ab[c, kv + j - c]
-                    ab[c, kv + j - c] = ab[c, kv + j + jp - c]
-                    ab[c, kv + j + jp - c] = a
+                    o, q = np.uint64(kv + j - c), np.uint64(kv + j + jp - c)  # >= 0 (unsigned: see above _pivot)
+                    a = ab[c, o]
+                    ab[c, o] = ab[c, q]
+                    ab[c, q] = a
             if km == kl and km > 0:
                 _eliminate(ab, j, kl, ju, kv)
             elif km > 0:
@@ -329,11 +337,11 @@ def band_solve_many(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, b):
             b[j, c] = x if abs(x) >= TINY else 0.0
         for q in range(fptr[j], fptr[j + 1]):
             a = fval[q]
-            i = frow[q]
+            i = np.uint64(frow[q])  # >= 0 (unsigned: see above _pivot)
             for c in range(k):
                 b[i, c] -= a * b[j, c]
         for i in range(max(0, j - ku), j):
-            a = Uc[j, ku + i - j]
+            a = Uc[j, np.uint64(ku + i - j)]
             if a != 0.0:
                 for c in range(k):
                     b[i, c] -= a * b[j, c]
@@ -358,14 +366,15 @@ def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_
     nb = ab.shape[0]
     for p in range(data.size):
         k = kind[p]
+        q = np.uint64(pos[p])  # >= 0 (unsigned: see above _pivot)
         if k == 0:
-            flat[pos[p]] = -data[p]
+            flat[q] = -data[p]
         elif k == 1:
-            E_val[pos[p]] = -data[p]
+            E_val[q] = -data[p]
         elif k == 2:
-            F_val[pos[p]] = -data[p]
+            F_val[q] = -data[p]
         else:
-            gflat[pos[p]] = -data[p]
+            gflat[q] = -data[p]
     ldab = ab.shape[1]
     for i in range(nb):
         flat[i * ldab + kl + ku] += shift
