@@ -210,7 +210,8 @@ def _jacobian_source(family: closures.Family, scheme: str, parallel: bool = Fals
         "import numpy as np",
         "from numba import njit, prange" if parallel else "from numba import njit",
         "from granpde import closures as _c, stencils as _s",
-        "from granpde.jacobian import scatter_parallel as scatter" if parallel else "from granpde.jacobian import scatter",
+        "from granpde.jacobian import scatter_parallel as scatter" if parallel else
+        "from granpde.jacobian import _face_weights, scatter",
         "",
         f"CELL = {table([it[:4] for it in cell] or [[0, 0, 0, -1]])}  # op, i, r, flux",
         f"FACE = {table([it[:4] for it in face] or [[0, 0, -1, 0]])}  # i, r, weight, face kind",
@@ -271,10 +272,90 @@ def _jacobian_source(family: closures.Family, scheme: str, parallel: bool = Fals
     ret = (f"scatter(u, uf[{I_V}], dz, src, rest, blk, data, CELL[:{len(cell)}], cv, divs, FACE[:{len(face)}], fv, weights, "
            f"UPWIND, {_DU_SCHEME[scheme]})")
     L += [f"    return {ret}"]
+    if parallel:
+        fused_ret, unrolled = ret, []
+    else:  # one thread: the scatter unrolled for these tables (the same bits)
+        fused_ret = f"scatter_unrolled(u, uf[{I_V}], dz, src, rest, blk, data, cv, divs, fv, weights)"
+        unrolled = _scatter_source(cell, face, _DU_SCHEME[scheme], nf)
     fused = _fused_source(family, scheme, parallel, sym, cell_lines, cell_vals, face, face_lines, face_vals,
-                          flux_names, weight_names, ret, len(cell))
+                          flux_names, weight_names, fused_ret, len(cell))
+    if fused:
+        fused = unrolled + fused
     # the powers as the rhs's (kernels._rhs_source): rhs_split_jacobian's rhs has the rhs module's bits
     return "\n".join(_fast_powers(L + fused)) + "\n"
+
+
+def _scatter_source(cell, face, du_scheme: int, nf: int) -> list[str]:
+    """Lines of ``scatter_unrolled(u, face_vel, dz, src, rest, blk, data, cv, divs, fv, weights)``: :func:`scatter`
+    for this family's operator tables (``CELL``, ``FACE``, ``UPWIND``, the scheme's ``du_scheme``) with every
+    operator's branch taken here, so that the compiled loops are straight code with constant indices.
+
+    The same operations in the same order as :func:`scatter` on every entry of ``blk`` (the cells' terms cell
+    by cell, then the faces' face by face, each in the tables' order), so the same values to the bit (test).
+    :func:`scatter` reads the tables at run time: a branch per operator and entry, an index check per
+    access (at N = 256 for the plug train 25 us of a 38 us ``rhs_split_jacobian``; docs/benchmarks.md,
+    issue 17 session 8).  Used by ``rhs_split_jacobian`` on one thread; ``jacobian_local`` keeps
+    :func:`scatter` (the reference).
+    """
+    L = ["", "", "@njit(cache=True)",
+         "def scatter_unrolled(u, face_vel, dz, src, rest, blk, data, cv, divs, fv, weights):",
+         '    """jacobian.scatter with this module\'s CELL, FACE, UPWIND and du_scheme unrolled (the same bits)."""',
+         "    n = u.shape[1]",
+         "    blk[:] = 0.0",
+         "    inv, half, inv2 = 1.0 / dz, 0.5 / dz, 1.0 / (dz * dz)",
+         f"    vel = u[{I_V}]",
+         "    for j in range(n):"]
+    body = []
+    for k, (op, i, r, f) in enumerate(it[:4] for it in cell):
+        at = f"blk[j, {i}, {r}, "
+        body.append(f"        val = cv[{k}, j]")
+        if op == OP_LOCAL:
+            body.append(f"        {at}2] += val")
+        elif op == OP_WEIGHT:
+            body.append(f"        {at}2] -= divs[{f}, j] * val")
+        elif op == OP_D2:
+            body += ["        h = val * inv2", f"        {at}3] += h", f"        {at}2] -= 2.0 * h", f"        {at}1] += h"]
+        elif op == OP_D1 or du_scheme == 0:
+            body += ["        h = val * half", f"        {at}3] += h", f"        {at}1] -= h"]
+        elif du_scheme == 1:
+            body += ["        h = val * inv", "        if vel[j] >= 0.0:", f"            {at}2] += h", f"            {at}1] -= h",
+                     "        else:", f"            {at}3] += h", f"            {at}2] -= h"]
+        else:
+            body += ["        h = val * half", "        if vel[j] >= 0.0:", f"            {at}2] += 3.0 * h",
+                     f"            {at}1] -= 4.0 * h", f"            {at}0] += h", "        else:",
+                     f"            {at}2] -= 3.0 * h", f"            {at}3] += 4.0 * h", f"            {at}4] -= h"]
+    L += body or ["        pass"]
+    if face:
+        upwind_rows = sorted({it[1] for it in face if it[3] == FACE_UPWIND})
+        L.append(f"    W = np.empty(({nf}, n, 4))")
+        L += [f"    _face_weights(u[{r}], face_vel, UPWIND[{r}] != 0, W[{r}])" for r in upwind_rows]
+        L += ["    for j in range(n):", "        j1 = (j + 1) % n"]
+        for k, (i, r, w, kind) in enumerate(it[:4] for it in face):
+            L += [f"        alpha, beta = fv[{2 * k}, j], fv[{2 * k + 1}, j]",
+                  f"        wj, wj1 = weights[{w}, j], weights[{w}, j1]" if w >= 0 else "        wj, wj1 = 1.0, 1.0",
+                  "        a, b = -wj * inv, wj1 * inv"]
+            if kind == FACE_CELLS:
+                for q in (1, 2):
+                    L += [f"        c = 0.5 * fv[{2 * k}, (j + {q - 1}) % n]",
+                          f"        blk[j, {i}, {r}, {q + 1}] += a * c", f"        blk[j1, {i}, {r}, {q}] += b * c"]
+            else:
+                L.append("        if alpha != 0.0:")
+                for q in (range(4) if kind == FACE_UPWIND else range(1, 3)):
+                    L += [f"            c = alpha * W[{r}, j, {q}]" if kind == FACE_UPWIND else "            c = alpha * 0.5",
+                          f"            blk[j, {i}, {r}, {q + 1}] += a * c", f"            blk[j1, {i}, {r}, {q}] += b * c"]
+            L += ["        if beta != 0.0:", "            g = beta * inv",
+                  f"            blk[j, {i}, {r}, 3] += a * g", f"            blk[j, {i}, {r}, 2] -= a * g",
+                  f"            blk[j1, {i}, {r}, 2] += b * g", f"            blk[j1, {i}, {r}, 1] -= b * g"]
+    L += ["    flat = blk.reshape(blk.size)",
+          "    for p in range(data.size):",
+          "        data[p] = flat[np.uint64(src[p])]  # (>= 0: unsigned, no negative-index check)",
+          "    out = 0.0",
+          "    for q in range(rest.size):",
+          "        a = abs(flat[np.uint64(rest[q])])",
+          "        if a > out:",
+          "            out = a",
+          "    return out"]
+    return L
 
 
 def _fused_source(family, scheme, parallel, sym, cell_lines, cell_vals, face, face_lines, face_vals, flux_names,

@@ -675,3 +675,51 @@ def test_rhs_and_jacobian_in_one_pass_are_the_two_calls(which):
                                                    np.zeros_like(jac.block), data)
     assert np.array_equal(f, g) and np.array_equal(f_loc, g_loc) and np.array_equal(jac.data, data) and out == out2
     assert np.abs(data).max() > 0 and not np.array_equal(f, f_loc)
+
+
+@pytest.mark.parametrize("which,variant", slow_except([("paper", None), ("plug_train", None), ("paper", "upwind1"),
+                                                       ("paper", "centred"), ("plug_train", "upwind1"),
+                                                       ("plug_train", "centred"), ("plug_train", "cells"),
+                                                       ("plug_train", "faces")],
+                                                      [("paper", None), ("plug_train", None)]))
+def test_unrolled_scatter_is_the_scatter_to_the_bit(which, variant):
+    """rhs_split_jacobian's scatter_unrolled (jacobian._scatter_source: the operator tables' branches taken when the
+    module is generated) gives jacobian.scatter's CSC values, cell blocks and outside magnitude to the bit, on random
+    partials and a velocity of both signs (both upwind branches, the face weights' clips): every advective scheme
+    (du_scheme 0, 1, 2) and face kind (the contact pressure on averaged faces or on the cells)."""
+    from granpde import jacobian
+
+    case = paper_case() if which == "paper" else plug_case(points=24)
+    if variant in ("upwind1", "centred"):
+        case = case.with_overrides({"numerics.scheme": variant})
+    elif variant is not None:
+        case = case.with_overrides({"numerics.contact_pressure": variant})
+    model = GranularFlowPDE(case)
+    jac = SparseJacobian(model, method="analytic")
+    mod = jac.module
+    cell, face, flux_names, weight_names = jacobian._items(model.family, jacobian._Symbols(len(model.family.fields)))
+    assert cell and bool(face) == (which == "plug_train")  # (the paper's family has no flux terms)
+    assert (jacobian.FACE_CELLS in {it[3] for it in face}) == (variant == "cells")
+    rng = np.random.default_rng(3)
+    nf, n = model.initial_data().shape
+    u = model.initial_data() * (1.0 + 0.3 * rng.standard_normal((nf, n)))
+    u[1] = model.case.v0 * (0.3 + np.cos(2 * np.pi * np.arange(n) / n + 0.1))
+    face_vel = 0.5 * (u[1] + np.roll(u[1], -1))
+    assert (face_vel < 0).any() and (face_vel > 0).any()
+    cv = rng.standard_normal((len(cell), n))
+    fv = rng.standard_normal((2 * len(face), n)) * (rng.random((2 * len(face), n)) < 0.8)  # some exact zeros
+    divs = rng.standard_normal((max(len(flux_names), 1), n))
+    weights = 1.0 + rng.standard_normal((max(len(weight_names), 1), n))
+    du = jacobian._DU_SCHEME[model.scheme]
+    rest = np.arange(0, jac.block.size, 7)  # any slots: the largest magnitude among them
+    got = []
+    for fn in ("reference", "unrolled"):
+        blk, data = np.full_like(jac.block, np.nan), np.zeros_like(jac.data)
+        if fn == "reference":
+            out = jacobian.scatter(u, face_vel, model.dz, jac.src, rest, blk, data, mod.CELL[:len(cell)], cv, divs,
+                                   mod.FACE[:len(face)], fv, weights, mod.UPWIND, du)
+        else:
+            out = mod.scatter_unrolled(u, face_vel, model.dz, jac.src, rest, blk, data, cv, divs, fv, weights)
+        got.append((blk, data, out))
+    assert np.array_equal(got[0][0], got[1][0]) and np.array_equal(got[0][1], got[1][1]) and got[0][2] == got[1][2]
+    assert np.abs(got[0][1]).max() > 0
