@@ -366,9 +366,10 @@ def _fused_source(family, scheme, parallel, sym, cell_lines, cell_vals, face, fa
     ``jacobian_local`` in one pass: the partial derivatives are evaluated in the rhs's own loops
     (faces, then cells), from the face values, gradients and derivatives the rhs has just computed
     (the same expressions as ``jacobian_local``'s operator arrays), and LLVM evaluates the powers that
-    both need once.  f is rhs_split's to the bit; the Jacobian's values are jacobian_local's at the
-    states tested, not at every state (LLVM may contract or reorder differently in the two functions:
-    2e-14 at 1 of 40 plug-train states), so the Python reference loop takes both from this function.
+    both need once.  f is rhs_split's and the Jacobian's values are jacobian_local's at the states tested,
+    not at every state: the same lines compile to other last bits in the two functions (2e-14 at 1 of
+    40 plug-train states; with the generated scatter, :func:`_scatter_source`, p's rhs 1.6e-14 at the
+    saturated train), so the Python reference loop takes both from this function.
     Empty (no such function) when the rhs is not the fused one (a kernel the inliner does not handle).
     """
     from .kernels import _fused_body, _inline_pointwise, _NotInlinable, _share_powers
