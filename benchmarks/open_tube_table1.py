@@ -308,8 +308,13 @@ def measure(ds, stations, t_from, window_D=40.0, observe=6.0, at_saturation=Fals
     c = np.asarray(ds["c"].values, dtype=float)
     t = np.asarray(ds["time"].values, dtype=float)
     sel = t >= t_from
-    rms = c[sel].std(axis=0)
     z = np.asarray(ds["z"].values, dtype=float)
+    if not sel.any():  # the run stopped (c_max, a stall) before the window: nothing to measure, no station
+        return {"condition": condition_of(case), "W": case.physics.mass_flow_rate, "points": int(case.domain.points),
+                "length": float(L), "dz_over_D": float((z[1] - z[0]) / case.D), "t_end": t_end,
+                "complete": bool(abs(t_end - case.output.t_end) < 1e-6), "v0": case.v0, "window_empty": True,
+                "saturation_found": False, "stations": []}
+    rms = c[sel].std(axis=0)
     prof = {f"{zz:.2f}": float(rms[int(np.argmin(np.abs(z - zz)))]) for zz in np.arange(0.05, L, 0.05)}
     # where the train saturates: the first z at which the rms of c reaches 0.9 of its plateau (the median over the
     # lower half of the tube); the "saturation" station is 20 D below it (its 40 D window starts there)
@@ -364,6 +369,9 @@ def cmd_measure(a) -> None:
         res[key_of(r)] = r
         print(f"{path}: {r['condition']}, {r['length']:g} m, {r['points']} points (dz = D/{1 / r['dz_over_D']:.1f}), t_end {r['t_end']:g} s, "
               f"complete {r['complete']}")
+        if r.get("window_empty"):
+            print(f"  WARNING: the run stops at t = {r['t_end']:g} s, before t_from = {a.t_from:g} s: no station")
+            continue
         print(f"  feed {r.get('grain_flux_in', math.nan) * 1e3:.4f} g/s in, {r.get('grain_flux_out', math.nan) * 1e3:.4f} out "
               f"(W = {r['W'] * 1e3:.2f}); mean c over the last 5 cm {r['c_exit']:.4f}; air share over the tube "
               f"{r.get('air_share_tube', math.nan):+.2e}")
@@ -538,29 +546,51 @@ def score(pred: dict, meas: dict, runs) -> dict:
     p, m = np.array([r["predicted"] for r in rows]), np.array([r["measured"] for r in rows])
     # the trend: Pearson r of predicted against measured (nan for fewer than 3 runs or a constant predictor)
     corr = float(np.corrcoef(p, m)[0, 1]) if len(rows) > 2 and np.ptp(p) > 0 and np.ptp(m) > 0 else math.nan
-    return {"rows": rows, "missing": missing, "n": len(rows), "within_sigma": sum(r["within_sigma"] for r in rows),
+    return {"rows": rows, "missing": missing, "n": len(rows), "of": len(rows) + len(missing),
+            "within_sigma": sum(r["within_sigma"] for r in rows),
             "mean_abs_error": float(np.mean([abs(r["error"]) for r in rows])) if rows else math.nan, "correlation": corr}
 
 
-def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None, length: float = 1.0) -> dict:
+SAT = "saturation + 20 D"
+
+
+def no_prediction(r: dict, label: str, t_to: float | None = None) -> str | None:
+    """Why the result ``r`` gives no prediction at station ``label`` (None: it gives one): the run stops before
+    ``t_to`` (c_max or a stall inside the declared window), or the station is "saturation + 20 D" and the rms of c
+    has no plateau (``saturation_found`` false: the station is not past a saturated train's growth)."""
+    if t_to is not None and r.get("t_end", math.inf) < t_to - 1e-6:
+        return f"stops at t = {r['t_end']:g} s, before the window's end {t_to:g} s"
+    if label == SAT and r.get("saturation_found") is False:
+        return "no plateau of the rms of c (saturation_found false)"
+    return None
+
+
+def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None, length: float = 1.0,
+            t_to: float | None = None) -> dict:
     """The held-out score of the nonlinear open-tube predictor at every station (label): the model's mean plug
     spacing at the station of the run's condition, over the Table 1 runs not in ``train``; against the constant
     predictor (the mean measured lambda/D of the training runs) and against two constants at the model's own level
     (the mean of its predictions over the held-out runs, and over the training runs): a model that beats the
     second but not the first has only its level right, not the trend across conditions.  ``length``: the tube's
-    (m; session 8's D/40 runs are in a 0.6 m tube)."""
+    (m; session 8's D/40 runs are in a 0.6 m tube).  A condition whose run stops before ``t_to`` (s), or without a
+    plateau at "saturation + 20 D", gives no prediction there (``no_prediction``; listed under ``excluded``): its
+    runs are missing, and ``of`` counts them, so ``within_sigma`` of ``of`` reads them as misses."""
     chosen = pick_results(res, points, length)
     train = tuple(sorted(train))
     held = [run for run in sorted(meas) if run not in train]
     const = float(np.mean([meas[run][0] for run in train]))
     labels = list(dict.fromkeys(s["label"] for r in chosen.values() for s in r["stations"]))
-    out = {"train": list(train), "heldout": held, "constant": const, "length": float(length),
+    out = {"train": list(train), "heldout": held, "constant": const, "length": float(length), "t_to": t_to,
            "grids": {name: {"points": r["points"], "dz_over_D": r["dz_over_D"]} for name, r in sorted(chosen.items())},
            "constant_score": score(dict.fromkeys(held, const), meas, held), "stations": {}}
     for lab in labels:
-        pred, where = {}, {}
+        pred, where, excluded = {}, {}, {}
         for run in meas:
             r = chosen.get(run_condition(run))
+            why = no_prediction(r, lab, t_to) if r else None
+            if why:
+                excluded[r["condition"]] = why
+                continue
             s = next((s for s in r["stations"] if s["label"] == lab), None) if r else None
             if s is not None:
                 pred[run] = s["spacing_over_D"]
@@ -571,7 +601,7 @@ def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None, lengt
         tr = [pred[run] for run in train if run in pred]
         level_train = float(np.mean(tr)) if tr else math.nan
         out["stations"][lab] = {
-            "model": model, "where": where, "constant_score": score(dict.fromkeys(have, const), meas, have),
+            "model": model, "where": where, "excluded": excluded, "constant_score": score(dict.fromkeys(have, const), meas, have),
             "level_heldout": level_held, "level_heldout_score": score(dict.fromkeys(have, level_held), meas, have),
             "level_train": level_train, "level_train_score": score(dict.fromkeys(have, level_train), meas, have),
             "train_score": score(pred, meas, train)}
@@ -581,7 +611,7 @@ def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None, lengt
 def cmd_heldout(a) -> None:
     res = json.loads(Path(a.results).read_text())
     train = tuple(int(x) for x in a.train.split(","))
-    out = heldout(res, table1(), train, a.points, a.length)
+    out = heldout(res, table1(), train, a.points, a.length, a.t_to)
     if a.json:
         print(json.dumps(out))
         return
@@ -596,8 +626,13 @@ def cmd_heldout(a) -> None:
         print(f"{lab}: " + "; ".join(f"run {r['run']} {r['predicted']:.2f} vs {r['measured']:.1f} +- {r['sigma']:.1f} "
                                      f"({r['error']:+.2f} D, {'yes' if r['within_sigma'] else 'no'})" for r in m["rows"])
               + (f"; missing {m['missing']}" if m["missing"] else ""))
+        for name, why in st["excluded"].items():
+            print(f"  no prediction from {name}: {why}")
         w = sorted({(v["t_from"], v["t_to"]) for v in st["where"].values()})
         c = st["constant_score"]
+        if m["missing"]:
+            print(f"  counting the {len(m['missing'])} missing runs as misses: {m['within_sigma']} of {m['of']} within +-sigma; "
+                  f"mean |error| over the {m['n']} with a prediction")
         print(f"  model: {m['within_sigma']} of {m['n']} within +-sigma, mean |error| {m['mean_abs_error']:.2f} D, "
               f"correlation with the measured {m['correlation']:+.2f}; "
               f"constant {out['constant']:.2f} D on the same runs: {c['within_sigma']} of {c['n']}, {c['mean_abs_error']:.2f} D; "
@@ -669,6 +704,8 @@ def main(argv=None) -> None:
     ho.add_argument("--train", default=",".join(map(str, TRAIN)), help="training runs (the fit's), comma-separated")
     ho.add_argument("--points", type=int, help="use the results on this grid (default: the finest per condition)")
     ho.add_argument("--length", type=float, default=1.0, help="the tube's length, m (default 1: the experiments')")
+    ho.add_argument("--t-to", type=float, help="the declared window's end, s: a run that stops before it gives no "
+                    "prediction (c_max or a stall inside the window); missing runs are also counted as misses")
     ho.add_argument("--json", action="store_true")
     gr = sub.add_parser("grids")
     gr.add_argument("results", nargs="+")

@@ -506,6 +506,15 @@ def test_open_tube_table1_heldout_on_a_tiny_results_file(tmp_path, capsys):
     assert "0.6 m tube" in out and "model: 1 of 2 within +-sigma, mean |error| 1.70 D" in out
     ot.main(["heldout", str(f), "--json"])
     assert json.loads(capsys.readouterr().out)["stations"] == {}
+    # run 10 stopped at 30 s: with the window ending at 36 s it gives no prediction, and the five missing runs
+    # (4, 5, 7, 9, 10) are counted as misses: 1 of 6 (run 2), the mean |error| over run 2 alone
+    res["run10_6667"]["t_end"] = 30.0
+    f.write_text(json.dumps({k + "_L0.6": {**r, "length": 0.6} for k, r in res.items()}))
+    ot.main(["heldout", str(f), "--length", "0.6", "--t-to", "36"])
+    out = capsys.readouterr().out
+    assert "no prediction from run10: stops at t = 30 s, before the window's end 36 s" in out
+    assert "counting the 5 missing runs as misses: 1 of 6 within +-sigma" in out
+    assert "model: 1 of 1 within +-sigma, mean |error| 0.90 D" in out
     ot.main(["grids", str(f)])
     assert capsys.readouterr().out.splitlines() == [
         "run01 (saturation + 20 D): D/20 0.6 m, t 25-40 s: z 0.300 m, 8.00 D",

@@ -231,6 +231,41 @@ def test_heldout_reads_the_tube_of_the_given_length():
     assert m["n"] == 6 and m["within_sigma"] == 4 and m["mean_abs_error"] == pytest.approx(8 / 6)
 
 
+def test_heldout_gives_no_prediction_without_a_plateau_or_a_whole_window():
+    """Session 8's splits: run04 without a plateau (no prediction at "saturation + 20 D", one at 0.25 L), run10 stopped
+    at 30 s (no prediction anywhere when the window ends at 36 s; one without ``t_to``, as before).  Held out 2,4,5,7,
+    9,10 (train 1,3,6,8): at sat + 20 D rows 2 (-0.5, within 1.0), 5 (+4.0, within 5.0), 7 (+1.5, not), 9 (+0.5,
+    within 0.5): 3 within of 4 with a prediction, 3 of 6 counting runs 4 and 10 as misses, mean |error| 6.5/4 D."""
+    res = _results(MODEL)
+    for r in res.values():
+        r["stations"].append({**r["stations"][0], "label": "z = 0.25 L", "spacing_over_D": r["stations"][0]["spacing_over_D"] + 1.0})
+        r["t_end"] = 30.0 if r["condition"] == "run10" else 36.0
+        r["saturation_found"] = r["condition"] != "run04"
+    out = ot.heldout(res, MEAS, t_to=36.0)
+    st = out["stations"]["saturation + 20 D"]
+    m = st["model"]
+    assert [r["run"] for r in m["rows"]] == [2, 5, 7, 9] and m["missing"] == [4, 10]
+    assert m["within_sigma"] == 3 and m["n"] == 4 and m["of"] == 6 and m["mean_abs_error"] == pytest.approx(6.5 / 4)
+    assert set(st["excluded"]) == {"run04", "run10"} and "saturation_found" in st["excluded"]["run04"]
+    assert st["excluded"]["run10"].startswith("stops at t = 30 s")
+    assert st["constant_score"]["n"] == 4  # the training mean (7.0 D) on the same four runs: -2.0, +1.0 (within), +3.0, -1.5
+    assert st["constant_score"]["within_sigma"] == 1 and st["constant_score"]["mean_abs_error"] == pytest.approx(7.5 / 4)
+    q = out["stations"]["z = 0.25 L"]  # the plateau rule is the sat + 20 D station's only: run 4 is predicted here
+    assert [r["run"] for r in q["model"]["rows"]] == [2, 4, 5, 7, 9] and set(q["excluded"]) == {"run10"}
+    assert q["model"]["rows"][1]["error"] == pytest.approx(2.5)  # 5.5 against 3.0
+    m = ot.heldout(res, MEAS)["stations"]["saturation + 20 D"]["model"]  # no t_to: run 10 is predicted (0.0 D)
+    assert m["missing"] == [4] and m["within_sigma"] == 4 and m["of"] == 6 and m["mean_abs_error"] == pytest.approx(6.5 / 5)
+
+
+def test_measure_of_a_run_that_stops_before_the_window_has_no_station():
+    case, ds = synthetic(t_end=4.0)
+    r = ot.measure(ds, [0.5], t_from=5.0, at_saturation=True)
+    assert r["window_empty"] is True and r["saturation_found"] is False and r["stations"] == [] and r["t_end"] == 4.0
+    assert ot.no_prediction(r, "saturation + 20 D", 36.0).startswith("stops at t = 4 s")
+    out = ot.heldout({ot.key_of(r): r}, MEAS)  # no station, no prediction, whatever t_to
+    assert out["stations"] == {}
+
+
 def test_grids_puts_one_station_of_every_grid_and_tube_side_by_side(tmp_path, capsys):
     def entry(points, length, lam, z, t_from, extra=()):
         sts = [{"label": "saturation + 20 D", "z": z, "t_from": t_from, "t_to": t_from + 15, "spacing_over_D": lam},
