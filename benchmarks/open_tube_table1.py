@@ -558,6 +558,8 @@ def no_prediction(r: dict, label: str, t_to: float | None = None) -> str | None:
     """Why the result ``r`` gives no prediction at station ``label`` (None: it gives one): the run stops before
     ``t_to`` (c_max or a stall inside the declared window), or the station is "saturation + 20 D" and the rms of c
     has no plateau (``saturation_found`` false: the station is not past a saturated train's growth)."""
+    if r.get("window_empty"):
+        return f"stops at t = {r['t_end']:g} s, before the measuring window"
     if t_to is not None and r.get("t_end", math.inf) < t_to - 1e-6:
         return f"stops at t = {r['t_end']:g} s, before the window's end {t_to:g} s"
     if label == SAT and r.get("saturation_found") is False:
@@ -579,7 +581,9 @@ def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None, lengt
     train = tuple(sorted(train))
     held = [run for run in sorted(meas) if run not in train]
     const = float(np.mean([meas[run][0] for run in train]))
-    labels = list(dict.fromkeys(s["label"] for r in chosen.values() for s in r["stations"]))
+    # the score's station is always scored when there are results (a split whose every run stops before the window
+    # has no station anywhere: it scores 0 of its held-out runs, not nothing)
+    labels = list(dict.fromkeys([*(s["label"] for r in chosen.values() for s in r["stations"]), *([SAT] if chosen else [])]))
     out = {"train": list(train), "heldout": held, "constant": const, "length": float(length), "t_to": t_to,
            "grids": {name: {"points": r["points"], "dz_over_D": r["dz_over_D"]} for name, r in sorted(chosen.items())},
            "constant_score": score(dict.fromkeys(held, const), meas, held), "stations": {}}

@@ -262,8 +262,11 @@ def test_measure_of_a_run_that_stops_before_the_window_has_no_station():
     r = ot.measure(ds, [0.5], t_from=5.0, at_saturation=True)
     assert r["window_empty"] is True and r["saturation_found"] is False and r["stations"] == [] and r["t_end"] == 4.0
     assert ot.no_prediction(r, "saturation + 20 D", 36.0).startswith("stops at t = 4 s")
-    out = ot.heldout({ot.key_of(r): r}, MEAS)  # no station, no prediction, whatever t_to
-    assert out["stations"] == {}
+    # no station, no prediction, whatever t_to; the score's station is still scored: 0 of the six held-out runs
+    st = ot.heldout({ot.key_of(r): r}, MEAS)["stations"]["saturation + 20 D"]
+    assert st["model"]["n"] == 0 and st["model"]["of"] == 6 and st["model"]["missing"] == [2, 4, 5, 7, 9, 10]
+    assert st["excluded"] == {"run01": "stops at t = 4 s, before the measuring window"}
+    assert ot.heldout({}, MEAS)["stations"] == {}  # no results at all: nothing to score
 
 
 def test_grids_puts_one_station_of_every_grid_and_tube_side_by_side(tmp_path, capsys):
