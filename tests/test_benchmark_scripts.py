@@ -583,11 +583,12 @@ def thread_sweeps(monkeypatch):
     from distributed import Client
 
     import granpde.sweep
+    from granpde.sweep.engine import LOCAL_ONLY
 
     # one thread: once (16:37 UTC, session 6; not reproduced in two reruns on empty caches) two runs at once in
     # one process met CPython 3.11's "SystemError: AST constructor recursion depth mismatch" (worker processes
     # do not share an interpreter)
-    client = Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None)
+    client = Client(processes=False, n_workers=1, threads_per_worker=1, **LOCAL_ONLY)
     real = granpde.sweep.run_sweep
     seen = []
 

@@ -20,6 +20,7 @@ from granpde import linear, load_case
 from granpde.cli import main
 from granpde.parameters import CaseError
 from granpde.sweep import linear_sweep, parse_sweep, read_records, run_hash, run_sweep
+from granpde.sweep.engine import LOCAL_ONLY, open_client
 
 from .conftest import CASES
 from .test_cf import tables  # noqa: F401  (a fixture: the CF checkers' tables)
@@ -156,9 +157,57 @@ def test_linear_sweep_of_the_resistive_paper_model_is_stable():
 def thread_client():
     from distributed import Client
 
-    client = Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None)  # two runs at once
+    client = Client(processes=False, n_workers=1, threads_per_worker=2, **LOCAL_ONLY)  # two runs at once
     yield client
     client.close()
+
+
+def _listening(procs) -> set:
+    """(address, port) of every listening TCP socket of these psutil processes."""
+    import psutil
+
+    out = set()
+    for q in procs:
+        conns = q.net_connections(kind="tcp") if hasattr(q, "net_connections") else q.connections(kind="tcp")
+        out |= {(c.laddr.ip, c.laddr.port) for c in conns if c.status == psutil.CONN_LISTEN}
+    return out
+
+
+def test_an_in_process_cluster_listens_on_localhost_only():
+    """``LOCAL_ONLY``: an in-process cluster's scheduler and worker HTTP servers on ephemeral ports of 127.0.0.1
+    (distributed's defaults bind 0.0.0.0 and ::, the scheduler's on the fixed port 8787)."""
+    import psutil
+    from distributed import Client
+
+    me = psutil.Process()
+    before = _listening([me])
+    client = Client(processes=False, n_workers=1, threads_per_worker=1, **LOCAL_ONLY)
+    try:
+        assert client.submit(abs, -2).result() == 2
+        new = _listening([me]) - before
+    finally:
+        client.close()
+    assert len(new) >= 2 and {ip for ip, _ in new} == {"127.0.0.1"}, new
+    assert 8787 not in {port for _, port in new}
+
+
+@pytest.mark.slow  # a worker process starts (~3 s)
+def test_the_sweeps_local_cluster_listens_on_localhost_only():
+    """The sweep's default cluster (``open_client``): scheduler, nanny and worker on 127.0.0.1 only, no fixed port."""
+    import psutil
+
+    me = psutil.Process()
+    before, old = _listening([me]), {p.pid for p in me.children(recursive=True)}
+    client, cluster = open_client(workers=1)
+    try:
+        assert client.submit(abs, -2).result() == 2
+        children = [p for p in me.children(recursive=True) if p.pid not in old]
+        new = (_listening([me]) - before) | _listening(children)
+    finally:
+        client.close()
+        cluster.close()
+    assert children and len(new) >= 4 and {ip for ip, _ in new} == {"127.0.0.1"}, new
+    assert 8787 not in {port for _, port in new}
 
 
 @pytest.mark.slow  # ~50 s of CPU on a cold cache
@@ -525,7 +574,7 @@ def test_dask_jobqueue_slurm_job_script():
     cluster = SLURMCluster(cores=4, processes=4, memory="8GB", walltime="02:00:00", queue="normal",
                            job_extra_directives=["--account=granular"],
                            job_script_prologue=["export GRANPDE_CACHE_DIR=$HOME/.cache/granpde"],
-                           scheduler_options={"host": "127.0.0.1", "dashboard_address": None}, worker_extra_args=["--nthreads", "1"])
+                           scheduler_options={"host": "127.0.0.1", "dashboard_address": "127.0.0.1:0", "dashboard": False}, worker_extra_args=["--nthreads", "1"])
     try:
         script = cluster.job_script()
     finally:

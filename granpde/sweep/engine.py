@@ -190,6 +190,14 @@ def run_task(payload: dict) -> dict:
 
 
 # ------------------------------------------------------------------ clients
+#: a cluster's HTTP servers (health and metrics routes; no dashboard) on ephemeral ports of 127.0.0.1.  Left to
+#: distributed, the scheduler's takes the fixed port 8787 (a second sweep on the machine then warns and moves),
+#: and an in-process cluster's bind every address of the machine (0.0.0.0, ::).  For ``LocalCluster`` and
+#: ``Client(processes=False, ...)``.
+LOCAL_ONLY = {"dashboard_address": "127.0.0.1:0", "worker_dashboard_address": "127.0.0.1:0",
+              "scheduler_kwargs": {"dashboard": False}}
+
+
 def open_client(scheduler: str | None = None, workers: int | None = None, retries: int = 2):
     """A dask client and the cluster it started (None for an existing scheduler).
 
@@ -224,7 +232,7 @@ def open_client(scheduler: str | None = None, workers: int | None = None, retrie
     with dask.config.set({"distributed.scheduler.allowed-failures": retries,
                           "distributed.scheduler.worker-saturation": 1.0}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None, scheduler_port=0, silence_logs=40)
+                               scheduler_port=0, silence_logs=40, **LOCAL_ONLY)
     return Client(cluster), cluster
 
 
