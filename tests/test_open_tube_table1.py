@@ -295,6 +295,27 @@ def test_grids_puts_one_station_of_every_grid_and_tube_side_by_side(tmp_path, ca
     assert lines[1].startswith("run06 (saturation + 20 D): D/40 0.6 m") and len(lines) == 2
 
 
+def test_heldout_of_the_shipped_d40_results_gives_the_score_docs_quote():
+    """docs/plugs.md (session 8) and the README quote `heldout --length 0.6` on the shipped D/40 results (0.6 m
+    tube, t = 21-36 s, run 4's conditions missing) and `grids` on them with the D/10 and D/20 ones."""
+    res = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_d40.json").read_text())
+    assert ot.heldout(res, ot.table1())["grids"] == {}  # nothing in the 1 m tube
+    out = ot.heldout(res, ot.table1(), length=0.6)
+    assert set(out["grids"]) == set(ot.CONDITIONS) - {"run04"} and {g["points"] for g in out["grids"].values()} == {8000}
+    st = out["stations"]["saturation + 20 D"]
+    m = st["model"]
+    assert m["missing"] == [4] and m["within_sigma"] == 3 and m["n"] == 5
+    assert round(m["mean_abs_error"], 2) == 1.44 and round(m["correlation"], 2) == 0.19
+    assert [round(r["error"], 2) for r in m["rows"]] == [-0.46, 0.83, 3.98, -1.53, 0.41]
+    assert st["level_heldout_score"]["within_sigma"] == 4 and round(st["level_heldout"], 2) == 7.89
+    assert round(st["level_heldout_score"]["mean_abs_error"], 2) == 1.46 and round(st["constant_score"]["mean_abs_error"], 2) == 1.67
+    assert {(w["t_from"], w["t_to"]) for w in st["where"].values()} == {(21.0, 36.0)}
+    same = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_t21_36.json").read_text())
+    g = ot.grids({**same, **res})
+    assert [(q["per_D"], round(q["spacing_over_D"], 2)) for q in g["run06"]] == [(10, 6.8), (20, 7.35), (40, 7.98)]
+    assert [q["length"] for q in g["run08"]] == [1.0, 0.6] and all(q["t_from"] == 21.0 for v in g.values() for q in v)
+
+
 def test_heldout_of_the_shipped_d20_results_gives_the_score_docs_quote():
     """docs/plugs.md (session 7) and the README quote `heldout` on the shipped D/20 results."""
     res = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_d20.json").read_text())
