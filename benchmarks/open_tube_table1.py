@@ -9,7 +9,7 @@ Usage::
 
     python benchmarks/open_tube_table1.py linear [-o JSON]            # open-tube predictor, temporal fastest mode
     python benchmarks/open_tube_table1.py measure RUN.nc [RUN.nc ...] [--stations 0.25 0.5 0.75] [--t-from T]
-        [--t-to T] [--window W] [--observe S] [--at-saturation] [-o JSON]                          # stations: spacing, celerity, lengths, shares
+        [--t-to T] [--window W] [--observe S] [--at-saturation] [--plateau Z0 Z1] [-o JSON]                          # stations: spacing, celerity, lengths, shares
     python benchmarks/open_tube_table1.py table RESULTS.json [--linear JSON] [--periodic DIR]   # the comparison
     python benchmarks/open_tube_table1.py resolution RESULTS.json [MORE.json ...]  # two grids at one condition
     python benchmarks/open_tube_table1.py heldout RESULTS.json [--train 1,3,6,8] [--points N] [--length L] [--json]
@@ -287,20 +287,21 @@ def case_of(ds):
     return Case(json.loads(ds.attrs["case_json"]), text=ds.attrs.get("case_text", ""), name=ds.attrs.get("case_name", "case"))
 
 
-def measure_file(path, stations, t_from, window_D, observe, t_to=None, at_saturation=False) -> dict:
+def measure_file(path, stations, t_from, window_D, observe, t_to=None, at_saturation=False, plateau=None) -> dict:
     from granpde.io import open_run
 
     ds = open_run(path)
     if t_to is not None:
         ds = ds.sel(time=slice(None, t_to + 1e-9))
-    out = measure(ds, stations, t_from, window_D, observe, at_saturation)
+    out = measure(ds, stations, t_from, window_D, observe, at_saturation, plateau)
     out["file"] = str(path)
     return out
 
 
-def measure(ds, stations, t_from, window_D=40.0, observe=6.0, at_saturation=False) -> dict:
+def measure(ds, stations, t_from, window_D=40.0, observe=6.0, at_saturation=False, plateau=None) -> dict:
     """The station statistics of one run Dataset (stations as fractions of the length; ``at_saturation``: one
-    more, 20 D below the first z where the rms of c reaches 0.9 of its plateau)."""
+    more, 20 D below the first z where the rms of c reaches 0.9 of its plateau; ``plateau``: the z range (m) whose
+    median rms is the plateau, default the lower half of the tube)."""
     case = case_of(ds)
     L = case.length
     t_end = float(ds["time"].values[-1])
@@ -318,13 +319,15 @@ def measure(ds, stations, t_from, window_D=40.0, observe=6.0, at_saturation=Fals
     prof = {f"{zz:.2f}": float(rms[int(np.argmin(np.abs(z - zz)))]) for zz in np.arange(0.05, L, 0.05)}
     # where the train saturates: the first z at which the rms of c reaches 0.9 of its plateau (the median over the
     # lower half of the tube); the "saturation" station is 20 D below it (its 40 D window starts there)
-    plateau = float(np.median(rms[z >= 0.5 * L]))
+    zp = (0.5 * L, L) if plateau is None else (float(plateau[0]), float(plateau[1]))
+    lower = (z >= zp[0]) & (z <= zp[1])
+    plateau = float(np.median(rms[lower]))
     z_sat = float(z[int(np.argmax(rms >= 0.9 * plateau))])
     # a train that grows from the inlet to a saturated amplitude has a plateau: an rms over the lower half that is
     # nearly uniform and well above the inlet's.  A standing or unfilled pattern has none, and "saturation + 20 D"
     # is then not a station past a saturated train's growth.
     inlet = float(np.median(rms[z <= 0.1 * L]))
-    lo, hi = np.percentile(rms[z >= 0.5 * L], [10, 90])
+    lo, hi = np.percentile(rms[lower], [10, 90])
     spread = float((hi - lo) / plateau) if plateau > 0 else math.inf
     found = bool(plateau > 2.0 * inlet and spread < 0.5)
     labels = [f"z = {x:g} L" for x in stations] + (["saturation + 20 D"] if at_saturation else [])
@@ -349,6 +352,7 @@ def measure(ds, stations, t_from, window_D=40.0, observe=6.0, at_saturation=Fals
         "v0": case.v0,
         "rms_c_along_tube": prof,
         "rms_plateau": plateau,
+        "plateau_z": list(zp),
         "rms_inlet": inlet,
         "rms_plateau_spread": spread,
         "saturation_found": found,
@@ -365,7 +369,7 @@ def key_of(r: dict) -> str:
 def cmd_measure(a) -> None:
     res = {}
     for path in a.runs:
-        r = measure_file(path, a.stations, a.t_from, a.window, a.observe, a.t_to, a.at_saturation)
+        r = measure_file(path, a.stations, a.t_from, a.window, a.observe, a.t_to, a.at_saturation, a.plateau)
         res[key_of(r)] = r
         print(f"{path}: {r['condition']}, {r['length']:g} m, {r['points']} points (dz = D/{1 / r['dz_over_D']:.1f}), t_end {r['t_end']:g} s, "
               f"complete {r['complete']}")
@@ -696,6 +700,8 @@ def main(argv=None) -> None:
     me.add_argument("--append", action="store_true", help="add to an existing JSON")
     me.add_argument("--at-saturation", action="store_true",
                     help="one more station, 20 D below where the rms of c reaches 0.9 of its plateau")
+    me.add_argument("--plateau", type=float, nargs=2, metavar=("Z0", "Z1"),
+                    help="the z range (m) whose median rms is the plateau (default: the lower half of the tube)")
     ta = sub.add_parser("table")
     ta.add_argument("results")
     ta.add_argument("--linear")

@@ -76,6 +76,32 @@ def test_saturation_station_only_past_a_growth_along_the_tube():
     assert p["saturation_found"] is False
 
 
+def test_saturation_plateau_over_a_given_z_range():
+    """A train growing linearly to z = 0.6 m in the 1 m tube: the default plateau (the median rms over 0.5-1 m) is
+    the full amplitude, so it saturates at 0.9 x 0.6 = 0.54 m; over 0.3-0.6 m (a 0.6 m tube's lower half) the
+    median is 0.75 of it and the train "saturates" at 0.9 x 0.75 x 0.6 = 0.405 m."""
+    case, ds = synthetic()
+    env = np.minimum(1.0, ds["z"].values / 0.6)
+    grown = ds.assign(c=0.6 + (ds["c"] - 0.6) * env[None, :])
+    full = ot.measure(grown, [0.5], t_from=2.0, at_saturation=True)
+    part = ot.measure(grown, [0.5], t_from=2.0, at_saturation=True, plateau=(0.3, 0.6))
+    assert full["plateau_z"] == [0.5, 1.0] and part["plateau_z"] == [0.3, 0.6]
+    assert full["z_saturation"] == pytest.approx(0.54, abs=0.005) and part["z_saturation"] == pytest.approx(0.405, abs=0.005)
+    assert part["rms_plateau"] == pytest.approx(0.75 * full["rms_plateau"], rel=0.02)
+    assert part["stations"][-1]["z"] == pytest.approx(0.405 + 20 * case.D, abs=0.005)
+    assert part["rms_plateau_spread"] == pytest.approx(0.4 / 0.75, abs=0.02)  # 10-90 %: 0.55..0.95 over 0.75
+
+
+def test_measure_cli_passes_the_plateau_range(tmp_path, capsys):
+    case, ds = synthetic(points=400, t_end=6.0, dt=0.05)
+    env = np.minimum(1.0, ds["z"].values / 0.6)
+    f, out = tmp_path / "grown.nc", tmp_path / "m.json"
+    ds.assign(c=0.6 + (ds["c"] - 0.6) * env[None, :]).to_netcdf(f)
+    ot.main(["measure", str(f), "--stations", "0.5", "--t-from", "2", "--at-saturation", "--plateau", "0.3", "0.6", "-o", str(out)])
+    r = next(iter(json.loads(out.read_text()).values()))
+    assert r["plateau_z"] == [0.3, 0.6] and r["z_saturation"] == pytest.approx(0.405, abs=0.01)  # 0.54 without it
+
+
 def test_window_plugs_drops_plugs_cut_by_the_window_edges():
     x = np.array([1, 1, 0, 0, 1, 1, 1, 0, 0, 1, 0, 0, 1], float)
     wp = ot.window_plugs(x, 1.0)
@@ -310,6 +336,13 @@ def test_heldout_of_the_shipped_d40_results_gives_the_score_docs_quote():
     assert st["level_heldout_score"]["within_sigma"] == 4 and round(st["level_heldout"], 2) == 7.89
     assert round(st["level_heldout_score"]["mean_abs_error"], 2) == 1.46 and round(st["constant_score"]["mean_abs_error"], 2) == 1.67
     assert {(w["t_from"], w["t_to"]) for w in st["where"].values()} == {(21.0, 36.0)}
+    # the sensitivity docs quote: the plateau over 0.45-0.55 m (D/40), a 0.6 m tube's range on the D/20 1 m files
+    chk = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_plateau_checks.json").read_text())
+    m = ot.heldout(chk, ot.table1(), length=0.6)["stations"]["saturation + 20 D"]["model"]
+    assert m["within_sigma"] == 4 and m["n"] == 5 and round(m["mean_abs_error"], 2) == 1.50 and round(m["rows"][3]["error"], 2) == -1.48
+    assert {r["plateau_z"][0] for r in chk.values()} == {0.45, 0.3}
+    m = ot.heldout(chk, ot.table1())["stations"]["saturation + 20 D"]["model"]
+    assert m["within_sigma"] == 3 and m["n"] == 6 and round(m["mean_abs_error"], 2) == 2.01
     same = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_t21_36.json").read_text())
     g = ot.grids({**same, **res})
     assert [(q["per_D"], round(q["spacing_over_D"], 2)) for q in g["run06"]] == [(10, 6.8), (20, 7.35), (40, 7.98)]
