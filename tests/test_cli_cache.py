@@ -111,12 +111,14 @@ def test_clear_removes_all_of_granpdes_files_and_only_those(cache, capsys):
     assert _generate(2).exists()
 
 
-def test_text_report_and_a_negative_age_refused(cache, capsys):
+def test_text_report_and_bad_options_refused(cache, capsys):
     assert main(["cache"]) == 0
     out = capsys.readouterr().out
     assert "2 generated modules (test_cache 2)" in out and "1 memo files" in out
     assert main(["cache", "clear", "--older-than", "-1"]) == 2
     assert "--older-than" in capsys.readouterr().err
+    assert main(["cache", "--dry-run"]) == 2
+    assert "--dry-run" in capsys.readouterr().err
 
 
 def test_module_names_of_every_generator():

@@ -154,6 +154,8 @@ def _summary(inv: dict) -> dict:
 
 
 def cmd_cache(args) -> int:
+    if args.dry_run and args.action != "clear":
+        raise CaseError("--dry-run: only with `granpde cache clear` (info removes nothing)")
     if args.older_than is not None and not (args.older_than >= 0):
         raise CaseError(f"--older-than: must be a number of days >= 0, got {args.older_than}")
     inv = inventory(older_than_days=args.older_than)
