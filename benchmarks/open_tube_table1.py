@@ -631,6 +631,11 @@ def cmd_heldout(a) -> None:
           f"+-sigma, mean |error| {cs['mean_abs_error']:.2f} D")
     for lab, st in out["stations"].items():
         m = st["model"]
+        if m["n"] == 0:
+            print(f"{lab}: no prediction at any held-out run; 0 of {m['of']} within +-sigma")
+            for name, why in st["excluded"].items():
+                print(f"  no prediction from {name}: {why}")
+            continue
         print(f"{lab}: " + "; ".join(f"run {r['run']} {r['predicted']:.2f} vs {r['measured']:.1f} +- {r['sigma']:.1f} "
                                      f"({r['error']:+.2f} D, {'yes' if r['within_sigma'] else 'no'})" for r in m["rows"])
               + (f"; missing {m['missing']}" if m["missing"] else ""))
@@ -666,10 +671,18 @@ def grids(res: dict, label: str = "saturation + 20 D") -> dict:
         out.setdefault(r["condition"], []).append(
             {"per_D": round(1.0 / r["dz_over_D"]), "points": r["points"], "length": r["length"], "z": s["z"],
              "t_from": s["t_from"], "t_to": s["t_to"], "spacing_over_D": s["spacing_over_D"],
-             "z_saturation": r.get("z_saturation")})
+             "z_saturation": r.get("z_saturation"), "plateau_z": _plateau_if_not_default(r)})
     for rows in out.values():
         rows.sort(key=lambda q: (q["per_D"], q["length"], q["t_from"]))
     return {name: out[name] for name in CONDITIONS if name in out}
+
+
+def _plateau_if_not_default(r: dict) -> list[float] | None:
+    """The z range (m) of the result's plateau when ``measure --plateau`` moved it from the lower half of the tube."""
+    zp = r.get("plateau_z")
+    if zp is None or (abs(zp[0] - 0.5 * r["length"]) < 1e-9 and abs(zp[1] - r["length"]) < 1e-9):
+        return None
+    return [float(zp[0]), float(zp[1])]
 
 
 def cmd_grids(a) -> None:
@@ -678,7 +691,9 @@ def cmd_grids(a) -> None:
         res.update({f"{f}:{k}": v for k, v in json.loads(Path(f).read_text()).items()})
     for name, rows in grids(res, a.label).items():
         print(f"{name} ({a.label}): " + " | ".join(
-            f"D/{q['per_D']} {q['length']:g} m, t {q['t_from']:g}-{q['t_to']:g} s: z {q['z']:.3f} m, {q['spacing_over_D']:.2f} D"
+            f"D/{q['per_D']} {q['length']:g} m, t {q['t_from']:g}-{q['t_to']:g} s"
+            + (f", plateau {q['plateau_z'][0]:g}-{q['plateau_z'][1]:g} m" if q["plateau_z"] else "")
+            + f": z {q['z']:.3f} m, {q['spacing_over_D']:.2f} D"
             for q in rows))
 
 

@@ -319,6 +319,29 @@ def test_grids_puts_one_station_of_every_grid_and_tube_side_by_side(tmp_path, ca
     assert lines[0] == ("run01 (saturation + 20 D): D/10 1 m, t 25-40 s: z 0.262 m, 7.67 D | D/20 1 m, t 25-40 s: z 0.296 m, "
                         "8.07 D | D/40 0.6 m, t 21-36 s: z 0.310 m, 8.50 D")
     assert lines[1].startswith("run06 (saturation + 20 D): D/40 0.6 m") and len(lines) == 2
+    # a plateau moved by `measure --plateau` is shown (the default, the tube's lower half, is not)
+    b["run01_8000_L0.6"]["plateau_z"] = [0.45, 0.55]
+    a["run01_3333"]["plateau_z"] = [0.5, 1.0]
+    fa.write_text(json.dumps(a))
+    fb.write_text(json.dumps(b))
+    ot.main(["grids", str(fa), str(fb)])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == ("run01 (saturation + 20 D): D/10 1 m, t 25-40 s: z 0.262 m, 7.67 D | D/20 1 m, t 25-40 s: z 0.296 m, "
+                        "8.07 D | D/40 0.6 m, t 21-36 s, plateau 0.45-0.55 m: z 0.310 m, 8.50 D")
+
+
+def test_heldout_without_any_prediction_prints_the_misses_not_nan(tmp_path, capsys):
+    """A split whose every run stops before the window (session 8's 1,5,7,8): the station's line says so and counts
+    the six held-out runs as misses; no "nan" anywhere in what is printed."""
+    case, ds = synthetic(t_end=4.0)
+    r = ot.measure(ds, [0.5], t_from=5.0, at_saturation=True)
+    f = tmp_path / "r.json"
+    f.write_text(json.dumps({ot.key_of(r): r}))
+    ot.main(["heldout", str(f)])
+    out = capsys.readouterr().out
+    assert "nan" not in out.lower()
+    assert "saturation + 20 D: no prediction at any held-out run; 0 of 6 within +-sigma" in out
+    assert "no prediction from run01: stops at t = 4 s, before the measuring window" in out
 
 
 def test_heldout_of_the_shipped_d40_results_gives_the_score_docs_quote():
