@@ -49,9 +49,9 @@ from .case import Case
 from .closures import K_FORCE
 from .io import NetCDFWriter, dataset_from_arrays, global_attributes, utc_stamp
 from .model import GranularFlowPDE
-from .parameters import CaseError
+from .parameters import CaseError, coerce
 from .solvers import SOLVERS, NonPhysicalState, control, make_solver
-from .solvers.checks import check_state
+from .solvers.checks import StalledRun, check_state, front_summary, state_summary
 
 __all__ = ["simulate", "resume", "warm_up", "kernels_cached", "RunStopped", "StateRecorder", "SignalGuard", "Progress", "preflight",
            "Estimate", "EXIT_STATUS", "find_run"]
@@ -352,7 +352,11 @@ class StateRecorder(TrackerBase):
             self.problem = problem
             raise StopIteration(problem)
         self.store(t, data)
-        control.poll(t)
+        try:
+            control.poll(t)
+        except control.Stalled as err:  # the state just stored says where the solution is hard
+            raise StalledRun(f"{err}; the sharpest front: {front_summary(self.model, data)}; "
+                             f"{state_summary(self.model, data)}", t, np.array(data, copy=True)) from None
 
     def store(self, t: float, data: np.ndarray) -> None:
         self.times.append(float(t))
@@ -390,8 +394,11 @@ def outcome(ctl: control.RunControl, recorder: StateRecorder, controller, error:
     """
     if ctl.stop is not None:
         return "interrupted", f"interrupted by {ctl.stop}"
-    if isinstance(error, NonPhysicalState):
+    if isinstance(error, NonPhysicalState):  # and StalledRun: the state reached is stored
         return "stopped", str(error)
+    if isinstance(error, control.Stalled):  # a solver that does not hand over its state: the last output's is kept
+        t_last = recorder.times[-1] if recorder.times else t_start
+        return "stopped", f"{error} (the last stored state is at t = {t_last:.6g} s)"
     if isinstance(error, KeyboardInterrupt):  # a SIGINT not delivered through the guard
         return "interrupted", "interrupted by SIGINT"
     if error is not None:
@@ -511,7 +518,8 @@ def simulate(case, output=None, overwrite: bool = False, progress=False, initial
     report = progress or None
     if report is not None:
         report.set_span(t_start, case.output.t_end)
-    ctl = control.RunControl(progress=report.update if report is not None else None)
+    ctl = control.RunControl(progress=report.update if report is not None else None,
+                             stall_rate=case.solver.stall_rate, stall_window=case.solver.stall_window)
     with control.active(ctl), SignalGuard(ctl, say=report is not None):
         try:
             ctl.immediate = True  # set-up: a signal stops at once, nothing is written yet
@@ -642,7 +650,8 @@ def find_run(path) -> tuple[Path, Path]:
     raise CaseError(f"{path}: no such run file (nor {part.name})")
 
 
-def resume(path, progress=False, t_end: float | None = None, force: bool = False, dataset: bool = True):
+def resume(path, progress=False, t_end: float | None = None, force: bool = False, dataset: bool = True,
+           stall: dict | None = None):
     """Continue a run from the last state stored in its file.
 
     The case is rebuilt from the file's ``case_json`` attribute (every key, as
@@ -660,6 +669,10 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
     t_end : float, optional
         A new ``output.t_end`` beyond the stored one: continue a finished or
         stopped run further (recorded in ``history`` and ``case_json``).
+    stall : dict, optional
+        New values of the stall guard, ``{"stall_rate": R, "stall_window": S}``
+        (either): a run the guard stopped goes on under another guard or
+        none (``stall_rate`` 0); recorded in ``history`` and ``case_json``.
 
     Returns
     -------
@@ -695,6 +708,11 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
             raise CaseError(f"output.t_end: must exceed the last stored time {t_last:.6g} s to continue, got {t_end}")
         values = {**values, "output": {**values.get("output", {}), "t_end": float(t_end)}}
         history += f", continued to t_end = {float(t_end)!r} s"
+    if stall:
+        for key, value in stall.items():
+            coerce("solver", key, value)  # the table's check, naming the key
+        values = {**values, "solver": {**values.get("solver", {}), **stall}}
+        history += ", " + ", ".join(f"solver.{k} = {v!r}" for k, v in stall.items())
     history += ")"
     if t_end is None and status == "complete":
         raise CaseError(f"{source}: run is already complete (status = complete); "
@@ -706,6 +724,6 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
         case = Case({**values, "solver": {**values.get("solver", {}), "dt": dt_stored}}, text=text, name=name)
     if not fields:
         raise CaseError(f"{source}: holds no state variables (p, v, c) to resume from")
-    attrs = {"case_json": json.dumps(case.as_dict())} if t_end is not None else None
+    attrs = {"case_json": json.dumps(case.as_dict())} if t_end is not None or stall else None
     return simulate(case, output=final, progress=progress, initial=u_last, t_start=t_last, force=force,
                     dataset=dataset, _resume={"path": source, "history": history, "attrs": attrs})

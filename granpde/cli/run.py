@@ -25,15 +25,23 @@ def _look_command(path) -> str:
     return f'python -c "from granpde.io import open_run; print(open_run(\'{path}\'))"'
 
 
-def _resume_t_end(items) -> float | None:
-    """``--set`` with ``--resume``: only ``output.t_end`` (continue a run further)."""
-    t_end = None
+#: keys ``--set`` may change on ``--resume``: the end time and the stall guard (how the run is watched, not what it is)
+RESUME_KEYS = ("output.t_end", "solver.stall_rate", "solver.stall_window")
+
+
+def _resume_overrides(items) -> tuple[float | None, dict]:
+    """``--set`` with ``--resume``: ``output.t_end`` (continue a run further) and the stall guard's keys."""
+    t_end, guard = None, {}
     for item in items or []:
         section, key, value = parse_override(item)
-        if f"{section}.{key}" != "output.t_end":
-            raise CaseError(f"{section}.{key}: cannot be changed on --resume (only output.t_end, to continue further)")
-        t_end = value
-    return t_end
+        name = f"{section}.{key}"
+        if name not in RESUME_KEYS:
+            raise CaseError(f"{name}: cannot be changed on --resume (only {', '.join(RESUME_KEYS)})")
+        if name == "output.t_end":
+            t_end = value
+        else:
+            guard[key] = value
+    return t_end, guard
 
 
 def cmd_run(args) -> int:
@@ -41,11 +49,11 @@ def cmd_run(args) -> int:
     if args.resume:
         if args.case or args.output:
             raise CaseError("--resume: give only the run file (the case is read from it)")
-        t_end = _resume_t_end(args.set)
+        t_end, guard = _resume_overrides(args.set)
         out = find_run(args.resume)[1]
 
         def go():
-            resume(args.resume, progress=progress, t_end=t_end, force=args.force, dataset=False)
+            resume(args.resume, progress=progress, t_end=t_end, force=args.force, dataset=False, stall=guard)
 
     else:
         if args.case is None:
@@ -81,7 +89,8 @@ def add_parser(sub):
     add_case_arguments(p, optional=True)
     p.add_argument("--resume", metavar="RUN.nc",
                    help="continue a run from its last stored state (finds RUN.nc.part); "
-                        "--set output.t_end=T continues a finished one further")
+                        "--set output.t_end=T continues a finished or stopped one further; --set solver.stall_rate=R, "
+                        "solver.stall_window=S change the stall guard")
     p.add_argument("-o", "--output", help="netCDF output (default: output.file or CASE.nc)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file (or an unfinished .part)")
     p.add_argument("--force", action="store_true", help="run even when the pre-flight estimate exceeds the limits")

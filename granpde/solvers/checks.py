@@ -13,7 +13,8 @@ import numpy as np
 
 from ..closures import I_C, I_P, I_V
 
-__all__ = ["NonPhysicalState", "SolverError", "check_state", "describe_problem", "state_summary"]
+__all__ = ["NonPhysicalState", "SolverError", "StalledRun", "check_state", "describe_problem", "front_summary",
+           "state_summary"]
 
 
 class SolverError(RuntimeError):
@@ -35,6 +36,13 @@ class NonPhysicalState(RuntimeError):
         super().__init__(message)
         self.t_good = t_good
         self.u_good = u_good
+
+
+class StalledRun(NonPhysicalState):
+    """The stall guard fired (:class:`granpde.solvers.control.Stalled`): the state is admissible, the steps too small.
+
+    ``t_good``, ``u_good``: the state reached, kept as the run's last one.
+    """
 
 
 def describe_problem(model, u, code, t) -> str:
@@ -81,3 +89,24 @@ def check_state(model, u: np.ndarray, t: float) -> str | None:
     """None for an admissible state (n_fields, N), else the one-line problem at time t (s)."""
     code = model.kernels.problem_code(np.ascontiguousarray(u, dtype=float), model.prm)
     return describe_problem(model, u, code, t) if code else None
+
+
+def front_summary(model, u: np.ndarray) -> str:
+    """The sharpest front of a state (n_fields, N): the largest jump of c (v for the paper's family) between two
+    neighbouring cells, where, and its share of the field's range over the tube.
+
+    A step-size collapse on a stiff but admissible state is most often a front one cell wide: the grid no
+    longer resolves it.
+    """
+    u = model.cells(u)
+    row = I_C if u.shape[0] > I_C else I_V
+    f = u[row]
+    jumps = np.abs(np.diff(f))
+    if jumps.size == 0:
+        return "one cell: no front"
+    i = int(np.argmax(jumps))
+    span = float(np.ptp(f))
+    share = f", {jumps[i] / span:.0%} of its range over the tube" if span > 0 else ""
+    name = model.fields[row]
+    unit = " m/s" if row == I_V else ""
+    return (f"{name} jumps {jumps[i]:.3g}{unit} between z = {model.z[i]:.6g} and {model.z[i + 1]:.6g} m{share}")

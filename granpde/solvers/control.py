@@ -23,10 +23,11 @@ Interface for a solver's stepper::
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import time
 
-__all__ = ["CHUNK_SECONDS", "Interrupted", "RunControl", "current", "active", "poll"]
+__all__ = ["CHUNK_SECONDS", "Interrupted", "RunControl", "Stalled", "current", "active", "poll"]
 
 #: wall time a chunk of compiled steps is sized to, s (a stop waits at most about this long)
 CHUNK_SECONDS = 0.2
@@ -47,8 +48,30 @@ class Interrupted(Exception):
         self.t = t
 
 
+class Stalled(Exception):
+    """The run simulated less than ``rate * window`` seconds over its last ``window`` seconds of CPU time.
+
+    Attributes
+    ----------
+    t : float
+        Simulated time when the guard fired, s.
+    advanced : float
+        Simulated time gained over the last ``span`` CPU seconds (at least ``window``), s.
+    span : float
+        CPU s.
+    rate, window : float
+        The guard (``solver.stall_rate``, simulated s per CPU s; ``solver.stall_window``, CPU s).
+    """
+
+    def __init__(self, t: float, advanced: float, span: float, rate: float, window: float):
+        super().__init__(f"stalled: the run advanced {advanced:.3g} s over its last {span:.4g} s of CPU time "
+                         f"({advanced / span:.3g} simulated s per CPU s; solver.stall_rate = {rate:g} over "
+                         f"solver.stall_window = {window:g} s), at t = {t:.6g} s")
+        self.t, self.advanced, self.span, self.rate, self.window = t, advanced, span, rate, window
+
+
 class RunControl:
-    """Stop flag and progress hook of one run.
+    """Stop flag, progress hook and stall guard of one run.
 
     Parameters
     ----------
@@ -57,9 +80,25 @@ class RunControl:
         at most every :data:`PROGRESS_SECONDS`.
     chunk_seconds : float
         Target wall time of one chunk of compiled steps, s.
+    stall_rate : float
+        Simulated s per CPU s below which :meth:`poll` raises :class:`Stalled`,
+        judged over the last ``stall_window`` CPU seconds (0: never).
+    stall_window : float
+        CPU s.
+    clock : callable
+        CPU time of the process, s (``time.process_time``; a test passes its own).
+
+    Notes
+    -----
+    CPU time, not wall time: a run that shares its core with others is slowed
+    in wall time, not in CPU time, and should not be stopped for that.  The
+    guard keeps samples ``(cpu, t)`` about every ``stall_window / 32`` CPU
+    seconds and compares the newest with the newest one at least a window old,
+    so it fires between one and ~1.03 windows after the rate fell.
     """
 
-    def __init__(self, progress=None, chunk_seconds: float = CHUNK_SECONDS):
+    def __init__(self, progress=None, chunk_seconds: float = CHUNK_SECONDS, stall_rate: float = 0.0,
+                 stall_window: float = 150.0, clock=time.process_time):
         self.progress = progress
         self.chunk_seconds = float(chunk_seconds)
         self.stop: str | None = None
@@ -68,6 +107,21 @@ class RunControl:
         self.immediate = False
         self._last_report = time.perf_counter()
         self._chunk = 1
+        self.stall_rate = float(stall_rate)
+        self.stall_window = float(stall_window)
+        self._clock = clock
+        self._samples: collections.deque[tuple[float, float]] = collections.deque()
+
+    def _check_stall(self, t: float) -> None:
+        cpu = self._clock()
+        samples = self._samples
+        if not samples or cpu - samples[-1][0] >= self.stall_window / 32:
+            samples.append((cpu, t))
+        while len(samples) > 1 and samples[1][0] <= cpu - self.stall_window:
+            samples.popleft()
+        cpu0, t0 = samples[0]
+        if cpu - cpu0 >= self.stall_window and t - t0 < self.stall_rate * (cpu - cpu0):
+            raise Stalled(t, t - t0, cpu - cpu0, self.stall_rate, self.stall_window)
 
     def request_stop(self, signal: str) -> None:
         """Ask the loops to stop at their next poll (safe from a signal handler: sets a flag)."""
@@ -75,9 +129,12 @@ class RunControl:
             self.stop = signal
 
     def poll(self, t: float | None = None) -> None:
-        """Raise :class:`Interrupted` if a stop was requested; report progress now and then."""
+        """Raise :class:`Interrupted` if a stop was requested, :class:`Stalled` if the run is too slow (CPU time);
+        report progress now and then."""
         if self.stop is not None:
             raise Interrupted(self.stop, t)
+        if self.stall_rate > 0 and t is not None:
+            self._check_stall(t)
         if self.progress is not None and t is not None:
             now = time.perf_counter()
             if now - self._last_report >= PROGRESS_SECONDS:

@@ -83,7 +83,7 @@ from ..kernels import load_generated, template
 from ..model import kernel_module
 from ..parameters import ERROR_NORMS
 from . import control as run_control
-from .checks import NonPhysicalState, describe_problem, state_summary
+from .checks import NonPhysicalState, StalledRun, describe_problem, front_summary, state_summary
 from .heap import keep_heap
 from .sparsity import SparseJacobian, perturbation_rms
 
@@ -715,6 +715,11 @@ class RosenbrockSolver(SolverBase):
                 t, u.reshape(shape).copy(),
             )
 
+        def stalled(err, t, u):
+            u = u.reshape(shape).copy()
+            return StalledRun(f"{method}: {err}; last step size {control.h:.3g} s; the sharpest front: "
+                              f"{front_summary(model, u)}; {state_summary(model, u)}", t, u)
+
         def compiled_stepper(state, t_start, t_end):
             t = t_start
             u = np.ascontiguousarray(state.data, dtype=float).copy()
@@ -734,7 +739,10 @@ class RosenbrockSolver(SolverBase):
                     raise stop(t, u.ravel(), loop.u_new.ravel().copy() if counts[4] else None)
                 if status == 0:  # t_end reached: no poll, which could discard the finished interval
                     break
-                ctl.poll(t)
+                try:
+                    ctl.poll(t)
+                except run_control.Stalled as err:
+                    raise stalled(err, t, u) from None
             state.data[:] = u
             return t_end
 
@@ -745,7 +753,10 @@ class RosenbrockSolver(SolverBase):
             ctl = run_control.current()
             # (a remainder of a few ulps left by summing steps is not a step)
             while t_end - t > 1e-12 * abs(t_end):
-                ctl.poll(t)  # a stop request (signal) or progress, once per step
+                try:
+                    ctl.poll(t)  # a stop request (signal), the stall guard or progress, once per step
+                except run_control.Stalled as err:
+                    raise stalled(err, t, u) from None
                 # a fresh Jacobian every step: RODAS4 is not a W-method (with one
                 # kept over 3 steps it took 8x the steps: docs/benchmarks.md)
                 if one_pass:
