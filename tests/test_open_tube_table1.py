@@ -372,6 +372,22 @@ def test_heldout_of_the_shipped_d40_results_gives_the_score_docs_quote():
     assert [q["length"] for q in g["run08"]] == [1.0, 0.6] and all(q["t_from"] == 21.0 for v in g.values() for q in v)
 
 
+def test_heldout_of_the_d40_results_with_run_4_gives_the_score_docs_quote():
+    """Session 9: session 8's D/40 0.6 m results with run 4's conditions added (its stopped run resumed to 36 s):
+    all six held-out runs scored, 3 of 6 within +-sigma, 2.23 D, r = -0.26 (docs/plugs.md, README)."""
+    res = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_d40_with_run04.json").read_text())
+    old = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_d40.json").read_text())
+    assert {k: v for k, v in res.items() if k in old} == old  # session 8's records unchanged
+    out = ot.heldout(res, ot.table1(), length=0.6, t_to=36.0)
+    assert set(out["grids"]) == set(ot.CONDITIONS)
+    st = out["stations"]["saturation + 20 D"]
+    m = st["model"]
+    assert m["missing"] == [] and m["n"] == 6 and m["within_sigma"] == 3
+    assert round(m["mean_abs_error"], 2) == 2.23 and round(m["correlation"], 2) == -0.26
+    assert [round(r["error"], 2) for r in m["rows"]] == [-0.46, 6.16, 0.83, 3.98, -1.53, 0.41]
+    assert st["level_heldout_score"]["within_sigma"] == 4 and round(st["level_heldout_score"]["mean_abs_error"], 2) == 2.02
+
+
 def test_heldout_of_the_shipped_d20_results_gives_the_score_docs_quote():
     """docs/plugs.md (session 7) and the README quote `heldout` on the shipped D/20 results."""
     res = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_d20.json").read_text())
