@@ -240,7 +240,7 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "stall_rate": Param(0.0, "1", "stall guard: stop the run (status stopped, its last state kept, the reason saying where the "
                             "solution is sharpest) when it simulates fewer than this many seconds per CPU second over the last "
                             "stall_window CPU seconds (a step-size collapse); 0: no guard", check=_nonneg),
-        "stall_window": Param(150.0, "s", "stall guard: the CPU time over which solver.stall_rate is judged", check=_positive),
+        "stall_window": Param(150.0, "s", "stall guard: the CPU time (of the process, all its threads) over which solver.stall_rate is judged", check=_positive),
         "threads": Param(1, "1", "rodas4/rodas5p: numba threads inside one run (the banded system in as many parts, factored "
                          "and solved in parallel; the fused rhs and the stage sums on the threads). 1: serial (a sweep runs one "
                          "run per core); > 1 changes the results in the rounding (another separator); a grid too short to cut into that many "
