@@ -388,6 +388,21 @@ def test_heldout_of_the_d40_results_with_run_4_gives_the_score_docs_quote():
     assert st["level_heldout_score"]["within_sigma"] == 4 and round(st["level_heldout_score"]["mean_abs_error"], 2) == 2.02
 
 
+def test_heldout_of_the_d10_results_with_run_4_gives_the_score_docs_quote():
+    """Session 9: session 6/7's D/10 1 m results with run 4's conditions run to 40 s under the stall guard (session
+    6 had stopped it by hand at 12.25 s): 3 of 5 scorable within +-sigma (run 9's condition reaches c_max on
+    D/10), 1.65 D, r = +0.95."""
+    res = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_d10_with_run04.json").read_text())
+    old = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1.json").read_text())
+    assert {k: v for k, v in res.items() if k in old} == old
+    r4 = res["run04_3333"]
+    assert r4["t_end"] == 40.0 and r4["points"] == 3333 and round(r4["stations"][-1]["spacing_over_D"], 2) == 6.5
+    m = ot.heldout(res, ot.table1())["stations"]["saturation + 20 D"]["model"]
+    assert m["missing"] == [9] and m["n"] == 5 and m["within_sigma"] == 3
+    assert round(m["mean_abs_error"], 2) == 1.65 and round(m["correlation"], 2) == 0.95
+    assert round(m["rows"][1]["error"], 2) == 3.4
+
+
 def test_heldout_of_the_shipped_d20_results_gives_the_score_docs_quote():
     """docs/plugs.md (session 7) and the README quote `heldout` on the shipped D/20 results."""
     res = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_d20.json").read_text())
