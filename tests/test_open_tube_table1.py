@@ -403,6 +403,22 @@ def test_heldout_of_the_d10_results_with_run_4_gives_the_score_docs_quote():
     assert round(m["rows"][1]["error"], 2) == 3.4
 
 
+def test_heldout_of_the_d40_1m_results_gives_the_score_docs_quote():
+    """Session 9's declared score in the experiments' 1 m tube on D/40 (t = 21-36 s, sat + 20 D, train 1,3,6,8): 4 of 6
+    within +-sigma, 2.32 D, r = -0.09; a constant at the model's held-out level gets 4 of 6 at 2.06 D."""
+    res = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_d40_1m.json").read_text())
+    out = ot.heldout(res, ot.table1(), t_to=36.0)
+    assert {g["points"] for g in out["grids"].values()} == {13333} and {"run01", "run04", "run05", "run06", "run08", "run10"} <= set(out["grids"])
+    st = out["stations"]["saturation + 20 D"]
+    m = st["model"]
+    assert m["missing"] == [] and m["n"] == 6 and m["within_sigma"] == 4
+    assert round(m["mean_abs_error"], 2) == 2.32 and round(m["correlation"], 2) == -0.09
+    assert [round(r["error"], 2) for r in m["rows"]] == [0.1, 6.1, 1.22, 4.12, -1.34, 1.04]
+    assert st["level_heldout_score"]["within_sigma"] == 4 and round(st["level_heldout_score"]["mean_abs_error"], 2) == 2.06
+    assert st["constant_score"]["within_sigma"] == 2 and round(st["constant_score"]["mean_abs_error"], 2) == 2.02
+    assert {(w["t_from"], w["t_to"]) for w in st["where"].values()} == {(21.0, 36.0)}
+
+
 def test_heldout_of_the_shipped_d20_results_gives_the_score_docs_quote():
     """docs/plugs.md (session 7) and the README quote `heldout` on the shipped D/20 results."""
     res = json.loads((ot.ROOT / "benchmarks" / "results" / "open_tube_table1_d20.json").read_text())
