@@ -600,6 +600,10 @@ def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None, lengt
                 excluded[r["condition"]] = why
                 continue
             s = next((s for s in r["stations"] if s["label"] == lab), None) if r else None
+            if s is not None and not math.isfinite(s["spacing_over_D"]):
+                excluded[r["condition"]] = ("no plug spacing at the station (no two plugs in any profile of its "
+                                            f"{s.get('profiles', 0)} within its window)")
+                continue
             if s is not None:
                 pred[run] = s["spacing_over_D"]
                 where[run] = {"z": s["z"], "t_from": s["t_from"], "t_to": s["t_to"], "points": r["points"]}

@@ -330,6 +330,19 @@ def test_grids_puts_one_station_of_every_grid_and_tube_side_by_side(tmp_path, ca
                         "8.07 D | D/40 0.6 m, t 21-36 s, plateau 0.45-0.55 m: z 0.310 m, 8.50 D")
 
 
+def test_heldout_says_why_a_station_without_a_spacing_gives_no_prediction():
+    """A station whose window never holds two plugs (session 9's split 3,5,8,9 at runs 1/2: one 22 D plug per
+    40 D window) has spacing nan: its runs are missing, and ``excluded`` says why."""
+    res = _results(MODEL)
+    for r in res.values():
+        r["stations"][0]["profiles"] = 301
+        if r["condition"] == "run01":
+            r["stations"][0]["spacing_over_D"] = math.nan
+    st = ot.heldout(res, MEAS)["stations"]["saturation + 20 D"]
+    assert st["model"]["missing"] == [2] and st["excluded"] == {
+        "run01": "no plug spacing at the station (no two plugs in any profile of its 301 within its window)"}
+
+
 def test_heldout_without_any_prediction_prints_the_misses_not_nan(tmp_path, capsys):
     """A split whose every run stops before the window (session 8's 1,5,7,8): the station's line says so and counts
     the six held-out runs as misses; no "nan" anywhere in what is printed."""
