@@ -655,10 +655,13 @@ def cmd_heldout(a) -> None:
               f"constant {out['constant']:.2f} D on the same runs: {c['within_sigma']} of {c['n']}, {c['mean_abs_error']:.2f} D; "
               f"at the model's level over the held-out runs ({st['level_heldout']:.2f} D): "
               f"{st['level_heldout_score']['within_sigma']} of {st['level_heldout_score']['n']}, "
-              f"{st['level_heldout_score']['mean_abs_error']:.2f} D; at its level over the training runs "
-              f"({st['level_train']:.2f} D): {st['level_train_score']['within_sigma']} of {st['level_train_score']['n']}, "
-              f"{st['level_train_score']['mean_abs_error']:.2f} D; training runs {st['train_score']['within_sigma']} of "
-              f"{st['train_score']['n']}, {st['train_score']['mean_abs_error']:.2f} D; windows (s) "
+              f"{st['level_heldout_score']['mean_abs_error']:.2f} D; "
+              + (f"at its level over the training runs ({st['level_train']:.2f} D): "
+                 f"{st['level_train_score']['within_sigma']} of {st['level_train_score']['n']}, "
+                 f"{st['level_train_score']['mean_abs_error']:.2f} D; training runs {st['train_score']['within_sigma']} of "
+                 f"{st['train_score']['n']}, {st['train_score']['mean_abs_error']:.2f} D; "
+                 if st["train_score"]["n"] else "no training run measured; ")
+              + "windows (s) "
               + ", ".join(f"{t0:.2f}-{t1:.2f}" for t0, t1 in w))
 
 

@@ -343,6 +343,16 @@ def test_heldout_says_why_a_station_without_a_spacing_gives_no_prediction():
         "run01": "no plug spacing at the station (no two plugs in any profile of its 301 within its window)"}
 
 
+def test_heldout_prints_no_nan_when_no_training_run_was_measured(tmp_path, capsys):
+    """Session 9's split runs cover only the held-out conditions: no training-level constant, said in words."""
+    res = _results(MODEL, skip=("run01", "run03", "run06", "run08"))
+    f = tmp_path / "r.json"
+    f.write_text(json.dumps(res))
+    ot.main(["heldout", str(f)])
+    out = capsys.readouterr().out
+    assert "no training run measured; windows (s)" in out and "nan" not in out.lower()
+
+
 def test_heldout_without_any_prediction_prints_the_misses_not_nan(tmp_path, capsys):
     """A split whose every run stops before the window (session 8's 1,5,7,8): the station's line says so and counts
     the six held-out runs as misses; no "nan" anywhere in what is printed."""
