@@ -620,6 +620,11 @@ def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None, lengt
     return out
 
 
+def _r(corr: float) -> str:
+    """A correlation as printed: signed, or "n/a" (fewer than three runs, or a constant)."""
+    return f"{corr:+.2f}" if math.isfinite(corr) else "n/a"
+
+
 def cmd_heldout(a) -> None:
     res = json.loads(Path(a.results).read_text())
     train = tuple(int(x) for x in a.train.split(","))
@@ -651,7 +656,7 @@ def cmd_heldout(a) -> None:
             print(f"  counting the {len(m['missing'])} missing runs as misses: {m['within_sigma']} of {m['of']} within +-sigma; "
                   f"mean |error| over the {m['n']} with a prediction")
         print(f"  model: {m['within_sigma']} of {m['n']} within +-sigma, mean |error| {m['mean_abs_error']:.2f} D, "
-              f"correlation with the measured {m['correlation']:+.2f}; "
+              f"correlation with the measured {_r(m['correlation'])}; "
               f"constant {out['constant']:.2f} D on the same runs: {c['within_sigma']} of {c['n']}, {c['mean_abs_error']:.2f} D; "
               f"at the model's level over the held-out runs ({st['level_heldout']:.2f} D): "
               f"{st['level_heldout_score']['within_sigma']} of {st['level_heldout_score']['n']}, "

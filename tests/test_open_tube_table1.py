@@ -351,6 +351,9 @@ def test_heldout_prints_no_nan_when_no_training_run_was_measured(tmp_path, capsy
     ot.main(["heldout", str(f)])
     out = capsys.readouterr().out
     assert "no training run measured; windows (s)" in out and "nan" not in out.lower()
+    ot.main(["heldout", str(f), "--train", "1,2,3,6,7,8,9,10"])  # two held-out runs (4, 5): no r
+    out = capsys.readouterr().out
+    assert "correlation with the measured n/a" in out and "nan" not in out.lower()
 
 
 def test_heldout_without_any_prediction_prints_the_misses_not_nan(tmp_path, capsys):
