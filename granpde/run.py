@@ -51,7 +51,7 @@ from .io import NetCDFWriter, dataset_from_arrays, global_attributes, utc_stamp
 from .model import GranularFlowPDE
 from .parameters import CaseError, coerce
 from .solvers import SOLVERS, NonPhysicalState, control, make_solver
-from .solvers.checks import StalledRun, check_state, front_summary, state_summary
+from .solvers.checks import StalledRun, check_state
 
 __all__ = ["simulate", "resume", "warm_up", "kernels_cached", "RunStopped", "StateRecorder", "SignalGuard", "Progress", "preflight",
            "Estimate", "EXIT_STATUS", "find_run"]
@@ -355,8 +355,7 @@ class StateRecorder(TrackerBase):
         try:
             control.poll(t)
         except control.Stalled as err:  # the state just stored says where the solution is hard
-            raise StalledRun(f"{err}; the sharpest front: {front_summary(self.model, data)}; "
-                             f"{state_summary(self.model, data)}", t, np.array(data, copy=True)) from None
+            raise StalledRun.at(self.model, err, t, data) from None
 
     def store(self, t: float, data: np.ndarray) -> None:
         self.times.append(float(t))
@@ -709,8 +708,7 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
         values = {**values, "output": {**values.get("output", {}), "t_end": float(t_end)}}
         history += f", continued to t_end = {float(t_end)!r} s"
     if stall:
-        for key, value in stall.items():
-            coerce("solver", key, value)  # the table's check, naming the key
+        stall = {key: coerce("solver", key, value) for key, value in stall.items()}  # checked and typed, naming the key
         values = {**values, "solver": {**values.get("solver", {}), **stall}}
         history += ", " + ", ".join(f"solver.{k} = {v!r}" for k, v in stall.items())
     history += ")"

@@ -311,21 +311,22 @@ def test_grids_puts_one_station_of_every_grid_and_tube_side_by_side(tmp_path, ca
     assert [q["spacing_over_D"] for q in out["run01"]] == [7.67, 8.07, 8.5]
     assert out["run01"][2]["z"] == 0.31 and out["run01"][2]["t_from"] == 21.0 and out["run01"][2]["z_saturation"] == pytest.approx(0.25)
     assert [q["spacing_over_D"] for q in ot.grids(a, "z = 0.25 L")["run01"]] == [1.0]
-    fa, fb = tmp_path / "a.json", tmp_path / "b.json"
-    fa.write_text(json.dumps(a))
-    fb.write_text(json.dumps(b))
-    ot.main(["grids", str(fa), str(fb)])
-    lines = capsys.readouterr().out.splitlines()
+    def printed():
+        """What `grids a.json b.json` prints, from the two dicts as they are now."""
+        fa, fb = tmp_path / "a.json", tmp_path / "b.json"
+        fa.write_text(json.dumps(a))
+        fb.write_text(json.dumps(b))
+        ot.main(["grids", str(fa), str(fb)])
+        return capsys.readouterr().out.splitlines()
+
+    lines = printed()
     assert lines[0] == ("run01 (saturation + 20 D): D/10 1 m, t 25-40 s: z 0.262 m, 7.67 D | D/20 1 m, t 25-40 s: z 0.296 m, "
                         "8.07 D | D/40 0.6 m, t 21-36 s: z 0.310 m, 8.50 D")
     assert lines[1].startswith("run06 (saturation + 20 D): D/40 0.6 m") and len(lines) == 2
     # a plateau moved by `measure --plateau` is shown (the default, the tube's lower half, is not)
     b["run01_8000_L0.6"]["plateau_z"] = [0.45, 0.55]
     a["run01_3333"]["plateau_z"] = [0.5, 1.0]
-    fa.write_text(json.dumps(a))
-    fb.write_text(json.dumps(b))
-    ot.main(["grids", str(fa), str(fb)])
-    lines = capsys.readouterr().out.splitlines()
+    lines = printed()
     assert lines[0] == ("run01 (saturation + 20 D): D/10 1 m, t 25-40 s: z 0.262 m, 7.67 D | D/20 1 m, t 25-40 s: z 0.296 m, "
                         "8.07 D | D/40 0.6 m, t 21-36 s, plateau 0.45-0.55 m: z 0.310 m, 8.50 D")
 

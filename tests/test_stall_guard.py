@@ -152,3 +152,19 @@ def test_a_fixed_step_run_is_stopped_by_the_guard_too(tmp_path):
     with netCDF4.Dataset(out) as nc:
         assert nc.status == "stopped" and nc.stop_reason.startswith("stalled: the run advanced ")
         assert nc.stop_reason.endswith("(the last stored state is at t = 0 s)") and len(nc["time"]) == 1
+
+
+def test_a_solver_polled_only_at_output_times_is_stopped_by_the_recorder_with_the_state_it_stored(tmp_path):
+    """scipy's RK45 has its own loop: the guard is judged when a state is stored, and the reason names that
+    state's sharpest front (v's, in the paper's family)."""
+    case = load_case(CASES / "default.toml", {"domain.points": 64, "output.t_end": 0.01, "output.interval": 0.001,
+                                             "solver.name": "scipy-rk45", "solver.stall_rate": 1e6,
+                                             "solver.stall_window": 1e-4})
+    out = tmp_path / "r.nc"
+    with pytest.raises(RunStopped) as err:
+        simulate(case, output=out)
+    assert err.value.status == "stopped"
+    with netCDF4.Dataset(out) as nc:
+        assert nc.stop_reason.startswith("stalled: the run advanced ") and "the sharpest front: v jumps " in nc.stop_reason
+        t_last = float(nc["time"][-1])
+        assert 0.0 < t_last < 0.01 and f"at t = {t_last:.6g} s" in nc.stop_reason

@@ -44,6 +44,13 @@ class StalledRun(NonPhysicalState):
     ``t_good``, ``u_good``: the state reached, kept as the run's last one.
     """
 
+    @classmethod
+    def at(cls, model, guard, t: float, u: np.ndarray, prefix: str = "") -> StalledRun:
+        """The guard's message (``guard``, a ``Stalled``) with ``prefix`` (e.g. the solver and its last step), the
+        sharpest front and the extremes of the state ``u`` reached at ``t`` (kept as a copy)."""
+        u = np.array(u, dtype=float, copy=True)
+        return cls(f"{prefix}{guard}; the sharpest front: {front_summary(model, u)}; {state_summary(model, u)}", t, u)
+
 
 def describe_problem(model, u, code, t) -> str:
     """One line naming the time, the place and the quantity."""

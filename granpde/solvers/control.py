@@ -94,7 +94,8 @@ class RunControl:
     in wall time, not in CPU time, and should not be stopped for that.  The
     guard keeps samples ``(cpu, t)`` about every ``stall_window / 32`` CPU
     seconds and compares the newest with the newest one at least a window old,
-    so it fires between one and ~1.03 windows after the rate fell.
+    so it fires at most ~1.03 windows after the rate fell (sooner after a
+    deep fall: as soon as the last window's gain is below rate * window).
     """
 
     def __init__(self, progress=None, chunk_seconds: float = CHUNK_SECONDS, stall_rate: float = 0.0,

@@ -83,7 +83,7 @@ from ..kernels import load_generated, template
 from ..model import kernel_module
 from ..parameters import ERROR_NORMS
 from . import control as run_control
-from .checks import NonPhysicalState, StalledRun, describe_problem, front_summary, state_summary
+from .checks import NonPhysicalState, StalledRun, describe_problem, state_summary
 from .heap import keep_heap
 from .sparsity import SparseJacobian, perturbation_rms
 
@@ -716,9 +716,9 @@ class RosenbrockSolver(SolverBase):
             )
 
         def stalled(err, t, u):
-            u = u.reshape(shape).copy()
-            return StalledRun(f"{method}: {err}; last step size {control.h:.3g} s; the sharpest front: "
-                              f"{front_summary(model, u)}; {state_summary(model, u)}", t, u)
+            # the guard's message with the last step size it refers to ("{method}: stalled: ...; last step ...")
+            return StalledRun.at(model, f"{err}; last step size {control.h:.3g} s", t, u.reshape(shape),
+                                 prefix=f"{method}: ")
 
         def compiled_stepper(state, t_start, t_end):
             t = t_start
