@@ -571,6 +571,13 @@ def no_prediction(r: dict, label: str, t_to: float | None = None) -> str | None:
     return None
 
 
+def constant_bounds(measured, sigma) -> dict:
+    """:func:`granpde.analysis.calibrate.constant_bounds` (imported late: the table commands need no numba)."""
+    from granpde.analysis.calibrate import constant_bounds as bounds
+
+    return bounds(measured, sigma)
+
+
 def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None, length: float = 1.0,
             t_to: float | None = None) -> dict:
     """The held-out score of the nonlinear open-tube predictor at every station (label): the model's mean plug
@@ -616,7 +623,9 @@ def heldout(res: dict, meas: dict, train=TRAIN, points: int | None = None, lengt
             "model": model, "where": where, "excluded": excluded, "constant_score": score(dict.fromkeys(have, const), meas, have),
             "level_heldout": level_held, "level_heldout_score": score(dict.fromkeys(have, level_held), meas, have),
             "level_train": level_train, "level_train_score": score(dict.fromkeys(have, level_train), meas, have),
-            "train_score": score(pred, meas, train)}
+            "train_score": score(pred, meas, train),
+            # the best any constant does on the same runs: a model without the measured trend does no better
+            "best_constant": constant_bounds([meas[run][0] for run in have], [meas[run][1] for run in have]) if have else None}
     return out
 
 
@@ -668,6 +677,11 @@ def cmd_heldout(a) -> None:
                  if st["train_score"]["n"] else "no training run measured; ")
               + "windows (s) "
               + ", ".join(f"{t0:.2f}-{t1:.2f}" for t0, t1 in w))
+        bc = st["best_constant"]
+        print(f"  the best any constant does on these {bc['n']} runs: {bc['within_sigma']} within +-sigma (c in "
+              + ", ".join(f"{lo:.2f}-{hi:.2f}" for lo, hi in bc["within_sigma_at"])
+              + f" D), mean |error| {bc['mean_abs_error_D']:.2f} D (c in {bc['mean_abs_error_at'][0]:.2f}-"
+              f"{bc['mean_abs_error_at'][1]:.2f} D), {bc['mean_abs_error_at_max_within_D']:.2f} D with the most within")
 
 
 # --------------------------------------------------------------------------- grids

@@ -3,6 +3,7 @@
 import json
 import math
 
+import numpy as np
 import pytest
 
 from granpde import CaseError
@@ -88,6 +89,47 @@ def test_constant_predictor_of_the_issue():
     assert cp["lambda_over_D"] == pytest.approx((7.1 + 4.5 + 4.9 + 10.9) / 4)
     assert cp["within_sigma"] == 2
     assert cp["mean_abs_error_D"] == pytest.approx(12.1 / 6)
+
+
+def test_constant_bounds_exact_answers():
+    """The median's mean absolute deviation and the deepest overlap of the +-sigma intervals, by hand."""
+    b = cal.constant_bounds([1.0, 2.0, 3.0], [0.0, 0.0, 0.0])
+    assert b["mean_abs_error_D"] == pytest.approx(2 / 3) and b["mean_abs_error_at"] == [2.0, 2.0]
+    assert b["within_sigma"] == 1 and b["within_sigma_at"] == [[1.0, 1.0], [2.0, 2.0], [3.0, 3.0]]
+    b = cal.constant_bounds([0.0, 10.0, 1.0, 2.0], [0.5, 0.5, 1.0, 0.5])  # even n: flat between 1 and 2
+    assert b["mean_abs_error_at"] == [1.0, 2.0] and b["mean_abs_error_D"] == pytest.approx(11 / 4)
+    assert b["within_sigma"] == 2 and b["within_sigma_at"] == [[0.0, 0.5], [1.5, 2.0]]
+    assert b["mean_abs_error_at_max_within_D"] == pytest.approx(11 / 4)
+    # the count's best region away from the median: the error there is worse than the least
+    b = cal.constant_bounds([0.0, 0.2, 5.0, 7.0, 9.0], [0.3, 0.3, 0.1, 0.1, 0.1])
+    assert b["within_sigma"] == 2 and b["within_sigma_at"] == [pytest.approx([-0.1, 0.3])]
+    assert b["mean_abs_error_D"] == pytest.approx((5 + 4.8 + 2 + 4) / 5)
+    assert b["mean_abs_error_at_max_within_D"] == pytest.approx((0.3 + 0.1 + 4.7 + 6.7 + 8.7) / 5)  # at 0.3
+    with pytest.raises(ValueError):
+        cal.constant_bounds([], [])
+
+
+def test_constant_bounds_against_a_dense_search():
+    """No constant on a fine grid does better than the bounds, and the bounds are reached."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        m, s = rng.uniform(2, 12, 7).round(1), rng.uniform(0.2, 3, 7).round(1)
+        b = cal.constant_bounds(m, s)
+        c = np.linspace(0, 14, 140001)  # 1e-4 apart: the data's ends (0.1 apart) lie on it
+        err = np.abs(c[:, None] - m).mean(axis=1)
+        count = (np.abs(c[:, None] - m) <= s + 1e-9).sum(axis=1)
+        assert err.min() >= b["mean_abs_error_D"] - 1e-12 and err.min() == pytest.approx(b["mean_abs_error_D"], abs=1e-3)
+        assert count.max() == b["within_sigma"]
+        assert err[count == count.max()].min() == pytest.approx(b["mean_abs_error_at_max_within_D"], abs=1e-3)
+
+
+def test_best_constant_of_the_issue():
+    """Held out of 1, 3, 6, 8: a constant puts at most 4 of 6 within sigma (c in 7.6-8.5 D) and cannot get
+    under 2.02 D, the issue's target of < 2.0 D needs the measured trend."""
+    b = cal.constant_bounds([8.9, 3.1, 8.3, 4.0, 8.5, 6.5], [1.3, 0.8, 5.2, 1.2, 1.5, 2.0])
+    assert b["within_sigma"] == 4 and b["within_sigma_at"] == [[pytest.approx(7.6), 8.5]]
+    assert b["mean_abs_error_D"] == pytest.approx(12.1 / 6) and b["mean_abs_error_at"] == [6.5, 8.3]
+    assert b["mean_abs_error_at_max_within_D"] == pytest.approx(12.1 / 6)
 
 
 @pytest.mark.parametrize(

@@ -224,6 +224,11 @@ def test_heldout_scores_within_sigma_per_run_and_the_mean_absolute_error():
     assert lt["within_sigma"] == 2 and lt["mean_abs_error"] == pytest.approx((1.75 + 4.25 + 0.75 + 3.25 + 1.25 + 0.75) / 6)
     # the training runs' own score: 1 +1.5 (no), 3 +1.0 (no), 6 +0.5 (yes), 8 -2.0 (no)
     assert st["train_score"]["within_sigma"] == 1 and st["train_score"]["mean_abs_error"] == pytest.approx(5.0 / 4)
+    # the best any constant does on the six: 4 within (c in 8-8.5 D: runs 2, 5, 9, 10), 12/6 D (c in 6.5-8 D)
+    bc = st["best_constant"]
+    assert bc["within_sigma"] == 4 and bc["within_sigma_at"] == [[8.0, 8.5]]
+    assert bc["mean_abs_error_D"] == pytest.approx(2.0) and bc["mean_abs_error_at"] == [6.5, 8.0]
+    assert bc["mean_abs_error_at_max_within_D"] == pytest.approx(2.0)
 
 
 def test_heldout_leaves_out_missing_conditions_and_picks_the_grid():

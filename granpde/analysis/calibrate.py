@@ -39,7 +39,7 @@ from ..case import load_case
 from ..parameters import PARAMETERS, CaseError, coerce, split_key
 from . import regime
 
-__all__ = ["Calibration", "Run", "load_calibration", "read_runs", "fit", "predict", "calibrate", "constant_predictor"]
+__all__ = ["Calibration", "Run", "load_calibration", "read_runs", "fit", "predict", "calibrate", "constant_predictor", "constant_bounds"]
 
 #: calibration-file keys: name -> (default, description)
 KEYS = {
@@ -398,6 +398,61 @@ def constant_predictor(calib: Calibration, train: list[int], heldout: list[int])
     }
 
 
+def constant_bounds(measured, sigma) -> dict:
+    """The best any constant prediction can do on runs with means ``measured`` and spreads ``sigma`` (lambda/D).
+
+    A model that predicts nearly the same lambda/D everywhere scores like a constant, so these are the scores it
+    takes skill across conditions (the measured ordering) to beat.
+
+    Parameters
+    ----------
+    measured, sigma : sequence of float, length n >= 1
+        The runs' measured lambda/D and its standard deviation.
+
+    Returns
+    -------
+    dict
+        ``mean_abs_error_D``: the least mean |c - measured| over all constants c (the mean absolute deviation
+        about the median), reached for c in ``mean_abs_error_at`` = [lo, hi] (the median; for even n the two
+        middle values and everything between); ``within_sigma``: the most runs a constant puts within
+        +-sigma (the deepest overlap of the intervals [m - sigma, m + sigma]), reached for c in the
+        intervals ``within_sigma_at``; ``mean_abs_error_at_max_within_D``: the least mean |error| among the
+        constants that reach that count.
+
+    Notes
+    -----
+    sum_i |c - m_i| is convex and piecewise linear in c, flat between the two middle order statistics, so
+    its minimum is at the median.  The count within +-sigma is piecewise constant with jumps at the
+    interval ends; a maximal overlap begins at some left end L (the intervals containing L) and ends at
+    the least right end among them.  Ends within 1e-9 count as inside, as in the scores.
+    """
+    m = np.asarray(measured, dtype=float)
+    s = np.asarray(sigma, dtype=float)
+    if m.ndim != 1 or m.size == 0 or s.shape != m.shape:
+        raise ValueError("constant_bounds: measured and sigma must be equal-length, non-empty sequences")
+    ms = np.sort(m)
+    n = m.size
+    med = (ms[(n - 1) // 2], ms[n // 2])
+    err = lambda c: float(np.mean(np.abs(c - m)))  # noqa: E731
+    regions = []
+    for left in np.unique(m - s):
+        inside = np.abs(left - m) <= s + 1e-9
+        regions.append((int(inside.sum()), float(left), float(np.min((m + s)[inside]))))
+    best = max(k for k, _, _ in regions)
+    at = sorted({(lo, hi) for k, lo, hi in regions if k == best})
+    # the convex error's least value on [lo, hi]: at the lower median clipped into it (the error is flat
+    # up to the upper median, so that point is as good as any)
+    best_err = min(err(float(np.clip(med[0], lo, hi))) for lo, hi in at)
+    return {
+        "n": int(n),
+        "mean_abs_error_D": err(med[0]),
+        "mean_abs_error_at": [float(med[0]), float(med[1])],
+        "within_sigma": best,
+        "within_sigma_at": [list(r) for r in at],
+        "mean_abs_error_at_max_within_D": best_err,
+    }
+
+
 def calibrate(calib: Calibration, train: list[int]) -> dict:
     """Fit on ``train``, predict every other run; the report ``granpde calibrate --json`` prints."""
     heldout = [r.run for r in calib.runs if r.run not in train]
@@ -427,5 +482,7 @@ def calibrate(calib: Calibration, train: list[int]) -> dict:
             p["celerity_over_v0"] >= 0 for p in [*preds, *res["train_fit"]] if math.isfinite(p["celerity_over_v0"])
         ) and all(math.isfinite(p["celerity_over_v0"]) for p in [*preds, *res["train_fit"]]),
         "constant_predictor": constant_predictor(calib, train, heldout),
+        # what no constant can beat: a prediction without the measured trend scores no better
+        "best_constant": constant_bounds([calib.run(n).lambda_over_D for n in heldout], [calib.run(n).sigma for n in heldout]),
     }
     return out

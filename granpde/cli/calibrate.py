@@ -82,6 +82,10 @@ def cmd_calibrate(args) -> int:
         f"constant predictor ({cp['lambda_over_D']:.3f} D): {cp['within_sigma']} of {res['n_heldout']}, "
         f"{cp['mean_abs_error_D']:.3f} D"
     )
+    bc = res["best_constant"]
+    print(f"the best any constant can do on these held-out runs: {bc['within_sigma']} of {res['n_heldout']} within sigma; "
+          f"mean |error| {bc['mean_abs_error_D']:.3f} D (c = {bc['mean_abs_error_at'][0]:g}-{bc['mean_abs_error_at'][1]:g} D); "
+          f"with the most within sigma {bc['mean_abs_error_at_max_within_D']:.3f} D")
     print(f"celerity >= 0 at every run: {'yes' if res['celerity_nonnegative_all'] else 'no'}")
     return 0
 
