@@ -74,23 +74,32 @@ def run(calib_path: str, count: int, objective: str | None = None, predictor: st
 
 
 def table(path: str) -> str:
+    """The splits as a markdown table; the last column is the best any constant does on each split's held-out
+    runs (``constant_bounds`` of their measurements: the most within ±σ, the least mean |error|)."""
+    from granpde.analysis.calibrate import constant_bounds
+
     data = json.loads(Path(path).read_text())
     keys = list(data["splits"][0]["params"])
-    head = "| train | " + " | ".join(k.split(".")[1] for k in keys) + " | within ±σ (model / constant) | mean abs error, D (model / constant) | celerity ≥ 0 at all runs |"
-    lines = [head, "|" + "---|" * (len(keys) + 4)]
+    head = ("| train | " + " | ".join(k.split(".")[1] for k in keys)
+            + " | within ±σ (model / constant) | mean abs error, D (model / constant) | celerity ≥ 0 at all runs "
+            "| best any constant: within ±σ, mean abs error (D) |")
+    lines = [head, "|" + "---|" * (len(keys) + 5)]
     for s in data["splits"]:
         vals = " | ".join(f"{s['params'][k]:.3g}" for k in keys)
         err = s["mean_abs_error_D"]
+        bc = constant_bounds([p["measured"] for p in s["predictions"]], [p["sigma"] for p in s["predictions"]])
         lines.append(
             f"| {','.join(map(str, s['train']))} | {vals} | {s['within_sigma']}/{s['n_heldout']} / {s['constant_within_sigma']}/{s['n_heldout']} | "
-            f"{err:.2f} / {s['constant_mean_abs_error_D']:.2f} | {'yes' if s['celerity_nonnegative_all'] else 'no'} |"
+            f"{err:.2f} / {s['constant_mean_abs_error_D']:.2f} | {'yes' if s['celerity_nonnegative_all'] else 'no'} | "
+            f"{bc['within_sigma']}/{bc['n']}, {bc['mean_abs_error_D']:.2f} |"
         )
     m = [s["mean_abs_error_D"] for s in data["splits"] if s["mean_abs_error_D"] is not None and math.isfinite(s["mean_abs_error_D"])]
     c = [s["constant_mean_abs_error_D"] for s in data["splits"]]
     w = [s["within_sigma"] for s in data["splits"]]
     cw = [s["constant_within_sigma"] for s in data["splits"]]
     lines.append(
-        f"| mean over {len(data['splits'])} splits | | {np.mean(w):.2f} / {np.mean(cw):.2f} | {np.mean(m):.2f} / {np.mean(c):.2f} | |"
+        f"| mean over {len(data['splits'])} splits |" + " |" * len(keys)
+        + f" {np.mean(w):.2f} / {np.mean(cw):.2f} | {np.mean(m):.2f} / {np.mean(c):.2f} | | |"
     )
     return "\n".join(lines)
 

@@ -126,8 +126,9 @@ def test_calibration_splits_table_of_the_shipped_results_and_the_splits(capsys, 
     cs.main()
     out = capsys.readouterr().out
     # docs/plugs.md quotes this table
-    assert "| 1,3,6,8 | 2 | 0.114 | 2.01 | 2/6 / 2/6 | 2.34 / 2.02 | yes |" in out
-    assert "| mean over 8 splits | | 2.50 / 2.25 | 2.58 / 2.31 | |" in out
+    assert "| 1,3,6,8 | 2 | 0.114 | 2.01 | 2/6 / 2/6 | 2.34 / 2.02 | yes | 4/6, 2.02 |" in out
+    assert "| 3,5,8,9 | 3.83 | 0.442 | 1.76 | 3/6 / 3/6 | 1.72 / 2.58 | yes | 3/6, 1.75 |" in out
+    assert "| mean over 8 splits | | | | 2.50 / 2.25 | 2.58 / 2.31 | | |" in out
     splits = cs.stratified_splits([[1, 2, 3, 4, 5], [6, 7, 8, 9, 10]], 8)
     assert splits[0] == [1, 3, 6, 8] and len(splits) == 8 and len({tuple(s) for s in splits}) == 8
     assert all(sum(r <= 5 for r in s) == 2 and len(s) == 4 for s in splits)
