@@ -132,6 +132,20 @@ def test_best_constant_of_the_issue():
     assert b["mean_abs_error_at_max_within_D"] == pytest.approx(12.1 / 6)
 
 
+def test_repeat_scatter_of_table1():
+    """Runs 1/2, 6/7, 8/9 repeat a condition: differences 1.8, 0.9, 2.4 D, pooled s^2 = (1.8^2 + 0.9^2 + 2.4^2)/6."""
+    calib = cal.load_calibration(CASES / "calibration" / "table1.toml")
+    rp = cal.repeat_scatter(calib.runs)
+    assert rp["groups"] == [[1, 2], [6, 7], [8, 9]] and rp["dof"] == 3
+    assert rp["scatter_D"] == pytest.approx(math.sqrt((1.8**2 + 0.9**2 + 2.4**2) / 6))
+    assert rp["mean_abs_error_D"] == pytest.approx(rp["scatter_D"] * math.sqrt(2 / math.pi))
+    three = [cal.Run(1, 1e-4, 1e-3, 1.0, 0.1), cal.Run(2, 1e-4, 1e-3, 2.0, 0.1), cal.Run(3, 1e-4, 1e-3, 6.0, 0.1),
+             cal.Run(4, 2e-4, 1e-3, 5.0, 0.1)]
+    rp = cal.repeat_scatter(three)  # (1, 2, 6): mean 3, squares 4 + 1 + 9 over 2 dof
+    assert rp["groups"] == [[1, 2, 3]] and rp["dof"] == 2 and rp["scatter_D"] == pytest.approx(math.sqrt(7))
+    assert math.isnan(cal.repeat_scatter(three[2:])["scatter_D"])
+
+
 @pytest.mark.parametrize(
     "text,key",
     [

@@ -39,7 +39,7 @@ from ..case import load_case
 from ..parameters import PARAMETERS, CaseError, coerce, split_key
 from . import regime
 
-__all__ = ["Calibration", "Run", "load_calibration", "read_runs", "fit", "predict", "calibrate", "constant_predictor", "constant_bounds"]
+__all__ = ["Calibration", "Run", "load_calibration", "read_runs", "fit", "predict", "calibrate", "constant_predictor", "constant_bounds", "repeat_scatter"]
 
 #: calibration-file keys: name -> (default, description)
 KEYS = {
@@ -453,6 +453,33 @@ def constant_bounds(measured, sigma) -> dict:
     }
 
 
+def repeat_scatter(runs: list[Run]) -> dict:
+    """The scatter of one run about its condition's mean, from the runs repeated at the same d and W.
+
+    Returns
+    -------
+    dict
+        ``groups``: the repeated runs' numbers, one list per condition; ``scatter_D``: the pooled standard
+        deviation s (in D) of one run's lambda/D about its condition's mean, nan without repeats; ``dof``: its
+        degrees of freedom; ``mean_abs_error_D``: s sqrt(2/pi), the mean |error| expected of a model that
+        knew every condition's mean exactly, if the scatter is normal.
+
+    Notes
+    -----
+    s^2 = sum_groups sum_i (x_i - mean_g)^2 / sum_groups (n_g - 1).  The mean lambda/D of a run is itself
+    an average over its images, so s is the run-to-run reproducibility, not the spread sigma within a run.
+    """
+    groups: dict[tuple, list[Run]] = {}
+    for r in runs:
+        groups.setdefault((r.grain_diameter, r.mass_flow_rate), []).append(r)
+    rep = [g for g in groups.values() if len(g) > 1]
+    ss = sum(float(np.sum((np.array([r.lambda_over_D for r in g]) - np.mean([r.lambda_over_D for r in g])) ** 2)) for g in rep)
+    dof = sum(len(g) - 1 for g in rep)
+    sd = math.sqrt(ss / dof) if dof else math.nan
+    return {"groups": [[r.run for r in g] for g in rep], "scatter_D": sd, "dof": dof,
+            "mean_abs_error_D": sd * math.sqrt(2 / math.pi)}
+
+
 def calibrate(calib: Calibration, train: list[int]) -> dict:
     """Fit on ``train``, predict every other run; the report ``granpde calibrate --json`` prints."""
     heldout = [r.run for r in calib.runs if r.run not in train]
@@ -483,6 +510,7 @@ def calibrate(calib: Calibration, train: list[int]) -> dict:
         ) and all(math.isfinite(p["celerity_over_v0"]) for p in [*preds, *res["train_fit"]]),
         "constant_predictor": constant_predictor(calib, train, heldout),
         # what no constant can beat: a prediction without the measured trend scores no better
+        "repeats": repeat_scatter(calib.runs),
         "best_constant": constant_bounds([calib.run(n).lambda_over_D for n in heldout], [calib.run(n).sigma for n in heldout]),
     }
     return out

@@ -86,6 +86,11 @@ def cmd_calibrate(args) -> int:
     print(f"the best any constant can do on these held-out runs: {bc['within_sigma']} of {res['n_heldout']} within sigma; "
           f"mean |error| {bc['mean_abs_error_D']:.3f} D (c = {bc['mean_abs_error_at'][0]:g}-{bc['mean_abs_error_at'][1]:g} D); "
           f"with the most within sigma {bc['mean_abs_error_at_max_within_D']:.3f} D")
+    rp = res["repeats"]
+    if rp["dof"]:
+        print(f"repeat runs (same d and W) {', '.join('/'.join(map(str, g)) for g in rp['groups'])}: one run's scatter about its "
+              f"condition's mean {rp['scatter_D']:.2f} D ({rp['dof']} degrees of freedom); a model exact on every condition's "
+              f"mean would still miss by {rp['mean_abs_error_D']:.2f} D on average (normal scatter)")
     print(f"celerity >= 0 at every run: {'yes' if res['celerity_nonnegative_all'] else 'no'}")
     return 0
 
