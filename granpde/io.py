@@ -12,7 +12,10 @@ least every :data:`FLUSH_SECONDS` of wall time (and when the file is closed; a
 file's first state at once), so an interrupted or stopped run keeps everything up
 to its last output time and a killed one (``kill -9``) all but the last
 ~FLUSH_SECONDS of them, and at least its first state, so it can be resumed; ``status``
-says how the run ended ("running", "complete", "interrupted", "stopped").
+says how the run ended ("running", "complete", "interrupted", "stopped").  The run of an adaptive
+solver that carries its step over output intervals (``SolverSpec.carries_step``) also stores
+``solver_step`` (time): the step it tries next, which ``--resume`` hands back (the run is then
+continued to the bit); it is the resume's, not a result, and not in :func:`dataset_from_arrays`.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import datetime
 import functools
 import json
+import math
 import os
 import platform
 import subprocess
@@ -74,6 +78,10 @@ VARIABLES = {
     "p": ("1", "relative air-pressure perturbation P/P_0 - 1", None),
     "v": ("m s-1", "grain speed, positive downwards", None),
     "c": ("1", "grain compactness (solid volume fraction)", None),
+    # (time): the adaptive solver's state that carries over output intervals (granpde.solvers.next_step), what
+    # `granpde run --resume` hands back so that the resumed run is the uninterrupted one to the bit; NaN before
+    # the solver's first step
+    "solver_step": ("s", "step size the adaptive time integrator tries next", None),
 }
 
 #: the open tube's boundary record, one value per stored time (granpde.boundary):
@@ -314,9 +322,13 @@ class NetCDFWriter:
     flush_seconds : float
         Appended states are kept in memory and written (then ``sync``) as one block
         once this much wall time has passed since the last write, and at :meth:`close`.
+    step : bool
+        Keep ``solver_step`` (time): the adaptive solver's proposed next step at every stored
+        time (:data:`VARIABLES`; NaN, the variable's ``_FillValue``, where there is none yet).
     """
 
-    def __init__(self, path, z, fields, attrs, P0, overwrite=False, boundary=False, flush_seconds=FLUSH_SECONDS):
+    def __init__(self, path, z, fields, attrs, P0, overwrite=False, boundary=False, flush_seconds=FLUSH_SECONDS,
+                 step=False):
         self.path = Path(path)
         self.part = self.path.with_name(self.path.name + ".part")
         self.fields = tuple(fields)
@@ -348,12 +360,15 @@ class NetCDFWriter:
         for key, value in attrs.items():
             setattr(ds, key, value)
         self.ds = ds
+        self.step = bool(step)
+        if self.step:
+            self._create_step()
         self._start_buffer(flush_seconds)
         ds.sync()
 
     def _start_buffer(self, flush_seconds=FLUSH_SECONDS):
         self.flush_seconds = float(flush_seconds)
-        self._buffer: list[tuple[float, np.ndarray, dict | None]] = []
+        self._buffer: list[tuple[float, np.ndarray, dict | None, float]] = []
         self._last_flush = time.monotonic()
         # times completely written; a block is written from here, so a flush that failed part-way
         # is redone in place (not appended after its partial copy)
@@ -364,20 +379,27 @@ class NetCDFWriter:
         for key, value in variable_attrs(VARIABLES, name).items():
             setattr(var, key, value)
 
+    def _create_step(self):
+        if "solver_step" not in self.ds.variables:  # (a file from before it existed gets it on resume: NaN before)
+            var = self.ds.createVariable("solver_step", "f8", ("time",), fill_value=np.nan)
+            self._describe(var, "solver_step")
+
     @property
     def n_times(self) -> int:
         """Stored times, written or still in the buffer."""
         return self._written + len(self._buffer)
 
-    def append(self, t: float, data: np.ndarray, record: dict | None = None) -> None:
+    def append(self, t: float, data: np.ndarray, record: dict | None = None, step: float | None = None) -> None:
         """Store the cells ``data`` (n_fields, N) at time ``t``; written and flushed with the others
         once :attr:`flush_seconds` have passed since the last write (:meth:`flush`).  The first
         state of a file (its t = 0) is written at once: a run killed before its second output time
         can then still be resumed.
 
-        ``record``: the open tube's :data:`BOUNDARY_VARIABLES` at that time.
+        ``record``: the open tube's :data:`BOUNDARY_VARIABLES` at that time; ``step``: the adaptive
+        solver's proposed next step (``solver_step``; None: NaN), kept when the writer keeps it.
         """
-        self._buffer.append((float(t), np.array(data, dtype=float, copy=True), dict(record) if record else None))
+        self._buffer.append((float(t), np.array(data, dtype=float, copy=True), dict(record) if record else None,
+                             math.nan if step is None else float(step)))
         if self._written == 0 or time.monotonic() - self._last_flush >= self.flush_seconds:
             self.flush()
 
@@ -396,6 +418,8 @@ class NetCDFWriter:
             if records[0] is not None:
                 for name in records[0]:
                     self.ds[name][i : i + k] = np.array([r[name] for r in records], dtype=float)
+            if self.step:
+                self.ds["solver_step"][i : i + k] = np.array([b[3] for b in self._buffer])
             self.ds.sync()
             self._written, self._buffer = i + k, []
         self._last_flush = time.monotonic()
@@ -414,13 +438,15 @@ class NetCDFWriter:
                                   f"or pass --overwrite to replace it")
 
     @classmethod
-    def reopen(cls, source, path, history: str | None = None, attrs: dict | None = None) -> NetCDFWriter:
+    def reopen(cls, source, path, history: str | None = None, attrs: dict | None = None,
+               step: bool = False) -> NetCDFWriter:
         """Append to the run file ``source`` (``path`` or ``path + ".part"``), as ``path + ".part"``.
 
         Call only after everything that could refuse the run: the file is
         moved and marked ``running`` here.  ``history``: a line added to the
         ``history`` attribute; ``attrs``: global attributes to replace (e.g.
-        ``case_json`` of a run continued to a later ``t_end``).
+        ``case_json`` of a run continued to a later ``t_end``); ``step``: keep
+        ``solver_step`` (created, NaN at the times before, in a file without it).
         """
         self = cls.__new__(cls)
         self.path = Path(path)
@@ -432,6 +458,9 @@ class NetCDFWriter:
         self.fields = tuple(f for f in ("p", "v", "c") if f in self.ds.variables)
         self.boundary = "grain_in" in self.ds.variables
         self.P0 = float(self.ds.getncattr("P0"))
+        self.step = bool(step)
+        if self.step:
+            self._create_step()
         self._start_buffer()
         self.ds.status = "running"
         if history:
@@ -471,7 +500,7 @@ def open_run(path):
 
 
 def dataset_from_arrays(times, states, z, fields, attrs, P0, records=None):
-    """An in-memory Dataset with the same layout and metadata as the file.
+    """An in-memory Dataset with the same layout and metadata as the file (without ``solver_step``).
 
     ``records``: one :data:`BOUNDARY_VARIABLES` dict per time (open tube).
     """

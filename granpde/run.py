@@ -50,7 +50,7 @@ from .closures import K_FORCE
 from .io import NetCDFWriter, dataset_from_arrays, global_attributes, utc_stamp
 from .model import GranularFlowPDE
 from .parameters import CaseError, coerce
-from .solvers import SOLVERS, NonPhysicalState, control, make_solver
+from .solvers import SOLVERS, NonPhysicalState, control, make_solver, next_step, resume_step
 from .solvers.checks import StalledRun, check_state
 
 __all__ = ["simulate", "resume", "warm_up", "kernels_cached", "RunStopped", "StateRecorder", "SignalGuard", "Progress", "preflight",
@@ -333,12 +333,17 @@ class StateRecorder(TrackerBase):
     the quantity; the offending state is not stored, so the last stored state
     is the last good one.  After storing, it polls the run control (the stop
     point of solvers that do not poll themselves).
+
+    ``step``: a callable giving the adaptive solver's proposed next step at the
+    time of a stored state (:func:`granpde.solvers.next_step`), written with it
+    (``solver_step``) when the writer keeps it; None for solvers that carry none.
     """
 
-    def __init__(self, interrupts, model: GranularFlowPDE, writer: NetCDFWriter | None = None):
+    def __init__(self, interrupts, model: GranularFlowPDE, writer: NetCDFWriter | None = None, step=None):
         super().__init__(interrupts=interrupts)
         self.model = model
         self.writer = writer
+        self.step = step
         self.times: list[float] = []
         self.states: list[np.ndarray] = []
         #: the open tube's boundary record (fluxes and their integrals) per stored time
@@ -365,7 +370,7 @@ class StateRecorder(TrackerBase):
         if record is not None:
             self.records.append(record)
         if self.writer is not None:
-            self.writer.append(t, cells, record)
+            self.writer.append(t, cells, record, step=self.step() if self.step is not None else None)
 
 
 def _solver_info(case, dt) -> dict:
@@ -373,10 +378,21 @@ def _solver_info(case, dt) -> dict:
     return {"name": s.name, "dt": dt if dt is not None else "adaptive", "rtol": s.rtol, "atol": s.atol}
 
 
-def output_times(t_start: float, t_end: float, interval: float, include_start: bool = True) -> np.ndarray:
-    """Output times on the lattice t_start + i*interval, plus t_end."""
+def output_times(t_start: float, t_end: float, interval: float, include_start: bool = True,
+                 after: float | None = None) -> np.ndarray:
+    """Output times on the lattice t_start + i*interval, plus t_end.
+
+    ``after``: only the times beyond it (a resumed run: ``t_start`` is then the first stored time of the
+    file, so that the resumed run's output times are the uninterrupted run's to the bit; ``t_start +
+    interval * i`` computed from the resume time instead differed in the last bit at most times, and an
+    adaptive solver's last step of an interval, shortened to hit it, with them).  A lattice time within
+    ``1e-6 interval`` of ``after`` counts as reached (py-pde's adaptive and fixed steppers return the
+    time they summed up to, a few ulps or one ``dt_min`` from the lattice).
+    """
     n = math.floor((t_end - t_start) / interval * (1 + 1e-12))
     times = t_start + interval * np.arange(0 if include_start else 1, n + 1)
+    if after is not None:
+        times = times[times > after + 1e-6 * interval]
     if times.size == 0 or times[-1] < t_end - 1e-12 * t_end:
         times = np.append(times, t_end)
     return times
@@ -524,7 +540,7 @@ def simulate(case, output=None, overwrite: bool = False, progress=False, initial
             ctl.immediate = True  # set-up: a signal stops at once, nothing is written yet
             if output is not None and _resume is None:
                 NetCDFWriter.check_target(output, overwrite)  # before any work
-            run = _prepare(case, initial, t_start, force, report)
+            run = _prepare(case, initial, t_start, force, report, resumed=_resume)
             ctl.poll()
         except (control.Interrupted, KeyboardInterrupt):
             sig = ctl.stop or "SIGINT"
@@ -535,7 +551,8 @@ def simulate(case, output=None, overwrite: bool = False, progress=False, initial
         ctl.immediate = False
         try:
             writer = _open_writer(run, output, overwrite, _resume)
-            return _drive(run, ctl, writer, report, first_output=_resume is None, dataset=dataset)
+            return _drive(run, ctl, writer, report, first_output=_resume is None, dataset=dataset,
+                          t_first=(_resume or {}).get("t_first"))
         finally:
             if report is not None:
                 report.close()
@@ -553,10 +570,16 @@ class _Prepared:
     t_start: float
     attrs: dict
     wall0: float
+    #: the step handed to py-pde's Controller (``dt``, or a resumed py-pde adaptive solver's next step)
+    controller_dt: float | None = None
 
 
-def _prepare(case, initial, t_start, force, report) -> _Prepared:
-    """Model, solver and step, pre-flight, compilation: everything that can refuse or take long before the file."""
+def _prepare(case, initial, t_start, force, report, resumed: dict | None = None) -> _Prepared:
+    """Model, solver and step, pre-flight, compilation: everything that can refuse or take long before the file.
+
+    ``resumed``: a resumed run's ``step`` (the adaptive solver's next step stored at ``t_start``) and
+    ``t_first`` (the file's first time), handed to the solver (:func:`granpde.solvers.resume_step`).
+    """
     wall0 = _time.perf_counter()
     if report is not None and not kernels_cached(case):
         report.note("compiling kernels (first run only)")
@@ -575,32 +598,45 @@ def _prepare(case, initial, t_start, force, report) -> _Prepared:
     attrs = global_attributes(case, _solver_info(case, dt))
     attrs["force"] = float(model.prm[K_FORCE])
     attrs["force_units"] = "m s-2"
-    return _Prepared(case, model, solver, dt, data, float(t_start), attrs, wall0)
+    resumed = resumed or {}
+    controller_dt = resume_step(solver, dt, step=resumed.get("step"), origin=resumed.get("t_first"))
+    return _Prepared(case, model, solver, dt, data, float(t_start), attrs, wall0, controller_dt)
 
 
 def _open_writer(run: _Prepared, output, overwrite: bool, resume_from: dict | None):
     """The run's netCDF writer (None without output): new, or the resumed file reopened for append."""
+    step = SOLVERS[run.case.solver.name].carries_step
     if resume_from is not None:
         return NetCDFWriter.reopen(resume_from["path"], output, history=resume_from.get("history"),
-                                   attrs=resume_from.get("attrs"))
+                                   attrs=resume_from.get("attrs"), step=step)
     if output is None:
         return None
     return NetCDFWriter(output, run.model.z, run.model.fields, run.attrs, run.case.P0, overwrite=overwrite,
-                        boundary=run.model.boundary == "open")
+                        boundary=run.model.boundary == "open", step=step)
 
 
-def _drive(run: _Prepared, ctl, writer, report, first_output: bool = True, dataset: bool = True):
-    """Step under py-pde's controller, close the file with the outcome, return the Dataset or raise RunStopped."""
+def _drive(run: _Prepared, ctl, writer, report, first_output: bool = True, dataset: bool = True,
+           t_first: float | None = None):
+    """Step under py-pde's controller, close the file with the outcome, return the Dataset or raise RunStopped.
+
+    ``t_first``: a resumed run's first stored time, the origin of its output times' lattice."""
     case, model = run.case, run.model
-    times = output_times(run.t_start, case.output.t_end, case.output.interval, include_start=first_output)
-    recorder = StateRecorder(FixedInterrupts(times), model, writer)
-    controller = pde.Controller(run.solver, t_range=(run.t_start, case.output.t_end), tracker=[recorder])
+    if t_first is None:
+        times = output_times(run.t_start, case.output.t_end, case.output.interval, include_start=first_output)
+    else:
+        times = output_times(t_first, case.output.t_end, case.output.interval, after=run.t_start)
+    step = (lambda: next_step(run.solver)) if SOLVERS[case.solver.name].carries_step else None
+    recorder = StateRecorder(FixedInterrupts(times), model, writer, step=step)
+    # the run ends at its last output time: t_end, or the lattice time within 1e-12 t_end of it (0.35 with
+    # interval 0.05 is 7 * 0.05 = 0.35000000000000003), so that a run stopped at such a t_end holds the state
+    # that the run to a later t_end has there, and --resume continues it to the bit
+    controller = pde.Controller(run.solver, t_range=(run.t_start, float(times[-1])), tracker=[recorder])
     if report is not None:
         report.start(run.t_start)
     wall = _time.perf_counter()
     error = None
     try:
-        controller.run(model.state_from_data(run.data), dt=run.dt)
+        controller.run(model.state_from_data(run.data), dt=run.controller_dt)
     except NonPhysicalState as err:
         error = err
         # the last good state (one step before the problem) joins the record
@@ -655,10 +691,19 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
 
     The case is rebuilt from the file's ``case_json`` attribute (every key, as
     validated); the run goes on from the last stored time and appends to the
-    same file, which ends at its final name when the run completes.  For
-    fixed-step solvers the result is bit-identical to an uninterrupted run:
-    the state is stored in float64 and the step count per output interval is
-    the same.  Everything is checked before the file is opened for writing: a
+    same file, which ends at its final name when the run completes.  The
+    result is bit-identical to the uninterrupted run's, for every registered
+    solver, adaptive ones included (docs/robustness.md, *Resume is exact*):
+    the state is stored in float64 (the open tube's inlet clock and boundary
+    integrals with it); the output times are the uninterrupted run's lattice,
+    from the file's first time (:func:`output_times`); the adaptive solvers'
+    proposed next step, stored at every output time (``solver_step``), is
+    handed back (:func:`granpde.solvers.resume_step`); granpde's euler/rk4
+    count their steps from the file's first time.  Not bit-identical: a file
+    without ``solver_step`` (written before issue 17 session 10; the adaptive
+    controller then starts from its initial guess, within the tolerances), and
+    a run stopped at a ``t_end`` that is not an output time of the longer run.
+    Everything is checked before the file is opened for writing: a
     refused resume leaves it byte-identical.
 
     Parameters
@@ -689,8 +734,11 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
             n = len(nc.dimensions["time"])
             if n == 0:
                 raise CaseError(f"{source}: holds no stored state to resume from")
-            t_last = float(nc["time"][n - 1])
+            t_first, t_last = float(nc["time"][0]), float(nc["time"][n - 1])
             u_last = np.array([np.asarray(nc[f][n - 1, :], dtype=float) for f in fields])
+            # the adaptive solver's proposed next step at t_last (files before issue 17 session 10 have none)
+            step = float(np.ma.filled(nc["solver_step"][n - 1], np.nan)) if "solver_step" in nc.variables else math.nan
+            step = step if math.isfinite(step) and step > 0 else None
             if "grain_in" in nc.variables:
                 # the open tube: the state's extra columns, stored as they were
                 record = {name: float(nc[name][n - 1]) for name in ("air_in", "air_out", "grain_in", "grain_out", "inlet_clock")}
@@ -724,4 +772,5 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
         raise CaseError(f"{source}: holds no state variables (p, v, c) to resume from")
     attrs = {"case_json": json.dumps(case.as_dict())} if t_end is not None or stall else None
     return simulate(case, output=final, progress=progress, initial=u_last, t_start=t_last, force=force,
-                    dataset=dataset, _resume={"path": source, "history": history, "attrs": attrs})
+                    dataset=dataset, _resume={"path": source, "history": history, "attrs": attrs, "step": step,
+                                              "t_first": t_first})

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pde
+from pde.solvers.base import AdaptiveSolverBase
 
 from ..parameters import SOLVER_NAMES, CaseError
 from .checks import NonPhysicalState, SolverError
@@ -43,7 +44,9 @@ __all__ = [
     "fit_dt_to_interval",
     "jacobian_sparsity",
     "make_solver",
+    "next_step",
     "resolve_dt",
+    "resume_step",
     "simple_limits",
 ]
 
@@ -68,6 +71,12 @@ class SolverSpec:
     options : dict
         ``default_dt(model, case)``: a default step for a fixed-step solver
         without a stability function.
+    carries_step : bool
+        An adaptive solver whose step-size controller carries its proposed step from one output
+        interval to the next (:func:`next_step`): the run file stores it at every output time
+        (``solver_step``) and a resume hands it back (:func:`resume_step`), so that the step
+        sequence, and the result, continue bit for bit.  False for fixed steps and for scipy's
+        ``solve_ivp``, which py-pde starts afresh in every output interval (its own initial step).
     """
 
     build: Callable
@@ -76,6 +85,7 @@ class SolverSpec:
     description: str = ""
     order: int | None = None
     options: dict = field(default_factory=dict)
+    carries_step: bool = False
 
 
 def _explicit(cls, adaptive=False):
@@ -133,8 +143,10 @@ SOLVERS: dict[str, SolverSpec] = {
     "rk4": SolverSpec(_compiled("rk4"), True, RK4, "classical Runge-Kutta, fixed step, cached compiled stepper", order=4),
     "pypde-euler": SolverSpec(_explicit(pde.EulerSolver), True, EULER, "py-pde explicit Euler, fixed step", order=1),
     "pypde-rk4": SolverSpec(_explicit(pde.RungeKuttaSolver), True, RK4, "py-pde classical Runge-Kutta, fixed step", order=4),
-    "pypde-euler-adaptive": SolverSpec(_explicit(pde.EulerSolver, adaptive=True), False, None, "py-pde Euler with adaptive step (tolerance rtol)", order=1),
-    "pypde-rk45": SolverSpec(_explicit(pde.RungeKuttaSolver, adaptive=True), False, None, "py-pde adaptive Runge-Kutta-Fehlberg (tolerance rtol)", order=4),
+    "pypde-euler-adaptive": SolverSpec(_explicit(pde.EulerSolver, adaptive=True), False, None, "py-pde Euler with adaptive step (tolerance rtol)", order=1,
+                                          carries_step=True),
+    "pypde-rk45": SolverSpec(_explicit(pde.RungeKuttaSolver, adaptive=True), False, None, "py-pde adaptive Runge-Kutta-Fehlberg (tolerance rtol)", order=4,
+                                carries_step=True),
     "pypde-implicit": SolverSpec(_implicit(pde.ImplicitSolver), True, None, "py-pde backward Euler, fixed-point iteration (no Newton)", order=1),
     "pypde-crank-nicolson": SolverSpec(_implicit(pde.CrankNicolsonSolver), True, None, "py-pde Crank-Nicolson, fixed-point iteration (no Newton)", order=2),
     "scipy-bdf": SolverSpec(_scipy("BDF"), False, None, "scipy solve_ivp BDF with the structural jac_sparsity", order=None),
@@ -142,11 +154,11 @@ SOLVERS: dict[str, SolverSpec] = {
     "scipy-rk45": SolverSpec(_scipy("RK45", sparse=False), False, None, "scipy solve_ivp Dormand-Prince RK45", order=4),
     "rodas4": SolverSpec(
         _rosenbrock("rodas4"), False, None, "Rosenbrock RODAS4, adaptive (rtol, atol), sparse Jacobian of the current state",
-        order=4,
+        order=4, carries_step=True,
     ),
     "rodas5p": SolverSpec(
         _rosenbrock("rodas5p"), False, None,
-        "Rosenbrock Rodas5P (Steinebach 2023), order 5(4), 8 stages, as rodas4 otherwise", order=5,
+        "Rosenbrock Rodas5P (Steinebach 2023), order 5(4), 8 stages, as rodas4 otherwise", order=5, carries_step=True,
     ),
     "etdrk4": SolverSpec(
         _etdrk4, True, None, "exponential time differencing RK4 (linear part exact), fixed step, cached compiled stepper",
@@ -174,3 +186,47 @@ def make_solver(model, case, state: np.ndarray | None = None):
     if spec.fixed_step and dt is not None:
         dt = fit_dt_to_interval(dt, case.output.interval)
     return spec.build(model, case), dt
+
+
+def _pypde_adaptive(solver) -> bool:
+    return isinstance(solver, AdaptiveSolverBase) and bool(getattr(solver, "adaptive", False))
+
+
+def next_step(solver) -> float | None:
+    """The step an adaptive solver will try first in its next output interval, s: its step-size
+    controller's state at the end of its last stepper call (None before the first call, and for a
+    solver that carries no step over output intervals: fixed steps, scipy's ``solve_ivp``).
+
+    For rodas4/rodas5p the controller's proposal ``h`` (the rejection flag is reset at every step,
+    and a last step shortened to hit the output time does not shrink it); for py-pde's adaptive
+    solvers ``info["dt"]``, from which their stepper starts.
+    """
+    if isinstance(solver, RosenbrockSolver):
+        return solver.proposed_step
+    if _pypde_adaptive(solver):
+        dt = solver.info.get("dt")
+        return float(dt) if dt else None
+    return None
+
+
+def resume_step(solver, dt: float | None, step: float | None = None, origin: float | None = None) -> float | None:
+    """Before its stepper is made, hand a resumed run's solver what carries over output intervals;
+    returns the ``dt`` to give py-pde's ``Controller``.
+
+    ``step``: the step :func:`next_step` gave at the resume time (None: an old file, or the run's first
+    time; nothing handed over).  rodas4/rodas5p take it as their controller's first step
+    (``first_step``); py-pde's adaptive solvers start from the ``dt`` their stepper is made with, which
+    the Controller then also uses for its tolerances, as it did at that time in the uninterrupted run
+    (from ``info["dt"]``).  ``origin``: the run's first stored time, from which granpde's compiled
+    euler/rk4 count their steps (their times ``origin + steps dt``).
+    """
+    if origin is not None and isinstance(solver, CompiledFixedStepSolver):
+        solver.origin = float(origin)
+    if step is None:
+        return dt
+    if isinstance(solver, RosenbrockSolver):
+        solver.first_step = float(step)
+        return dt
+    if _pypde_adaptive(solver):
+        return float(step)
+    return dt

@@ -38,6 +38,9 @@ class CompiledFixedStepSolver(SolverBase):
         super().__init__(pde, backend="numba")
         self.method = method
         self.info["method"] = method
+        #: the time the steps are counted from (None: the first stepper call's start); a resumed run sets
+        #: its file's first time (:func:`granpde.solvers.resume_step`)
+        self.origin: float | None = None
 
     def warm_up(self, data, dt) -> None:
         """Compile (or load from the cache) the stepping loop: zero steps from ``data``."""
@@ -53,13 +56,18 @@ class CompiledFixedStepSolver(SolverBase):
         prm, mult, dz = model.prm, model.mult, model.dz
         self.info.update(dt=float(dt), steps=0, dt_adaptive=False, stochastic=False)
 
-        # Steps are counted from the first call, so that splitting an interval
-        # (e.g. by a tracker) never changes the number of steps.
+        # Steps are counted from the first call (from :attr:`origin`, a resumed run's first stored time,
+        # when it is set), so that splitting an interval (e.g. by a tracker) never changes the number of
+        # steps, and a resumed run's times t0 + steps dt are the uninterrupted run's
         origin = {}
 
         def stepper(state, t_start, t_end):
-            t0 = origin.setdefault("t0", t_start)
-            n = max(1, round((t_end - t0) / dt) - self.info["steps"])
+            if not origin:
+                origin["t0"] = t_start if self.origin is None else float(self.origin)
+                origin["n0"] = round((t_start - origin["t0"]) / dt)
+            t0 = origin["t0"]
+            n0 = origin["n0"]
+            n = max(1, round((t_end - t0) / dt) - n0 - self.info["steps"])
             ctl = control.current()
             u, left = np.ascontiguousarray(state.data), n
             # calls of bounded wall time, so that a stop request is seen at any
@@ -70,11 +78,11 @@ class CompiledFixedStepSolver(SolverBase):
                 self.info["steps"] += done
                 left -= k
                 if code:
-                    t_good = t0 + self.info["steps"] * dt
+                    t_good = t0 + (n0 + self.info["steps"]) * dt
                     raise NonPhysicalState(describe_problem(model, u, code, t_good + dt), t_good, prev)
                 if left:
-                    ctl.poll(t0 + self.info["steps"] * dt)
+                    ctl.poll(t0 + (n0 + self.info["steps"]) * dt)
             state.data[:] = u
-            return t0 + self.info["steps"] * dt
+            return t0 + (n0 + self.info["steps"]) * dt
 
         return stepper

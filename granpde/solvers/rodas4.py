@@ -601,6 +601,23 @@ class RosenbrockSolver(SolverBase):
         self.threads = int(threads)
         if self.threads < 1:
             raise ValueError(f"threads must be >= 1, not {threads!r}")
+        #: the adaptive controller's first step for the next :meth:`make_stepper`, s (None: its initial
+        #: guess); a resumed run sets the step the interrupted run's controller proposed at that time
+        #: (:func:`granpde.solvers.resume_step`), so the step sequence continues exactly
+        self.first_step: float | None = None
+        self._control: StepController | None = None
+
+    @property
+    def proposed_step(self) -> float | None:
+        """The step the controller tries next, s (None before the first stepper call, and for fixed steps).
+
+        At an output time this is the controller's whole state that carries over to the next output
+        interval: ``rejected`` is reset at every step, the Jacobian and the factorisation are made
+        afresh at every step, and a last step shortened to hit the output time does not shrink it
+        (:meth:`StepController.judge`); the compiled loop hands it back at every chunk.
+        """
+        c = self._control
+        return None if c is None or not c.adaptive or c.h is None else float(c.h)
 
     def _jacobian(self):
         """The SparseJacobian, in ``threads`` parts; sets numba's thread count for ``threads > 1``
@@ -684,6 +701,9 @@ class RosenbrockSolver(SolverBase):
         if not self.adaptive and dt is None:
             raise ValueError("RosenbrockSolver(adaptive=False) needs a time step")
         control = self._controller(shape, dt)
+        if self.adaptive and self.first_step is not None:
+            control.h = float(self.first_step)
+        self._control = control
         info = self.info
         self.info["error_norm"] = self.error_norm
         # the whole adaptive loop compiled, where it covers the configuration (the shipped plug train)
