@@ -188,6 +188,14 @@ def test_a_file_without_the_step_still_resumes(tmp_path, monkeypatch):
         assert np.array_equal(A[name][: i + 1], B[name][: i + 1])
         np.testing.assert_allclose(B[name], A[name], rtol=0, atol=1e-5 * np.abs(A[name]).max())
     assert not np.array_equal(A["c"], B["c"])  # the step sequence restarted: what the stored step avoids
+    # the resumed file has the step from then on: resumed again part-way, it continues the first resume exactly
+    c = tmp_path / "c.nc"
+    monkeypatch.setitem(SOLVERS, "rodas5p", old)
+    simulate(_case(PLUGS, "rodas5p", t_stop), output=c, dataset=False)
+    monkeypatch.undo()
+    resume(c, t_end=0.4, dataset=False)
+    resume(c, t_end=t_end, dataset=False)
+    _assert_same_file(b, c)
 
 
 def test_the_resumed_output_times_are_the_uninterrupted_runs():
@@ -208,3 +216,30 @@ def test_a_run_stopped_at_a_t_end_off_the_lattice_resumes_bit_identically(tmp_pa
     _assert_same_file(a, b)
     with netCDF4.Dataset(a) as nc:
         assert 0.35 not in np.asarray(nc["time"][:]) and 7 * 0.05 in np.asarray(nc["time"][:])
+
+
+def test_the_cli_resume_with_a_later_t_end_is_bit_identical(tmp_path, granpde_inproc):
+    """``granpde run CASE --set output.t_end=0.25``, then ``granpde run --resume --set output.t_end=0.5``."""
+    path, over, t_stop, t_end = PLUGS
+    a, b = tmp_path / "a.nc", tmp_path / "b.nc"
+    simulate(_case(PLUGS, "rodas5p", t_end), output=a, dataset=False)
+    sets = [arg for key, value in {**over, "output.t_end": t_stop}.items() for arg in ("--set", f"{key}={value}")]
+    r = granpde_inproc("run", CASES / path, "-o", b, "-q", *sets)
+    assert r.returncode == 0, r.stderr
+    r = granpde_inproc("run", "--resume", b, "-q", "--set", f"output.t_end={t_end}")
+    assert r.returncode == 0, r.stderr
+    _assert_same_file(a, b)
+
+
+@pytest.mark.slow
+def test_a_threaded_rosenbrock_run_resumes_bit_identically(tmp_path):
+    """solver.threads = 2 (the banded system in two parts, the parallel kernels; 128 cells): a rerun and a
+    resumed run are the first run to the bit (the parallel loops give each entry the same additions in the
+    same order, templates/rodas4.py, granpde/solvers/banded.py)."""
+    spec = ("plug_train.toml", {"domain.points": 128, "domain.length_over_D": 50, "output.interval": 0.05,
+                                "solver.threads": 2}, 0.25, 0.5)
+    a, b = _stopped_and_resumed(tmp_path, spec, "rodas5p")
+    _assert_same_file(a, b)
+    again = tmp_path / "again.nc"
+    simulate(_case(spec, "rodas5p", spec[3]), output=again, dataset=False)
+    _assert_same_file(a, again)
