@@ -288,7 +288,7 @@ def test_resume_of_a_complete_run_is_refused_unless_continued(tmp_path, granpde_
     r = granpde_cli("run", "--resume", out)
     assert r.returncode == 2 and "already complete" in r.stderr and "output.t_end" in r.stderr
     assert out.read_bytes() == before
-    # continued further: the same numbers as one run to the later end (fixed step: bit-identical)
+    # continued further: the same numbers as one run to the later end, bit-identical (tests/test_resume_exact.py)
     r = granpde_cli("run", "--resume", out, "-q", "--set", "output.t_end=0.02")
     assert r.returncode == 0, r.stderr
     reference = simulate(load_case(CASES / "default.toml", SMALL))
@@ -296,7 +296,7 @@ def test_resume_of_a_complete_run_is_refused_unless_continued(tmp_path, granpde_
         assert nc.status == "complete"
         assert "continued to t_end = 0.02 s" in nc.history
         assert '"t_end": 0.02' in nc.case_json
-        np.testing.assert_allclose(nc["time"][:], reference.time.values, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(nc["time"][:], reference.time.values)
         np.testing.assert_array_equal(nc["v"][:], reference.v.values)
 
 
@@ -325,6 +325,7 @@ def test_resume_after_sigkill_finds_the_part_file_and_ends_at_the_final_name(tmp
     reference = simulate(case)
     with netCDF4.Dataset(out) as nc:
         assert nc.status == "complete" and "resumed at" in nc.history
+        np.testing.assert_array_equal(nc["time"][:], reference.time.values)
         np.testing.assert_array_equal(nc["v"][:], reference.v.values)
 
 
