@@ -703,6 +703,38 @@ def grids(res: dict, label: str = "saturation + 20 D") -> dict:
     return {name: out[name] for name in CONDITIONS if name in out}
 
 
+def refinement(values, ratio: float = 2.0) -> dict:
+    """Observed order and Richardson estimate of a quantity on grids refined by ``ratio`` each (coarsest first).
+
+    Parameters
+    ----------
+    values : sequence of float, length >= 2
+        The quantity on successive grids, dz / ratio apart.
+
+    Returns
+    -------
+    dict
+        ``differences`` (len - 1: v_{i+1} - v_i); from the last three grids ``order`` p = ln(d_1/d_2)/ln ratio
+        (nan with fewer than three grids or where the two differences change sign), ``converging`` (p > 0:
+        the differences shrink) and ``extrapolated`` v_3 + d_2/(ratio^p - 1) (nan unless converging).
+
+    Notes
+    -----
+    v_h = v_0 + C h^p gives d_1/d_2 = ratio^p exactly; the estimate assumes the three grids are in that
+    asymptotic range, which two differences cannot show (a fourth grid would test it).
+    """
+    v = np.asarray(values, dtype=float)
+    d = np.diff(v)
+    out = {"differences": [float(x) for x in d], "order": math.nan, "converging": False, "extrapolated": math.nan}
+    if d.size >= 2 and d[-2] * d[-1] > 0:
+        p = math.log(d[-2] / d[-1]) / math.log(ratio)
+        out["order"] = p
+        if p > 0:
+            out["converging"] = True
+            out["extrapolated"] = float(v[-1] + d[-1] / (ratio**p - 1.0))
+    return out
+
+
 def _plateau_if_not_default(r: dict) -> list[float] | None:
     """The z range (m) of the result's plateau when ``measure --plateau`` moved it from the lower half of the tube."""
     zp = r.get("plateau_z")
@@ -721,6 +753,20 @@ def cmd_grids(a) -> None:
             + (f", plateau {q['plateau_z'][0]:g}-{q['plateau_z'][1]:g} m" if q["plateau_z"] else "")
             + f": z {q['z']:.3f} m, {q['spacing_over_D']:.2f} D"
             for q in rows))
+        # the refinement of one tube and window over grids twice as fine each (the rows comparable as they stand)
+        same: dict = {}
+        for q in rows:
+            same.setdefault((q["length"], q["t_from"], q["t_to"], q["plateau_z"] and tuple(q["plateau_z"])), []).append(q)
+        for (length, t0, t1, _), qs in same.items():
+            if len(qs) < 2 or any(b["per_D"] != 2 * a["per_D"] for a, b in zip(qs, qs[1:])):
+                continue
+            for key, unit in (("spacing_over_D", "D"), ("z", "m")):
+                ref = refinement([q[key] for q in qs])
+                print(f"  {length:g} m, t {t0:g}-{t1:g} s, {key} D/{qs[0]['per_D']}..D/{qs[-1]['per_D']}: per halving of dz "
+                      + ", ".join(f"{x:+.3f}" for x in ref["differences"]) + f" {unit}"
+                      + (f"; observed order {ref['order']:.2f}" if math.isfinite(ref["order"]) else "")
+                      + (f", extrapolated {ref['extrapolated']:.3f} {unit}" if ref["converging"] else
+                         ("; not converging" if math.isfinite(ref["order"]) else "")))
 
 
 def main(argv=None) -> None:

@@ -327,13 +327,21 @@ def test_grids_puts_one_station_of_every_grid_and_tube_side_by_side(tmp_path, ca
     lines = printed()
     assert lines[0] == ("run01 (saturation + 20 D): D/10 1 m, t 25-40 s: z 0.262 m, 7.67 D | D/20 1 m, t 25-40 s: z 0.296 m, "
                         "8.07 D | D/40 0.6 m, t 21-36 s: z 0.310 m, 8.50 D")
-    assert lines[1].startswith("run06 (saturation + 20 D): D/40 0.6 m") and len(lines) == 2
+    # the two 1 m grids (one window, D/10 and D/20) are a refinement: their differences, no order from two grids
+    assert lines[1:3] == ["  1 m, t 25-40 s, spacing_over_D D/10..D/20: per halving of dz +0.400 D",
+                          "  1 m, t 25-40 s, z D/10..D/20: per halving of dz +0.034 m"]
+    assert lines[3].startswith("run06 (saturation + 20 D): D/40 0.6 m") and len(lines) == 4
     # a plateau moved by `measure --plateau` is shown (the default, the tube's lower half, is not)
     b["run01_8000_L0.6"]["plateau_z"] = [0.45, 0.55]
     a["run01_3333"]["plateau_z"] = [0.5, 1.0]
     lines = printed()
     assert lines[0] == ("run01 (saturation + 20 D): D/10 1 m, t 25-40 s: z 0.262 m, 7.67 D | D/20 1 m, t 25-40 s: z 0.296 m, "
                         "8.07 D | D/40 0.6 m, t 21-36 s, plateau 0.45-0.55 m: z 0.310 m, 8.50 D")
+    # a third grid of the same tube and window: an order and a limit (differences +0.40 and +0.20 D: order 1)
+    a["run01_13333"] = entry(13333, 1.0, 8.27, 0.31, 25.0)
+    lines = printed()
+    assert lines[1] == ("  1 m, t 25-40 s, spacing_over_D D/10..D/40: per halving of dz +0.400, +0.200 D; observed order 1.00, "
+                        "extrapolated 8.470 D")
 
 
 def test_heldout_says_why_a_station_without_a_spacing_gives_no_prediction():
@@ -462,3 +470,18 @@ def test_heldout_of_the_shipped_d20_results_gives_the_score_docs_quote():
     assert out["constant_score"]["within_sigma"] == 2 and round(out["constant_score"]["mean_abs_error"], 2) == 2.02
     assert st["level_heldout_score"]["within_sigma"] == 4 and round(st["level_heldout"], 2) == 7.61
     assert {(w["t_from"], w["t_to"]) for w in st["where"].values()} == {(25.0, 40.0)}
+
+
+def test_refinement_recovers_an_exact_order_and_limit():
+    """v_h = 3 + 2 h^2 on h = 0.4, 0.2, 0.1: order 2, limit 3; on h^1 with four grids the last three decide."""
+    r = ot.refinement([3 + 2 * h**2 for h in (0.4, 0.2, 0.1)])
+    assert r["differences"] == pytest.approx([-0.24, -0.06])
+    assert r["order"] == pytest.approx(2.0) and r["converging"] and r["extrapolated"] == pytest.approx(3.0)
+    r = ot.refinement([5 - h for h in (0.8, 0.4, 0.2, 0.1)])
+    assert r["order"] == pytest.approx(1.0) and r["extrapolated"] == pytest.approx(5.0)
+    r = ot.refinement([1.0, 2.0, 4.0])  # the differences grow: order -1, no limit
+    assert r["order"] == pytest.approx(-1.0) and not r["converging"] and math.isnan(r["extrapolated"])
+    r = ot.refinement([1.0, 2.0, 1.5])  # a change of sign: no order
+    assert math.isnan(r["order"]) and not r["converging"]
+    r = ot.refinement([1.0, 2.0])
+    assert r["differences"] == [1.0] and math.isnan(r["order"])
