@@ -703,7 +703,7 @@ def grids(res: dict, label: str = "saturation + 20 D") -> dict:
     return {name: out[name] for name in CONDITIONS if name in out}
 
 
-def refinement(values, ratio: float = 2.0) -> dict:
+def refinement(values, ratio: float = 2.0, min_order: float = 0.5) -> dict:
     """Observed order and Richardson estimate of a quantity on grids refined by ``ratio`` each (coarsest first).
 
     Parameters
@@ -715,8 +715,10 @@ def refinement(values, ratio: float = 2.0) -> dict:
     -------
     dict
         ``differences`` (len - 1: v_{i+1} - v_i); from the last three grids ``order`` p = ln(d_1/d_2)/ln ratio
-        (nan with fewer than three grids or where the two differences change sign), ``converging`` (p > 0:
-        the differences shrink) and ``extrapolated`` v_3 + d_2/(ratio^p - 1) (nan unless converging).
+        (nan with fewer than three grids or where the two differences change sign), ``converging`` (p >=
+        ``min_order``: the differences shrink by ratio^min_order or more per refinement) and ``extrapolated``
+        v_3 + d_2/(ratio^p - 1) (nan unless converging: at p near 0 the formula puts the limit arbitrarily
+        far, beyond anything the grids show; p = 0.02 from +0.51, +0.50 D would add 36 D).
 
     Notes
     -----
@@ -729,7 +731,7 @@ def refinement(values, ratio: float = 2.0) -> dict:
     if d.size >= 2 and d[-2] * d[-1] > 0:
         p = math.log(d[-2] / d[-1]) / math.log(ratio)
         out["order"] = p
-        if p > 0:
+        if p >= min_order:
             out["converging"] = True
             out["extrapolated"] = float(v[-1] + d[-1] / (ratio**p - 1.0))
     return out
@@ -761,6 +763,8 @@ def cmd_grids(a) -> None:
             if len(qs) < 2 or any(b["per_D"] != 2 * a["per_D"] for a, b in zip(qs, qs[1:])):
                 continue
             for key, unit in (("spacing_over_D", "D"), ("z", "m")):
+                if key == "z" and np.ptp([q["z"] for q in qs]) < qs[0]["length"] / qs[0]["points"]:
+                    continue  # a fixed station (its z the nearest cell centre of each grid)
                 ref = refinement([q[key] for q in qs])
                 print(f"  {length:g} m, t {t0:g}-{t1:g} s, {key} D/{qs[0]['per_D']}..D/{qs[-1]['per_D']}: per halving of dz "
                       + ", ".join(f"{x:+.3f}" for x in ref["differences"]) + f" {unit}"

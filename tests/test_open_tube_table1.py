@@ -481,6 +481,8 @@ def test_refinement_recovers_an_exact_order_and_limit():
     assert r["order"] == pytest.approx(1.0) and r["extrapolated"] == pytest.approx(5.0)
     r = ot.refinement([1.0, 2.0, 4.0])  # the differences grow: order -1, no limit
     assert r["order"] == pytest.approx(-1.0) and not r["converging"] and math.isnan(r["extrapolated"])
+    r = ot.refinement([6.49, 8.70, 9.20, 9.70])  # differences that hardly shrink: an order near 0, no limit quoted
+    assert r["order"] == pytest.approx(0.0, abs=1e-9) and not r["converging"] and math.isnan(r["extrapolated"])
     r = ot.refinement([1.0, 2.0, 1.5])  # a change of sign: no order
     assert math.isnan(r["order"]) and not r["converging"]
     r = ot.refinement([1.0, 2.0])
