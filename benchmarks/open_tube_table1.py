@@ -718,7 +718,7 @@ def refinement(values, ratio: float = 2.0, min_order: float = 0.5) -> dict:
         (nan with fewer than three grids or where the two differences change sign), ``converging`` (p >=
         ``min_order``: the differences shrink by ratio^min_order or more per refinement) and ``extrapolated``
         v_3 + d_2/(ratio^p - 1) (nan unless converging: at p near 0 the formula puts the limit arbitrarily
-        far, beyond anything the grids show; p = 0.02 from +0.51, +0.50 D would add 36 D).
+        far, beyond anything the grids show; run 4's +0.508, +0.502 D give p = 0.017 and would add 42 D).
 
     Notes
     -----

@@ -339,11 +339,16 @@ class StateRecorder(TrackerBase):
     (``solver_step``) when the writer keeps it; None for solvers that carry none.
     """
 
-    def __init__(self, interrupts, model: GranularFlowPDE, writer: NetCDFWriter | None = None, step=None):
+    def __init__(self, interrupts, model: GranularFlowPDE, writer: NetCDFWriter | None = None, step=None,
+                 stored_until: float | None = None):
         super().__init__(interrupts=interrupts)
         self.model = model
         self.writer = writer
         self.step = step
+        #: a resumed run's last stored time: its first interrupt, there to absorb py-pde's first call (which
+        #: fires an interrupt up to half py-pde's step early, as the uninterrupted run's t = 0 output does),
+        #: is not stored again
+        self.stored_until = stored_until
         self.times: list[float] = []
         self.states: list[np.ndarray] = []
         #: the open tube's boundary record (fluxes and their integrals) per stored time
@@ -351,6 +356,8 @@ class StateRecorder(TrackerBase):
         self.problem: str | None = None
 
     def handle(self, field, t: float) -> None:
+        if self.stored_until is not None and t <= self.stored_until:
+            return
         data = field.data
         problem = check_state(self.model, data, t)
         if problem is not None:
@@ -626,7 +633,14 @@ def _drive(run: _Prepared, ctl, writer, report, first_output: bool = True, datas
     else:
         times = output_times(t_first, case.output.t_end, case.output.interval, after=run.t_start)
     step = (lambda: next_step(run.solver)) if SOLVERS[case.solver.name].carries_step else None
-    recorder = StateRecorder(FixedInterrupts(times), model, writer, step=step)
+    if t_first is None:
+        recorder = StateRecorder(FixedInterrupts(times), model, writer, step=step)
+    else:
+        # the resume time as the first interrupt (not stored again): py-pde's first call fires the
+        # interrupt within half its step of the start, which would otherwise be the next output time,
+        # stored early under the resume time's value (an interval under half py-pde's adaptive step)
+        recorder = StateRecorder(FixedInterrupts(np.concatenate([[run.t_start], times])), model, writer, step=step,
+                                 stored_until=run.t_start)
     # the run ends at its last output time: t_end, or the lattice time within 1e-12 t_end of it (0.35 with
     # interval 0.05 is 7 * 0.05 = 0.35000000000000003), so that a run stopped at such a t_end holds the state
     # that the run to a later t_end has there, and --resume continues it to the bit

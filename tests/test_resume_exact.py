@@ -243,3 +243,14 @@ def test_a_threaded_rosenbrock_run_resumes_bit_identically(tmp_path):
     again = tmp_path / "again.nc"
     simulate(_case(spec, "rodas5p", spec[3]), output=again, dataset=False)
     _assert_same_file(a, again)
+
+
+@pytest.mark.parametrize("solver", slow_except(["pypde-rk45", "rodas5p", "scipy-rk45"], ("rodas5p", "scipy-rk45")))
+def test_an_interval_shorter_than_half_the_step_resumes_without_a_repeated_time(tmp_path, solver):
+    """py-pde's first call fires an interrupt up to half its step early: with 4e-4 s intervals (py-pde's adaptive
+    steppers start at 1e-3 s) a resumed run stored its resume time twice and lost the next output time."""
+    spec = ("default.toml", {"domain.points": 32, "output.interval": 4e-4}, 3 * 4e-4, 10 * 4e-4)
+    a, b = _stopped_and_resumed(tmp_path, spec, solver)
+    with netCDF4.Dataset(b) as nc:
+        assert np.all(np.diff(nc["time"][:]) > 0)
+    _assert_same_file(a, b)

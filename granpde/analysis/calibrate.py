@@ -424,7 +424,9 @@ def constant_bounds(measured, sigma) -> dict:
     sum_i |c - m_i| is convex and piecewise linear in c, flat between the two middle order statistics, so
     its minimum is at the median.  The count within +-sigma is piecewise constant with jumps at the
     interval ends; a maximal overlap begins at some left end L (the intervals containing L) and ends at
-    the least right end among them.  Ends within 1e-9 count as inside, as in the scores.
+    the least right end among them.  Ends within 1e-9 count as inside (a floating-point end such as
+    8.9 - 1.3 = 7.6000000000000005), as in ``open_tube_table1``'s scores; :func:`predict`'s per-run flag is
+    exact (|error| <= sigma).
     """
     m = np.asarray(measured, dtype=float)
     s = np.asarray(sigma, dtype=float)
@@ -511,6 +513,7 @@ def calibrate(calib: Calibration, train: list[int]) -> dict:
         "constant_predictor": constant_predictor(calib, train, heldout),
         # what no constant can beat: a prediction without the measured trend scores no better
         "repeats": repeat_scatter(calib.runs),
-        "best_constant": constant_bounds([calib.run(n).lambda_over_D for n in heldout], [calib.run(n).sigma for n in heldout]),
+        "best_constant": constant_bounds([calib.run(n).lambda_over_D for n in heldout], [calib.run(n).sigma for n in heldout])
+        if heldout else None,
     }
     return out

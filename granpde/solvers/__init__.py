@@ -215,9 +215,11 @@ def resume_step(solver, dt: float | None, step: float | None = None, origin: flo
 
     ``step``: the step :func:`next_step` gave at the resume time (None: an old file, or the run's first
     time; nothing handed over).  rodas4/rodas5p take it as their controller's first step
-    (``first_step``); py-pde's adaptive solvers start from the ``dt`` their stepper is made with, which
-    the Controller then also uses for its tolerances, as it did at that time in the uninterrupted run
-    (from ``info["dt"]``).  ``origin``: the run's first stored time, from which granpde's compiled
+    (``first_step``); py-pde's adaptive solvers start from the ``dt`` their stepper is made with (the
+    uninterrupted run's ``info["dt"]`` there).  The Controller also sets its trackers' time tolerance
+    (half that ``dt``) from it, once, where the uninterrupted run set it from its initial ``dt``; the
+    resumed run's first interrupt at the resume time absorbs the difference at the start
+    (``granpde.run.StateRecorder.stored_until``).  ``origin``: the run's first stored time, from which granpde's compiled
     euler/rk4 count their steps (their times ``origin + steps dt``).
     """
     if origin is not None and isinstance(solver, CompiledFixedStepSolver):
