@@ -630,17 +630,15 @@ def _drive(run: _Prepared, ctl, writer, report, first_output: bool = True, datas
     case, model = run.case, run.model
     if t_first is None:
         times = output_times(run.t_start, case.output.t_end, case.output.interval, include_start=first_output)
-    else:
-        times = output_times(t_first, case.output.t_end, case.output.interval, after=run.t_start)
-    step = (lambda: next_step(run.solver)) if SOLVERS[case.solver.name].carries_step else None
-    if t_first is None:
-        recorder = StateRecorder(FixedInterrupts(times), model, writer, step=step)
+        stored_until = None
     else:
         # the resume time as the first interrupt (not stored again): py-pde's first call fires the
         # interrupt within half its step of the start, which would otherwise be the next output time,
         # stored early under the resume time's value (an interval under half py-pde's adaptive step)
-        recorder = StateRecorder(FixedInterrupts(np.concatenate([[run.t_start], times])), model, writer, step=step,
-                                 stored_until=run.t_start)
+        after = output_times(t_first, case.output.t_end, case.output.interval, after=run.t_start)
+        times, stored_until = np.concatenate([[run.t_start], after]), run.t_start
+    step = (lambda: next_step(run.solver)) if SOLVERS[case.solver.name].carries_step else None
+    recorder = StateRecorder(FixedInterrupts(times), model, writer, step=step, stored_until=stored_until)
     # the run ends at its last output time: t_end, or the lattice time within 1e-12 t_end of it (0.35 with
     # interval 0.05 is 7 * 0.05 = 0.35000000000000003), so that a run stopped at such a t_end holds the state
     # that the run to a later t_end has there, and --resume continues it to the bit

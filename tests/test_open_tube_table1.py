@@ -487,3 +487,20 @@ def test_refinement_recovers_an_exact_order_and_limit():
     assert math.isnan(r["order"]) and not r["converging"]
     r = ot.refinement([1.0, 2.0])
     assert r["differences"] == [1.0] and math.isnan(r["order"])
+
+
+def test_grids_does_not_refine_the_z_of_a_fixed_station(tmp_path, capsys):
+    """A fixed station's z is the nearest cell centre of each grid (differences under a coarse cell): only its
+    spacing is refined; a station that moves (sat + 20 D) gets a z line too."""
+    def entry(points, z_fixed, z_sat, lam):
+        sts = [{"label": "z = 0.25 L", "z": z_fixed, "t_from": 21.0, "t_to": 36.0, "spacing_over_D": lam},
+               {"label": "saturation + 20 D", "z": z_sat, "t_from": 21.0, "t_to": 36.0, "spacing_over_D": lam}]
+        return {"condition": "run04", "points": points, "length": 1.0, "dz_over_D": 1.0 / points / 3e-3, "stations": sts}
+    f = tmp_path / "g.json"
+    f.write_text(json.dumps({"a": entry(3333, 0.24995, 0.285, 6.0), "b": entry(6667, 0.25002, 0.304, 7.0)}))
+    ot.main(["grids", str(f), "--label", "z = 0.25 L"])
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2 and "spacing_over_D D/10..D/20: per halving of dz +1.000 D" in lines[1]
+    ot.main(["grids", str(f)])
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 3 and lines[2] == "  1 m, t 21-36 s, z D/10..D/20: per halving of dz +0.019 m"

@@ -435,7 +435,9 @@ def constant_bounds(measured, sigma) -> dict:
     ms = np.sort(m)
     n = m.size
     med = (ms[(n - 1) // 2], ms[n // 2])
-    err = lambda c: float(np.mean(np.abs(c - m)))  # noqa: E731
+    def err(c: float) -> float:
+        return float(np.mean(np.abs(c - m)))
+
     regions = []
     for left in np.unique(m - s):
         inside = np.abs(left - m) <= s + 1e-9
