@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -125,3 +126,104 @@ def test_cli_json(tmp_path, request, runner, train):
     assert math.isclose(out["wavelength_over_D"], 8.0)
     bad = granpde_cli("plugs", path, "--last", "2")
     assert bad.returncode == 2 and "--last" in bad.stderr
+
+
+# ------------------------------------------------------------------ front widths
+W90 = 2 * math.atanh(0.8)  # the 10-90 % width of tanh((z - z0)/delta), in units of delta
+#: the largest relative error of the straight-line crossings over a cell of offsets, by front width in cells
+#: (granpde.analysis.plugs.front_widths' Notes): O(dz^2), the width over-estimated
+FRONT_TOL = {2: 0.21, 3: 0.095, 4: 0.055, 10: 0.0095, 20: 0.0025}
+
+
+def tanh_train(n, rise_cells, fall_cells, offset, heights=(0.10, 0.07, 0.10, 0.085)):
+    """A periodic train of len(heights) plugs of those heights on c = 0.5 with tanh rises and falls whose
+    10-90 % widths are ``rise_cells`` and ``fall_cells``; the last plug wraps the end; the train shifted by
+    ``offset`` cells.  Returns (profile, dz, the rises' and falls' z)."""
+    dz = 1.0 / n
+    z = (np.arange(n) + 0.5) * dz
+    d_r, d_f = rise_cells * dz / W90, fall_cells * dz / W90
+    k = len(heights)
+    starts = (np.arange(k) + 0.3) / k + offset * dz  # 0.075, 0.325, 0.575, 0.825
+    stops = starts + 0.5 / k
+    stops[-1] = stops[-1] + 0.3 / k  # the last plug runs over z = 1, to 0.025
+    x = np.full(n, 0.5)
+    for h, s, e in zip(heights, starts, stops):
+        for image in (-1.0, 0.0, 1.0):  # periodic: the neighbours' tails, e^-30 at most anyway
+            x += h * 0.5 * (np.tanh((z - s - image) / d_r) - np.tanh((z - e - image) / d_f))
+    return x, dz, starts % 1.0, stops % 1.0
+
+
+@pytest.mark.parametrize("cells", sorted(FRONT_TOL))
+def test_front_widths_of_tanh_fronts_at_every_resolution(cells):
+    """Rises w cells wide and falls 2w wide (10-90 %), plugs of three heights, one wrapping the end: every front
+    found, rises and falls told apart, each width 2 atanh(0.8) delta within the straight-line crossings' error
+    (a broken interpolation, or levels taken from the profile's range instead of the local jump, fail it)."""
+    n = 400 * cells  # each plug and bubble > 35 delta of the wider fronts
+    worst = []
+    for offset in np.linspace(0.0, 1.0, 8, endpoint=False):
+        x, dz, rises, falls = tanh_train(n, cells, 2 * cells, offset)
+        f = dg.front_widths(x, dz)
+        assert (f["n_fronts"], f["n_rises"], f["n_falls"]) == (8, 4, 4)
+        r = f["rise"]
+        assert r.tolist() == [True, False] * 4 or r.tolist() == [False, True] * 4  # alternate along z
+        np.testing.assert_allclose(f["width"], f["width_cells"] * dz, rtol=1e-12)
+        worst.append(max(np.abs(f["width_cells"][r] / cells - 1).max(), np.abs(f["width_cells"][~r] / (2 * cells) - 1).max()))
+        np.testing.assert_allclose(f["low"], 0.5, atol=1e-9)
+        assert sorted(np.round(f["high"], 9)) == [0.57, 0.57, 0.585, 0.585, 0.6, 0.6, 0.6, 0.6]
+        # the threshold crossing (0.55) is each front's centre at the 0.1-high plugs, nearer the plug elsewhere
+        lift = lambda h, d: d * math.atanh(2 * 0.05 / h - 1)  # noqa: E731
+        exp_r = np.sort((rises + [lift(h, cells * dz / W90) for h in (0.10, 0.07, 0.10, 0.085)]) % 1.0)
+        exp_f = np.sort((falls - [lift(h, 2 * cells * dz / W90) for h in (0.10, 0.07, 0.10, 0.085)]) % 1.0)
+        np.testing.assert_allclose(f["position"][r], exp_r, atol=0.1 * cells * dz)
+        np.testing.assert_allclose(f["position"][~r], exp_f, atol=0.2 * cells * dz)
+    assert max(worst) < FRONT_TOL[cells]
+    if cells >= 10:
+        assert max(worst) > 0.3 * FRONT_TOL[cells]  # the bound is the error's, not a loose one
+
+
+def test_front_widths_of_a_window_keep_only_the_fronts_wholly_inside():
+    """Not periodic: a window from inside a plug to inside a bubble keeps the three fronts whose plug and bubble
+    both lie inside it, at their places in the window."""
+    x, dz, rises, falls = tanh_train(4000, 10, 20, 0.3)
+    whole = dg.front_widths(x, dz)
+    j0, j1 = int(0.14 * 4000), int(0.76 * 4000)  # plug 1's middle .. bubble 3's middle
+    f = dg.front_widths(x[j0:j1], dz, threshold=0.55, periodic=False)
+    assert f["n_fronts"] == 3 and f["rise"].tolist() == [True, False, True]
+    inside = (whole["position"] > 0.25) & (whole["position"] < 0.65)  # plug 2's rise and fall, plug 3's rise
+    np.testing.assert_allclose(f["position"] + j0 * dz, whole["position"][inside], atol=1e-12)
+    np.testing.assert_allclose(f["width"], whole["width"][inside], rtol=1e-12)
+    flat = dg.front_widths(np.full(50, 0.6), 1.0)
+    assert flat["n_fronts"] == 0 and flat["width"].size == 0
+
+
+def test_front_statistics_and_the_grid_scale_verdict(train):
+    """The synthetic train's tanh edges (delta = 1.6 mm on 1 mm cells: 3.5 cells, 10-90 %) are grid-scale; on
+    a grid 4x finer the same fronts are 14 cells wide and are not.  summary carries the keys."""
+    s = dg.summary(train)
+    delta = 0.02 * 0.08  # 0.02 of the 8 D wavelength
+    for kind in ("rise", "fall"):
+        assert s[f"front_width_{kind}"] == pytest.approx(W90 * delta, rel=0.06)
+        assert s[f"n_fronts_{kind}"] == 5 * len(dg._last(train, 1 / 3))
+    assert s["front_width_cells"] == pytest.approx(W90 * 1.6, rel=0.06) and s["fronts_grid_scale"] is True
+    assert s["front_low"] == pytest.approx(0.55, abs=1e-6) and s["front_high"] == pytest.approx(0.57, abs=1e-6)
+    fine = dg.front_statistics(synthetic(points=1600, nt=31, t_end=1.5))
+    assert fine["front_width_cells"] == pytest.approx(4 * W90 * 1.6, rel=0.01) and fine["fronts_grid_scale"] is False
+    assert s["front_grid_scale_cells"] == dg.GRID_SCALE_CELLS
+
+
+def test_plugs_cli_reports_the_front_width_and_says_when_it_is_grid_scale(tmp_path, granpde_inproc):
+    path = tmp_path / "train.nc"
+    synthetic(nt=31, t_end=1.5).to_netcdf(path)
+    res = granpde_inproc("plugs", path)
+    assert res.returncode == 0, res.stderr
+    line = next(ln for ln in res.stdout.splitlines() if ln.startswith("front width"))
+    cells, mm = (float(v) for v in re.search(r"rises \(up along z: a plug's upper face\) ([\d.]+) cells = ([\d.]+) mm", line).groups())
+    assert cells == pytest.approx(W90 * 1.6, rel=0.07) and mm == pytest.approx(W90 * 1.6, rel=0.07)  # 1 mm cells
+    assert "grid-scale" in res.stdout and "set by the grid" in res.stdout
+    out = json.loads(granpde_inproc("plugs", path, "--json").stdout)
+    for key in ("front_width", "front_width_cells", "fronts_grid_scale", "front_width_rise_cells", "n_fronts_fall"):
+        assert key in out
+    fine = tmp_path / "fine.nc"
+    synthetic(points=1600, nt=31, t_end=1.5).to_netcdf(fine)
+    res = granpde_inproc("plugs", fine)
+    assert "falls 14.1 cells = 3.53 mm" in res.stdout and "set by the grid" not in res.stdout

@@ -29,6 +29,7 @@ from ..parameters import PARAMETERS
 
 __all__ = [
     "FULL_INDEPENDENT",
+    "GRID_SCALE_CELLS",
     "MIN_INDEPENDENT",
     "MIN_SAMPLES",
     "PATTERN_THRESHOLD",
@@ -37,6 +38,8 @@ __all__ = [
     "celerity_xcorr",
     "conservation",
     "detect_plugs",
+    "front_statistics",
+    "front_widths",
     "growth_rate",
     "has_pattern",
     "indicator",
@@ -213,6 +216,184 @@ def detect_plugs(profile: np.ndarray, dz: float, threshold: float | None = None)
         )
     plugs.sort(key=lambda p: p["centre"])
     return plugs
+
+
+#: 10-90 % front width (cells) under which :func:`front_statistics` calls the sharper fronts grid-scale.  The
+#: centred first difference of a tanh front whose 10-90 % width is w cells misses its peak slope by
+#: 1 - tanh(r)/r, r = 2 atanh(0.8)/w: 6 % at 5 cells, 9 % at 4, 15 % at 3, 27 % at 2; below 5 cells every
+#: term in c_z (the contact force, the wall stress's gradient) is then in error at the front by more than
+#: ~6 %.  The open tube's saturated trains at runs 4 and 8 have rises of 3.5-5.3 cells (medians) on D/20 to D/80,
+#: their width in m falling by about 0.6 per halving of dz (docs/plugs.md, *Front widths*)
+GRID_SCALE_CELLS = 5.0
+
+
+def _front_crossing(x: np.ndarray, j: int, level: float) -> float:
+    """Where the straight line through cells j and j + 1 takes ``level``, in cell indices."""
+    return j + (level - x[j]) / (x[j + 1] - x[j])
+
+
+def front_widths(profile: np.ndarray, dz: float, threshold: float | None = None, periodic: bool = True,
+                 levels: tuple[float, float] = (0.1, 0.9)) -> dict:
+    """The fronts of one profile (rises and falls of the indicator between bubbles and plugs) and their widths.
+
+    Parameters
+    ----------
+    profile : ndarray, shape (N,)
+        Plug indicator (e.g. c) on the cell centres z_j = (j + 1/2) dz.
+    dz : float
+        Cell size, m.
+    threshold : float, optional
+        The plug threshold, as :func:`detect_plugs` (default: (min + max)/2 of the profile).
+    periodic : bool
+        True: the profile is one period (as :func:`detect_plugs`); False: a piece of a tube or a window,
+        whose fronts count only when both their plug and their bubble lie wholly inside it.
+    levels : (float, float)
+        The fractions of the local jump between which the width is measured (default 10 % and 90 %).
+
+    Returns
+    -------
+    dict
+        Per front, in order along z (arrays): ``width`` (m), ``width_cells`` (width / dz), ``position`` (m,
+        where the indicator crosses the threshold), ``rise`` (True where the indicator rises with z: the
+        bubble at smaller z, the plug at larger), ``low`` (the bubble's minimum), ``high`` (the plug's
+        maximum); and the counts ``n_fronts``, ``n_rises``, ``n_falls``.
+
+    Notes
+    -----
+    A plug is a run of cells above the threshold and a bubble a run at or below it, as in
+    :func:`detect_plugs`; a front is the boundary between a plug and a neighbouring bubble.  Its local jump
+    runs from lo, the bubble's minimum, to hi, the plug's maximum; with the levels a < b (0.1, 0.9) the
+    front's width is the distance between the crossings of lo + a (hi - lo) and lo + b (hi - lo) nearest
+    to the front: from the threshold crossing into the bubble to the first cell at or below the first
+    level, and into the plug to the first cell at or above the second, each crossing placed sub-cell on
+    the straight line between the two cells that bracket it.  The local jump (not the profile's range)
+    makes the width independent of the plug's height, and the nearest crossings of a non-monotone front
+    (an undershoot before a shock) are those of its steep part.
+
+    For a front a + b tanh((z - z_0)/delta) the 10-90 % width is 2 atanh(0.8) delta = 2.197 delta.  The
+    straight-line crossings make the measured width depend a little on where the front falls between cell
+    centres, by O(dz^2): over a cell of offsets at most +20 % at 2 cells per 10-90 % width, 9.4 % at 3,
+    5.4 % at 4, 0.9 % at 10 and 0.22 % at 20 (tests/test_diagnostics.py), and never below the exact width by
+    more than about as much.  A grid-scale front (a shock the scheme smears over a few cells) reads
+    as a few cells wide on every grid: its width in m halves with dz.
+    """
+    x = np.asarray(profile, dtype=float)
+    n = x.size
+    lo_f, hi_f = levels
+    out = {"width": [], "width_cells": [], "position": [], "rise": [], "low": [], "high": []}
+    if threshold is None:
+        threshold = 0.5 * (x.min() + x.max())
+    above = x > threshold
+    shift = 0
+    if above.any() and not above.all():
+        if periodic:
+            # rotate so that index 0 is a bubble's first cell: no plug or bubble wraps, the last run is a plug,
+            # and the front from it into the first bubble is the one at N (the profile is repeated once)
+            shift = int(np.flatnonzero(~above & np.roll(above, 1))[0])
+            x = np.roll(x, -shift)
+            above = np.roll(above, -shift)
+        edges = np.flatnonzero(np.diff(above.astype(np.int8))) + 1
+        bounds = np.concatenate(([0], edges, [n]))
+        runs = list(zip(bounds[:-1], bounds[1:]))
+        if periodic:
+            runs.append((runs[0][0] + n, runs[0][1] + n))
+            x = np.concatenate((x, x))
+        for (s0, e0), (s1, e1) in zip(runs[:-1], runs[1:]):
+            if not periodic and (s0 == 0 or e1 == n):
+                continue  # the plug or the bubble is cut by an end: its extreme, and so the jump, is unknown
+            rise = bool(x[s1] > threshold)
+            (bs, be), (ps, pe) = ((s0, e0), (s1, e1)) if rise else ((s1, e1), (s0, e0))
+            lo, hi = float(x[bs:be].min()), float(x[ps:pe].max())
+            l_a, l_b = lo + lo_f * (hi - lo), lo + hi_f * (hi - lo)
+            if rise:  # bubble [s0, e0), plug [s1, e1): the last bubble cell <= l_a, the first plug cell >= l_b
+                ja = s0 + int(np.flatnonzero(x[s0:e0] <= l_a)[-1])
+                jb = s1 + int(np.flatnonzero(x[s1:e1] >= l_b)[0]) - 1
+            else:  # plug [s0, e0), bubble [s1, e1)
+                jb = s0 + int(np.flatnonzero(x[s0:e0] >= l_b)[-1])
+                ja = s1 + int(np.flatnonzero(x[s1:e1] <= l_a)[0]) - 1
+            width = abs(_front_crossing(x, jb, l_b) - _front_crossing(x, ja, l_a))
+            at = _front_crossing(x, e0 - 1, threshold)
+            out["width"].append(width * dz)
+            out["width_cells"].append(width)
+            out["position"].append(((at + shift + 0.5) % n if periodic else at + 0.5) * dz)
+            out["rise"].append(rise)
+            out["low"].append(lo)
+            out["high"].append(hi)
+    res = {k: np.asarray(v, dtype=bool if k == "rise" else float) for k, v in out.items()}
+    if periodic and res["position"].size:
+        order = np.argsort(res["position"], kind="stable")
+        res = {k: v[order] for k, v in res.items()}
+    res["n_fronts"] = int(res["rise"].size)
+    res["n_rises"] = int(res["rise"].sum())
+    res["n_falls"] = res["n_fronts"] - res["n_rises"]
+    return res
+
+
+def _periodic(ds) -> bool:
+    """Is the run's domain periodic (its case's ``domain.boundary``; periodic when the run does not say)?"""
+    try:
+        case = json.loads(ds.attrs.get("case_json", "") or "{}")
+    except ValueError:
+        case = {}
+    return case.get("domain", {}).get("boundary", "periodic") == "periodic"
+
+
+def front_statistics(ds, field: str | None = None, last: float = 1 / 3, threshold: float | None = None,
+                     periodic: bool | None = None) -> dict:
+    """The fronts' widths over the last part of a run, pooled over its profiles (:func:`front_widths`).
+
+    Parameters
+    ----------
+    periodic : bool, optional
+        Default: the run's ``domain.boundary`` (an open tube or a window of a run: False).
+
+    Returns
+    -------
+    dict
+        For the rises and the falls of the indicator along z (``rise``, ``fall``): ``front_width_{kind}``
+        (median width, m), ``front_width_{kind}_cells`` and ``n_fronts_{kind}`` (the fronts pooled);
+        ``front_sharper`` (the kind with the smaller median), its ``front_width`` (m) and
+        ``front_width_cells``; ``front_low`` and ``front_high`` (medians of the fronts' local bubble minimum
+        and plug maximum); ``front_grid_scale_cells`` (:data:`GRID_SCALE_CELLS`) and ``fronts_grid_scale``
+        (the sharper fronts' median under it).  Widths are NaN, and ``fronts_grid_scale`` False, without fronts.
+
+    Notes
+    -----
+    In the open tube's saturated trains the rises (the plugs' upper faces: c rises down the tube) are
+    steep, a few cells, and the falls behind the plugs are tens of D (docs/plugs.md, *Front widths*), so a
+    median over both kinds would mean nothing: each is reported, and the verdict is the sharper one's.
+    Whether a front under :data:`GRID_SCALE_CELLS` is set by the grid one run cannot show; its width in m
+    halving with dz on a finer grid can.
+    """
+    x, _ = indicator(ds, field)
+    z = np.asarray(ds["z"].values, dtype=float)
+    dz = float(z[1] - z[0])
+    per = _periodic(ds) if periodic is None else periodic
+    pooled = {True: [], False: []}
+    low, high = [], []
+    for i in _last(ds, last):
+        f = front_widths(x[i], dz, threshold, per)
+        for kind in (True, False):
+            pooled[kind].extend(f["width_cells"][f["rise"] == kind])
+        low.extend(f["low"])
+        high.extend(f["high"])
+    nan = float("nan")
+    med = lambda a: float(np.median(a)) if len(a) else nan  # noqa: E731
+    out = {}
+    for kind, name in ((True, "rise"), (False, "fall")):
+        out[f"front_width_{name}_cells"] = med(pooled[kind])
+        out[f"front_width_{name}"] = out[f"front_width_{name}_cells"] * dz
+        out[f"n_fronts_{name}"] = len(pooled[kind])
+    rise, fall = out["front_width_rise_cells"], out["front_width_fall_cells"]
+    sharper = "fall" if (math.isnan(rise) or fall < rise) else "rise"
+    out["front_sharper"] = sharper
+    out["front_width_cells"] = out[f"front_width_{sharper}_cells"]
+    out["front_width"] = out[f"front_width_{sharper}"]
+    out["front_low"] = med(low)
+    out["front_high"] = med(high)
+    out["front_grid_scale_cells"] = GRID_SCALE_CELLS
+    out["fronts_grid_scale"] = bool(out["front_width_cells"] < GRID_SCALE_CELLS)
+    return out
 
 
 def plug_statistics(ds, field: str | None = None, last: float = 1 / 3, threshold: float | None = None) -> dict:
@@ -535,8 +716,12 @@ def conservation(ds) -> dict:
     return out
 
 
-def summary(ds, field: str | None = None, last: float = 1 / 3, threshold: float | None = None, min_amplitude: float = PATTERN_THRESHOLD) -> dict:
+def summary(ds, field: str | None = None, last: float = 1 / 3, threshold: float | None = None,
+            min_amplitude: float = PATTERN_THRESHOLD, periodic: bool | None = None) -> dict:
     """Every plug-train statistic of a run (the JSON of ``granpde plugs``).
+
+    ``periodic``: whether the profiles are periodic for the front widths (default: the run's
+    ``domain.boundary``; a window of a run is not).
 
     Keys
     ----
@@ -547,7 +732,9 @@ def summary(ds, field: str | None = None, last: float = 1 / 3, threshold: float 
     ``amplitude_trend`` and their bounds ``amplitude_spread_tolerance``,
     ``amplitude_trend_tolerance``, ``amplitude_fluctuation``,
     ``amplitude_correlation_time`` (:func:`saturation`), ``n_plugs``, plug and
-    bubble lengths, indicator range, conservation drifts, ``t_final``.
+    bubble lengths, indicator range, the fronts' widths and the resolution verdict
+    (``front_width``, ``front_width_cells``, ``fronts_grid_scale``, ...: :func:`front_statistics`),
+    conservation drifts, ``t_final``.
     """
     x, name = indicator(ds, field)
     spec = spectrum_wavelength(ds, name, last)
@@ -589,6 +776,7 @@ def summary(ds, field: str | None = None, last: float = 1 / 3, threshold: float 
     out["wavelength_shorter_over_D"] = L / (m + 1) / D
     out["relative_amplitude"] = float(relative_amplitude(ds, name)[idx].mean())
     out["pattern"] = has_pattern(ds, name, last, min_amplitude)
+    out.update(front_statistics(ds, name, last, threshold, periodic))
     out.update(conservation(ds))
     return out
 

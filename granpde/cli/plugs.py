@@ -29,7 +29,9 @@ def cmd_plugs(args) -> int:
         if ds.sizes["z"] < 8:
             raise CaseError(f"--window: {args.window} holds {ds.sizes['z']} cells, needs at least 8")
     try:
-        result = summary(ds, args.field, args.last, args.threshold, args.min_amplitude)
+        # a window is a piece of the tube, not a period: only the fronts wholly inside it are measured
+        result = summary(ds, args.field, args.last, args.threshold, args.min_amplitude,
+                         periodic=False if args.window else None)
     except KeyError as err:
         raise CaseError(f"--field: {err.args[0]}") from None
     if args.json:
@@ -80,11 +82,41 @@ def report_text(ds, r: dict, min_amplitude: float) -> str:
         f"trend {r['amplitude_trend']:.2g}, relative; bounds {r['amplitude_spread_tolerance']:.2g}, "
         f"{r['amplitude_trend_tolerance']:.2g})",
         f"{'indicator range':34s} {r['indicator_min']:.4g} .. {r['indicator_max']:.4g} {unit}",
+        *_front_lines(r, unit),
     ]
     drifts = [f"{k.removesuffix('_drift').replace('_', ' ')} {r[k]:.2g}" for k in r if k.endswith("_drift")]
     if drifts:
         lines.append(f"{'conservation (max relative drift)':34s} " + ", ".join(drifts))
     return "\n".join(lines)
+
+
+def _length(x: float) -> str:
+    """A length in m as printed: in um below 1 mm, in mm below 1 m."""
+    return f"{x * 1e6:.3g} um" if x < 1e-3 else (f"{x * 1e3:.3g} mm" if x < 1.0 else f"{x:.3g} m")
+
+
+def _front_lines(r: dict, unit: str) -> list[str]:
+    """The front widths (10-90 % of each front's local jump) and the resolution verdict."""
+    if not (r["n_fronts_rise"] or r["n_fronts_fall"]):
+        return [f"{'front width (10-90 %)':34s} no fronts"]
+    kinds = []
+    for kind, what in (("rise", "rises (up along z: a plug's upper face)"), ("fall", "falls")):
+        if r[f"n_fronts_{kind}"]:
+            kinds.append(f"{what} {r[f'front_width_{kind}_cells']:.3g} cells = {_length(r[f'front_width_{kind}'])} "
+                         f"(median of {r[f'n_fronts_{kind}']})")
+    lines = [f"{'front width (10-90 %)':34s} " + "; ".join(kinds),
+             f"{'':34s} bubbles' minimum {r['front_low']:.4g}, plugs' maximum {r['front_high']:.4g} {unit} (medians)"]
+    w, limit = r["front_width_cells"], r["front_grid_scale_cells"]
+    sharper = "rises" if r["front_sharper"] == "rise" else "falls"
+    if r["fronts_grid_scale"]:
+        lines.append(f"{'resolution':34s} grid-scale fronts: the {sharper} are {w:.3g} cells wide, under {limit:g}: "
+                     "shocks about as sharp as the scheme makes them; the saturated amplitude and the coarsening are "
+                     "then set by the grid, not by the model (compare a run on a grid twice as fine)")
+    else:
+        lines.append(f"{'resolution':34s} the {sharper} are {w:.3g} cells wide, {limit:g} or more: resolved by the "
+                     "differences; whether the width is the model's or the grid's only a finer grid shows (the "
+                     "model's would keep its width in m)")
+    return lines
 
 
 def add_parser(sub):
