@@ -30,6 +30,10 @@ Usage::
 - *weight*: over the window's cells and the times, the share of the grains' weight rho_s c g carried by
   the air (dP/dz) and by the wall (the wall stress of the closure), overall, in the plugs (c > c_0) and in
   the bubbles (c < c_0).
+- *fronts*: in the window's profiles, the 10-90 % widths of the rises (c rising down the tube: the plugs'
+  upper faces) and the falls of c between the plugs and bubbles wholly inside the window
+  (``granpde.analysis.plugs.front_widths``; medians, cells and m), and the medians of the bubbles' minimum
+  and the plugs' maximum c next to them (docs/plugs.md, *Front widths*).
 
 ``table`` prints, per condition: the open-tube predictor, the temporal fastest mode, session 5's periodic
 saturated train (benchmarks/results/calibration_confirm_table1_dense_1024), each station's measurement and
@@ -201,6 +205,21 @@ def window_celerity(t: np.ndarray, profiles: np.ndarray, dz: float, max_shift: i
     return float(np.mean(shifts) * dz / (K * dt))
 
 
+def window_fronts(profiles: np.ndarray, dz: float) -> dict:
+    """The fronts of the window's profiles (:func:`granpde.analysis.plugs.front_widths`, not periodic: only those
+    whose plug and bubble lie wholly inside, with the threshold (min + max)/2 of each profile, as
+    :func:`window_plugs`), pooled over the profiles: per kind (``rise``: c rising down the tube, a plug's upper
+    face; ``fall``) the median 10-90 % width in cells and m and the count; ``front_width[_cells]``: the sharper
+    kind's; ``bubble_min_c``, ``plug_max_c``: the medians over the fronts of their bubble's minimum and their
+    plug's maximum c."""
+    from granpde.analysis.plugs import pooled_fronts
+
+    out = pooled_fronts(profiles, dz, periodic=False)
+    out["bubble_min_c"] = out.pop("front_low")
+    out["plug_max_c"] = out.pop("front_high")
+    return out
+
+
 def station(ds, case, z_s: float, t_from: float, window_D: float = 40.0, observe: float = 6.0) -> dict:
     """Every statistic of one station (module docstring), over the stored times from ``t_from`` on."""
     D = case.D
@@ -277,6 +296,7 @@ def station(ds, case, z_s: float, t_from: float, window_D: float = 40.0, observe
         "c_max": float(c[:, js].max()),
         "rms_c": float(c[:, js].std()),
         "shares": shares,
+        **window_fronts(c[:, jw], dz),
     }
 
 
@@ -394,7 +414,10 @@ def cmd_measure(a) -> None:
                   f"celerity {s['celerity_over_v0']:.3f} v0, lambda_t {s['lambda_t_over_D']:.2f} D; "
                   f"counts per {s['observe']:g} s {s['counts']}; c {s['c_min']:.3f}-{s['c_max']:.3f} (rms {s['rms_c']:.4f}); "
                   f"air/wall: all {sh['all']['air']:+.4f}/{sh['all']['wall']:.4f}, plugs {sh['plugs']['air']:+.4f}/"
-                  f"{sh['plugs']['wall']:.4f}, bubbles {sh['bubbles']['air']:+.4f}/{sh['bubbles']['wall']:.4f}")
+                  f"{sh['plugs']['wall']:.4f}, bubbles {sh['bubbles']['air']:+.4f}/{sh['bubbles']['wall']:.4f}; "
+                  f"fronts: rises {s['front_width_rise_cells']:.2f} cells = {s['front_width_rise'] * 1e6:.0f} um "
+                  f"({s['n_fronts_rise']}), falls {s['front_width_fall_cells']:.1f} cells = {s['front_width_fall'] * 1e3:.2f} mm "
+                  f"({s['n_fronts_fall']}); bubbles' min c {s['bubble_min_c']:.4f}, plugs' max c {s['plug_max_c']:.4f} (medians)")
     if a.output:
         old = json.loads(Path(a.output).read_text()) if Path(a.output).exists() and a.append else {}
         old.update(res)
@@ -697,7 +720,9 @@ def grids(res: dict, label: str = "saturation + 20 D") -> dict:
         out.setdefault(r["condition"], []).append(
             {"per_D": round(1.0 / r["dz_over_D"]), "points": r["points"], "length": r["length"], "z": s["z"],
              "t_from": s["t_from"], "t_to": s["t_to"], "spacing_over_D": s["spacing_over_D"],
-             "z_saturation": r.get("z_saturation"), "plateau_z": _plateau_if_not_default(r)})
+             "z_saturation": r.get("z_saturation"), "plateau_z": _plateau_if_not_default(r),
+             # the resolution at the station (results measured before the fronts were: None)
+             **{k: s.get(k) for k in ("front_width_cells", "front_width", "front_sharper", "bubble_min_c", "plug_max_c")}})
     for rows in out.values():
         rows.sort(key=lambda q: (q["per_D"], q["length"], q["t_from"]))
     return {name: out[name] for name in CONDITIONS if name in out}
@@ -754,6 +779,8 @@ def cmd_grids(a) -> None:
             f"D/{q['per_D']} {q['length']:g} m, t {q['t_from']:g}-{q['t_to']:g} s"
             + (f", plateau {q['plateau_z'][0]:g}-{q['plateau_z'][1]:g} m" if q["plateau_z"] else "")
             + f": z {q['z']:.3f} m, {q['spacing_over_D']:.2f} D"
+            + (f", {q['front_sharper']}s {q['front_width_cells']:.2f} cells = {q['front_width'] * 1e6:.0f} um, "
+               f"c {q['bubble_min_c']:.3f}-{q['plug_max_c']:.3f}" if q["front_width_cells"] is not None else "")
             for q in rows))
         # the refinement of one tube and window over grids twice as fine each (the rows comparable as they stand)
         same: dict = {}

@@ -504,3 +504,33 @@ def test_grids_does_not_refine_the_z_of_a_fixed_station(tmp_path, capsys):
     ot.main(["grids", str(f)])
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 3 and lines[2] == "  1 m, t 21-36 s, z D/10..D/20: per halving of dz +0.019 m"
+
+
+def test_stations_measure_the_front_widths_and_the_bubbles_and_plugs_c(tmp_path, capsys):
+    """The synthetic train's fronts, c = 0.6 + 0.02 tanh(8 (cos phi - cos phi_0)): the 10-90 % levels of the local
+    jump (0.6 + 0.02 tanh(-4) .. 0.62) lie where cos phi = atanh(level)/8 + cos phi_0, so the exact width is
+    |phi_10 - phi_90| LAM/(2 pi) = 1.53 mm, rises and falls alike; on 0.1 mm cells (15 cells a front) the
+    straight-line crossings are within 1 % of it.  ``grids`` prints them next to the spacing."""
+    case, ds = synthetic(points=10000, t_end=3.0, dt=0.05)
+    lo, hi, c0 = math.tanh(-4.0), math.tanh(12.0), math.cos(math.pi * PLUG / LAM)
+    phi = [math.acos(math.atanh(lo + f * (hi - lo)) / 8 + c0) for f in (0.1, 0.9)]
+    exact = abs(phi[0] - phi[1]) * LAM / (2 * math.pi)
+    s = ot.measure(ds, [0.5], t_from=1.0)["stations"][0]
+    dz = case.length / 10000
+    for kind in ("rise", "fall"):
+        assert s[f"front_width_{kind}"] == pytest.approx(exact, rel=0.01)
+        assert s[f"front_width_{kind}_cells"] == pytest.approx(exact / dz, rel=0.01)
+        # 41 profiles of the 40 D (4 plug) window: the fronts of the plugs and bubbles its edges cut are left out
+        assert 41 * 2 <= s[f"n_fronts_{kind}"] <= 41 * 3
+    assert s["front_width_cells"] == min(s["front_width_rise_cells"], s["front_width_fall_cells"])
+    assert s["bubble_min_c"] == pytest.approx(0.6 + 0.02 * lo, abs=1e-5) and s["plug_max_c"] == pytest.approx(0.62, abs=1e-6)
+    r = {"run01_10000": {"condition": "run01", "points": 10000, "length": 1.0, "dz_over_D": dz / case.D,
+                         "stations": [{**s, "label": "saturation + 20 D"}]}}
+    q = ot.grids(r)["run01"][0]
+    assert q["front_width_cells"] == s["front_width_cells"] and q["bubble_min_c"] == s["bubble_min_c"]
+    f = tmp_path / "g.json"
+    f.write_text(json.dumps(r))
+    ot.main(["grids", str(f)])
+    assert capsys.readouterr().out.splitlines()[0] == (
+        f"run01 (saturation + 20 D): D/30 1 m, t 1-3 s: z {s['z']:.3f} m, {s['spacing_over_D']:.2f} D, "
+        f"falls 15.31 cells = 1531 um, c 0.580-0.620")

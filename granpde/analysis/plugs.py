@@ -45,6 +45,7 @@ __all__ = [
     "indicator",
     "mode_growth",
     "plug_statistics",
+    "pooled_fronts",
     "profile_has_pattern",
     "relative_amplitude",
     "saturation",
@@ -338,6 +339,33 @@ def _periodic(ds) -> bool:
     return case.get("domain", {}).get("boundary", "periodic") == "periodic"
 
 
+def pooled_fronts(profiles, dz: float, threshold: float | None = None, periodic: bool = True) -> dict:
+    """The fronts of several profiles (:func:`front_widths` of each), pooled: the keys of
+    :func:`front_statistics` but the verdict's (``front_grid_scale_cells``, ``fronts_grid_scale``)."""
+    pooled = {True: [], False: []}
+    low, high = [], []
+    for prof in profiles:
+        f = front_widths(prof, dz, threshold, periodic)
+        for kind in pooled:
+            pooled[kind].extend(f["width_cells"][f["rise"] == kind])
+        low.extend(f["low"])
+        high.extend(f["high"])
+    med = lambda a: float(np.median(a)) if len(a) else math.nan  # noqa: E731
+    out = {}
+    for kind, name in ((True, "rise"), (False, "fall")):
+        out[f"front_width_{name}_cells"] = med(pooled[kind])
+        out[f"front_width_{name}"] = out[f"front_width_{name}_cells"] * dz
+        out[f"n_fronts_{name}"] = len(pooled[kind])
+    rise, fall = out["front_width_rise_cells"], out["front_width_fall_cells"]
+    sharper = "fall" if (math.isnan(rise) or fall < rise) else "rise"
+    out["front_sharper"] = sharper
+    out["front_width_cells"] = out[f"front_width_{sharper}_cells"]
+    out["front_width"] = out[f"front_width_{sharper}"]
+    out["front_low"] = med(low)
+    out["front_high"] = med(high)
+    return out
+
+
 def front_statistics(ds, field: str | None = None, last: float = 1 / 3, threshold: float | None = None,
                      periodic: bool | None = None) -> dict:
     """The fronts' widths over the last part of a run, pooled over its profiles (:func:`front_widths`).
@@ -367,30 +395,8 @@ def front_statistics(ds, field: str | None = None, last: float = 1 / 3, threshol
     """
     x, _ = indicator(ds, field)
     z = np.asarray(ds["z"].values, dtype=float)
-    dz = float(z[1] - z[0])
     per = _periodic(ds) if periodic is None else periodic
-    pooled = {True: [], False: []}
-    low, high = [], []
-    for i in _last(ds, last):
-        f = front_widths(x[i], dz, threshold, per)
-        for kind in (True, False):
-            pooled[kind].extend(f["width_cells"][f["rise"] == kind])
-        low.extend(f["low"])
-        high.extend(f["high"])
-    nan = float("nan")
-    med = lambda a: float(np.median(a)) if len(a) else nan  # noqa: E731
-    out = {}
-    for kind, name in ((True, "rise"), (False, "fall")):
-        out[f"front_width_{name}_cells"] = med(pooled[kind])
-        out[f"front_width_{name}"] = out[f"front_width_{name}_cells"] * dz
-        out[f"n_fronts_{name}"] = len(pooled[kind])
-    rise, fall = out["front_width_rise_cells"], out["front_width_fall_cells"]
-    sharper = "fall" if (math.isnan(rise) or fall < rise) else "rise"
-    out["front_sharper"] = sharper
-    out["front_width_cells"] = out[f"front_width_{sharper}_cells"]
-    out["front_width"] = out[f"front_width_{sharper}"]
-    out["front_low"] = med(low)
-    out["front_high"] = med(high)
+    out = pooled_fronts(x[_last(ds, last)], float(z[1] - z[0]), threshold, per)
     out["front_grid_scale_cells"] = GRID_SCALE_CELLS
     out["fronts_grid_scale"] = bool(out["front_width_cells"] < GRID_SCALE_CELLS)
     return out
