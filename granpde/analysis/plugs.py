@@ -219,12 +219,12 @@ def detect_plugs(profile: np.ndarray, dz: float, threshold: float | None = None)
     return plugs
 
 
-#: 10-90 % front width (cells) under which :func:`front_statistics` calls the sharper fronts grid-scale.  The
-#: centred first difference of a tanh front whose 10-90 % width is w cells misses its peak slope by
-#: 1 - tanh(r)/r, r = 2 atanh(0.8)/w: 6 % at 5 cells, 9 % at 4, 15 % at 3, 27 % at 2; below 5 cells every
-#: term in c_z (the contact force, the wall stress's gradient) is then in error at the front by more than
-#: ~6 %.  The open tube's saturated trains at runs 4 and 8 have rises of 3.5-5.3 cells (medians) on D/20 to D/80,
-#: their width in m falling by about 0.6 per halving of dz (docs/plugs.md, *Front widths*)
+#: 10-90 % front width (cells) under which :func:`front_statistics` calls the sharper fronts grid-scale.  Two
+#: reasons: the centred first difference of a tanh front whose 10-90 % width is w cells misses its peak slope
+#: by 1 - tanh(r)/r, r = 2 atanh(0.8)/w (6 % at 5 cells, 9 % at 4, 15 % at 3, 27 % at 2), so under 5 cells
+#: every term in c_z is in error at the front by more than ~6 %; and the open tube's captured shocks, the
+#: plugs' upper faces past saturation on D/10 and D/20 whose width halves with dz (1048 -> 545 um at run 4's
+#: sat + 20 D), are 3.5-3.6 cells wide: 5 cells is 1.4 times that (docs/plugs.md, *Front widths*)
 GRID_SCALE_CELLS = 5.0
 
 
@@ -274,8 +274,8 @@ def front_widths(profile: np.ndarray, dz: float, threshold: float | None = None,
     For a front a + b tanh((z - z_0)/delta) the 10-90 % width is 2 atanh(0.8) delta = 2.197 delta.  The
     straight-line crossings make the measured width depend a little on where the front falls between cell
     centres, by O(dz^2): over a cell of offsets at most +20 % at 2 cells per 10-90 % width, 9.4 % at 3,
-    5.4 % at 4, 0.9 % at 10 and 0.22 % at 20 (tests/test_diagnostics.py), and never below the exact width by
-    more than about as much.  A grid-scale front (a shock the scheme smears over a few cells) reads
+    5.4 % at 4, 0.9 % at 10 and 0.22 % at 20 (tests/test_diagnostics.py), and never below the exact width (the
+    chords of the tanh's convex tails cross the levels farther out).  A grid-scale front (a shock the scheme smears over a few cells) reads
     as a few cells wide on every grid: its width in m halves with dz.
     """
     x = np.asarray(profile, dtype=float)

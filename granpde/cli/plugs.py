@@ -113,9 +113,9 @@ def _front_lines(r: dict, unit: str) -> list[str]:
                      "shocks about as sharp as the scheme makes them; the saturated amplitude and the coarsening are "
                      "then set by the grid, not by the model (compare a run on a grid twice as fine)")
     else:
-        lines.append(f"{'resolution':34s} the {sharper} are {w:.3g} cells wide, {limit:g} or more: resolved by the "
-                     "differences; whether the width is the model's or the grid's only a finer grid shows (the "
-                     "model's would keep its width in m)")
+        lines.append(f"{'resolution':34s} the {sharper} are {w:.3g} cells wide, {limit:g} or more: the differences "
+                     "carry their slopes to a few per cent; whether the width is the model's or the grid's only a "
+                     "finer grid shows (the model's would keep its width in m, the grid's would halve)")
     return lines
 
 
