@@ -227,3 +227,13 @@ def test_plugs_cli_reports_the_front_width_and_says_when_it_is_grid_scale(tmp_pa
     synthetic(points=1600, nt=31, t_end=1.5).to_netcdf(fine)
     res = granpde_inproc("plugs", fine)
     assert "falls 14.1 cells = 3.53 mm" in res.stdout and "set by the grid" not in res.stdout
+
+
+def test_front_widths_of_a_plug_barely_above_the_threshold():
+    """A plug 0.051 high beside one 0.1 high: the threshold 0.55 lies above its 90 % level (0.5459), and its
+    fronts are still 2 atanh(0.8) delta wide, read from its bubble's minimum towards its maximum."""
+    x, dz, _, _ = tanh_train(4000, 10, 10, 0.3, heights=(0.1, 0.051, 0.1, 0.051))
+    f = dg.front_widths(x, dz)
+    low = np.isclose(f["high"], 0.551)
+    assert f["n_fronts"] == 8 and low.sum() == 4
+    np.testing.assert_allclose(f["width_cells"], 10, rtol=FRONT_TOL[10])

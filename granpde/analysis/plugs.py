@@ -223,7 +223,7 @@ def detect_plugs(profile: np.ndarray, dz: float, threshold: float | None = None)
 #: reasons: the centred first difference of a tanh front whose 10-90 % width is w cells misses its peak slope
 #: by 1 - tanh(r)/r, r = 2 atanh(0.8)/w (6 % at 5 cells, 9 % at 4, 15 % at 3, 27 % at 2), so under 5 cells
 #: every term in c_z is in error at the front by more than ~6 %; and the open tube's captured shocks, the
-#: plugs' upper faces past saturation on D/10 and D/20 whose width halves with dz (1048 -> 545 um at run 4's
+#: plugs' upper faces past saturation on D/10 and D/20 whose width halves with dz (1055 -> 546 um at run 4's
 #: sat + 20 D), are 3.5-3.6 cells wide: 5 cells is 1.4 times that (docs/plugs.md, *Front widths*)
 GRID_SCALE_CELLS = 5.0
 
@@ -231,6 +231,15 @@ GRID_SCALE_CELLS = 5.0
 def _front_crossing(x: np.ndarray, j: int, level: float) -> float:
     """Where the straight line through cells j and j + 1 takes ``level``, in cell indices."""
     return j + (level - x[j]) / (x[j + 1] - x[j])
+
+
+def _rise_width(y: np.ndarray, l_a: float, l_b: float) -> float:
+    """The distance (cells) between the crossings of l_a < l_b in a front y that runs from its first cell (its
+    bubble's minimum) to its last (its plug's maximum): the first cell at or above l_b, and the last cell at or
+    below l_a before it, each crossing on the straight line to its neighbour towards the other."""
+    kb = int(np.argmax(y >= l_b))  # >= 1: y[0] is the minimum, below l_b
+    ka = int(np.flatnonzero(y[:kb] <= l_a)[-1])  # y[0] is at or below l_a
+    return _front_crossing(y, kb - 1, l_b) - _front_crossing(y, ka, l_a)
 
 
 def front_widths(profile: np.ndarray, dz: float, threshold: float | None = None, periodic: bool = True,
@@ -264,19 +273,20 @@ def front_widths(profile: np.ndarray, dz: float, threshold: float | None = None,
     A plug is a run of cells above the threshold and a bubble a run at or below it, as in
     :func:`detect_plugs`; a front is the boundary between a plug and a neighbouring bubble.  Its local jump
     runs from lo, the bubble's minimum, to hi, the plug's maximum; with the levels a < b (0.1, 0.9) the
-    front's width is the distance between the crossings of lo + a (hi - lo) and lo + b (hi - lo) nearest
-    to the front: from the threshold crossing into the bubble to the first cell at or below the first
-    level, and into the plug to the first cell at or above the second, each crossing placed sub-cell on
-    the straight line between the two cells that bracket it.  The local jump (not the profile's range)
-    makes the width independent of the plug's height, and the nearest crossings of a non-monotone front
-    (an undershoot before a shock) are those of its steep part.
+    front's width is the distance between the crossings of l_a = lo + a (hi - lo) and l_b = lo + b (hi - lo):
+    read from the bubble's minimum towards the plug's maximum, the first cell at or above l_b and the last
+    cell at or below l_a before it, each crossing placed sub-cell on the straight line between the two
+    cells that bracket it.  The local jump (not the profile's range) makes the width independent of the
+    plug's height; the crossings are those of the front's steep part when it is not monotone (an
+    undershoot before a shock, a plug still rising behind it), and are defined for any plug and bubble
+    (a plug barely above the threshold, whose l_b lies below it, too).
 
     For a front a + b tanh((z - z_0)/delta) the 10-90 % width is 2 atanh(0.8) delta = 2.197 delta.  The
     straight-line crossings make the measured width depend a little on where the front falls between cell
     centres, by O(dz^2): over a cell of offsets at most +20 % at 2 cells per 10-90 % width, 9.4 % at 3,
-    5.4 % at 4, 0.9 % at 10 and 0.22 % at 20 (tests/test_diagnostics.py), and never below the exact width (the
-    chords of the tanh's convex tails cross the levels farther out).  A grid-scale front (a shock the scheme smears over a few cells) reads
-    as a few cells wide on every grid: its width in m halves with dz.
+    5.4 % at 4, 0.9 % at 10 and 0.22 % at 20 (tests/test_diagnostics.py), and never below the exact width
+    (the chords of the tanh's convex tails cross the levels farther out).  A grid-scale front (a shock the
+    scheme smears over a few cells) reads as a few cells wide on every grid: its width in m halves with dz.
     """
     x = np.asarray(profile, dtype=float)
     n = x.size
@@ -306,13 +316,10 @@ def front_widths(profile: np.ndarray, dz: float, threshold: float | None = None,
             (bs, be), (ps, pe) = ((s0, e0), (s1, e1)) if rise else ((s1, e1), (s0, e0))
             lo, hi = float(x[bs:be].min()), float(x[ps:pe].max())
             l_a, l_b = lo + lo_f * (hi - lo), lo + hi_f * (hi - lo)
-            if rise:  # bubble [s0, e0), plug [s1, e1): the last bubble cell <= l_a, the first plug cell >= l_b
-                ja = s0 + int(np.flatnonzero(x[s0:e0] <= l_a)[-1])
-                jb = s1 + int(np.flatnonzero(x[s1:e1] >= l_b)[0]) - 1
-            else:  # plug [s0, e0), bubble [s1, e1)
-                jb = s0 + int(np.flatnonzero(x[s0:e0] >= l_b)[-1])
-                ja = s1 + int(np.flatnonzero(x[s1:e1] <= l_a)[0]) - 1
-            width = abs(_front_crossing(x, jb, l_b) - _front_crossing(x, ja, l_a))
+            # the front from the bubble's minimum to the plug's maximum, read from the bubble towards the plug
+            i_lo, i_hi = bs + int(np.argmin(x[bs:be])), ps + int(np.argmax(x[ps:pe]))
+            y = x[i_lo:i_hi + 1] if rise else x[i_hi:i_lo + 1][::-1]
+            width = _rise_width(y, l_a, l_b)
             at = _front_crossing(x, e0 - 1, threshold)
             out["width"].append(width * dz)
             out["width_cells"].append(width)
