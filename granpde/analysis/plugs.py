@@ -395,8 +395,9 @@ def front_statistics(ds, field: str | None = None, last: float = 1 / 3, threshol
     Notes
     -----
     In the open tube's saturated trains the rises (the plugs' upper faces: c rises down the tube) are
-    steep, a few cells, and the falls behind the plugs are tens of D (docs/plugs.md, *Front widths*), so a
-    median over both kinds would mean nothing: each is reported, and the verdict is the sharper one's.
+    steep, a few cells, and the falls behind the plugs 11-19 mm (4-6 D) on every grid (docs/plugs.md,
+    *Front widths*), so a median over both kinds would mean nothing: each is reported, and the verdict is
+    the sharper one's.
     Whether a front under :data:`GRID_SCALE_CELLS` is set by the grid one run cannot show; its width in m
     halving with dz on a finer grid can.
     """
