@@ -237,3 +237,18 @@ def test_front_widths_of_a_plug_barely_above_the_threshold():
     low = np.isclose(f["high"], 0.551)
     assert f["n_fronts"] == 8 and low.sum() == 4
     np.testing.assert_allclose(f["width_cells"], 10, rtol=FRONT_TOL[10])
+
+
+def test_plugs_cli_window_measures_only_the_fronts_inside_it(tmp_path, granpde_inproc):
+    """--window is a piece of the tube, not a period: the fronts its edges cut are left out.  A standing train of 5
+    plugs on the periodic 0.4 m (plug k over 0.016-0.04 m + 0.08 k m): the window 0.05-0.35 m holds plugs 1-3 whole
+    but cuts plug 4 (0.336-0.36 m) and the bubble before plug 1 (0.04-0.096 m), so 2 rises (plugs 2, 3) and 3
+    falls (plugs 1-3) a profile; read as a period it would have 4 of each."""
+    path = tmp_path / "train.nc"
+    synthetic(celerity=0.0, nt=31, t_end=1.5).to_netcdf(path)
+    whole = json.loads(granpde_inproc("plugs", path, "--json").stdout)
+    part = json.loads(granpde_inproc("plugs", path, "--window", "0.05:0.35", "--json").stdout)
+    profiles = whole["n_fronts_rise"] // 5
+    assert whole["n_fronts_rise"] == whole["n_fronts_fall"] == 5 * profiles == 5 * 11
+    assert (part["n_fronts_rise"], part["n_fronts_fall"]) == (2 * profiles, 3 * profiles)
+    assert part["front_width"] == pytest.approx(whole["front_width"], rel=1e-9)  # the same fronts
