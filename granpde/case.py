@@ -143,6 +143,12 @@ class Case:
         if beta > 0 and not self.eta > 0:
             raise CaseError(f"physics.dense_viscosity_exponent: scales the grain viscosity, which is {self.eta:g} Pa s here "
                             "(no viscous term to make dense)")
+        ph = self.physics
+        if ph.grain_diffusivity_number is not None and ph.grain_diffusivity != PARAMETERS["physics"]["grain_diffusivity"].default:
+            raise CaseError("physics.grain_diffusivity: physics.grain_diffusivity_number sets D_c = number d v_0; give one of them")
+        if self.grain_diffusivity > 0 and self.closure.model != "plug_train":
+            key = "grain_diffusivity_number" if ph.grain_diffusivity_number is not None else "grain_diffusivity"
+            raise CaseError(f"physics.{key}: applies to closure.model = \"plug_train\" only (the paper model has no compactness field)")
         d, D = self.physics.grain_diameter, self.physics.tube_diameter
         if not d <= MAX_GRAIN_TO_TUBE * D:
             raise CaseError(
@@ -279,6 +285,17 @@ class Case:
             d = ph.grain_diameter
             return ph.grain_viscosity_number * ph.grain_density * d * math.sqrt(ph.gravity * d)
         return ph.grain_viscosity
+
+    @property
+    def grain_diffusivity(self) -> float:
+        """Compactness diffusivity D_c of the plug-train closure, m^2/s.
+
+        ``physics.grain_diffusivity``, or D_c = alpha d v_0 with alpha = ``physics.grain_diffusivity_number``.
+        """
+        ph = self.physics
+        if ph.grain_diffusivity_number is not None:
+            return ph.grain_diffusivity_number * ph.grain_diameter * self.v0
+        return ph.grain_diffusivity
 
     @property
     def v0(self) -> float:

@@ -71,11 +71,12 @@ CONSTANTS = (
     "G_air",  # plug train: mean air-pressure gradient over P_0, 1/m (phi rho_s c_0 g/P_0)
     "wall_share",  # plug train: share 1 - phi of the basic weight carried by the wall
     "eta_beta",  # plug train: exponent beta of the dense-limit viscosity eta(c) (physics.dense_viscosity_exponent)
+    "D_c",  # plug train: compactness diffusivity, m^2/s (physics.grain_diffusivity)
 )
 (
     K_P0, K_RHO, K_C0, K_GAMMA, K_B1, K_KAPPA, K_B, K_MU, K_R, K_G, K_V0,
     K_WALL, K_EGS, K_EWS, K_FORCE, K_NWALL, K_PI0, K_CMAX, K_ETA, K_K0,
-    K_GAIR, K_WSHARE, K_ETAB,
+    K_GAIR, K_WSHARE, K_ETAB, K_DC,
 ) = range(len(CONSTANTS))
 
 
@@ -110,6 +111,7 @@ def constants(case) -> np.ndarray:
         "G_air": ph.air_weight_share * ph.grain_density * ph.compactness * ph.gravity / ph.p_atm,
         "wall_share": 1.0 - ph.air_weight_share,
         "eta_beta": ph.dense_viscosity_exponent,
+        "D_c": case.grain_diffusivity,  # physics.grain_diffusivity[_number] (Case.grain_diffusivity)
     }
     return np.array([values[name] for name in CONSTANTS], dtype=float)
 
@@ -385,10 +387,23 @@ def family(case) -> Family:
 #     tau_w = rho_s c_0 g (v|v|/v_0^2)(c/c_0)^n,   Pi = Pi_0 c/(c_max - c);
 # with physics.dense_viscosity_exponent = beta > 0 the viscous term is (eta(c) v_z)_z/(rho_s c),
 #     eta(c) = eta ((c_max - c_0)/(c_max - c))^beta  (eta(c_0) = eta: the linear theory is unchanged).
+# with physics.grain_diffusivity D_c > 0 the grain volume flux is c v - D_c c_z (in grain continuity and
+# in the air's compression F_c): c_t + (c v - D_c c_z)_z = 0.
 @njit(cache=True)
 def flux_grain(uf, gf, prm):
     """Grain volume flux c v on the faces, m/s."""
     return uf[I_C] * uf[I_V]
+
+
+@njit(cache=True)
+def flux_grain_diffusion(uf, gf, prm):
+    """Diffusive grain volume flux -D_c c_z on the faces, m/s (``physics.grain_diffusivity``).
+
+    A grain-scale regularisation of the plug fronts: without it nothing in the closure sets a front
+    width, and the fronts are as sharp as the grid allows.  It is part of the grain volume flux, so it
+    also enters the air's compression (the grains it moves displace air) and the conserved budgets.
+    """
+    return -prm[K_DC] * gf[I_C]
 
 
 @njit(cache=True)
@@ -613,12 +628,17 @@ def plug_train_family(case) -> Family:
     elif case.eta > 0:
         terms.append(Term("grain_viscosity", I_V, grain_viscosity, (("d2", I_V),)))
     flux = []
+    diffusive = case.grain_diffusivity > 0
     if t.compression:
         flux.append(FluxTerm("compression", I_P, flux_air_advective, weight_air_mass))
         flux.append(FluxTerm("compression", I_P, flux_grain, weight_air_compression))
+        if diffusive:
+            flux.append(FluxTerm("compression", I_P, flux_grain_diffusion, weight_air_compression))
     if t.pressure_diffusion:
         flux.append(FluxTerm("pressure_diffusion", I_P, flux_air_darcy_mean if shared else flux_air_darcy, weight_air_mass))
     flux.append(FluxTerm("grain_continuity", I_C, flux_grain, None))
+    if diffusive:
+        flux.append(FluxTerm("grain_diffusion", I_C, flux_grain_diffusion, None))
     if ph.granular_pressure > 0 and contact != "chain":
         # conservative and centred: Pi of the face-averaged c (faces), or Pi at the cells averaged (cells)
         faces = {"faces": "average", "cells": "cells"}[contact]

@@ -152,6 +152,10 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "dense_viscosity_exponent": Param(0.0, "1", "plug train: beta of the dense-limit viscosity eta(c) = eta ((c_max - c_0)/(c_max - c))^beta "
                                           "(Krieger-Dougherty; dense granular rheology), which diverges at random close packing; "
                                           "eta(c_0) = eta, so the linear theory is unchanged; 0 = constant eta", check=_nonneg),
+        "grain_diffusivity": Param(0.0, "m^2/s", "plug train: diffusivity D_c of the compactness, a grain flux -D_c c_z added to c v "
+                                   "(a grain-scale front width, about D_c/v_0; 0 = none)", check=_nonneg),
+        "grain_diffusivity_number": Param(None, "1", "plug train: D_c/(d v_0), the compactness diffusivity in grain diameters times the "
+                                          "basic speed (overrides grain_diffusivity: give one of them)", check=_nonneg),
         "air_weight_share": Param(0.0, "1", "plug train: share phi of the grains' weight carried in the basic state by a mean air-pressure gradient (the wall carries 1 - phi)",
                                   check=lambda x: None if 0 <= x < 1 else "must lie in [0, 1)"),
     },
