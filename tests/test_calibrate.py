@@ -146,6 +146,67 @@ def test_repeat_scatter_of_table1():
     assert math.isnan(cal.repeat_scatter(three[2:])["scatter_D"])
 
 
+def _runs(values):
+    """Runs at conditions (d, W) from {condition index: [lambda/D, ...]}."""
+    out, n = [], 0
+    for c, xs in values.items():
+        for x in xs:
+            n += 1
+            out.append(cal.Run(n, 1e-4, 1e-3 * (c + 1), x, 0.1))
+    return out
+
+
+def test_condition_effect_exact_answer():
+    """Groups (1, 3) and (5, 7): MS_between 16 (1 dof), MS_within 2 (2 dof), F = 8; F(1, 2) is t_2 squared, so
+    p = P(|t_2| > sqrt 8) = 1 - sqrt(8/10)."""
+    ce = cal.condition_effect(_runs({0: [1.0, 3.0], 1: [5.0, 7.0]}))
+    assert ce["F"] == pytest.approx(8.0, rel=1e-14) and ce["dof"] == [1, 2]
+    assert ce["p_value"] == pytest.approx(1 - math.sqrt(0.8), rel=1e-10)
+    assert math.isnan(cal.condition_effect(_runs({0: [1.0], 1: [2.0]}))["F"])  # no repeats: no scatter to compare
+
+
+def test_condition_effect_of_table1():
+    """Seven conditions, ten runs: F = (51.9/6)/(4.905/3) (hand sums), p about 0.10, not significant at 5 %."""
+    ce = cal.condition_effect(cal.load_calibration(CASES / "calibration" / "table1.toml").runs)
+    means = {8.3: 1, 8.0: 2, 4.5: 1, 3.1: 1, 4.45: 2, 6.5: 1, 9.7: 2}
+    grand = 66.7 / 10
+    between = sum(n * (m - grand) ** 2 for m, n in means.items())
+    assert ce["dof"] == [6, 3] and ce["F"] == pytest.approx((between / 6) / ((1.8**2 + 0.9**2 + 2.4**2) / 2 / 3), rel=1e-12)
+    assert 0.09 < ce["p_value"] < 0.11
+
+
+def test_exact_model_odds_count_is_poisson_binomial():
+    """The exact count distribution against enumeration of the 2^4 outcomes; a loose error target makes the joint
+    Monte Carlo probability the count's (to its sampling error)."""
+    import itertools
+
+    sigma, s = [0.5, 1.0, 2.0, 0.2], 1.1
+    p = [math.erf(x / (s * math.sqrt(2))) for x in sigma]
+    for want in range(5):
+        brute = sum(math.prod(pi if hit else 1 - pi for pi, hit in zip(p, outcome))
+                    for outcome in itertools.product([0, 1], repeat=4) if sum(outcome) >= want)
+        o = cal.exact_model_odds(sigma, s, want, 1e9, draws=40_000)
+        assert o["p_within"] == pytest.approx(brute, abs=1e-14)
+        assert o["p_error"] == 1.0 and abs(o["p_both"] - brute) < 5 * math.sqrt(brute * (1 - brute) / 40_000) + 1e-12
+    assert cal.exact_model_odds(sigma, s, 0, 1e9)["expected_within"] == pytest.approx(sum(p))
+    # the mean |error| of n normal errors: E = s sqrt(2/pi); a target far below it is almost never met
+    assert cal.exact_model_odds(sigma, s, 0, 0.1 * s)["p_error"] < 1e-3
+    exact = cal.exact_model_odds(sigma, 0.0, 4, 2.0)
+    assert exact["p_both"] == 1.0 and exact["p_within"] == 1.0
+
+
+def test_calibrate_reports_what_the_data_allow():
+    """The report carries the ANOVA and the exact model's odds at the pooled scatter and its 95 % bound
+    (s sqrt(3/chi2_0.05,3), chi2_0.05,3 = 0.3518)."""
+    calib = cal.load_calibration(CASES / "calibration" / "table1.toml")
+    rp = cal.repeat_scatter(calib.runs)
+    em = cal.exact_model([1.3, 0.8, 5.2, 1.2, 1.5, 2.0], rp)
+    assert em["targets"] == {"within_sigma": 4, "mean_abs_error_D": 2.0}
+    assert em["scatter_upper95_D"] == pytest.approx(rp["scatter_D"] * math.sqrt(3 / 0.351846), rel=1e-5)
+    assert 0.7 < em["odds"]["p_both"] < 0.95 and em["odds_upper95"]["p_both"] < 0.2
+    assert em["odds"]["p_both"] <= em["odds"]["p_within"] + 5 * math.sqrt(0.25 / 200_000)  # both within the count's (MC error)
+
+
 @pytest.mark.parametrize(
     "text,key",
     [

@@ -21,6 +21,8 @@ VARIANTS = [
     ("plug_train.toml", {"physics.capillary_law": "weber"}),
     ("plug_train.toml", {"physics.air_weight_share": 0.5}),
     ("plug_train.toml", {"physics.dense_viscosity_exponent": 1.5}),
+    ("plug_train.toml", {"physics.grain_diffusivity": 2e-4}),
+    ("open_tube.toml", {"physics.grain_diffusivity_number": 2.0}),
     ("open_tube.toml", {"physics.dense_viscosity_exponent": 1.0, "outlet.grains": "free_exit"}),
     ("plug_train.toml", {"numerics.scheme": "upwind1"}),
     ("plug_train.toml", {"numerics.scheme": "centred"}),

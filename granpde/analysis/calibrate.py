@@ -39,7 +39,8 @@ from ..case import load_case
 from ..parameters import PARAMETERS, CaseError, coerce, split_key
 from . import regime
 
-__all__ = ["Calibration", "Run", "load_calibration", "read_runs", "fit", "predict", "calibrate", "constant_predictor", "constant_bounds", "repeat_scatter"]
+__all__ = ["Calibration", "Run", "load_calibration", "read_runs", "fit", "predict", "calibrate", "constant_predictor", "constant_bounds", "repeat_scatter",
+           "condition_effect", "exact_model_odds"]
 
 #: calibration-file keys: name -> (default, description)
 KEYS = {
@@ -484,6 +485,104 @@ def repeat_scatter(runs: list[Run]) -> dict:
             "mean_abs_error_D": sd * math.sqrt(2 / math.pi)}
 
 
+def condition_effect(runs: list[Run]) -> dict:
+    """Whether lambda/D depends on the conditions (d, W) at all, beyond the scatter of repeated runs.
+
+    Returns
+    -------
+    dict
+        ``F``: the one-way analysis-of-variance ratio MS_between/MS_within over the conditions;
+        ``dof``: [k - 1, N - k] (k conditions, N runs); ``p_value``: the chance of an F at least this
+        large if lambda/D were the same at every condition (normal scatter, equal variances); nan
+        without repeats or with a single condition.
+
+    Notes
+    -----
+    MS_between = sum_c n_c (mean_c - mean)^2/(k - 1), MS_within = sum_c sum_i (x_i - mean_c)^2/(N - k)
+    (the pooled scatter of :func:`repeat_scatter`, squared); p = 1 - F_{k-1, N-k}(F).
+    """
+    from scipy.stats import f as fisher
+
+    groups: dict[tuple, list[float]] = {}
+    for r in runs:
+        groups.setdefault((r.grain_diameter, r.mass_flow_rate), []).append(r.lambda_over_D)
+    x = np.array([v for g in groups.values() for v in g])
+    k, n = len(groups), x.size
+    between = sum(len(g) * (np.mean(g) - x.mean()) ** 2 for g in groups.values())
+    within = sum(float(np.sum((np.array(g) - np.mean(g)) ** 2)) for g in groups.values())
+    if k < 2 or n - k < 1 or within == 0:
+        return {"F": math.nan, "dof": [k - 1, n - k], "p_value": math.nan}
+    F = (between / (k - 1)) / (within / (n - k))
+    return {"F": float(F), "dof": [k - 1, n - k], "p_value": float(fisher.sf(F, k - 1, n - k))}
+
+
+def exact_model_odds(sigma, scatter: float, within: int, error_D: float, draws: int = 200_000, seed: int = 15) -> dict:
+    """The chance that a model exact on every condition's mean meets a held-out target, given the run scatter.
+
+    A run's measured lambda/D is its condition's mean plus a normal error of standard deviation
+    ``scatter`` (D); the exact model's error on a held-out run is that error alone.
+
+    Parameters
+    ----------
+    sigma : sequence of float, length n
+        The held-out runs' measured spread (a prediction within +-sigma counts).
+    scatter : float
+        One run's scatter about its condition's mean, D (:func:`repeat_scatter`).
+    within, error_D : int, float
+        The targets: at least ``within`` of the n within +-sigma and a mean |error| under ``error_D``.
+
+    Returns
+    -------
+    dict
+        ``p_within``: P(count >= within), exact; ``p_error``: P(mean |error| < error_D); ``p_both``: both
+        at once (Monte Carlo, ``draws`` samples, seeded); ``expected_within``: the mean count.
+
+    Notes
+    -----
+    Run i is within +-sigma_i with probability p_i = erf(sigma_i/(scatter sqrt 2)); the count is
+    Poisson-binomial, its distribution built one run at a time.  With scatter = 0 the model is exact.
+    """
+    sigma = np.asarray(sigma, dtype=float)
+    if scatter == 0:
+        return {"p_within": float(np.sum(sigma >= 0) >= within), "p_error": float(error_D > 0),
+                "p_both": float(np.sum(sigma >= 0) >= within and error_D > 0), "expected_within": float(sigma.size)}
+    p = np.array([math.erf(s / (scatter * math.sqrt(2.0))) for s in sigma])
+    dist = np.zeros(sigma.size + 1)
+    dist[0] = 1.0
+    for pi in p:
+        dist[1:] = dist[1:] * (1 - pi) + dist[:-1] * pi
+        dist[0] *= 1 - pi
+    err = np.abs(np.random.default_rng(seed).normal(0.0, scatter, (draws, sigma.size)))
+    count = np.sum(err <= sigma, axis=1)
+    small = err.mean(axis=1) < error_D
+    return {"p_within": float(dist[within:].sum()), "p_error": float(small.mean()),
+            "p_both": float(np.mean(small & (count >= within))), "expected_within": float(p.sum())}
+
+
+#: issue 15's held-out targets, for six held-out runs: 4 of 6 within +-sigma, a mean |error| under 2.0 D
+TARGET_WITHIN_FRACTION = 4 / 6
+TARGET_ERROR_D = 2.0
+
+
+def exact_model(sigma, repeats: dict) -> dict:
+    """:func:`exact_model_odds` of the targets at the repeats' pooled scatter and at its upper 95 % bound.
+
+    The targets are :data:`TARGET_WITHIN_FRACTION` of the held-out runs (rounded up) and
+    :data:`TARGET_ERROR_D`.  The bound is s sqrt(dof/chi2_{0.05, dof}) (one-sided; the scatter's
+    estimate has only the repeats' few degrees of freedom).
+    """
+    from scipy.stats import chi2
+
+    within = math.ceil(TARGET_WITHIN_FRACTION * len(sigma) - 1e-9)
+    s, dof = repeats["scatter_D"], repeats["dof"]
+    out = {"targets": {"within_sigma": within, "mean_abs_error_D": TARGET_ERROR_D}, "scatter_D": s}
+    if not dof:
+        return {**out, "odds": None, "scatter_upper95_D": math.nan, "odds_upper95": None}
+    hi = s * math.sqrt(dof / chi2.ppf(0.05, dof))
+    return {**out, "odds": exact_model_odds(sigma, s, within, TARGET_ERROR_D),
+            "scatter_upper95_D": hi, "odds_upper95": exact_model_odds(sigma, hi, within, TARGET_ERROR_D)}
+
+
 def calibrate(calib: Calibration, train: list[int]) -> dict:
     """Fit on ``train``, predict every other run; the report ``granpde calibrate --json`` prints."""
     heldout = [r.run for r in calib.runs if r.run not in train]
@@ -517,5 +616,9 @@ def calibrate(calib: Calibration, train: list[int]) -> dict:
         "repeats": repeat_scatter(calib.runs),
         "best_constant": constant_bounds([calib.run(n).lambda_over_D for n in heldout], [calib.run(n).sigma for n in heldout])
         if heldout else None,
+        # and what the data allow at best: is there a condition effect to predict, and how often would a model
+        # exact on every condition's mean meet the targets through the run-to-run scatter
+        "condition_effect": condition_effect(calib.runs),
+        "exact_model": exact_model([calib.run(n).sigma for n in heldout], repeat_scatter(calib.runs)) if heldout else None,
     }
     return out

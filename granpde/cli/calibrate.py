@@ -91,6 +91,17 @@ def cmd_calibrate(args) -> int:
         print(f"repeat runs (same d and W) {', '.join('/'.join(map(str, g)) for g in rp['groups'])}: one run's scatter about its "
               f"condition's mean {rp['scatter_D']:.2f} D ({rp['dof']} degrees of freedom); a model exact on every condition's "
               f"mean would still miss by {rp['mean_abs_error_D']:.2f} D on average (normal scatter)")
+    ce = res["condition_effect"]
+    if math.isfinite(ce["F"]):
+        print(f"does lambda/D depend on the conditions beyond the repeats' scatter? one-way ANOVA F = {ce['F']:.2f} "
+              f"({ce['dof'][0]}, {ce['dof'][1]} dof), p = {ce['p_value']:.3f}")
+    em = res["exact_model"]
+    if em and em["odds"]:
+        t, o, u = em["targets"], em["odds"], em["odds_upper95"]
+        print(f"a model exact on every condition's mean meets the targets ({t['within_sigma']} of {res['n_heldout']} within "
+              f"sigma, < {t['mean_abs_error_D']:g} D) with probability {o['p_both']:.2f} at that scatter "
+              f"(count {o['p_within']:.2f}, error {o['p_error']:.2f}), {u['p_both']:.2f} at its upper 95 % bound "
+              f"{em['scatter_upper95_D']:.2f} D")
     print(f"celerity >= 0 at every run: {'yes' if res['celerity_nonnegative_all'] else 'no'}")
     return 0
 

@@ -1,0 +1,110 @@
+"""The compactness diffusivity: physics.grain_diffusivity / grain_diffusivity_number (D_c).
+
+The grain volume flux becomes c v - D_c c_z (``closures.flux_grain_diffusion``), in grain
+continuity and in the air's compression F_c.  Checked: the linear symbol is exactly the two
+diffusive entries, D_c = 0 keeps the old family, the law and the validation name their keys, the
+discretised rhs's Jacobian is the semi-discrete theory, and the open tube conserves its grains with
+the diffusive flux through the ends.
+"""
+
+import numpy as np
+import pytest
+
+from granpde import CaseError, closures, linear, load_case
+from granpde.model import GranularFlowPDE
+
+from .conftest import CASES
+from .test_rosenbrock import analytic_against_central, plug_case
+
+RUN01 = CASES / "table1" / "run01.toml"
+
+
+def test_linear_symbol_is_the_two_diffusive_entries():
+    """A(k) - A_0(k): -D_c k^2 on (c, c) and -gamma/(1 - c_0) D_c k^2 on (p, c), nothing else."""
+    case = load_case(RUN01, {"physics.grain_diffusivity": 3e-5})
+    k = np.array([0.3, 1.0, 3.0]) / case.D
+    diff = linear.matrix(linear.LinearisedCase(case), k) - linear.matrix(linear.LinearisedCase(load_case(RUN01)), k)
+    c0, gamma = case.physics.compactness, case.physics.gamma
+    expected = np.zeros_like(diff)
+    expected[:, closures.I_C, closures.I_C] = -3e-5 * k * k
+    expected[:, closures.I_P, closures.I_C] = -gamma / (1.0 - c0) * 3e-5 * k * k
+    assert np.abs(diff - expected).max() <= 1e-12 * np.abs(expected).max()
+
+
+def test_zero_diffusivity_keeps_the_family():
+    """Default D_c = 0: no diffusive flux term (the default runs are the old ones); D_c > 0 adds it twice."""
+    fluxes = [t.flux for t in closures.family(load_case(RUN01)).flux_terms]
+    assert closures.flux_grain_diffusion not in fluxes
+    assert closures.constants(load_case(RUN01))[closures.K_DC] == 0.0
+    on = closures.family(load_case(RUN01, {"physics.grain_diffusivity": 1e-5})).flux_terms
+    rows = sorted(t.field for t in on if t.flux is closures.flux_grain_diffusion)
+    assert rows == [closures.I_P, closures.I_C]
+    grain = [t for t in on if t.flux is closures.flux_grain_diffusion and t.field == closures.I_C][0]
+    assert grain.weight is None  # conservative: the grain budget counts it
+
+
+def test_number_law_is_alpha_d_v0():
+    case = load_case(RUN01, {"physics.grain_diffusivity_number": 2.5})
+    assert case.grain_diffusivity == pytest.approx(2.5 * case.physics.grain_diameter * case.v0, rel=1e-15)
+    assert closures.constants(case)[closures.K_DC] == case.grain_diffusivity
+
+
+def test_flux_is_minus_dc_times_the_face_gradient():
+    prm = closures.constants(load_case(RUN01, {"physics.grain_diffusivity": 2e-5}))
+    gf = np.zeros((3, 5))
+    gf[closures.I_C] = np.linspace(-3.0, 4.0, 5)
+    gf[closures.I_P] = 7.0  # other rows' gradients do not enter
+    got = closures.flux_grain_diffusion.py_func(np.ones((3, 5)), gf, prm)
+    assert np.array_equal(got, -2e-5 * gf[closures.I_C])
+
+
+@pytest.mark.parametrize(
+    "over, key",
+    [
+        ({"physics.grain_diffusivity": -1e-5}, "physics.grain_diffusivity"),
+        ({"physics.grain_diffusivity_number": -1.0}, "physics.grain_diffusivity_number"),
+        ({"physics.grain_diffusivity": 1e-5, "physics.grain_diffusivity_number": 1.0}, "physics.grain_diffusivity"),
+        ({"physics.grain_diffusivity_number": 1.0, "closure.model": "paper"}, "physics.grain_diffusivity_number"),
+        ({"physics.grain_diffusivity": 1e-5, "closure.model": "paper"}, "physics.grain_diffusivity"),
+    ],
+)
+def test_validation_names_the_key(over, key):
+    with pytest.raises(CaseError, match=key.replace(".", r"\.")):
+        load_case(RUN01, over)
+
+
+@pytest.mark.slow
+def test_semidiscrete_theory_is_the_jacobian_of_the_compiled_rhs():
+    """On the grid, A(k) with D_c equals the finite-difference Jacobian of the compiled rhs, and the analytic
+    J_loc the limit of central differences (a kernel variant of its own: slow)."""
+    case = plug_case(points=24, **{"physics.grain_diffusivity": 2e-4})
+    model = GranularFlowPDE(case)
+    J_fd = linear.numerical_jacobian(model)
+    J = linear.grid_jacobian(model)
+    np.testing.assert_allclose(J, J_fd, rtol=0, atol=1e-8 * np.abs(J_fd).max())
+    plain = linear.grid_jacobian(GranularFlowPDE(plug_case(points=24)))
+    assert np.abs(plain - J).max() > 1e-4 * np.abs(J).max()  # the term is there
+    u = model.initial_data()
+    rng = np.random.default_rng(5)
+    u = u * (1.0 + 1e-3 * rng.standard_normal(u.shape)) + 1e-4 * rng.standard_normal(u.shape) * model.basic_state_scale()[:, None]
+    err, outside = analytic_against_central(model, u)
+    assert err < 1e-8 and outside == 0.0
+
+
+@pytest.mark.slow
+def test_open_tube_conserves_grains_with_the_diffusive_flux():
+    """A short open tube with a large D_c and inlet noise: grain and air budgets close with the boundary fluxes,
+    and the diffusion is felt (the same run without it differs)."""
+    from granpde.run import simulate
+
+    from .test_open_tube import OPEN, _budget
+
+    over = {"domain.points": 64, "domain.length": 0.064, "inlet.perturbation": "noise", "inlet.amplitude": 1e-2,
+            "inlet.frequency": 20.0, "inlet.noise_modes": 16, "output.t_end": 0.2, "output.interval": 0.05,
+            "outlet.condition": "porous_plug", "outlet.resistance": 2e3}
+    case = load_case(OPEN, {**over, "physics.grain_diffusivity": 1e-4})
+    ds = simulate(case)
+    grain, air = _budget(ds, case)
+    assert grain < 1e-13 and air < 1e-8
+    plain = simulate(load_case(OPEN, over))
+    assert float(np.abs(ds.c[-1] - plain.c[-1]).max()) > 1e-6
