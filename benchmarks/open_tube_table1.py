@@ -98,14 +98,15 @@ def condition_of(case) -> str:
 
 
 # --------------------------------------------------------------------------- linear
-def linear_rows(names=None) -> dict:
-    """Per condition: the open-tube predictor and the temporal fastest mode at the case's basic state."""
+def linear_rows(names=None, over: dict | None = None) -> dict:
+    """Per condition: the open-tube predictor and the temporal fastest mode at the case's basic state
+    (``over``: case overrides, {"section.key": value})."""
     from granpde import linear
     from granpde.analysis import regime
 
     out = {}
     for name in names or CONDITIONS:
-        case = case_for(name)
+        case = case_for(name, over)
         D, v0 = case.D, case.v0
         ot = linear.open_tube_mode(case)
         fa = regime.fastest(case)
@@ -128,7 +129,10 @@ def linear_rows(names=None) -> dict:
 
 
 def cmd_linear(a) -> None:
-    rows = linear_rows(a.conditions)
+    from granpde.parameters import parse_override
+
+    over = {f"{sec}.{key}": value for sec, key, value in map(parse_override, a.set or [])}
+    rows = linear_rows(a.conditions, over)
     print("condition | v0 (m/s) | character | open-tube: lambda/D, omega (rad/s), celerity/v0, -Im k (1/m) | absolute growth (1/s) "
           "| group velocity/v0 | temporal: lambda/D, omega (rad/s), growth (1/s), celerity/v0")
     for name, r in rows.items():
@@ -805,6 +809,7 @@ def main(argv=None) -> None:
     sub = ap.add_subparsers(dest="cmd", required=True)
     li = sub.add_parser("linear")
     li.add_argument("--conditions", nargs="+", choices=list(CONDITIONS))
+    li.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a key of the case (repeatable)")
     li.add_argument("-o", "--output")
     me = sub.add_parser("measure")
     me.add_argument("runs", nargs="+")

@@ -108,3 +108,23 @@ def test_open_tube_conserves_grains_with_the_diffusive_flux():
     assert grain < 1e-13 and air < 1e-8
     plain = simulate(load_case(OPEN, over))
     assert float(np.abs(ds.c[-1] - plain.c[-1]).max()) > 1e-6
+
+
+def test_open_tube_table1_linear_takes_overrides(capsys):
+    """`open_tube_table1.py linear --set`: the diffusivity damps the short waves, so the selected wave is longer
+    and grows more slowly in space (docs/plugs.md quotes run 4's 6.16 -> 15.22 D, 21.36 -> 11.81 1/m)."""
+    import sys
+
+    from .conftest import ROOT
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import open_tube_table1 as ot
+
+    plain = ot.linear_rows(["run04"])["run04"]
+    diffusive = ot.linear_rows(["run04"], {"physics.grain_diffusivity_number": 1.0})["run04"]
+    assert plain["open_lambda_over_D"] == pytest.approx(6.156, abs=1e-3)
+    assert diffusive["open_lambda_over_D"] == pytest.approx(15.219, abs=1e-3)
+    assert diffusive["open_spatial_growth"] == pytest.approx(11.81, abs=1e-2)
+    assert plain["open_spatial_growth"] == pytest.approx(21.36, abs=1e-2)
+    ot.main(["linear", "--conditions", "run04", "--set", "physics.grain_diffusivity_number=1"])
+    assert "run04 | 0.0632 | convective | 15.219" in capsys.readouterr().out
