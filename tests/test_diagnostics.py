@@ -196,6 +196,17 @@ def test_front_widths_of_a_window_keep_only_the_fronts_wholly_inside():
     assert flat["n_fronts"] == 0 and flat["width"].size == 0
 
 
+@pytest.mark.parametrize("periodic", [True, False])
+@pytest.mark.parametrize("threshold", [None, 0.55])
+def test_front_widths_of_a_profile_with_a_nan_are_none(periodic, threshold):
+    """A non-finite value (in a bubble here) leaves the extremes undefined: no fronts, whether the threshold is
+    the profile's (then NaN) or given (the crossings' search had failed there with an IndexError)."""
+    x, dz, _, _ = tanh_train(400, 10, 20, 0.3)
+    x[int(0.2 * 400)] = np.nan  # in the bubble between the wrapping plug and plug 1
+    f = dg.front_widths(x, dz, threshold=threshold, periodic=periodic)
+    assert f["n_fronts"] == 0 and f["width"].size == 0 and f["rise"].dtype == bool
+
+
 def test_front_statistics_and_the_grid_scale_verdict(train):
     """The synthetic train's tanh edges (delta = 1.6 mm on 1 mm cells: 3.5 cells, 10-90 %) are grid-scale; on
     a grid 4x finer the same fronts are 14 cells wide and are not.  summary carries the keys."""

@@ -266,7 +266,8 @@ def front_widths(profile: np.ndarray, dz: float, threshold: float | None = None,
         Per front, in order along z (arrays): ``width`` (m), ``width_cells`` (width / dz), ``position`` (m,
         where the indicator crosses the threshold), ``rise`` (True where the indicator rises with z: the
         bubble at smaller z, the plug at larger), ``low`` (the bubble's minimum), ``high`` (the plug's
-        maximum); and the counts ``n_fronts``, ``n_rises``, ``n_falls``.
+        maximum); and the counts ``n_fronts``, ``n_rises``, ``n_falls``.  No fronts (empty arrays) for a
+        profile without plugs or with a non-finite value.
 
     Notes
     -----
@@ -296,7 +297,8 @@ def front_widths(profile: np.ndarray, dz: float, threshold: float | None = None,
         threshold = 0.5 * (x.min() + x.max())
     above = x > threshold
     shift = 0
-    if above.any() and not above.all():
+    # a profile with a non-finite value has no measurable fronts (its plugs' and bubbles' extremes are undefined)
+    if np.isfinite(x).all() and above.any() and not above.all():
         if periodic:
             # rotate so that index 0 is a bubble's first cell: no plug or bubble wraps, the last run is a plug,
             # and the front from it into the first bubble is the one at N (the profile is repeated once)
