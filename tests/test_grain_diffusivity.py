@@ -128,3 +128,18 @@ def test_open_tube_table1_linear_takes_overrides(capsys):
     assert plain["open_spatial_growth"] == pytest.approx(21.36, abs=1e-2)
     ot.main(["linear", "--conditions", "run04", "--set", "physics.grain_diffusivity_number=1"])
     assert "run04 | 0.0632 | convective | 15.219" in capsys.readouterr().out
+
+
+def test_explicit_step_limit_sees_the_grain_diffusion_and_the_refusal_names_it():
+    """With D_c far above the air's B_1 (10 against 0.3 m^2/s) the RK4 limit is the grain diffusion's,
+    2.785 dz^2/(4 D_c) (the largest eigenvalue -4 D_c/dz^2, RK4 stable to -2.785 on the real axis), and a step
+    beyond it is refused with the textbook limit dz^2/(2 D_c) in the message."""
+    from granpde.solvers import SOLVERS, SolverError, explicit_dt_limit, resolve_dt
+
+    case = load_case(CASES / "plug_train.toml", {"domain.points": 64, "physics.grain_diffusivity": 10.0})
+    model = GranularFlowPDE(case)
+    limit = explicit_dt_limit(model, SOLVERS["rk4"].stability)
+    assert limit == pytest.approx(2.785 * case.dz**2 / 40.0, rel=0.02)
+    bad = case.with_overrides({"solver.name": "rk4", "solver.dt": 1.5 * limit})
+    with pytest.raises(SolverError, match=r"grain diffusion dz\^2/\(2 D_c\) = 3\.05e-06 s"):
+        resolve_dt(model, bad, SOLVERS["rk4"])

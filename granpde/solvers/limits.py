@@ -98,10 +98,13 @@ def explicit_dt_limit(model, stability: Callable, u: np.ndarray | None = None) -
 
 
 def simple_limits(case) -> dict[str, float]:
-    """Textbook explicit-step limits, s: diffusion dz^2/(2 B_1), acoustic dz/(v_0 + c_s)."""
+    """Textbook explicit-step limits, s: diffusion dz^2/(2 B_1), acoustic dz/(v_0 + c_s), and with a
+    compactness diffusivity D_c (``physics.grain_diffusivity``) grain diffusion dz^2/(2 D_c)."""
     dz = case.dz
     out = {"diffusion": dz**2 / (2 * case.B1) if case.terms.pressure_diffusion else math.inf}
     out["acoustic"] = dz / (abs(case.v0) + case.c_s)
+    d_c = case.grain_diffusivity if case.closure.model == "plug_train" else 0.0
+    out["grain_diffusion"] = dz**2 / (2 * d_c) if d_c > 0 else math.inf
     return out
 
 
@@ -135,8 +138,10 @@ def resolve_dt(model, case, spec, state: np.ndarray | None = None) -> float | No
         lim = simple_limits(case)
         raise SolverError(
             f"solver.dt: {dt:.3g} s exceeds the stability limit {limit:.3g} s of {case.solver.name!r} on this grid "
-            f"(diffusion dz^2/(2 B_1) = {lim['diffusion']:.3g} s, acoustic dz/(v_0 + c_s) = {lim['acoustic']:.3g} s); "
-            f"reduce solver.dt or choose an implicit or exponential solver"
+            f"(diffusion dz^2/(2 B_1) = {lim['diffusion']:.3g} s, acoustic dz/(v_0 + c_s) = {lim['acoustic']:.3g} s"
+            + (f", grain diffusion dz^2/(2 D_c) = {lim['grain_diffusion']:.3g} s" if math.isfinite(lim["grain_diffusion"]) else "")
+            + "); "
+            "reduce solver.dt or choose an implicit or exponential solver"
         )
     return dt
 
