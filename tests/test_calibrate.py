@@ -165,6 +165,14 @@ def test_condition_effect_exact_answer():
     assert math.isnan(cal.condition_effect(_runs({0: [1.0], 1: [2.0]}))["F"])  # no repeats: no scatter to compare
 
 
+def test_condition_effect_of_exact_repeats():
+    """Repeats that agree exactly: conditions that differ are an effect beyond any doubt (F = inf, p = 0),
+    conditions that agree too no question at all (nan)."""
+    ce = cal.condition_effect(_runs({0: [1.0, 1.0], 1: [2.0, 2.0], 2: [5.0]}))
+    assert ce["F"] == math.inf and ce["p_value"] == 0.0 and ce["dof"] == [2, 2]
+    assert math.isnan(cal.condition_effect(_runs({0: [3.0, 3.0], 1: [3.0]}))["p_value"])
+
+
 def test_condition_effect_of_table1():
     """Seven conditions, ten runs: F = (51.9/6)/(4.905/3) (hand sums), p about 0.10, not significant at 5 %."""
     ce = cal.condition_effect(cal.load_calibration(CASES / "calibration" / "table1.toml").runs)

@@ -494,7 +494,8 @@ def condition_effect(runs: list[Run]) -> dict:
         ``F``: the one-way analysis-of-variance ratio MS_between/MS_within over the conditions;
         ``dof``: [k - 1, N - k] (k conditions, N runs); ``p_value``: the chance of an F at least this
         large if lambda/D were the same at every condition (normal scatter, equal variances); nan
-        without repeats or with a single condition.
+        without repeats, with a single condition, or with every run equal; F = inf and p = 0 when the
+        repeats agree exactly and the conditions differ.
 
     Notes
     -----
@@ -510,8 +511,10 @@ def condition_effect(runs: list[Run]) -> dict:
     k, n = len(groups), x.size
     between = sum(len(g) * (np.mean(g) - x.mean()) ** 2 for g in groups.values())
     within = sum(float(np.sum((np.array(g) - np.mean(g)) ** 2)) for g in groups.values())
-    if k < 2 or n - k < 1 or within == 0:
+    if k < 2 or n - k < 1 or (within == 0 and between == 0):
         return {"F": math.nan, "dof": [k - 1, n - k], "p_value": math.nan}
+    if within == 0:  # repeats that agree exactly and conditions that differ: the effect is certain
+        return {"F": math.inf, "dof": [k - 1, n - k], "p_value": 0.0}
     F = (between / (k - 1)) / (within / (n - k))
     return {"F": float(F), "dof": [k - 1, n - k], "p_value": float(fisher.sf(F, k - 1, n - k))}
 

@@ -92,7 +92,7 @@ def cmd_calibrate(args) -> int:
               f"condition's mean {rp['scatter_D']:.2f} D ({rp['dof']} degrees of freedom); a model exact on every condition's "
               f"mean would still miss by {rp['mean_abs_error_D']:.2f} D on average (normal scatter)")
     ce = res["condition_effect"]
-    if math.isfinite(ce["F"]):
+    if not math.isnan(ce["F"]):
         print(f"does lambda/D depend on the conditions beyond the repeats' scatter? one-way ANOVA F = {ce['F']:.2f} "
               f"({ce['dof'][0]}, {ce['dof'][1]} dof), p = {ce['p_value']:.3f}")
     em = res["exact_model"]
