@@ -233,6 +233,22 @@ def outlet_faces(uf, w, prm, rows):
         uf[r, j] = f
 
 
+@njit(cache=False)  # the indices depend on closures.CONSTANTS (another file): cached inside the kernels only
+def outlet_gradients(gf, prm):
+    """Free and relaxed exits: no diffusive grain flux through the outlet face (c_z = 0 there).
+
+    ``gf`` holds the face gradients of the padded state (N + 4 columns; the outlet face is padded face
+    N + 1).  The free exit's compactness ghosts are even about the last cell's centre, which would put
+    c_z = (c_{N-2} - c_{N-1})/dz, minus the last interior face's, on the outlet face: a diffusive flux of
+    the wrong sign, carrying grains into the tube behind a plug leaving it.  The grains leave by
+    advection alone (Danckwerts' outflow condition).  Called only for families with
+    ``closures.flux_grain_diffusion``; the other exits' ghosts are extrapolated, their gradient one-sided.
+    """
+    if prm[K_FREE_EXIT] != 1.0 and prm[K_FREE_EXIT] != 3.0:
+        return
+    gf[I_C, gf.shape[1] - 3] = 0.0
+
+
 def conserved_fluxes(family) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """Names of the face fluxes of air mass and of grain volume among a family's flux terms.
 

@@ -180,6 +180,8 @@ def _flux_source(family: closures.Family, is_open: bool = False) -> list[str]:
         lines += [f"    _s.row_set(ua, {row}, _s.face_average(u[{row}]))" for row in range(nf)]
     for row in range(nf):
         lines.append(f"    _s.row_set(gf, {row}, _s.face_gradient(u[{row}], dz))")
+    if is_open and _diffusive(family):
+        lines.append("    _b.outlet_gradients(gf, prm)")
     done = set()
     for term in family.flux_terms:
         name, label = term.flux.__name__, flux_label(term)
@@ -195,6 +197,12 @@ def _flux_source(family: closures.Family, is_open: bool = False) -> list[str]:
             expr = f"_c.{term.weight.__name__}(u, prm) * {expr}"
         lines.append(f"    _s.row_add(out, {term.field}, {expr}, -1.0)  # {term.name} (flux form)")
     return lines
+
+
+def _diffusive(family: closures.Family) -> bool:
+    """Whether a flux reads the compactness gradient (``physics.grain_diffusivity``): then the open tube's free
+    exits set that gradient on the outlet face (:func:`granpde.boundary.outlet_gradients`)."""
+    return any(term.flux is closures.flux_grain_diffusion for term in family.flux_terms)
 
 
 def flux_label(term: closures.FluxTerm) -> str:
@@ -512,6 +520,8 @@ def _fused_body(family: closures.Family, scheme: str, is_open: bool) -> list[str
         loops = ["    for i in range(n):"] + [f"        {s}" for s in faces]
         if is_open and family.upwind_faces:
             loops.append(f"    _b.outlet_faces(uf, u, prm, {tuple(family.upwind_faces)!r})")
+            if _diffusive(family):
+                loops.append("    _b.outlet_gradients(gf, prm)")
             if fluxes:
                 loops.append("    for i in range(n):")
         loops += [f"        {s}" for s in fluxes] + after

@@ -143,3 +143,33 @@ def test_explicit_step_limit_sees_the_grain_diffusion_and_the_refusal_names_it()
     bad = case.with_overrides({"solver.name": "rk4", "solver.dt": 1.5 * limit})
     with pytest.raises(SolverError, match=r"grain diffusion dz\^2/\(2 D_c\) = 3\.05e-06 s"):
         resolve_dt(model, bad, SOLVERS["rk4"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("grains", ["free_exit", "relaxed", "extrapolated"])
+def test_open_tube_diffusion_at_the_ends(grains):
+    """The diffusive part of c_t is D_c times the discrete Laplacian with the ends' conditions: Dirichlet
+    c = c_in at the inlet face (odd ghost), no diffusive flux through a free or relaxed exit (Danckwerts;
+    the even ghosts would give the last interior face's gradient mirrored, of the wrong sign), the
+    one-sided gradient of the extrapolated exit's linear ghosts.  Both kernel forms (fused and array)."""
+    from .test_kernels import reference_rhs_local
+
+    base = {"domain.points": 32, "outlet.grains": grains}
+    plain = GranularFlowPDE(load_case(CASES / "open_tube.toml", base))
+    Dc = 3e-5
+    model = GranularFlowPDE(load_case(CASES / "open_tube.toml", {**base, "physics.grain_diffusivity": Dc}))
+    u = model.initial_data()
+    n, dz = model.n_cells, model.dz
+    c = 0.6 + 0.02 * np.sin(np.linspace(0.0, 5.0, n)) + np.linspace(0.0, 0.01, n) ** 2 * 50
+    u[closures.I_C, :n] = c
+    c_in = model.case.physics.compactness
+    ghost_out = {"free_exit": c[-2], "relaxed": c[-2], "extrapolated": 2 * c[-1] - c[-2]}[grains]
+    flux = -Dc * np.diff(np.concatenate([[2 * c_in - c[0]], c, [ghost_out]])) / dz
+    if grains != "extrapolated":
+        flux[-1] = 0.0
+    want = -np.diff(flux) / dz
+    forms = {"fused": (model.kernels.rhs_local, plain.kernels.rhs_local),
+             "array": (reference_rhs_local(model), reference_rhs_local(plain))}
+    for form, (with_dc, without) in forms.items():
+        diff = (with_dc(u, model.prm, model.mult, dz) - without(u, plain.prm, plain.mult, dz))[closures.I_C, :n]
+        assert np.allclose(diff, want, rtol=1e-9, atol=1e-9 * np.abs(want).max()), form
