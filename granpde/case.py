@@ -149,6 +149,17 @@ class Case:
         if self.grain_diffusivity > 0 and self.closure.model != "plug_train":
             key = "grain_diffusivity_number" if ph.grain_diffusivity_number is not None else "grain_diffusivity"
             raise CaseError(f"physics.{key}: applies to closure.model = \"plug_train\" only (the paper model has no compactness field)")
+        if ph.air_lag is not None:
+            if ph.air_weight_share != PARAMETERS["physics"]["air_weight_share"].default:
+                raise CaseError("physics.air_weight_share: physics.air_lag sets phi = xi (1 - c_0) Lambda v_0/g; give one of them")
+            if self.closure.model != "plug_train":
+                raise CaseError("physics.air_lag: applies to closure.model = \"plug_train\" only")
+            if not self.air_weight_share < 1.0:
+                raise CaseError(
+                    f"physics.air_lag: xi = {ph.air_lag:g} would carry phi = {self.air_weight_share:.4g} of the weight by the "
+                    f"air here (the air alone lifts the grains at xi >= {ph.air_lag / self.air_weight_share:.4g}; "
+                    f"(1 - c_0) Lambda v_0/g = {self.air_weight_share / ph.air_lag:.4g})"
+                )
         d, D = self.physics.grain_diameter, self.physics.tube_diameter
         if not d <= MAX_GRAIN_TO_TUBE * D:
             raise CaseError(
@@ -296,6 +307,31 @@ class Case:
         if ph.grain_diffusivity_number is not None:
             return ph.grain_diffusivity_number * ph.grain_diameter * self.v0
         return ph.grain_diffusivity
+
+    @property
+    def darcy_drag(self) -> float:
+        """Darcy drag rate of the air on the grains at the basic state, 1/s.
+
+        Lambda = mu_a/(rho_s c_0 K(c_0)), K(c) = (1 - c)^3 d^2/(180 c^2) (Carman-Kozeny): a grain
+        speed v~ relative to the air costs the grains a force Lambda v~ per unit mass.
+        """
+        ph = self.physics
+        c0 = ph.compactness
+        perm = (1.0 - c0) ** 3 * ph.grain_diameter**2 / (180.0 * c0**2)
+        return ph.air_viscosity / (ph.grain_density * c0 * perm)
+
+    @property
+    def air_weight_share(self) -> float:
+        """Share phi of the grains' weight carried by the mean air-pressure gradient in the basic state.
+
+        ``physics.air_weight_share``, or, with ``physics.air_lag`` = xi (the mean air at (1 - xi) v_0),
+        the Darcy counterflow's: (1 - c_0)(u_a - v_0) = -(K(c_0)/mu_a) P_z with u_a - v_0 = -xi v_0 gives
+        P_z = xi (1 - c_0) mu_a v_0/K(c_0), and phi = P_z/(rho_s c_0 g) = xi (1 - c_0) Lambda v_0/g.
+        """
+        ph = self.physics
+        if ph.air_lag is not None:
+            return ph.air_lag * (1.0 - ph.compactness) * self.darcy_drag * self.v0 / ph.gravity
+        return ph.air_weight_share
 
     @property
     def v0(self) -> float:

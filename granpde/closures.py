@@ -108,8 +108,8 @@ def constants(case) -> np.ndarray:
         "c_max": ph.max_compactness,
         "eta": case.eta,  # physics.viscosity_law (Case.eta)
         "K0": ph.grain_diameter**2 / (180.0 * ph.air_viscosity),
-        "G_air": ph.air_weight_share * ph.grain_density * ph.compactness * ph.gravity / ph.p_atm,
-        "wall_share": 1.0 - ph.air_weight_share,
+        "G_air": case.air_weight_share * ph.grain_density * ph.compactness * ph.gravity / ph.p_atm,  # Case.air_weight_share
+        "wall_share": 1.0 - case.air_weight_share,
         "eta_beta": ph.dense_viscosity_exponent,
         "D_c": case.grain_diffusivity,  # physics.grain_diffusivity[_number] (Case.grain_diffusivity)
     }
@@ -598,7 +598,7 @@ def plug_train_family(case) -> Family:
     """
     t, cl, ph = case.terms, case.closure, case.physics
     spectral = cl.plug_length == "spectral"
-    shared = ph.air_weight_share > 0
+    shared = case.air_weight_share > 0
     catalogue = [
         Term("pressure_gradient", I_V, pressure_gradient_mean if shared else pressure_gradient_variable, (("d1", I_P),)),
         Term("grain_advection", I_V, grain_advection, (("du", I_V),)),

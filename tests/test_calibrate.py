@@ -267,3 +267,22 @@ def test_shipped_calibration_files_load(path):
     assert calib.free and calib.runs
     case = calib.case_for(calib.runs[0], {f.key: f.low for f in calib.free})
     assert case.closure.model == "plug_train"
+
+
+LAG = '[free."physics.air_lag"]\nmin = 0.0\nmax = 1.0\nscale = "linear"\n'
+
+
+def test_recovers_the_air_lag_past_constants_without_a_basic_state(tmp_path):
+    """The air lag that generated synthetic wavelengths is found again, although the free range
+    reaches lags whose counterflow would lift the grains at run 4 (159 um, 0.8 g/s: xi >= 0.676):
+    there the runs are refused (no wave, named) instead of stopping the fit."""
+    truth = {"physics.air_lag": 0.3}
+    fixed = FIXED + '"physics.wall_exponent" = 6.0\n"physics.grain_viscosity" = 20.0\n'
+    calib = _synthetic(tmp_path, truth, LAG, fixed)
+    res = cal.fit(calib, [1, 3, 4])
+    assert res["params"]["physics.air_lag"] == pytest.approx(0.3, rel=2e-3)
+    assert all(abs(r["error_D"]) < 1e-2 for r in res["train_fit"])
+    rows = cal.predict(calib, {"physics.air_lag": 1.0}, [calib.run(1), calib.run(4)])
+    assert "refused" not in rows[0] and math.isfinite(rows[0]["lambda_over_D"])
+    assert math.isnan(rows[1]["lambda_over_D"]) and not rows[1]["within_sigma"]
+    assert rows[1]["refused"].startswith("physics.air_lag: xi = 1 would carry phi")

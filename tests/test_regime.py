@@ -162,3 +162,66 @@ def test_air_weight_share_basic_state_and_jacobian():
     J_lin = linear.grid_jacobian(model)
     J_num = linear.numerical_jacobian(model)
     assert np.abs(J_lin - J_num).max() < 1e-6 * np.abs(J_num).max()
+
+
+# ------------------------------------------------ the air's counterflow (air_lag: phi from the conditions)
+@pytest.mark.parametrize("xi", [0.0, 0.25, 1.0])
+def test_air_lag_gives_the_named_air_velocity(xi):
+    """physics.air_lag = xi puts the basic state's mean air at (1 - xi) v_0: the kernels' Darcy flux at
+    the uniform state, added to the air carried with the grains, gives the lab-frame superficial air
+    velocity (1 - c_0)(1 - xi) v_0."""
+    from granpde import closures
+
+    case = load_case(RUN01, {"physics.air_lag": xi})
+    c0, v0 = case.physics.compactness, case.v0
+    prm = closures.constants(case)
+    uf = np.array([0.0, v0, c0])
+    gf = np.zeros(3)
+    darcy = closures.flux_air_darcy_mean(uf, gf, prm)  # (1 - c)(u_a - v), m/s
+    assert (1 - c0) * v0 + darcy == pytest.approx((1 - c0) * (1 - xi) * v0, rel=1e-12, abs=1e-15 * v0)
+    # the derived share: the same constants as giving phi directly
+    phi = case.air_weight_share
+    assert phi == pytest.approx(xi * (1 - c0) * case.darcy_drag * v0 / case.physics.gravity, rel=1e-14)
+    direct = closures.constants(load_case(RUN01, {"physics.air_weight_share": phi}))
+    assert np.array_equal(prm, direct)
+
+
+def test_air_lag_share_grows_with_flow_rate_and_falls_with_grain_size():
+    """phi = xi (1 - c_0) Lambda v_0/g: proportional to W (through v_0) and to 1/d^2 (through K)."""
+    base = load_case(RUN01, {"physics.air_lag": 0.2})
+    W, d = base.physics.mass_flow_rate, base.physics.grain_diameter
+    twice_W = base.with_overrides({"physics.mass_flow_rate": 2 * W})
+    half_d = base.with_overrides({"physics.grain_diameter": d / 2})
+    assert twice_W.air_weight_share == pytest.approx(2 * base.air_weight_share, rel=1e-14)
+    assert half_d.air_weight_share == pytest.approx(4 * base.air_weight_share, rel=1e-14)
+
+
+def test_air_lag_is_refused_where_it_cannot_hold():
+    """Giving both keys, the paper model, and a lag whose counterflow would lift the grains (phi >= 1)
+    are refused with the key's name."""
+    from granpde import CaseError
+
+    with pytest.raises(CaseError, match="physics.air_weight_share: physics.air_lag"):
+        load_case(RUN01, {"physics.air_lag": 0.1, "physics.air_weight_share": 0.2})
+    with pytest.raises(CaseError, match="physics.air_lag: applies to"):
+        load_case(CASES / "default.toml", {"physics.air_lag": 0.1})
+    case = load_case(RUN01, {"physics.air_lag": 0.5})
+    lift = 0.5 / case.air_weight_share  # xi at which phi = 1
+    with pytest.raises(CaseError, match=r"physics.air_lag: xi = .* would carry phi = .*the air alone lifts"):
+        load_case(RUN01, {"physics.air_lag": 1.01 * lift})
+    with pytest.raises(CaseError, match="physics.air_lag"):
+        load_case(RUN01, {"physics.air_lag": -0.1})
+
+
+def test_zero_celerity_flow_rate_skips_flow_rates_without_a_basic_state():
+    """With an air lag the counterflow's share grows with W; past phi = 1 there is no basic state, and
+    W_c is searched among the flow rates that have one (no error)."""
+    case = load_case(RUN01, {"physics.air_lag": 0.5})
+    W_lift = case.physics.mass_flow_rate / case.air_weight_share  # phi = 1 here (phi is linear in W)
+    wc = regime.zero_celerity_flow_rate(case, 0.3e-3, 6e-3)
+    assert math.isnan(wc) or 0.3e-3 <= wc < W_lift
+    # and the search itself stops at the lift: just above it the case is refused
+    from granpde import CaseError
+
+    with pytest.raises(CaseError):
+        case.with_overrides({"physics.mass_flow_rate": 1.001 * W_lift})

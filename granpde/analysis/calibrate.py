@@ -281,11 +281,22 @@ def predict(calib: Calibration, params: dict, runs) -> list[dict]:
     list of dict
         ``run``, ``lambda_over_D`` (NaN: no growing mode), ``measured``,
         ``sigma``, ``celerity_over_v0``, ``growth`` (1/s), ``error_D``
-        (model minus measured), ``within_sigma``.
+        (model minus measured), ``within_sigma``; ``refused`` (the
+        :class:`CaseError`'s message, lambda NaN) where the constants give
+        no basic state at that run.
     """
     out = []
     for r in runs:
-        f = mode(calib, calib.case_for(r, params))
+        try:
+            case = calib.case_for(r, params)
+        except CaseError as exc:
+            # constants with no basic state at this run (physics.air_lag: the air would lift the
+            # grains): no wave, which the fit's penalties steer away from; the reason is kept
+            out.append({"run": r.run, "lambda_over_D": math.nan, "measured": r.lambda_over_D, "sigma": r.sigma,
+                        "celerity_over_v0": math.nan, "growth": math.nan, "error_D": math.nan,
+                        "within_sigma": False, "refused": str(exc)})
+            continue
+        f = mode(calib, case)
         err = f["lambda_over_D"] - r.lambda_over_D
         extra = {k: f[k] for k in ("character", "omega", "spatial_growth_D") if k in f}
         out.append(

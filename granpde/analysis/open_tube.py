@@ -204,7 +204,7 @@ def steady_ode(case, c_in: float):
     # the ODE below carries the constant eta, the wall carrying all the weight and the grain flux c v only
     ph = case.physics
     for key, value in (("grain_diffusivity", case.grain_diffusivity), ("dense_viscosity_exponent", ph.dense_viscosity_exponent),
-                       ("air_weight_share", ph.air_weight_share)):
+                       ("air_weight_share", case.air_weight_share)):
         if value != 0:
             raise ValueError(f"steady_ode: physics.{key} = {value:g} is not in its equations (0 only)")
     from scipy.integrate import solve_bvp

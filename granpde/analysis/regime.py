@@ -37,6 +37,7 @@ import math
 import numpy as np
 
 from .. import linear
+from ..case import CaseError
 
 __all__ = [
     "DEFAULT_KD",
@@ -87,9 +88,8 @@ def kinematic_speed(case, m: float = 2.0) -> dict:
         ``v0`` (m/s).
     """
     ph = case.physics
-    c0, g, v0, n, phi = ph.compactness, ph.gravity, case.v0, ph.wall_exponent, ph.air_weight_share
-    perm = (1.0 - c0) ** 3 * ph.grain_diameter**2 / (180.0 * c0**2)
-    lam = ph.air_viscosity / (ph.grain_density * c0 * perm)
+    c0, g, v0, n, phi = ph.compactness, ph.gravity, case.v0, ph.wall_exponent, case.air_weight_share
+    lam = case.darcy_drag
     # the air's share: denser grains feel less support per grain (+phi g c~/c_0) and see a lower
     # permeability, hence a steeper gradient (phi g (c_0 K'/K) c~/c_0): together -(1+2c_0)/(1-c_0)
     air = (1.0 + 2.0 * c0) / (1.0 - c0)
@@ -181,12 +181,18 @@ def zero_celerity_flow_rate(case, W_low: float, W_high: float, kD=DEFAULT_KD, sa
 
     The celerity is sampled at ``samples`` log-spaced flow rates; the first
     sign change from negative to non-negative (between growing modes) is
-    refined by Brent's method.  NaN when there is none.
+    refined by Brent's method.  NaN when there is none.  Flow rates with no
+    basic state (``physics.air_lag``: phi >= 1) count as no growing mode.
     """
     from scipy.optimize import brentq
 
     def cel(W):
-        return fastest(case.with_overrides({"physics.mass_flow_rate": float(W)}), kD)["celerity"]
+        try:
+            at = case.with_overrides({"physics.mass_flow_rate": float(W)})
+        except CaseError:
+            # no basic state at this W (physics.air_lag: the air's counterflow would lift the grains)
+            return math.nan
+        return fastest(at, kD)["celerity"]
 
     W = np.geomspace(W_low, W_high, samples)
     c = [cel(w) for w in W]
@@ -221,7 +227,8 @@ def regime_map(base, axes: dict, kD=DEFAULT_KD, progress=None):
         ``physics.mass_flow_rate`` is an axis, ``W_c`` (kg/s, the flow rate
         where the celerity first turns from negative to non-negative,
         interpolated on the W grid; NaN when it does not) is added over the
-        other axes.
+        other axes.  With ``physics.air_lag`` the points where the air's
+        counterflow would carry all the weight (phi >= 1: no basic state) are NaN.
     kD : array_like
         Search grid of :func:`fastest`.
     progress : callable, optional
@@ -242,7 +249,15 @@ def regime_map(base, axes: dict, kD=DEFAULT_KD, progress=None):
     data = {name: np.full(shape, np.nan) for name in MAP_VARIABLES}
     total = int(np.prod(shape))
     for done, idx in enumerate(itertools.product(*(range(n) for n in shape)), 1):
-        case = base.with_overrides({k: values[a][i] for a, (k, i) in enumerate(zip(keys, idx))})
+        try:
+            case = base.with_overrides({k: values[a][i] for a, (k, i) in enumerate(zip(keys, idx))})
+        except CaseError:
+            if "physics.air_lag" not in keys and base.physics.air_lag is None:
+                raise
+            # no basic state here (physics.air_lag: the air's counterflow would lift the grains): NaN
+            if progress is not None:
+                progress(done, total)
+            continue
         res = fastest(case, kD)
         res.update(kinematic_speed(case))
         res["c_kin_over_v0"] = res["c_kin"] / res["v0"]

@@ -49,6 +49,8 @@ def _table(title: str, rows: list[dict]) -> None:
             f"  {r['run']:3d} {r['lambda_over_D']:8.3f} {r['measured']:9.2f} {r['sigma']:6.2f} {r['error_D']:+7.3f} "
             f"{'yes' if r['within_sigma'] else 'no':>6s} {r['celerity_over_v0']:11.4f}"
         )
+        if "refused" in r:
+            print(f"        no basic state: {r['refused']}")
 
 
 def cmd_calibrate(args) -> int:

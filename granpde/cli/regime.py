@@ -37,6 +37,8 @@ def point_dict(case, W_range=(0.3e-3, 6e-3)) -> dict:
         "wall_exponent": ph.wall_exponent,
         "v0": case.v0,
         "Lambda": ks["Lambda"],
+        "air_weight_share": case.air_weight_share,
+        "air_lag": ph.air_lag,
         "c_kin": ks["c_kin"],
         "c_kin_over_v0": ks["c_kin"] / case.v0,
         "c_kin_free": ks["c_kin_free"],
@@ -60,6 +62,10 @@ def _text(d: dict) -> None:
         f"{'not derived with air_weight_share > 0' if math.isnan(d['c_kin_free']) else format(d['c_kin_free'], '.5g') + ' m/s'}; "
         f"downwards for n < {d['n_down']:.4g}"
     )
+    if d["air_weight_share"] > 0:
+        xi = d["air_lag"]
+        lag = "" if xi is None else f" (physics.air_lag = {xi:g}: the mean air at {1 - xi:.4g} v_0)"
+        print(f"air-pressure gradient carries phi = {d['air_weight_share']:.4g} of the weight{lag}")
     if math.isnan(f["lambda_over_D"]):
         print(f"fastest mode: none grows (largest omega_i = {f['growth']:.5g} 1/s)")
     else:
