@@ -9,7 +9,9 @@ file at those conditions with the fitted constants (``granpde calibrate
 plug count it implies on that domain (L/lambda), and the share of the grains'
 weight carried by the wall stress in the last third of the run,
 <tau_w>/(rho_s <c> g) (on the periodic domain the air's mean pressure gradient
-carries exactly ``physics.air_weight_share`` of it: <p_z> = 0).
+carries exactly the case's ``air_weight_share`` of it, given or from ``physics.air_lag``: <p_z> = 0).
+A job whose conditions have no basic state with the fitted constants (``physics.air_lag``: the air
+would lift the grains) is recorded as refused, with the reason.
 
 Usage::
 
@@ -52,7 +54,7 @@ def wall_share(ds, case, last: float = 1 / 3) -> float:
     n = ds.sizes["time"]
     sl = slice(n - max(2, int(round(last * n))), n)
     v, c = ds["v"].values[sl], ds["c"].values[sl]
-    tau = (1 - ph.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2 * (c / ph.compactness) ** ph.wall_exponent
+    tau = (1 - case.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2 * (c / ph.compactness) ** ph.wall_exponent
     return float(tau.mean() / (ph.grain_density * c.mean() * ph.gravity))
 
 
@@ -86,7 +88,15 @@ def run_job(calib, params: dict, name: str, spec, out: Path, length: float, poin
         "solver.name": "rodas4", "solver.rtol": 1e-5, "solver.atol": 1e-8,
         "output.t_end": t_end, "output.interval": t_end / 200, "initial.noise_amplitude": 1e-3,
     }
-    case = calib.base.with_overrides(over)
+    from granpde import CaseError
+
+    try:
+        case = calib.base.with_overrides(over)
+    except CaseError as err:
+        res = {"job": name, "grain_diameter": d, "mass_flow_rate": W, "table1_runs": runs, "status": f"refused: {err}"}
+        (out / f"{name}.json").write_text(json.dumps(res, indent=1))
+        print(json.dumps(res), flush=True)
+        return res
     nc = out / f"{name}.nc"
     t0, c0 = time.perf_counter(), time.process_time()
     try:
@@ -124,7 +134,7 @@ def record(case, ds, status: str, name: str, spec, out: Path, wall_s: float, cpu
         res["onset_within_one_plug"] = bool(abs(hist["onset_plug_count"] - res["linear_plug_count"]) <= 1.0)
         res["same_celerity_sign"] = bool(np.sign(s["celerity_over_v0"]) == np.sign(lin["celerity_over_v0"]))
         res["wall_share"] = wall_share(ds, case) if status == "complete" else None
-        res["air_share"] = case.physics.air_weight_share
+        res["air_share"] = case.air_weight_share
     (out / f"{name}.json").write_text(json.dumps(res, indent=1, default=float))
     print(json.dumps({k: res.get(k) for k in ("job", "status", "linear_lambda_over_D", "wavelength_over_D",
                                               "linear_celerity_over_v0", "celerity_over_v0", "saturated", "cpu_s")}), flush=True)
@@ -172,7 +182,7 @@ def table(out: Path) -> str:
             v = r.get(c, "")
             if c == "wall_share" and r.get("status") != "complete":
                 v = "(stopped)"  # the last third holds the blow-up of the stopped run
-            if c == "status":
+            if c == "status" and not v.startswith("refused"):
                 v = "complete" if v == "complete" else "stopped at t = " + f"{r.get('t_final', float('nan')):.2f} s"
             cells.append(f"{v:.3g}" if isinstance(v, float) else str(v))
         lines.append("| " + " | ".join(cells) + " |")

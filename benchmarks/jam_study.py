@@ -279,7 +279,7 @@ def cmd_shares(a) -> None:
             Pz = np.gradient(P, dz, axis=1)
         else:
             Pz = (np.roll(P, -1, 1) - np.roll(P, 1, 1)) / (2 * dz)
-        tau = ((1 - ph.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2
+        tau = ((1 - case.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2
                * (c / ph.compactness) ** ph.wall_exponent)
         sel = np.broadcast_to(z >= float(zmin), c.shape) if zmin else np.ones(c.shape, bool)
         weight = ph.grain_density * ph.gravity * c

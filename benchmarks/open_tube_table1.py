@@ -266,7 +266,7 @@ def station(ds, case, z_s: float, t_from: float, window_D: float = 40.0, observe
     v = np.asarray(ds["v"].values, dtype=float)[it][:, jw]
     P = np.asarray(ds["pressure"].values, dtype=float)[it]
     Pz = np.gradient(P, dz, axis=1)[:, jw]
-    tau_w = ((1 - ph.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2
+    tau_w = ((1 - case.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2
              * (cw / ph.compactness) ** ph.wall_exponent)
     weight = ph.grain_density * ph.gravity * cw
     shares = {}
