@@ -15,9 +15,9 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from .parameters import MODEL_FIELDS, PARAMETERS, CaseError, coerce, parse_override, split_key
+from .parameters import MODEL_FIELDS, PARAMETERS, CaseError, NoBasicState, coerce, parse_override, split_key
 
-__all__ = ["SHIPPED_CASES", "Case", "CaseError", "load_case", "resolve_case_path", "shipped_cases", "text_with_overrides"]
+__all__ = ["SHIPPED_CASES", "Case", "CaseError", "NoBasicState", "load_case", "resolve_case_path", "shipped_cases", "text_with_overrides"]
 
 
 class _Section:
@@ -155,7 +155,7 @@ class Case:
             if self.closure.model != "plug_train":
                 raise CaseError("physics.air_lag: applies to closure.model = \"plug_train\" only")
             if not self.air_weight_share < 1.0:
-                raise CaseError(
+                raise NoBasicState(
                     f"physics.air_lag: xi = {ph.air_lag:g} would carry phi = {self.air_weight_share:.4g} of the weight by the "
                     f"air here (the air alone lifts the grains at xi >= {ph.air_lag / self.air_weight_share:.4g}; "
                     f"(1 - c_0) Lambda v_0/g = {self.air_weight_share / ph.air_lag:.4g})"

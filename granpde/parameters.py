@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["MODEL_FIELDS", "PARAMETERS", "SCHEMES", "SECTIONS", "SOLVER_NAMES", "CaseError", "Param"]
+__all__ = ["MODEL_FIELDS", "PARAMETERS", "SCHEMES", "SECTIONS", "SOLVER_NAMES", "CaseError", "NoBasicState", "Param"]
 
 #: fields of each closure family (``closure.model``), in state-row order
 MODEL_FIELDS = {"paper": ("p", "v"), "plug_train": ("p", "v", "c")}
@@ -32,6 +32,12 @@ SOLVER_NAMES = (
 
 class CaseError(ValueError):
     """An invalid case: the message names the key and the reason, on one line."""
+
+
+class NoBasicState(CaseError):
+    """A well-formed case whose conditions have no basic state (``physics.air_lag``: the air's counterflow would
+    carry the whole weight).  The analyses that range over conditions or constants (calibrate, regime) count it
+    as no wave; every other :class:`CaseError` (a wrong key or combination) still stops them."""
 
 
 @dataclass(frozen=True)

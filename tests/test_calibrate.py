@@ -9,6 +9,7 @@ import pytest
 from granpde import CaseError
 from granpde.analysis import calibrate as cal
 from granpde.analysis import regime
+from granpde.case import NoBasicState
 from granpde.cli import main
 
 from .conftest import CASES, ROOT
@@ -286,3 +287,15 @@ def test_recovers_the_air_lag_past_constants_without_a_basic_state(tmp_path):
     assert "refused" not in rows[0] and math.isfinite(rows[0]["lambda_over_D"])
     assert math.isnan(rows[1]["lambda_over_D"]) and not rows[1]["within_sigma"]
     assert rows[1]["refused"].startswith("physics.air_lag: xi = 1 would carry phi")
+
+
+def test_only_a_missing_basic_state_is_counted_as_no_wave(tmp_path):
+    """A lag that lifts the grains is a run without a wave; a wrong combination of keys (here the air's
+    share given twice, by physics.air_weight_share and by the free physics.air_lag) still stops the fit."""
+    fixed = '[fixed]\n"physics.air_weight_share" = 0.5\n'
+    calib = cal.load_calibration(_write_calib(tmp_path, LAG, "table1.csv", fixed))
+    with pytest.raises(CaseError, match="physics.air_weight_share: physics.air_lag sets phi") as err:
+        cal.predict(calib, {"physics.air_lag": 0.3}, [calib.run(1)])
+    assert not isinstance(err.value, NoBasicState)
+    with pytest.raises(CaseError, match="physics.air_weight_share: physics.air_lag sets phi"):
+        cal.fit(calib, [1, 3])

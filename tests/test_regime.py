@@ -220,8 +220,22 @@ def test_zero_celerity_flow_rate_skips_flow_rates_without_a_basic_state():
     W_lift = case.physics.mass_flow_rate / case.air_weight_share  # phi = 1 here (phi is linear in W)
     wc = regime.zero_celerity_flow_rate(case, 0.3e-3, 6e-3)
     assert math.isnan(wc) or 0.3e-3 <= wc < W_lift
-    # and the search itself stops at the lift: just above it the case is refused
+    # and the search itself stops at the lift: just above it the case is refused, as no basic state
+    from granpde.case import NoBasicState
+
+    with pytest.raises(NoBasicState):
+        case.with_overrides({"physics.mass_flow_rate": 1.001 * W_lift})
+
+
+def test_regime_map_with_air_lag_blanks_only_the_lifted_points():
+    """On a regime map with an air lag the flow rates past the lift are NaN (no basic state), the others
+    are computed; a point refused for another reason (d above D/10) still stops the map."""
     from granpde import CaseError
 
-    with pytest.raises(CaseError):
-        case.with_overrides({"physics.mass_flow_rate": 1.001 * W_lift})
+    case = load_case(RUN01, {"physics.air_lag": 0.5})
+    W_lift = case.physics.mass_flow_rate / case.air_weight_share
+    ds = regime.regime_map(case, {"physics.mass_flow_rate": [0.5 * W_lift, 2.0 * W_lift]})
+    lam = ds["lambda_over_D"].values
+    assert math.isfinite(lam[0]) and math.isnan(lam[1])
+    with pytest.raises(CaseError, match="physics.grain_diameter"):
+        regime.regime_map(case, {"physics.grain_diameter": [256e-6, 400e-6]})

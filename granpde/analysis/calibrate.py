@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..case import load_case
-from ..parameters import PARAMETERS, CaseError, coerce, split_key
+from ..parameters import PARAMETERS, CaseError, NoBasicState, coerce, split_key
 from . import regime
 
 __all__ = ["Calibration", "Run", "load_calibration", "read_runs", "fit", "predict", "calibrate", "constant_predictor", "constant_bounds", "repeat_scatter",
@@ -282,14 +282,14 @@ def predict(calib: Calibration, params: dict, runs) -> list[dict]:
         ``run``, ``lambda_over_D`` (NaN: no growing mode), ``measured``,
         ``sigma``, ``celerity_over_v0``, ``growth`` (1/s), ``error_D``
         (model minus measured), ``within_sigma``; ``refused`` (the
-        :class:`CaseError`'s message, lambda NaN) where the constants give
-        no basic state at that run.
+        :class:`NoBasicState`'s message, lambda NaN) where the constants give
+        no basic state at that run; any other :class:`CaseError` is raised.
     """
     out = []
     for r in runs:
         try:
             case = calib.case_for(r, params)
-        except CaseError as exc:
+        except NoBasicState as exc:
             # constants with no basic state at this run (physics.air_lag: the air would lift the
             # grains): no wave, which the fit's penalties steer away from; the reason is kept
             out.append({"run": r.run, "lambda_over_D": math.nan, "measured": r.lambda_over_D, "sigma": r.sigma,

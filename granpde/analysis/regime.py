@@ -37,7 +37,7 @@ import math
 import numpy as np
 
 from .. import linear
-from ..case import CaseError
+from ..case import NoBasicState
 
 __all__ = [
     "DEFAULT_KD",
@@ -189,7 +189,7 @@ def zero_celerity_flow_rate(case, W_low: float, W_high: float, kD=DEFAULT_KD, sa
     def cel(W):
         try:
             at = case.with_overrides({"physics.mass_flow_rate": float(W)})
-        except CaseError:
+        except NoBasicState:
             # no basic state at this W (physics.air_lag: the air's counterflow would lift the grains)
             return math.nan
         return fastest(at, kD)["celerity"]
@@ -251,9 +251,7 @@ def regime_map(base, axes: dict, kD=DEFAULT_KD, progress=None):
     for done, idx in enumerate(itertools.product(*(range(n) for n in shape)), 1):
         try:
             case = base.with_overrides({k: values[a][i] for a, (k, i) in enumerate(zip(keys, idx))})
-        except CaseError:
-            if "physics.air_lag" not in keys and base.physics.air_lag is None:
-                raise
+        except NoBasicState:
             # no basic state here (physics.air_lag: the air's counterflow would lift the grains): NaN
             if progress is not None:
                 progress(done, total)
