@@ -239,3 +239,26 @@ def test_regime_map_with_air_lag_blanks_only_the_lifted_points():
     assert math.isfinite(lam[0]) and math.isnan(lam[1])
     with pytest.raises(CaseError, match="physics.grain_diameter"):
         regime.regime_map(case, {"physics.grain_diameter": [256e-6, 400e-6]})
+
+
+def test_air_lag_reaches_the_kinematic_speed_the_kernels_and_the_cli():
+    """Everything downstream of the air's share takes it from the case (given or from the lag): the kinematic
+    speed equals the one with the same phi given, and the stiff-air long-wave celerity; the family has the
+    mean-gradient kernels; ``granpde regime --json`` reports phi and the same speed."""
+    from granpde import closures
+    from granpde.cli.regime import point_dict
+
+    case = load_case(RUN01, {"physics.air_lag": 0.5, "physics.p_atm": 1e9})
+    phi = case.air_weight_share
+    assert 0.1 < phi < 0.5
+    direct = load_case(RUN01, {"physics.air_weight_share": phi, "physics.p_atm": 1e9})
+    ks, ks_direct = regime.kinematic_speed(case), regime.kinematic_speed(direct)
+    assert ks["c_kin"] == pytest.approx(ks_direct["c_kin"], rel=1e-12) and ks["n_down"] == pytest.approx(ks_direct["n_down"], rel=1e-12)
+    k = 1e-3 / case.D
+    cel = (linear.dispersion(case, [k])[0][:, 0] / k).real
+    assert min(abs(cel - ks["c_kin"])) < 1e-3 * abs(ks["c_kin"])
+    fam = closures.family(case)
+    kernels = {t.kernel for t in fam.terms} | {t.flux for t in fam.flux_terms}
+    assert {closures.pressure_gradient_mean, closures.flux_air_darcy_mean, closures.wall_stress_share} <= kernels
+    d = point_dict(case)
+    assert d["air_weight_share"] == phi and d["air_lag"] == 0.5 and d["c_kin"] == pytest.approx(ks["c_kin"], rel=1e-12)
