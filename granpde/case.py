@@ -154,6 +154,12 @@ class Case:
                 raise CaseError("physics.air_weight_share: physics.air_lag sets phi = xi (1 - c_0) Lambda v_0/g; give one of them")
             if self.closure.model != "plug_train":
                 raise CaseError("physics.air_lag: applies to closure.model = \"plug_train\" only")
+            if self.domain.boundary == "open":
+                # the kernels add the mean gradient G z to P_0 (1 + p); with p held at the ends the tube would sit
+                # between P(0) and P(0) + phi rho_s c_0 g L, which neither the outlet condition nor the stored
+                # pressure shows
+                raise CaseError("physics.air_lag: sets the periodic domain's mean air-pressure gradient; in the open tube the "
+                                "ends' pressures set it (outlet.condition = \"pressure_drop\")")
             if not self.air_weight_share < 1.0:
                 raise NoBasicState(
                     f"physics.air_lag: xi = {ph.air_lag:g} would carry phi = {self.air_weight_share:.4g} of the weight by the "

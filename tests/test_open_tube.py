@@ -45,6 +45,7 @@ def _case(**over):
         ({"physics.grain_viscosity": 0.0, "outlet.grains": "basic_stress"}, "physics.grain_viscosity"),
         ({"physics.viscosity_law": "inertial", "physics.grain_viscosity_number": 0.0}, "physics.grain_viscosity_number"),
         ({"solver.error_norm": "perturbation"}, "solver.error_norm"),  # its rms would include the clock
+        ({"physics.air_lag": 0.3}, "physics.air_lag: sets the periodic"),  # the ends' pressures set the gradient
     ],
 )
 def test_open_keys_are_validated(over, key):
@@ -440,12 +441,11 @@ def test_steady_ode_refuses_the_free_inlet():
 
 
 @pytest.mark.parametrize("key, value", [("physics.grain_diffusivity_number", 1.0), ("physics.grain_diffusivity", 1e-5),
-                                        ("physics.dense_viscosity_exponent", 2.0), ("physics.air_weight_share", 0.3),
-                                        ("physics.air_lag", 0.3)])
+                                        ("physics.dense_viscosity_exponent", 2.0), ("physics.air_weight_share", 0.3)])
 def test_steady_ode_refuses_what_its_equations_leave_out(key, value):
     """The ODE's grain flux is c v, its viscosity constant, its wall carries all the weight: a case with a
-    compactness diffusivity, a dense-limit viscosity or an air share (given, or from the air lag) is refused,
-    naming the key (not solved without it)."""
+    compactness diffusivity, a dense-limit viscosity or an air share is refused, naming the key (not solved
+    without it)."""
     name = key.split(".")[1].removesuffix("_number")
     with pytest.raises(ValueError, match=rf"physics\.{name}"):
         # (a dense-limit viscosity needs an exit other than the relaxed one)

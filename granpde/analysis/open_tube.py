@@ -203,12 +203,10 @@ def steady_ode(case, c_in: float):
         raise ValueError(f"steady_ode: needs inlet.speed = \"feed\", got {case.inlet.speed!r}")
     # the ODE below carries the constant eta, the wall carrying all the weight and the grain flux c v only
     ph = case.physics
-    share = "air_weight_share" if ph.air_lag is None else "air_lag"  # the key that sets the air's share
     for key, value in (("grain_diffusivity", case.grain_diffusivity), ("dense_viscosity_exponent", ph.dense_viscosity_exponent),
-                       (share, case.air_weight_share)):
+                       ("air_weight_share", case.air_weight_share)):
         if value != 0:
-            what = f"physics.air_lag = {ph.air_lag:g} (the air's share phi = {value:.4g})" if key == "air_lag" else f"physics.{key} = {value:g}"
-            raise ValueError(f"steady_ode: {what} is not in its equations (0 only)")
+            raise ValueError(f"steady_ode: physics.{key} = {value:g} is not in its equations (0 only)")
     from scipy.integrate import solve_bvp
 
     area = np.pi * case.D**2 / 4
