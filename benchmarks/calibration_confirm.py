@@ -88,11 +88,11 @@ def run_job(calib, params: dict, name: str, spec, out: Path, length: float, poin
         "solver.name": "rodas4", "solver.rtol": 1e-5, "solver.atol": 1e-8,
         "output.t_end": t_end, "output.interval": t_end / 200, "initial.noise_amplitude": 1e-3,
     }
-    from granpde import CaseError
+    from granpde.case import NoBasicState
 
     try:
         case = calib.base.with_overrides(over)
-    except CaseError as err:
+    except NoBasicState as err:
         res = {"job": name, "grain_diameter": d, "mass_flow_rate": W, "table1_runs": runs, "status": f"refused: {err}"}
         (out / f"{name}.json").write_text(json.dumps(res, indent=1))
         print(json.dumps(res), flush=True)

@@ -165,7 +165,8 @@ PARAMETERS: dict[str, dict[str, Param]] = {
         "air_weight_share": Param(0.0, "1", "plug train: share phi of the grains' weight carried in the basic state by a mean air-pressure gradient (the wall carries 1 - phi)",
                                   check=lambda x: None if 0 <= x < 1 else "must lie in [0, 1)"),
         "air_lag": Param(None, "1", "plug train: share xi of the basic grain speed by which the mean air lags the grains (air at "
-                         "(1 - xi) v_0; 1 = air at rest, a tube closed to air at the top): its Darcy counterflow carries "
+                         "(1 - xi) v_0; 1 = air at rest, no net air flow; 1/(1 - c_0) = a hopper sealed to the air, refilled by air drawn "
+                         "up the tube): its Darcy counterflow carries "
                          "phi = xi (1 - c_0) Lambda v_0/g of the weight, Lambda = mu_a/(rho_s c_0 K(c_0)) (sets air_weight_share "
                          "from the conditions: give one of them)", check=_nonneg),
     },

@@ -750,3 +750,29 @@ def test_make_gallery_writes_the_page_from_tiny_runs_it_reuses(tmp_path, granpde
     g = make_gallery.Gallery(work, docs)
     with pytest.raises(SystemExit, match="failed"):
         g.granpde("run", "no_such_case")
+
+
+def test_air_lag_scan_reproduces_the_stored_ends_and_a_tiny_bound_fit(tmp_path, capsys):
+    """scan: two lags per size at the stored fit give the stored xi = 0 and near-lift rows (docs/plugs.md
+    quotes their rises); bounds: one small search runs and keeps the lag in its range."""
+    import air_lag_scan as als
+
+    stored = json.loads((RESULTS / "air_lag_scan.json").read_text())
+    als.main(["scan", str(RESULTS / "calibration_fit_1368_airlag.json"), "--steps", "2", "-o", str(tmp_path / "s.json")])
+    rows = json.loads((tmp_path / "s.json").read_text())
+    assert len(rows) == 4
+    for d in (256e-6, 159e-6):
+        got = [r for r in rows if r["grain_diameter"] == d]
+        ref = [r for r in stored if r["grain_diameter"] == d]
+        for g, r in zip(got, (ref[0], ref[-1])):
+            assert g["air_lag"] == pytest.approx(r["air_lag"], rel=1e-12, abs=1e-15)
+            assert g["rise_D"] == pytest.approx(r["rise_D"], rel=1e-9)
+    # docs/plugs.md: +0.89 -> +3.14 D at 256 um, +0.31 -> +0.69 D at 159 um; the lag steepens the rise
+    rise = {d: [r["rise_D"] for r in stored if r["grain_diameter"] == d] for d in (256e-6, 159e-6)}
+    assert [round(rise[256e-6][0], 2), round(rise[256e-6][-1], 2)] == [0.89, 3.14]
+    assert [round(rise[159e-6][0], 2), round(rise[159e-6][-1], 2)] == [0.31, 0.69]
+    assert all(np.diff(v).min() > 0 for v in rise.values())
+    capsys.readouterr()
+    (row,) = als.bounds([0.5], search={"grid_points": 2, "starts": 1, "max_evaluations": 6})
+    assert 0.0 <= row["params"]["physics.air_lag"] <= 0.5 and 0 <= row["within_sigma"] <= 6
+    assert "air_lag in [0, 0.5]" in capsys.readouterr().out
