@@ -145,6 +145,25 @@ def test_explicit_step_limit_sees_the_grain_diffusion_and_the_refusal_names_it()
         resolve_dt(model, bad, SOLVERS["rk4"])
 
 
+def test_info_reports_the_grain_diffusion_limit(granpde_inproc):
+    """``granpde info`` names the textbook limit dz^2/(2 D_c) beside the air's dz^2/(2 B_1), as the dt refusal
+    does: with D_c = 10 m^2/s on 64 cells of 0.5 m, (0.5/64)^2/20 = 3.0517578125e-06 s; none without D_c."""
+    import json
+
+    args = ("info", CASES / "plug_train.toml", "--set", "domain.points=64", "--set", "physics.grain_diffusivity=10")
+    r = granpde_inproc(*args, "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["dt_limit_grain_diffusion"] == pytest.approx((0.5 / 64) ** 2 / 20.0, rel=1e-12)
+    assert d["dt_limit_grain_diffusion"] == pytest.approx(d["dz"] ** 2 / (2 * 10.0), rel=1e-12)
+    r = granpde_inproc(*args)
+    assert r.returncode == 0, r.stderr
+    line = [ln for ln in r.stdout.splitlines() if "dz^2/(2 D_c)" in ln]
+    assert line and line[0].split()[-2:] == ["3.05176e-06", "s"]
+    r = granpde_inproc("info", CASES / "default.toml", "--json")
+    assert "dt_limit_grain_diffusion" not in json.loads(r.stdout)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("grains", ["free_exit", "relaxed", "extrapolated"])
 def test_open_tube_diffusion_at_the_ends(grains):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 from .. import closures
 from ..model import GranularFlowPDE
@@ -12,7 +13,11 @@ from .common import add_case_arguments, load_from_args
 
 
 def info_dict(case) -> dict:
-    """Derived quantities, step limits and the basic-state force balance."""
+    """Derived quantities, step limits and the basic-state force balance.
+
+    The step limits are ``solvers.simple_limits``'s textbook ones (``dt_limit_diffusion``, ``dt_limit_acoustic`` and,
+    with a compactness diffusivity D_c > 0, ``dt_limit_grain_diffusion`` = dz^2/(2 D_c)) and the eigenvalue limits
+    of explicit Euler and RK4 at the basic state."""
     model = GranularFlowPDE(case)
     rho_c = case.physics.grain_density * case.physics.compactness
     prm = model.prm
@@ -37,6 +42,8 @@ def info_dict(case) -> dict:
         "body_force": rho_c * prm[closures.K_FORCE] if case.forcing.mode == "balanced" else (rho_c * case.physics.gravity if case.forcing.mode == "gravity" else None),
         "dt_limit_diffusion": limits["diffusion"],
         "dt_limit_acoustic": limits["acoustic"],
+        # only with a compactness diffusivity D_c > 0: without one the limit is infinite and says nothing
+        **({"dt_limit_grain_diffusion": limits["grain_diffusion"]} if math.isfinite(limits["grain_diffusion"]) else {}),
         "dt_limit_euler": explicit_dt_limit(model, EULER),
         "dt_limit_rk4": explicit_dt_limit(model, RK4),
         "terms": list(dict.fromkeys([t.name for t in model.family.terms] + [t.name for t in model.family.flux_terms])),
@@ -63,13 +70,14 @@ def cmd_info(args) -> int:
         "v0": "m/s", "B1": "m^2/s", "c_s": "m/s", "t_d": "s", "D": "m", "length": "m", "dz": "m",
         "gravity_force": "N/m^3", "wall_stress_at_v0": "N/m^3", "body_force": "N/m^3",
         "dt_limit_diffusion": "s", "dt_limit_acoustic": "s", "dt_limit_euler": "s", "dt_limit_rk4": "s",
+        "dt_limit_grain_diffusion": "s",
     }
     labels = {
         "v0": "basic grain speed v_0", "B1": "Darcy diffusivity B_1", "c_s": "acoustic speed c_s",
         "t_d": "Stokes time t_d", "gravity_force": "gravity rho_s c g", "wall_stress_at_v0": "wall term (2/R) sigma_zr at v_0",
         "body_force": f"body force F ({case.forcing.mode})", "dt_limit_diffusion": "explicit limit dz^2/(2 B_1)",
         "dt_limit_acoustic": "acoustic limit dz/(v_0 + c_s)", "dt_limit_euler": "Euler stable step (eigenvalues)",
-        "dt_limit_rk4": "RK4 stable step (eigenvalues)",
+        "dt_limit_rk4": "RK4 stable step (eigenvalues)", "dt_limit_grain_diffusion": "explicit limit dz^2/(2 D_c)",
     }
     for key, value in d.items():
         label = labels.get(key, key)
