@@ -39,6 +39,29 @@ outlet, z = L:
     (Delta P/P_0 imposed) or ``porous_plug``: P_b - P_atm = R u_a, u_a the
     air superficial velocity through the outlet face (Darcy through a plug of
     resistance R = mu_a l/K_plug, Pa s/m), solved for P_b in closed form.
+diffusive grain flux -D_c c_z (``physics.grain_diffusivity[_number]`` > 0):
+    the flux term ``closures.flux_grain_diffusion`` (in grain continuity and in
+    the air's compression) reads the face gradients (u_{j+1} - u_j)/dz of the
+    padded state, so at the end faces the compactness ghosts set it.
+    Inlet: Dirichlet; the odd ghost 2 c_in - c_first (c_first the first cell's
+    c, c_in with the signal) gives c_z(0) = (c_first - c_in)/(dz/2) (while the
+    ghost limiter above is inactive).  So with ``inlet.speed = feed`` the grain
+    inflow is not W but W - rho_s A D_c c_z(0) (A the tube's cross-section):
+    the feed imposes the advective flux v_in c_f, c_f the upwind face value
+    through the odd ghosts, which is c_in for a compactness linear over the
+    first two cells (c_in + c_zz dz^2/8 for a quadratic; with a signal,
+    rho_s A v_in c_in = W (1 + a s)), and the diffusive flux comes on top
+    (measured on ``grain_flux_in``: tests/test_grain_diffusivity.py).  W only
+    while c_z(0) = 0, as in the uniform state.
+    Free and relaxed exits: no diffusive flux through the outlet face (c_z = 0
+    there: Danckwerts' outflow condition, the grains leave by advection
+    alone), set by :func:`outlet_gradients` on the face gradients after they
+    are taken; the even ghosts alone would give the last interior face's
+    gradient with the opposite sign, a flux carrying grains back into the tube.
+    ``extrapolated`` and ``basic_stress``: the linear (limited) compactness
+    ghosts give the one-sided c_z(L) = (c_{N-1} - c_{N-2})/dz, the last
+    interior face's, so -D_c (c_{N-1} - c_{N-2})/dz leaves with the advective
+    flux.  Both ends' diffusive fluxes are in the grain-flux integrals below.
 
 The two columns after the N cells of the state are ODE unknowns, not cells
 (:data:`N_EXTRA`): per row, [air in, clock tau, grain in] and [air out, 0,

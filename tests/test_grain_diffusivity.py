@@ -110,6 +110,49 @@ def test_open_tube_conserves_grains_with_the_diffusive_flux():
     assert float(np.abs(ds.c[-1] - plain.c[-1]).max()) > 1e-6
 
 
+@pytest.mark.slow  # the open tube with D_c: a kernel variant no default test compiles
+def test_fed_inlet_takes_in_w_minus_the_diffusive_flux():
+    """``inlet.speed = feed`` imposes the advective flux c v = W/(rho_s A), not the grain flux: the Dirichlet
+    ghost c = c_in adds the diffusive flux -D_c c_z(0), c_z(0) = (c_first - c_in)/(dz/2), so the grain inflow
+    is W - rho_s A D_c c_z(0).  Measured on ``grain_flux_in`` (the rhs of the grain-in integral, from the
+    state) of a short fed tube whose inlet compactness 0.58 differs from the column's 0.6, so that c_z(0) != 0.
+
+    Exactly, the advective part is v_in c_f with c_f the upwind3 face value through the odd ghosts,
+    (8 c_in - 3 c_first + c_second)/6: that is checked to rounding.  It equals c_in for a profile linear over
+    the first two cells, and differs by c_zz dz^2/8 for a quadratic one, so once the inlet layer is resolved
+    (t >= 0.06 s) W - rho_s A D_c c_z(0) holds to W max|c_zz| dz^2/(8 c_in), twice over for the third
+    derivative (c_zz from the first three cells); that tolerance is under a tenth of the diffusive term, so
+    the check tells the two apart.  At t = 0 (a jump 0.6 -> 0.58 at the face) c_f is 1.1 % below c_in."""
+    import math
+
+    from granpde.run import simulate
+
+    from .test_open_tube import DOWN, OPEN
+
+    over = {**DOWN, "inlet.compactness": 0.58, "physics.grain_diffusivity_number": 1.0, "domain.points": 40,
+            "output.t_end": 0.08, "output.interval": 0.02}
+    case = load_case(OPEN, over)
+    ds = simulate(case)
+    ph, dz, c_in = case.physics, case.dz, case.inlet.compactness
+    area = math.pi * case.D**2 / 4.0
+    W, Dc = ph.mass_flow_rate, case.grain_diffusivity
+    c = ds.c.values
+    first, second = c[:, 0], c[:, 1]
+    ghost = 2.0 * c_in - first
+    assert np.all((ghost > 0.5 * first) & (ghost < 0.5 * (first + ph.max_compactness)))  # the ghost limiter is off
+    inflow = ds.grain_flux_in.values
+    diffusive = -ph.grain_density * area * Dc * (first - c_in) / (0.5 * dz)
+    c_face = (8.0 * c_in - 3.0 * first + second) / 6.0
+    np.testing.assert_allclose(inflow, W * c_face / c_in + diffusive, rtol=0, atol=1e-14 * W)
+    assert (inflow[0] - diffusive[0]) / W - 1.0 == pytest.approx(-0.01149, abs=1e-5)  # the jump at t = 0: the face value's
+    late = ds.time.values >= 0.06 - 1e-12
+    c_zz = (c[:, 2] - 2.0 * second + first) / dz**2
+    tol = 2.0 * W * np.abs(c_zz) * dz**2 / (8.0 * c_in)
+    assert np.all(np.abs(inflow - (W + diffusive))[late] <= tol[late])
+    assert np.all(tol[late] < 0.1 * np.abs(diffusive[late]))  # the check resolves the diffusive flux
+    assert np.all(np.abs(inflow - W)[late] > 10.0 * tol[late])  # the inflow is not W
+
+
 def test_open_tube_table1_linear_takes_overrides(capsys):
     """`open_tube_table1.py linear --set`: the diffusivity damps the short waves, so the selected wave is longer
     and grows more slowly in space (docs/plugs.md quotes run 4's 6.16 -> 15.22 D, 21.36 -> 11.81 1/m)."""
