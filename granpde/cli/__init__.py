@@ -8,7 +8,9 @@ reader (``granpde info CASE | head``: no traceback).
 
 Each sub-command is a module of this package with ``add_parser(subparsers)``
 (which sets ``func``, returning the exit status) and is listed in
-:data:`COMMANDS`; :mod:`granpde.cli.common` adds the case argument and ``--set``.
+:data:`COMMANDS`; :mod:`granpde.cli.common` adds the case argument and ``--set``,
+and ``--json`` (``add_json_argument``): every ``--json`` output is printed by
+``print_json``, strict JSON (RFC 8259) with NaN and infinities as null.
 """
 
 from __future__ import annotations

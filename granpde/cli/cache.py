@@ -21,7 +21,6 @@ it (a remembered name whose file is gone is not used: :mod:`granpde.model`).
 
 from __future__ import annotations
 
-import json
 import re
 import time
 from collections import Counter
@@ -29,6 +28,7 @@ from pathlib import Path
 
 from ..kernels import cache_dir
 from ..parameters import CaseError
+from .common import add_json_argument, print_json
 
 #: a generated module: ``granpde_<kind>_<hex hash>[_<hex hash>].py``, the kind letters (``rhs``, ``rosloop``)
 #: or letters with the band's widths (``band_8_8``) or words (``test_exactpow``)
@@ -164,7 +164,7 @@ def cmd_cache(args) -> int:
         rec["removed"] = clear(inv)
     rec["action"] = "clear (dry run)" if args.action == "clear" and args.dry_run else args.action
     if args.json:
-        print(json.dumps(rec))
+        print_json(rec)
         return 0
     age = "" if args.older_than is None else f" written more than {args.older_than:g} days ago"
     kinds = ", ".join(f"{k} {n}" for k, n in rec["kinds"].items())
@@ -192,5 +192,5 @@ def add_parser(sub):
     p.add_argument("--older-than", type=float, metavar="DAYS",
                    help="only files written more than DAYS days ago (default: all)")
     p.add_argument("--dry-run", action="store_true", help="with clear: report what would be removed, remove nothing")
-    p.add_argument("--json", action="store_true", help="print one JSON object (path, counts, bytes; removed)")
+    add_json_argument(p, "print one JSON object (path, counts, bytes; removed)")
     p.set_defaults(func=cmd_cache)

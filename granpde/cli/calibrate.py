@@ -10,11 +10,10 @@ predictor (the mean of the training runs).  See
 
 from __future__ import annotations
 
-import json
 import math
-import sys
 
 from ..parameters import CaseError
+from .common import add_json_argument, print_json
 
 __all__ = ["add_parser", "cmd_calibrate", "parse_runs"]
 
@@ -28,17 +27,6 @@ def parse_runs(text: str) -> list[int]:
     if not runs or len(set(runs)) != len(runs):
         raise CaseError(f"--train: expected distinct run numbers, got {text!r}")
     return runs
-
-
-def _clean(x):
-    """JSON without NaN (null instead)."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_clean(v) for v in x]
-    return x
 
 
 def _table(title: str, rows: list[dict]) -> None:
@@ -64,8 +52,7 @@ def cmd_calibrate(args) -> int:
         raise CaseError("--train: leave at least one run out to predict")
     res = cal.calibrate(calib, train)
     if args.json:
-        json.dump(_clean(res), sys.stdout, indent=1)
-        print()
+        print_json(res, indent=1)
         return 0
     where = "the training runs" if res["celerity_at"] == "train" else "every run's conditions"
     print(f"calibration {res['calibration']} (base case {res['base_case']}, predictor {res['predictor']}, objective {res['objective']}, "
@@ -112,6 +99,6 @@ def add_parser(sub):
     p = sub.add_parser("calibrate", help="fit the plug-train constants to measured lambda/D; predict the other runs")
     p.add_argument("calibration", help="calibration TOML (cases/calibration/)")
     p.add_argument("--train", required=True, metavar="RUNS", help="training runs, e.g. 1,3,6,8")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_argument(p, "print one JSON object (a held-out run with no growing mode: lambda_over_D null)")
     p.set_defaults(func=cmd_calibrate)
 

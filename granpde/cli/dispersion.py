@@ -8,14 +8,12 @@ the fastest-growing mode, in SI units and in the paper's normalisation
 
 from __future__ import annotations
 
-import json
 import math
-import sys
 
 import numpy as np
 
 from ..parameters import CaseError
-from .common import add_case_arguments, load_from_args
+from .common import add_case_arguments, add_json_argument, load_from_args, print_json
 
 __all__ = ["add_parser", "cmd_dispersion", "parse_kD", "summary_dict"]
 
@@ -151,8 +149,7 @@ def cmd_dispersion(args) -> int:
     if args.plot:
         _plot(ds, args.plot)
     if args.json:
-        json.dump(summary_dict(ds), sys.stdout, indent=1)
-        print()
+        print_json(summary_dict(ds), indent=1)
     else:
         _print_text(ds, args.rows)
         for path in (args.output, args.plot):
@@ -167,7 +164,7 @@ def add_parser(sub):
     p.add_argument("--kD", action="append", metavar="MIN:MAX:N", help="kD grid (repeatable, merged; default 0:5:1001)")
     p.add_argument("--discrete", action="store_true", help="semi-discrete: the symbols of the case's stencils on its grid spacing")
     p.add_argument("-o", "--output", metavar="FILE.nc", help="write the branches, band and fastest mode as netCDF")
-    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    add_json_argument(p, "print JSON instead of text")
     p.add_argument("--plot", metavar="FIG.png", help="plot omega_i t_d against kD (granpde.plotting.dispersion)")
     p.add_argument("--rows", type=int, default=20, help="about this many table rows in the text output (0: none)")
     p.set_defaults(func=cmd_dispersion)

@@ -3,11 +3,10 @@
 
 from __future__ import annotations
 
-import json
-
 from ..analysis.plugs import mode_growth
 from ..io import open_run
 from ..parameters import CaseError
+from .common import add_json_argument, print_json
 from .plot import _window
 
 
@@ -27,7 +26,7 @@ def cmd_growth(args) -> int:
     except ValueError as err:
         raise CaseError(str(err)) from None
     if args.json:
-        print(json.dumps(res, indent=1))
+        print_json(res, indent=1)
         return 0
     t0, t1 = res["window"]
     print(f"{ds.attrs.get('case_name', 'run')}: growth of the {len(res['modes'])} strongest Fourier modes of "
@@ -54,5 +53,5 @@ def add_parser(sub):
     p.add_argument("--field", choices=("c", "p", "v"), help="field (default: c if present, else p)")
     p.add_argument("--t", metavar="START:END", help="fit window in s (default: until the rms reaches 0.1 of its maximum)")
     p.add_argument("--modes", type=int, default=3, help="number of modes, the strongest at the end of the window (default 3)")
-    p.add_argument("--json", action="store_true", help="print JSON")
+    add_json_argument(p, "print JSON")
     p.set_defaults(func=cmd_growth)

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import math
 
 from .. import closures
 from ..model import GranularFlowPDE
 from ..parameters import CaseError, table_text
 from ..solvers import EULER, RK4, SOLVERS, explicit_dt_limit, simple_limits
-from .common import add_case_arguments, load_from_args
+from .common import add_case_arguments, add_json_argument, load_from_args, print_json
 
 
 def info_dict(case) -> dict:
@@ -64,7 +63,7 @@ def cmd_info(args) -> int:
     case = load_from_args(args)
     d = info_dict(case)
     if args.json:
-        print(json.dumps(d, indent=1))
+        print_json(d, indent=1)
         return 0
     units = {
         "v0": "m/s", "B1": "m^2/s", "c_s": "m/s", "t_d": "s", "D": "m", "length": "m", "dz": "m",
@@ -96,7 +95,7 @@ def cmd_info(args) -> int:
 def add_parser(sub):
     p = sub.add_parser("info", help="derived quantities, step limits, force balance")
     add_case_arguments(p, optional=True)
-    p.add_argument("--json", action="store_true")
+    add_json_argument(p, "print the derived quantities and limits as one JSON object (an infinite limit, e.g. with a term off, is null)")
     p.add_argument("--keys", action="store_true", help="print the parameter table")
     p.add_argument("--solvers", action="store_true", help="list the registered solvers")
     p.set_defaults(func=cmd_info)

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import json
-
 from ..analysis.plugs import PATTERN_THRESHOLD, summary
 from ..io import open_run
 from ..parameters import CaseError
+from .common import add_json_argument, print_json
 
 
 def cmd_plugs(args) -> int:
@@ -35,7 +34,7 @@ def cmd_plugs(args) -> int:
     except KeyError as err:
         raise CaseError(f"--field: {err.args[0]}") from None
     if args.json:
-        print(json.dumps(result, indent=1))
+        print_json(result, indent=1)
         return 0
     print(report_text(ds, result, args.min_amplitude))
     return 0
@@ -122,7 +121,7 @@ def _front_lines(r: dict, unit: str) -> list[str]:
 def add_parser(sub):
     p = sub.add_parser("plugs", help="plug-train statistics of a run (wavelength, celerity, saturation)")
     p.add_argument("run", help="netCDF output of granpde run")
-    p.add_argument("--json", action="store_true", help="print JSON")
+    add_json_argument(p, "print JSON")
     p.add_argument("--field", choices=("c", "v", "p"), help="plug indicator (default: c if present, else -v)")
     p.add_argument("--last", type=float, default=1 / 3, help="fraction of the run analysed (default 1/3)")
     p.add_argument("--threshold", type=float, help="plug threshold (default: (min + max)/2 of each profile)")

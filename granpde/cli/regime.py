@@ -8,14 +8,12 @@ AXES.toml -o MAP.nc``: the same over a grid of case keys, written as netCDF
 
 from __future__ import annotations
 
-import json
 import math
-import sys
 from pathlib import Path
 
 from ..io import write_dataset
 from ..parameters import CaseError
-from .common import add_case_arguments, load_from_args
+from .common import add_case_arguments, add_json_argument, load_from_args, print_json
 
 __all__ = ["add_parser", "cmd_regime", "point_dict"]
 
@@ -111,15 +109,13 @@ def cmd_regime(args) -> int:
             summary["W_c_min"] = float(ds["W_c"].min())
             summary["W_c_max"] = float(ds["W_c"].max())
         if args.json:
-            json.dump(summary, sys.stdout, indent=1)
-            print()
+            print_json(summary, indent=1)
         else:
             print(f"wrote {out}: {summary['points']} points, dimensions {summary['dims']}")
         return 0
     d = point_dict(case, _range(args.W_range))
     if args.json:
-        json.dump(d, sys.stdout, indent=1)
-        print()
+        print_json(d, indent=1)
     else:
         _text(d)
     return 0
@@ -131,6 +127,6 @@ def add_parser(sub):
     p.add_argument("--W-range", default="0.3:6", metavar="MIN:MAX", help="flow rates (g/s) searched for W_c (default 0.3:6)")
     p.add_argument("--map", metavar="AXES.toml", help="grid of case keys ([axes]); writes -o MAP.nc")
     p.add_argument("-o", "--output", metavar="MAP.nc", help="netCDF output of --map")
-    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    add_json_argument(p, "print JSON instead of text (no growing mode or no W_c in the range: null)")
     p.set_defaults(func=cmd_regime)
 

@@ -7,13 +7,13 @@ invalid (each recorded with its message), 2 a bad sweep file or option,
 
 from __future__ import annotations
 
-import json
 import math
 import signal
 import sys
 from pathlib import Path
 
 from ..parameters import CaseError
+from .common import add_json_argument, print_json
 
 #: printed as a table up to this many points
 _TABLE_MAX = 60
@@ -99,7 +99,7 @@ def cmd_sweep(args) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
     if args.json:
-        print(json.dumps(summary, indent=1, default=float))
+        print_json(summary, indent=1, default=float)
     else:
         if spec.size <= _TABLE_MAX:
             print(_table(ds, columns))
@@ -120,7 +120,7 @@ def add_parser(sub):
     p.add_argument("--resume", action="store_true", help="skip the runs already done in DIR, run the rest")
     p.add_argument("--overwrite", action="store_true", help="discard an earlier sweep in DIR")
     p.add_argument("--linear", action="store_true", help="linear theory only (unstable band, fastest mode)")
-    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    add_json_argument(p, "print a JSON summary")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.add_argument("--progress-interval", type=float, default=10.0, metavar="S",
                    help="seconds between progress lines when stderr is not a terminal (default 10)")

@@ -3,13 +3,12 @@
 
 from __future__ import annotations
 
-import json
 import sys
 
 from ..parameters import CaseError
 from ..run import RunStopped
 from ..solvers import SolverError
-from .common import add_case_arguments, load_from_args
+from .common import add_case_arguments, add_json_argument, load_from_args, print_json
 
 
 def _parse_modes(text: str) -> list[int]:
@@ -50,7 +49,7 @@ def cmd_verify(args) -> int:
     if args.output:
         write_dataset(report, args.output)
     if args.json:
-        print(json.dumps(report_json(meas)))
+        print_json(report_json(meas))
     else:
         print(report_table(meas, args.tol))
     if args.plot:
@@ -83,7 +82,7 @@ def add_parser(sub):
     )
     add_case_arguments(p, help="TOML case file (mode numbers from its initial.modes, or --modes)")
     p.add_argument("-o", "--output", help="write the report (netCDF) here")
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout instead of the table")
+    add_json_argument(p, "print one JSON object on stdout instead of the table")
     p.add_argument("--plot", metavar="FIG", help="plot measured points on the theoretical curves (granpde.plotting.verify)")
     p.add_argument("--tol", type=float, default=1e-3, help="tolerance on the relative error of omega_i vs semi-discrete theory (default 1e-3)")
     p.add_argument("--amplitude", type=float, default=1e-6, help="relative amplitude of each seeded wave (default 1e-6)")

@@ -10,17 +10,15 @@ installed or written elsewhere.
 
 from __future__ import annotations
 
-import json
-
 from ..run import warm_up
-from .common import add_case_arguments, load_from_args
+from .common import add_case_arguments, add_json_argument, load_from_args, print_json
 
 
 def cmd_warm_up(args) -> int:
     case = load_from_args(args)
     rec = warm_up(case)
     if args.json:
-        print(json.dumps(rec))
+        print_json(rec)
     else:
         state = "loaded from the cache" if rec["cached_before"] else "compiled"
         print(f"{case.name}: kernels and {case.solver.name} loops {state} in {rec['seconds']:.1f} s")
@@ -30,5 +28,5 @@ def cmd_warm_up(args) -> int:
 def add_parser(sub):
     p = sub.add_parser("warm-up", help="compile a case's kernels into the caches (no run, no output)")
     add_case_arguments(p)
-    p.add_argument("--json", action="store_true", help='print {"cached_before": ..., "seconds": ...}')
+    add_json_argument(p, 'print {"cached_before": ..., "seconds": ...}')
     p.set_defaults(func=cmd_warm_up)
