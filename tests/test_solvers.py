@@ -94,6 +94,61 @@ def test_jacobian_sparsity_covers_the_numerical_jacobian():
     assert pattern.sum() < 0.5 * n * n  # and it is sparse
 
 
+def _poison_bdf_empty(monkeypatch):
+    """scipy's bdf.py gets its ``np.empty`` float arrays filled with a signalling NaN: what a recycled heap block
+    sometimes holds (the flake's condition, made certain)."""
+    import types
+
+    import scipy.integrate._ivp.bdf as bdf
+
+    real = bdf.np
+    snan = np.uint64(0x7FF0000000000001)  # exponent all ones, quiet bit clear
+
+    class Poisoned(types.ModuleType):
+        def __getattr__(self, name):
+            return getattr(real, name)
+
+        @staticmethod
+        def empty(shape, dtype=float, **kw):
+            if np.dtype(dtype) != np.float64:
+                return real.empty(shape, dtype, **kw)
+            return np.full(shape, snan, dtype=np.uint64).view(np.float64)
+
+    monkeypatch.setattr(bdf, "np", Poisoned("numpy"))
+
+
+def test_scipy_bdf_reads_no_uninitialised_memory(monkeypatch):
+    """scipy's BDF computes D[3] = d - D[2] on its first step from the row np.empty left unwritten: with a
+    signalling NaN there numpy warns "invalid value encountered in subtract" (bdf.py:416 in scipy 1.17.1), the
+    RuntimeWarning the slow Table 1 runs emitted now and then.  The registry's ``scipy-bdf`` (ZeroStartBDF) zeroes
+    the row: no warning, and the same steps and solution to the bit (the row is inert)."""
+    import warnings
+
+    from scipy.integrate import solve_ivp
+
+    from granpde.solvers.scipy_bdf import ZeroStartBDF
+
+    y0 = np.array([1.0, 0.0, 2.0])
+
+    def f(t, y):
+        return np.array([-y[0], -1e3 * (y[1] - np.cos(t)), -0.5 * y[2] * y[0]])
+
+    def solve(method):
+        return solve_ivp(f, (0.0, 2.0), y0, method=method, rtol=1e-6, atol=1e-9)
+
+    clean = solve("BDF")
+    _poison_bdf_empty(monkeypatch)
+    with pytest.warns(RuntimeWarning, match="invalid value encountered in subtract"):  # scipy's own BDF on this scipy
+        plain = solve("BDF")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ours = solve(ZeroStartBDF)
+        ds = simulate(case_for("scipy-bdf"))  # the registry's entry, under the same poisoned memory
+    assert np.array_equal(ours.y, clean.y) and np.array_equal(ours.t, clean.t) and ours.nfev == clean.nfev
+    assert np.array_equal(plain.y, clean.y)  # the garbage never reaches the solution
+    assert ds.attrs["status"] == "complete"
+
+
 @pytest.mark.slow  # a kernel variant of its own
 def test_euler_is_refused_when_no_step_is_stable():
     """Centred differences without diffusion: eigenvalues on the imaginary axis, forward Euler never stable."""

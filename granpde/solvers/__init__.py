@@ -11,7 +11,8 @@ Modules: :mod:`~granpde.solvers.checks` (admissible states, errors),
 :mod:`~granpde.solvers.limits` (step limits), :mod:`~granpde.solvers.sparsity`
 (Jacobian pattern, colouring, values), :mod:`~granpde.solvers.fixed_step`
 (rk4, euler), :mod:`~granpde.solvers.etdrk4`, :mod:`~granpde.solvers.rodas4`,
-:mod:`~granpde.solvers.banded` (banded LU), :mod:`~granpde.solvers.heap` (malloc thresholds).
+:mod:`~granpde.solvers.banded` (banded LU), :mod:`~granpde.solvers.heap` (malloc thresholds),
+:mod:`~granpde.solvers.scipy_bdf` (scipy's BDF with its difference array initialised).
 A new solver is a module here plus one :class:`SolverSpec` row in :data:`SOLVERS`.
 """
 
@@ -31,6 +32,7 @@ from .etdrk4 import default_dt as _etd_default_dt
 from .fixed_step import CompiledFixedStepSolver
 from .limits import EULER, RK4, explicit_dt_limit, fit_dt_to_interval, resolve_dt, simple_limits
 from .rodas4 import RosenbrockSolver
+from .scipy_bdf import ZeroStartBDF
 from .sparsity import jacobian_sparsity
 
 __all__ = [
@@ -149,7 +151,8 @@ SOLVERS: dict[str, SolverSpec] = {
                                 carries_step=True),
     "pypde-implicit": SolverSpec(_implicit(pde.ImplicitSolver), True, None, "py-pde backward Euler, fixed-point iteration (no Newton)", order=1),
     "pypde-crank-nicolson": SolverSpec(_implicit(pde.CrankNicolsonSolver), True, None, "py-pde Crank-Nicolson, fixed-point iteration (no Newton)", order=2),
-    "scipy-bdf": SolverSpec(_scipy("BDF"), False, None, "scipy solve_ivp BDF with the structural jac_sparsity", order=None),
+    # ZeroStartBDF: scipy's BDF without its read of uninitialised memory (a spurious RuntimeWarning now and then)
+    "scipy-bdf": SolverSpec(_scipy(ZeroStartBDF), False, None, "scipy solve_ivp BDF with the structural jac_sparsity", order=None),
     "scipy-lsoda": SolverSpec(_scipy("LSODA", sparse=False), False, None, "scipy solve_ivp LSODA", order=None),
     "scipy-rk45": SolverSpec(_scipy("RK45", sparse=False), False, None, "scipy solve_ivp Dormand-Prince RK45", order=4),
     "rodas4": SolverSpec(
