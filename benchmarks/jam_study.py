@@ -279,6 +279,9 @@ def cmd_shares(a) -> None:
             Pz = np.gradient(P, dz, axis=1)
         else:
             Pz = (np.roll(P, -1, 1) - np.roll(P, 1, 1)) / (2 * dz)
+            # the stored pressure is P_0 (1 + p): the basic state's mean gradient P_0 G (an imposed air
+            # share, physics.air_weight_share or air_lag) is not in it
+            Pz = Pz + case.air_weight_share * ph.grain_density * ph.compactness * ph.gravity
         tau = ((1 - case.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2
                * (c / ph.compactness) ** ph.wall_exponent)
         sel = np.broadcast_to(z >= float(zmin), c.shape) if zmin else np.ones(c.shape, bool)

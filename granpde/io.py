@@ -107,6 +107,9 @@ DERIVED = {
     "t_d": ("s", "Stokes fall time 18 mu_a/(g d rho_s)"),
     "P0": ("Pa", "basic pressure"),
     "D": ("m", "tube diameter"),
+    "darcy_drag": ("s-1", "Darcy drag rate Lambda = mu_a/(rho_s c_0 K(c_0)) of the air on the grains"),
+    "air_weight_share": ("1", "share phi of the weight carried by the basic state's mean air-pressure gradient "
+                              "(physics.air_weight_share, or from physics.air_lag)"),
 }
 
 

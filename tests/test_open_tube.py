@@ -441,12 +441,23 @@ def test_steady_ode_refuses_the_free_inlet():
 
 
 @pytest.mark.parametrize("key, value", [("physics.grain_diffusivity_number", 1.0), ("physics.grain_diffusivity", 1e-5),
-                                        ("physics.dense_viscosity_exponent", 2.0), ("physics.air_weight_share", 0.3)])
+                                        ("physics.dense_viscosity_exponent", 2.0)])
 def test_steady_ode_refuses_what_its_equations_leave_out(key, value):
-    """The ODE's grain flux is c v, its viscosity constant, its wall carries all the weight: a case with a
-    compactness diffusivity, a dense-limit viscosity or an air share is refused, naming the key (not solved
-    without it)."""
+    """The ODE's grain flux is c v, its viscosity constant: a case with a compactness diffusivity or a
+    dense-limit viscosity is refused, naming the key (not solved without it).  (An air share of the
+    weight is refused by the open-tube case itself: test_air_share_keys_are_refused_in_the_open_tube.)"""
     name = key.split(".")[1].removesuffix("_number")
     with pytest.raises(ValueError, match=rf"physics\.{name}"):
         # (a dense-limit viscosity needs an exit other than the relaxed one)
         steady_ode(_case(inlet__speed="feed", outlet__grains="free_exit", **{key.replace(".", "__"): value}), 0.58)
+
+
+@pytest.mark.parametrize("key, value", [("physics.air_weight_share", 0.3), ("physics.air_lag", 0.2)])
+def test_air_share_keys_are_refused_in_the_open_tube(key, value):
+    """The mean-gradient kernels add G z to P_0 (1 + p) while the open tube holds p at its ends: the outlet
+    would sit phi rho_s c_0 g L off its stated pressure, unseen.  Both keys are refused there, naming the key
+    and the condition that sets the gradient in a tube."""
+    from granpde import CaseError
+
+    with pytest.raises(CaseError, match=rf"{key.replace('.', '[.]')}: .*outlet.condition = \"pressure_drop\""):
+        _case(**{key.replace(".", "__"): value})

@@ -262,3 +262,15 @@ def test_air_lag_reaches_the_kinematic_speed_the_kernels_and_the_cli():
     assert {closures.pressure_gradient_mean, closures.flux_air_darcy_mean, closures.wall_stress_share} <= kernels
     d = point_dict(case)
     assert d["air_weight_share"] == phi and d["air_lag"] == 0.5 and d["c_kin"] == pytest.approx(ks["c_kin"], rel=1e-12)
+
+
+def test_files_carry_the_derived_air_share_and_drag():
+    """Every granpde file's attributes hold the basic state's air share phi (given or from the lag) and
+    the Darcy drag rate Lambda with their units: a file of an air-lag run says what phi it ran with."""
+    from granpde import io
+
+    case = load_case(RUN01, {"physics.air_lag": 0.4})
+    attrs = io.file_attributes(case, "regime")
+    assert attrs["air_weight_share"] == case.air_weight_share > 0 and attrs["air_weight_share_units"] == "1"
+    assert attrs["darcy_drag"] == case.darcy_drag and attrs["darcy_drag_units"] == "s-1"
+    assert io.file_attributes(load_case(RUN01), "regime")["air_weight_share"] == 0.0

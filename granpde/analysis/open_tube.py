@@ -190,9 +190,9 @@ def steady_ode(case, c_in: float):
     eta v_zz = Pi'(c) c_z at z = L (no contact-stress gradient),
     ``extrapolated`` v_zz(L) = 0, ``basic_stress`` Pi(c) - eta v_z = Pi(c_0), ``relaxed``
     l dS/dz = Pi(c_0) - S with S = Pi(c) - eta v_z (l = ``outlet.relaxation_length``).
-    ``inlet.speed = feed``, gravity; without the compactness diffusivity, the dense-limit viscosity and the
-    air's share of the weight (``physics.grain_diffusivity[_number]``, ``dense_viscosity_exponent``,
-    ``air_weight_share``: a case with any of them is refused).
+    ``inlet.speed = feed``, gravity; without the compactness diffusivity and the dense-limit viscosity
+    (``physics.grain_diffusivity[_number]``, ``dense_viscosity_exponent``: a case with either is refused;
+    an open-tube case has no imposed air share of the weight, :class:`granpde.Case` refuses it).
 
     Returns
     -------
@@ -201,10 +201,9 @@ def steady_ode(case, c_in: float):
     if case.inlet.speed != "feed":
         # the ODE imposes v(0) = W/(rho_s c_in A): the fed inlet, not the free one (v_z(0) = 0)
         raise ValueError(f"steady_ode: needs inlet.speed = \"feed\", got {case.inlet.speed!r}")
-    # the ODE below carries the constant eta, the wall carrying all the weight and the grain flux c v only
+    # the ODE below carries the constant eta and the grain flux c v only
     ph = case.physics
-    for key, value in (("grain_diffusivity", case.grain_diffusivity), ("dense_viscosity_exponent", ph.dense_viscosity_exponent),
-                       ("air_weight_share", case.air_weight_share)):
+    for key, value in (("grain_diffusivity", case.grain_diffusivity), ("dense_viscosity_exponent", ph.dense_viscosity_exponent)):
         if value != 0:
             raise ValueError(f"steady_ode: physics.{key} = {value:g} is not in its equations (0 only)")
     from scipy.integrate import solve_bvp
