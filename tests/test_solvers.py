@@ -136,17 +136,47 @@ def test_scipy_bdf_reads_no_uninitialised_memory(monkeypatch):
     def solve(method):
         return solve_ivp(f, (0.0, 2.0), y0, method=method, rtol=1e-6, atol=1e-9)
 
-    clean = solve("BDF")
+    with np.errstate(invalid="ignore"):  # scipy's BDF on whatever np.empty returns: the flake itself, now and then
+        clean = solve("BDF")
     _poison_bdf_empty(monkeypatch)
-    with pytest.warns(RuntimeWarning, match="invalid value encountered in subtract"):  # scipy's own BDF on this scipy
-        plain = solve("BDF")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         ours = solve(ZeroStartBDF)
         ds = simulate(case_for("scipy-bdf"))  # the registry's entry, under the same poisoned memory
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        plain = solve("BDF")
     assert np.array_equal(ours.y, clean.y) and np.array_equal(ours.t, clean.t) and ours.nfev == clean.nfev
     assert np.array_equal(plain.y, clean.y)  # the garbage never reaches the solution
     assert ds.attrs["status"] == "complete"
+    # last, the check that the poisoning reproduces the flake, i.e. that the lines above tested something: on a
+    # scipy whose BDF no longer reads the row it leaves unwritten this fails, and ZeroStartBDF can go
+    import scipy
+
+    assert any(issubclass(w.category, RuntimeWarning) and "invalid value encountered in subtract" in str(w.message)
+               for w in caught), (
+        f"scipy {scipy.__version__}'s own BDF no longer warns on a signalling NaN in np.empty (bdf.py's first step "
+        "read its unwritten difference row D[2] in scipy 1.17.1): the read is gone or bdf.py changed; check that "
+        "granpde/solvers/scipy_bdf.py is still needed (if not, register plain \"BDF\" again and drop this test)")
+
+
+def test_zero_start_bdf_zeroes_only_scipys_layout():
+    """ZeroStartBDF reaches into scipy's private ``D``: it zeroes rows 2 and above only of an array laid out as
+    scipy 1.17.1 lays it, (MAX_ORDER + 3, n) with the initial state in row 0; a transposed or otherwise
+    changed array (a future scipy) is left alone rather than have part of the state zeroed."""
+    from scipy.integrate._ivp.bdf import MAX_ORDER
+
+    from granpde.solvers.scipy_bdf import zero_unwritten_rows
+
+    y = np.array([1.0, 2.0, 3.0])
+    D = np.full((MAX_ORDER + 3, y.size), np.nan)
+    D[0], D[1] = y, -y
+    assert zero_unwritten_rows(D, y) and np.array_equal(D[:2], [y, -y]) and not D[2:].any()
+    # transposed; the right shape without the initial state in row 0; no array at all
+    for other in (np.full((y.size, MAX_ORDER + 3), 7.0), np.full((MAX_ORDER + 3, y.size), 7.0), None):
+        before = None if other is None else other.copy()
+        assert not zero_unwritten_rows(other, y)
+        assert other is None or np.array_equal(other, before)
 
 
 @pytest.mark.slow  # a kernel variant of its own
