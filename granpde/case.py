@@ -149,6 +149,9 @@ class Case:
         if self.grain_diffusivity > 0 and self.closure.model != "plug_train":
             key = "grain_diffusivity_number" if ph.grain_diffusivity_number is not None else "grain_diffusivity"
             raise CaseError(f"physics.{key}: applies to closure.model = \"plug_train\" only (the paper model has no compactness field)")
+        if ph.air_weight_share > 0 and self.closure.model != "plug_train":
+            # the paper model's kernels have no mean gradient: the share would be ignored (yet stored in the files)
+            raise CaseError("physics.air_weight_share: applies to closure.model = \"plug_train\" only")
         if ph.air_weight_share > 0 and self.domain.boundary == "open":
             # as for physics.air_lag below: G z added to P_0 (1 + p) with p held at the ends
             raise CaseError("physics.air_weight_share: sets the periodic domain's mean air-pressure gradient; in the open "

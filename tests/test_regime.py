@@ -148,6 +148,16 @@ def test_air_weight_share_zero_keeps_the_kernels():
     assert {closures.pressure_gradient_mean, closures.flux_air_darcy_mean, closures.wall_stress_share} <= kernels
 
 
+def test_air_weight_share_is_refused_by_the_paper_model():
+    """The paper model's kernels have no mean air-pressure gradient: a share given there would be ignored by
+    the run, yet written to its files (io.DERIVED), so it is refused with the key's name, as air_lag is."""
+    from granpde import CaseError
+
+    with pytest.raises(CaseError, match=r'physics\.air_weight_share: applies to closure\.model = "plug_train" only'):
+        load_case(CASES / "default.toml", {"physics.air_weight_share": 0.3})
+    assert load_case(CASES / "default.toml", {"physics.air_weight_share": 0.0}).air_weight_share == 0.0
+
+
 @pytest.mark.slow
 def test_air_weight_share_basic_state_and_jacobian():
     """With phi = 0.6 and real gravity the uniform state is an equilibrium of the compiled rhs, and
