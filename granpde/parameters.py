@@ -162,7 +162,7 @@ PARAMETERS: dict[str, dict[str, Param]] = {
                                    "(a grain-scale front width, about D_c/v_0; 0 = none)", check=_nonneg),
         "grain_diffusivity_number": Param(None, "1", "plug train: D_c/(d v_0), the compactness diffusivity in grain diameters times the "
                                           "basic speed (overrides grain_diffusivity: give one of them)", check=_nonneg),
-        "air_weight_share": Param(0.0, "1", "plug train: share phi of the grains' weight carried in the basic state by a mean air-pressure gradient (the wall carries 1 - phi)",
+        "air_weight_share": Param(0.0, "1", "plug train, periodic domain: share phi of the grains' weight carried in the basic state by a mean air-pressure gradient (the wall carries 1 - phi)",
                                   check=lambda x: None if 0 <= x < 1 else "must lie in [0, 1)"),
         "air_lag": Param(None, "1", "plug train: share xi of the basic grain speed by which the mean air lags the grains (air at "
                          "(1 - xi) v_0; 1 = air at rest, no net air flow; 1/(1 - c_0) = a hopper sealed to the air, refilled by air drawn "
