@@ -150,14 +150,17 @@ def test_scipy_bdf_reads_no_uninitialised_memory(monkeypatch):
     assert np.array_equal(plain.y, clean.y)  # the garbage never reaches the solution
     assert ds.attrs["status"] == "complete"
     # last, the check that the poisoning reproduces the flake, i.e. that the lines above tested something: on a
-    # scipy whose BDF no longer reads the row it leaves unwritten this fails, and ZeroStartBDF can go
+    # scipy whose BDF no longer reads the row it leaves unwritten they test nothing, and ZeroStartBDF can go.
+    # A skip, not a failure: a scipy release that fixes its own bug must not fail the suite (ZeroStartBDF is
+    # then a no-op), but the skip's reason says what to do
     import scipy
 
-    assert any(issubclass(w.category, RuntimeWarning) and "invalid value encountered in subtract" in str(w.message)
-               for w in caught), (
-        f"scipy {scipy.__version__}'s own BDF no longer warns on a signalling NaN in np.empty (bdf.py's first step "
-        "read its unwritten difference row D[2] in scipy 1.17.1): the read is gone or bdf.py changed; check that "
-        "granpde/solvers/scipy_bdf.py is still needed (if not, register plain \"BDF\" again and drop this test)")
+    if not any(issubclass(w.category, RuntimeWarning) and "invalid value encountered in subtract" in str(w.message)
+               for w in caught):
+        pytest.skip(
+            f"scipy {scipy.__version__}'s own BDF no longer warns on a signalling NaN in np.empty (bdf.py's first step "
+            "read its unwritten difference row D[2] in scipy 1.17.1): the read is gone or bdf.py changed; check that "
+            "granpde/solvers/scipy_bdf.py is still needed (if not, register plain \"BDF\" again and drop this test)")
 
 
 def test_zero_start_bdf_zeroes_only_scipys_layout():
