@@ -289,6 +289,9 @@ def cmd_shares(a) -> None:
         parts = []
         for name, m in (("all", sel), ("plugs c > c_0", sel & (c > ph.compactness)), ("bubbles c < c_0", sel & (c < ph.compactness))):
             w = weight[m].sum()
+            if not m.any():  # e.g. no plug cell in a uniform state
+                parts.append(f"{name}: no cells")
+                continue
             parts.append(f"{name}: air {Pz[m].sum() / w:+.4f}, wall {tau[m].sum() / w:.4f}")
         print(f"{spec}: " + "; ".join(parts))
 

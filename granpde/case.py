@@ -149,30 +149,26 @@ class Case:
         if self.grain_diffusivity > 0 and self.closure.model != "plug_train":
             key = "grain_diffusivity_number" if ph.grain_diffusivity_number is not None else "grain_diffusivity"
             raise CaseError(f"physics.{key}: applies to closure.model = \"plug_train\" only (the paper model has no compactness field)")
-        if ph.air_weight_share > 0 and self.closure.model != "plug_train":
-            # the paper model's kernels have no mean gradient: the share would be ignored (yet stored in the files)
-            raise CaseError("physics.air_weight_share: applies to closure.model = \"plug_train\" only")
-        if ph.air_weight_share > 0 and self.domain.boundary == "open":
-            # as for physics.air_lag below: G z added to P_0 (1 + p) with p held at the ends
-            raise CaseError("physics.air_weight_share: sets the periodic domain's mean air-pressure gradient; in the open "
-                            "tube the ends' pressures set it (outlet.condition = \"pressure_drop\")")
-        if ph.air_lag is not None:
-            if ph.air_weight_share != PARAMETERS["physics"]["air_weight_share"].default:
-                raise CaseError("physics.air_weight_share: physics.air_lag sets phi = xi (1 - c_0) Lambda v_0/g; give one of them")
+        # the air's share of the weight: given (air_weight_share) or from the conditions (air_lag)
+        if ph.air_lag is not None and ph.air_weight_share != PARAMETERS["physics"]["air_weight_share"].default:
+            raise CaseError("physics.air_weight_share: physics.air_lag sets phi = xi (1 - c_0) Lambda v_0/g; give one of them")
+        if ph.air_lag is not None or ph.air_weight_share > 0:
+            key = "air_lag" if ph.air_lag is not None else "air_weight_share"
             if self.closure.model != "plug_train":
-                raise CaseError("physics.air_lag: applies to closure.model = \"plug_train\" only")
+                # the paper model's kernels have no mean gradient: the share would be ignored (yet stored in the files)
+                raise CaseError(f"physics.{key}: applies to closure.model = \"plug_train\" only")
             if self.domain.boundary == "open":
                 # the kernels add the mean gradient G z to P_0 (1 + p); with p held at the ends the tube would sit
                 # between P(0) and P(0) + phi rho_s c_0 g L, which neither the outlet condition nor the stored
                 # pressure shows
-                raise CaseError("physics.air_lag: sets the periodic domain's mean air-pressure gradient; in the open tube the "
-                                "ends' pressures set it (outlet.condition = \"pressure_drop\")")
-            if not self.air_weight_share < 1.0:
-                raise NoBasicState(
-                    f"physics.air_lag: xi = {ph.air_lag:g} would carry phi = {self.air_weight_share:.4g} of the weight by the "
-                    f"air here (the air alone lifts the grains at xi >= {ph.air_lag / self.air_weight_share:.4g}; "
-                    f"(1 - c_0) Lambda v_0/g = {self.air_weight_share / ph.air_lag:.4g})"
-                )
+                raise CaseError(f"physics.{key}: sets the periodic domain's mean air-pressure gradient; in the open tube "
+                                "the ends' pressures set it (outlet.condition = \"pressure_drop\")")
+        if ph.air_lag is not None and not self.air_weight_share < 1.0:
+            raise NoBasicState(
+                f"physics.air_lag: xi = {ph.air_lag:g} would carry phi = {self.air_weight_share:.4g} of the weight by the "
+                f"air here (the air alone lifts the grains at xi >= {ph.air_lag / self.air_weight_share:.4g}; "
+                f"(1 - c_0) Lambda v_0/g = {self.air_weight_share / ph.air_lag:.4g})"
+            )
         d, D = self.physics.grain_diameter, self.physics.tube_diameter
         if not d <= MAX_GRAIN_TO_TUBE * D:
             raise CaseError(

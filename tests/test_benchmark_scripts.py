@@ -557,6 +557,31 @@ def test_jam_study_run_and_its_analyses(tmp_path, capsys):
     assert air + wall == pytest.approx(1.0, abs=0.01)
 
 
+
+def test_jam_study_shares_counts_the_periodic_scenes_mean_gradient(tmp_path, capsys):
+    """On the periodic domain the stored pressure is P_0 (1 + p), without the basic state's mean gradient: at
+    the uniform state of a scene whose air carries phi of the weight (physics.air_lag), ``shares`` must give
+    the air phi and the wall 1 - phi, not 0 and 1 - phi."""
+    import jam_study
+    import xarray as xr
+
+    from granpde import load_case
+
+    case = load_case(CASES / "table1" / "run01.toml", {"physics.air_lag": 0.5, "domain.points": 8})
+    phi, n, c0, v0 = case.air_weight_share, case.domain.points, case.physics.compactness, case.v0
+    full = lambda x: (("time", "z"), np.full((3, n), x))  # noqa: E731
+    ds = xr.Dataset({"c": full(c0), "v": full(v0), "pressure": full(case.physics.p_atm)},
+                    coords={"time": [0.0, 1.0, 2.0], "z": (np.arange(n) + 0.5) * case.length / n},
+                    attrs={"case_json": json.dumps(case.as_dict()), "case_text": case.text})
+    ds.to_netcdf(tmp_path / "u.nc")
+    capsys.readouterr()
+    jam_study.main(["shares", str(tmp_path / "u.nc")])
+    out = capsys.readouterr().out
+    air, wall = (float(out.split("all: air ")[1].split(",")[0]), float(out.split(", wall ")[1].split(";")[0]))
+    assert 0.1 < phi < 0.5 and air == pytest.approx(phi, abs=1e-4) and wall == pytest.approx(1 - phi, abs=1e-4)
+    assert "plugs c > c_0: no cells" in out  # uniform: no plug, no bubble cell
+
+
 # ------------------------------------------------------------ run control, sweeps
 @slow
 def test_run_control_ctrl_c_in_a_pty_and_one_broken_input(tmp_path, capsys):

@@ -217,7 +217,9 @@ def test_air_lag_is_refused_where_it_cannot_hold():
         load_case(CASES / "default.toml", {"physics.air_lag": 0.1})
     case = load_case(RUN01, {"physics.air_lag": 0.5})
     lift = 0.5 / case.air_weight_share  # xi at which phi = 1
-    with pytest.raises(CaseError, match=r"physics.air_lag: xi = .* would carry phi = .*the air alone lifts"):
+    from granpde.case import NoBasicState
+
+    with pytest.raises(NoBasicState, match=r"physics.air_lag: xi = .* would carry phi = .*the air alone lifts"):
         load_case(RUN01, {"physics.air_lag": 1.01 * lift})
     with pytest.raises(CaseError, match="physics.air_lag"):
         load_case(RUN01, {"physics.air_lag": -0.1})
