@@ -657,7 +657,9 @@ def test_parallel_jacobian_is_the_serial_one_bit_for_bit():
     assert np.array_equal(_csc_rmatvec(p.indptr, p.indices, b, a), _csc_rmatvec_parallel(p.indptr, p.indices, b, a))
 
 
-@pytest.mark.parametrize("which", ["plug_train", "paper"])
+# the paper family's rhs_split_jacobian is compiled only for these checks (no default test runs its compiled loop:
+# ~17 s of a cold suite): the paper's in the slow set
+@pytest.mark.parametrize("which", ["plug_train", pytest.param("paper", marks=pytest.mark.slow)])
 def test_rhs_and_jacobian_in_one_pass_are_the_two_calls(which):
     """rhs_split_jacobian (the compiled loop's: the rhs's loops also evaluate the Jacobian's partials) gives
     rhs_split's two arrays and jacobian_local's CSC values and outside magnitude to the bit at this state (not
@@ -681,7 +683,7 @@ def test_rhs_and_jacobian_in_one_pass_are_the_two_calls(which):
                                                        ("paper", "centred"), ("plug_train", "upwind1"),
                                                        ("plug_train", "centred"), ("plug_train", "cells"),
                                                        ("plug_train", "faces")],
-                                                      [("paper", None), ("plug_train", None)]))
+                                                      [("plug_train", None)]))
 def test_unrolled_scatter_is_the_scatter_to_the_bit(which, variant):
     """rhs_split_jacobian's scatter_unrolled (jacobian._scatter_source: the operator tables' branches taken when the
     module is generated) gives jacobian.scatter's CSC values, cell blocks and outside magnitude to the bit, on random

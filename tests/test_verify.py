@@ -149,9 +149,12 @@ def test_cli_rejects_unresolved_sampling(capsys):
 
 # ----------------------------------------------------------------- solvers
 #: py-pde builds and numba-compiles a new stepper per run (tens of seconds for
-#: two runs, docs/verification.md), and etdrk4 compiles its stepper for this
-#: scene alone (~13 s of CPU on a cold cache): these run in the slow set
-EXPENSIVE = {name for name in SOLVERS if name.startswith("pypde-")} | {"etdrk4"}
+#: two runs, docs/verification.md), etdrk4 compiles its stepper for this
+#: scene alone (~13 s of CPU on a cold cache), and so do rodas4/rodas5p their
+#: compiled loop (the growth scene's kernels with the paper family's
+#: rhs_split_jacobian: 25-50 s on a cold cache, by load; the default set runs
+#: them on the default scene and the plug train): these run in the slow set
+EXPENSIVE = {name for name in SOLVERS if name.startswith("pypde-")} | {"etdrk4", "rodas4", "rodas5p"}
 
 
 @pytest.mark.parametrize(

@@ -410,7 +410,10 @@ def factor_system(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_
     for e in range(F_row.size):
         for k in range(s):
             S[F_row[e], k] -= F_val[e] * cols[F_col[e], k]
-    Sinv[:] = np.linalg.inv(S)
+    Si = np.linalg.inv(S)
+    for i in range(s):  # element loops: a slice assignment compiles a shape-error path (string formatting)
+        for k in range(s):
+            Sinv[i, k] = Si[i, k]
     return -1
 
 
@@ -685,7 +688,10 @@ def factor_parts(data, shift, pos, kind, ab, ipiv, E_val, F_val, G, Z, Sinv, E_r
     for e in range(F_row.size):
         for k in range(s):
             S[F_row[e], k] -= F_val[e] * cols[F_col[e], k]
-    Sinv[:] = np.linalg.inv(S)
+    Si = np.linalg.inv(S)
+    for i in range(s):  # element loops: a slice assignment compiles a shape-error path (string formatting)
+        for k in range(s):
+            Sinv[i, k] = Si[i, k]
     return -1
 
 

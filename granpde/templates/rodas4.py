@@ -115,16 +115,20 @@ def rodas4_try(u, f0, h, A, C, Mw, E, gam, rtol, atol, data, pos, kind, ab, ipiv
     cs = np.empty(s)
     for i in range(s):
         if i == 0:
-            r[:] = f0.reshape(m)
+            f0m = f0.reshape(m)
+            for q in range(m):  # element loops, as below: a slice assignment compiles a shape-error path
+                r[q] = f0m[q]
         else:
             _stage_sum(Y, x0, K, A[i], 1.0, i, js, cs)
             Y2 = Y.reshape(nf, n)
             if problem_code(Y2, prm):
-                out[:] = Y
+                for q in range(m):
+                    out[q] = Y[q]
                 return 1, 0.0
             fi = rhs(Y2, prm, mult, dz).reshape(m)
             if not _all_finite(fi):
-                out[:] = Y
+                for q in range(m):
+                    out[q] = Y[q]
                 return 1, 0.0
             _stage_sum(r, fi, K, C[i], h, i, js, cs)
         xs = solve_system(Lc, Uc, kl, ku, ipiv, fptr, frow, fval, F_row, F_col, F_val, Z, Sinv, band_index, sep_index,

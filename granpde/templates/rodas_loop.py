@@ -39,7 +39,9 @@ def rodas_advance(u, t, t_end, h, max_steps, expo, safety, fac_min, fac_max, fac
     x = u.reshape(m)
     if max_steps < 0:
         f0, f_loc, got = rhs_split_jacobian(u, prm, mult, dz, src, rest, block, data)
-        u_new[:, :] = f0
+        un, f0m = u_new.reshape(m), f0.reshape(m)
+        for q in range(m):  # element loops: a slice assignment compiles a shape-error path (string formatting)
+            un[q] = f0m[q]
         return 4, t, h
     abs_f = state_abs.copy()
     rel = rtol
@@ -89,7 +91,8 @@ def rodas_advance(u, t, t_end, h, max_steps, expo, safety, fac_min, fac_max, fac
                     if d != 0.0:
                         for q in range(v_lo, v_hi):
                             y[q] += d
-                    x[:] = y
+                    for q in range(m):
+                        x[q] = y[q]
                     counts[0] += 1
                     break
                 h = h_try * max(fac_min, fac)
