@@ -226,35 +226,37 @@ def _jacobian_source(family: closures.Family, scheme: str, parallel: bool = Fals
     L += ["    " + line for line in _used_prm(body_text, len(sym.prm))]
     for arr in ("d1", "du", "d2"):
         L.append(f"    {arr} = np.zeros(({nf}, n))")
+    # rows by stencils.row_set (element loops), not ``arr[row] = ...``: a row assigned from an array compiles
+    # numba's shape-error path with its string formatting (~5 s of a cold process; docs/ARCHITECTURE.md, "Tests")
     for arr, row in needs:
         if arr == "d1" or (arr == "du" and scheme == "centred"):
-            L.append(f"    {arr}[{row}] = _s.d1_centred(u[{row}], dz)")
+            L.append(f"    _s.row_set({arr}, {row}, _s.d1_centred(u[{row}], dz))")
         elif arr == "du":
-            L.append(f"    {arr}[{row}] = _s.d1_{scheme}(u[{row}], u[{I_V}], dz)")
+            L.append(f"    _s.row_set({arr}, {row}, _s.d1_{scheme}(u[{row}], u[{I_V}], dz))")
         else:
-            L.append(f"    {arr}[{row}] = _s.d2_centred(u[{row}], dz)")
+            L.append(f"    _s.row_set({arr}, {row}, _s.d2_centred(u[{row}], dz))")
     L += [f"    uf = np.zeros(({nf}, n))", f"    gf = np.zeros(({nf}, n))",
           f"    divs = np.zeros(({max(len(flux_names), 1)}, n))", f"    weights = np.ones(({max(len(weight_names), 1)}, n))"]
     if family.flux_terms:
         for row in range(nf):
             if row not in family.upwind_faces:
-                L.append(f"    uf[{row}] = _s.face_average(u[{row}])")
+                L.append(f"    _s.row_set(uf, {row}, _s.face_average(u[{row}]))")
         for row in family.upwind_faces:
-            L.append(f"    uf[{row}] = _s.face_upwind3(u[{row}], uf[{I_V}])")
+            L.append(f"    _s.row_set(uf, {row}, _s.face_upwind3(u[{row}], uf[{I_V}]))")
         if any(term.faces == "average" for term in family.flux_terms):
             L.append(f"    ua = np.zeros(({nf}, n))")
-            L += [f"    ua[{row}] = _s.face_average(u[{row}])" for row in range(nf)]
+            L += [f"    _s.row_set(ua, {row}, _s.face_average(u[{row}]))" for row in range(nf)]
         for row in range(nf):
-            L.append(f"    gf[{row}] = _s.face_gradient(u[{row}], dz)")
+            L.append(f"    _s.row_set(gf, {row}, _s.face_gradient(u[{row}], dz))")
         terms = {flux_label(term): term for term in family.flux_terms}
         for k, name in enumerate(flux_names):
             term = terms[name]
             F = f"_c.{term.flux.__name__}({ {'reconstructed': 'uf', 'average': 'ua', 'cells': 'u'}[term.faces] }, gf, prm)"
             if term.faces == "cells":
                 F = f"_s.face_average({F})"
-            L.append(f"    divs[{k}] = _s.face_divergence({F}, dz)")
+            L.append(f"    _s.row_set(divs, {k}, _s.face_divergence({F}, dz))")
         for k, name in enumerate(weight_names):
-            L.append(f"    weights[{k}] = _c.{name}(u, prm)")
+            L.append(f"    _s.row_set(weights, {k}, _c.{name}(u, prm))")
     L += [f"    cv = np.empty(({max(len(cell), 1)}, n))", f"    fv = np.empty(({max(2 * len(face), 1)}, n))"]
     loop = "prange" if parallel else "range"
     L.append(f"    for j in {loop}(n):")
