@@ -49,13 +49,12 @@ def jobs(calib) -> dict:
 
 
 def wall_share(ds, case, last: float = 1 / 3) -> float:
-    """<tau_w>/(rho_s <c> g) over the last part of the run (tau_w of the plug-train closure)."""
-    ph = case.physics
+    """<tau_w>/(rho_s <c> g) over the last part of the run (the closure's own wall stress:
+    :func:`granpde.analysis.plugs.weight_shares`)."""
+    from granpde.analysis.plugs import weight_shares
+
     n = ds.sizes["time"]
-    sl = slice(n - max(2, int(round(last * n))), n)
-    v, c = ds["v"].values[sl], ds["c"].values[sl]
-    tau = (1 - case.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2 * (c / ph.compactness) ** ph.wall_exponent
-    return float(tau.mean() / (ph.grain_density * c.mean() * ph.gravity))
+    return weight_shares(ds, case, slice(n - max(2, int(round(last * n))), n))["all"]["wall"]
 
 
 def mode_history(ds, fraction: float = 0.5) -> dict:

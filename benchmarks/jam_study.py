@@ -262,37 +262,27 @@ def cmd_summary(a) -> None:
 
 def cmd_shares(a) -> None:
     """Share of the grains' weight carried by the air (P_z) and by the wall (tau_w) over the last third,
-    over all cells, the plugs (c > c_0) and the bubbles (c < c_0); ``RUN.nc@ZMIN``: cells with z >= ZMIN only."""
+    over all cells, the plugs (c > c_0) and the bubbles (c < c_0); ``RUN.nc@ZMIN``: cells with z >= ZMIN only
+    (:func:`granpde.analysis.plugs.weight_shares`: the closure's own kernels, the periodic scene's mean
+    gradient included)."""
+    from granpde.analysis.plugs import weight_shares
     from granpde.io import open_run
 
     for spec in a.files:
         path, _, zmin = spec.partition("@")
         ds = open_run(path)
         case = case_of_file(ds)
-        ph = case.physics
         n = ds.sizes["time"]
         sl = slice(n - max(2, round(n / 3)), n)
-        c, v, P = ds["c"].values[sl], ds["v"].values[sl], ds["pressure"].values[sl]
-        z = ds["z"].values
-        dz = z[1] - z[0]
-        if case.domain.boundary == "open":
-            Pz = np.gradient(P, dz, axis=1)
-        else:
-            Pz = (np.roll(P, -1, 1) - np.roll(P, 1, 1)) / (2 * dz)
-            # the stored pressure is P_0 (1 + p): the basic state's mean gradient P_0 G (an imposed air
-            # share, physics.air_weight_share or air_lag) is not in it
-            Pz = Pz + case.air_weight_share * ph.grain_density * ph.compactness * ph.gravity
-        tau = ((1 - case.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2
-               * (c / ph.compactness) ** ph.wall_exponent)
-        sel = np.broadcast_to(z >= float(zmin), c.shape) if zmin else np.ones(c.shape, bool)
-        weight = ph.grain_density * ph.gravity * c
+        cells = ds["z"].values >= float(zmin) if zmin else None
+        shares = weight_shares(ds, case, sl, cells)
         parts = []
-        for name, m in (("all", sel), ("plugs c > c_0", sel & (c > ph.compactness)), ("bubbles c < c_0", sel & (c < ph.compactness))):
-            w = weight[m].sum()
-            if not m.any():  # e.g. no plug cell in a uniform state
+        for name, key in (("all", "all"), ("plugs c > c_0", "plugs"), ("bubbles c < c_0", "bubbles")):
+            s = shares[key]
+            if not s["cells"]:  # e.g. no plug cell in a uniform state
                 parts.append(f"{name}: no cells")
                 continue
-            parts.append(f"{name}: air {Pz[m].sum() / w:+.4f}, wall {tau[m].sum() / w:.4f}")
+            parts.append(f"{name}: air {s['air']:+.4f}, wall {s['wall']:.4f}")
         print(f"{spec}: " + "; ".join(parts))
 
 

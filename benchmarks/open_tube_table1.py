@@ -226,6 +226,8 @@ def window_fronts(profiles: np.ndarray, dz: float) -> dict:
 
 def station(ds, case, z_s: float, t_from: float, window_D: float = 40.0, observe: float = 6.0) -> dict:
     """Every statistic of one station (module docstring), over the stored times from ``t_from`` on."""
+    from granpde.analysis.plugs import weight_shares
+
     D = case.D
     z = np.asarray(ds["z"].values, dtype=float)
     dz = float(z[1] - z[0])
@@ -233,7 +235,6 @@ def station(ds, case, z_s: float, t_from: float, window_D: float = 40.0, observe
     it = np.nonzero(t_all >= t_from - 1e-9)[0]
     t = t_all[it]
     c = np.asarray(ds["c"].values, dtype=float)[it]
-    ph = case.physics
     # spatial, in the window
     jw = np.nonzero(np.abs(z - z_s) <= 0.5 * window_D * D)[0]
     spacing, plug_len, bubble_len = [], [], []
@@ -261,18 +262,8 @@ def station(ds, case, z_s: float, t_from: float, window_D: float = 40.0, observe
     while t0 + observe <= t[-1] + 1e-9:
         counts.append(int(((times >= t0) & (times < t0 + observe)).sum()))
         t0 += observe
-    # weight shares over the window
-    cw = c[:, jw]
-    v = np.asarray(ds["v"].values, dtype=float)[it][:, jw]
-    P = np.asarray(ds["pressure"].values, dtype=float)[it]
-    Pz = np.gradient(P, dz, axis=1)[:, jw]
-    tau_w = ((1 - case.air_weight_share) * ph.grain_density * ph.compactness * ph.gravity * v * np.abs(v) / case.v0**2
-             * (cw / ph.compactness) ** ph.wall_exponent)
-    weight = ph.grain_density * ph.gravity * cw
-    shares = {}
-    for part, m in (("all", np.ones(cw.shape, bool)), ("plugs", cw > ph.compactness), ("bubbles", cw < ph.compactness)):
-        w = weight[m].sum()
-        shares[part] = {"air": float(Pz[m].sum() / w), "wall": float(tau_w[m].sum() / w)}
+    # weight shares over the window (the closure's own pressure-gradient and wall-stress terms)
+    shares = {part: {"air": x["air"], "wall": x["wall"]} for part, x in weight_shares(ds, case, it, jw).items()}
     arr = lambda a: np.asarray(a, dtype=float) / D  # noqa: E731
     sp, pl, bl = arr(spacing), arr(plug_len), arr(bubble_len)
     nan = math.nan

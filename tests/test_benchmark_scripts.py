@@ -582,6 +582,33 @@ def test_jam_study_shares_counts_the_periodic_scenes_mean_gradient(tmp_path, cap
     assert "plugs c > c_0: no cells" in out  # uniform: no plug, no bubble cell
 
 
+def test_weight_share_scripts_take_the_closures_wall_stress(tmp_path, capsys):
+    """``calibration_confirm.wall_share`` and ``jam_study shares`` evaluate the closure's wall stress
+    (granpde.analysis.plugs.weight_shares): with the constant plug-length factor E = exp(-a 2 pi/lambda) the
+    uniform state's wall share is (1 - phi) E (the former hand copies of tau_w, without E, gave 1 - phi)."""
+    import calibration_confirm
+    import jam_study
+    import xarray as xr
+
+    from granpde import load_case
+
+    a = 2e-2
+    case = load_case(CASES / "table1" / "run01.toml", {"physics.air_weight_share": 0.25, "physics.plug_length_a": a,
+                                                       "domain.points": 8})
+    E, n = math.exp(-a * 2 * math.pi / case.plug_wavelength), case.domain.points
+    full = lambda x: (("time", "z"), np.full((6, n), x))  # noqa: E731
+    ds = xr.Dataset({"c": full(case.physics.compactness), "v": full(case.v0), "pressure": full(case.physics.p_atm)},
+                    coords={"time": np.arange(6.0), "z": (np.arange(n) + 0.5) * case.length / n},
+                    attrs={"case_json": json.dumps(case.as_dict()), "case_text": case.text})
+    assert E < 0.9
+    assert calibration_confirm.wall_share(ds, case) == pytest.approx(0.75 * E, rel=1e-12)
+    ds.to_netcdf(tmp_path / "u.nc")
+    capsys.readouterr()
+    jam_study.main(["shares", str(tmp_path / "u.nc")])
+    out = capsys.readouterr().out
+    assert f"all: air +0.2500, wall {0.75 * E:.4f};" in out
+
+
 # ------------------------------------------------------------ run control, sweeps
 @slow
 def test_run_control_ctrl_c_in_a_pty_and_one_broken_input(tmp_path, capsys):

@@ -263,3 +263,73 @@ def test_plugs_cli_window_measures_only_the_fronts_inside_it(tmp_path, granpde_i
     assert whole["n_fronts_rise"] == whole["n_fronts_fall"] == 5 * profiles == 5 * 11
     assert (part["n_fronts_rise"], part["n_fronts_fall"]) == (2 * profiles, 3 * profiles)
     assert part["front_width"] == pytest.approx(whole["front_width"], rel=1e-9)  # the same fronts
+
+
+# ------------------------------------------------------------ weight shares (the closure's own kernels)
+def _uniform_run(case, nt=3):
+    """The uniform state (c_0, v_0, p = 0) of ``case`` as a stored run."""
+    n, c0 = case.domain.points, case.physics.compactness
+    full = lambda x: (("time", "z"), np.full((nt, n), x))  # noqa: E731
+    return xr.Dataset({"c": full(c0), "v": full(case.v0), "p": full(0.0), "pressure": full(case.physics.p_atm)},
+                      coords={"time": np.arange(nt, dtype=float), "z": (np.arange(n) + 0.5) * case.dz},
+                      attrs={"D": case.D, "case_json": json.dumps(case.as_dict()), "case_text": case.text})
+
+
+def _table1(over=None):
+    from granpde import load_case
+
+    from .conftest import ROOT
+
+    return load_case(ROOT / "cases" / "table1" / "run01.toml", {"domain.points": 16, **(over or {})})
+
+
+def test_weight_shares_of_a_uniform_state_are_phi_and_one_minus_phi():
+    """The periodic scene's mean gradient (not in the stored pressure) carries phi, the wall the rest;
+    a uniform state has no plug and no bubble cell."""
+    case = _table1({"physics.air_lag": 0.5})
+    phi = case.air_weight_share
+    sh = dg.weight_shares(_uniform_run(case))  # the case from the file's own attributes
+    assert 0.1 < phi < 0.9
+    assert sh["all"]["air"] == pytest.approx(phi, rel=1e-12) and sh["all"]["wall"] == pytest.approx(1 - phi, rel=1e-12)
+    assert sh["all"]["cells"] == 3 * 16 and sh["plugs"]["cells"] == sh["bubbles"]["cells"] == 0
+    assert math.isnan(sh["plugs"]["air"]) and math.isnan(sh["bubbles"]["wall"])
+    plain = dg.weight_shares(_uniform_run(_table1()))["all"]
+    assert plain["air"] == 0.0 and plain["wall"] == pytest.approx(1.0, rel=1e-12)
+
+
+def test_weight_shares_follow_the_closures_options():
+    """What the closure's wall stress does, the shares do: the constant plug-length factor E = exp(-a 2 pi/lambda)
+    scales it (a hand copy of tau_w without E gives 1 - phi), a wall stress switched off holds nothing, the
+    spectral factor exp(-a|k|) filters v|v| (c/c_0)^n profile by profile."""
+    a = 2e-2
+    case = _table1({"physics.air_weight_share": 0.25, "physics.plug_length_a": a})
+    E = math.exp(-a * 2 * math.pi / case.plug_wavelength)
+    assert E < 0.9
+    sh = dg.weight_shares(_uniform_run(case), case)["all"]
+    assert sh["air"] == pytest.approx(0.25, rel=1e-12) and sh["wall"] == pytest.approx(0.75 * E, rel=1e-12)
+    off = dg.weight_shares(_uniform_run(case.with_overrides({"terms.wall_stress": False})))["all"]
+    assert off["wall"] == 0.0 and off["air"] == pytest.approx(0.25, rel=1e-12)
+    # a train, the spectral factor
+    spec = case.with_overrides({"closure.plug_length": "spectral", "physics.air_weight_share": 0.0})
+    ds = _uniform_run(spec, nt=2)
+    z = ds["z"].values
+    c = 0.6 + 0.05 * np.sin(2 * np.pi * z / spec.length)[None, :] * np.ones((2, 1))
+    v = spec.v0 * (1 + 0.3 * np.cos(4 * np.pi * z / spec.length))[None, :] * np.ones((2, 1))
+    ds = ds.assign(c=(("time", "z"), c), v=(("time", "z"), v))
+    ph, k = spec.physics, 2 * np.pi * np.fft.rfftfreq(z.size, spec.dz)
+    tau = ph.grain_density * ph.compactness * ph.gravity * np.fft.irfft(
+        np.fft.rfft(v * np.abs(v) / spec.v0**2 * (c / ph.compactness) ** ph.wall_exponent, axis=1) * np.exp(-a * k), z.size, axis=1)
+    weight = ph.grain_density * c * ph.gravity
+    got = dg.weight_shares(ds, spec)
+    for part, m in (("all", np.ones(c.shape, bool)), ("plugs", c > ph.compactness), ("bubbles", c < ph.compactness)):
+        assert got[part]["cells"] == m.sum() > 0
+        assert got[part]["wall"] == pytest.approx(tau[m].sum() / weight[m].sum(), rel=1e-12)
+    unfiltered = dg.weight_shares(ds, spec.with_overrides({"physics.plug_length_a": 0.0}))["plugs"]["wall"]
+    assert abs(unfiltered - got["plugs"]["wall"]) > 1e-3  # the filter matters for this train
+    # the air: -P_z of the stored pressure (centred on the periodic domain)
+    p = 1e-3 * np.sin(2 * np.pi * z / spec.length)[None, :] * np.ones((2, 1))
+    ds = ds.assign(p=(("time", "z"), p))
+    Pz = ph.p_atm * (np.roll(p, -1, 1) - np.roll(p, 1, 1)) / (2 * spec.dz)
+    got = dg.weight_shares(ds, spec, cells=z < spec.length / 4)
+    m = (slice(None), z < spec.length / 4)
+    assert got["all"]["air"] == pytest.approx(Pz[m].sum() / weight[m].sum(), rel=1e-12) and got["all"]["air"] > 0.01

@@ -20,9 +20,9 @@ import open_tube_table1 as ot  # noqa: E402
 LAM, PLUG, CEL = 0.03, 0.02, 0.04  # m, m, m/s: 10 D spacing, 6.67 D plugs, period 0.75 s
 
 
-def synthetic(points=1000, t_end=20.0, dt=0.02):
+def synthetic(points=1000, t_end=20.0, dt=0.02, over=None):
     """A train c = c_0 + 0.02 tanh(8 (cos(2 pi (z - CEL t)/LAM) - cos(pi PLUG/LAM))) moving down at CEL, v = v_0, P = P_atm."""
-    case = load_case(ot.CASE, {"domain.points": points})
+    case = load_case(ot.CASE, {"domain.points": points, **(over or {})})
     z = (np.arange(points) + 0.5) * case.length / points
     t = np.arange(0.0, t_end + dt / 2, dt)
     ph = 2 * np.pi * (z[None, :] - CEL * t[:, None]) / LAM
@@ -52,6 +52,22 @@ def test_stations_measure_the_synthetic_trains_spacing_lengths_speed_and_counts(
         assert s["shares"]["all"]["air"] == 0.0
         # wall stress over weight with v = v_0 and n = 2 is c/c_0, pooled over the window's cells
         assert s["shares"]["plugs"]["wall"] > 1.0 > s["shares"]["bubbles"]["wall"]
+
+
+def test_station_shares_are_the_closures_wall_stress():
+    """The station's weight shares come from the closure's wall stress (granpde.analysis.plugs.weight_shares):
+    the constant plug-length factor E = exp(-a 2 pi/lambda) scales every part's wall share (the former hand copy
+    of tau_w, without it, did not change)."""
+    a = 5e-3
+    case, ds = synthetic(points=400, t_end=8.0, over={"physics.plug_length_a": a})
+    E = math.exp(-a * 2 * math.pi / case.plug_wavelength)
+    assert E < 0.99
+    with_E = ot.station(ds, case, 0.5, 2.0)["shares"]
+    case0 = case.with_overrides({"physics.plug_length_a": 0.0})
+    without = ot.station(ds, case0, 0.5, 2.0)["shares"]
+    for part in ("all", "plugs", "bubbles"):
+        assert with_E[part]["wall"] == pytest.approx(E * without[part]["wall"], rel=1e-12)
+        assert with_E[part]["air"] == without[part]["air"] == 0.0
 
 
 def test_saturation_station_only_past_a_growth_along_the_tube():

@@ -51,6 +51,8 @@ __all__ = [
     "saturation",
     "spectrum_wavelength",
     "summary",
+    "weight_shares",
+    "weight_support",
 ]
 
 
@@ -867,6 +869,134 @@ def mode_growth(ds, field: str | None = None, window: tuple[float | None, float 
             row["growth_continuous"] = float(theory[1][j])
         out.append(row)
     return {"field": field, "window": [float(t[sel[0]]), float(t[sel[-1]])], "samples": int(sel.size), "modes": out}
+
+
+# ------------------------------------------------------------ weight shares
+def _run_case(ds):
+    """The run's own :class:`granpde.Case` (from its ``case_json`` attribute)."""
+    from ..case import Case
+
+    return Case(json.loads(ds.attrs["case_json"]), text=ds.attrs.get("case_text", ""), name=ds.attrs.get("case_name", "case"))
+
+
+def _d1(x: np.ndarray, dz: float, scheme: str, periodic: bool) -> np.ndarray:
+    """d/dz along the last axis: the model's d1 on the periodic domain (centred, or spectral for
+    ``numerics.scheme = "spectral"``); in the open tube ``np.gradient`` (one-sided at the two end cells,
+    where the model reads its ghost cells instead)."""
+    from .. import stencils
+
+    if not periodic:
+        return np.gradient(x, dz, axis=-1)
+    if scheme == "spectral":
+        n = x.shape[-1]
+        rows = x.reshape(-1, n)
+        out = np.array([stencils.spectral_d1_hat.py_func(np.fft.rfft(r), n, dz) for r in rows])
+        return out.reshape(x.shape)
+    return (np.roll(x, -1, -1) - np.roll(x, 1, -1)) * (0.5 / dz)  # stencils.d1_centred
+
+
+def weight_support(ds, case=None, times=None) -> dict:
+    """The force per unit volume with which the air and the wall hold the grains up, cell by cell.
+
+    Evaluated by the closure's own kernels (:mod:`granpde.closures`), so every option of the case
+    follows: the family's ``pressure_gradient`` term (with the periodic scene's imposed mean gradient,
+    ``physics.air_weight_share`` or ``physics.air_lag``, which the stored pressure P_0 (1 + p) leaves out)
+    and its ``wall_stress`` term (wall exponent, the share 1 - phi, the plug-length factor E[.] constant
+    or spectral, the paper family's sign and coefficient conventions), each with its weight; a term the
+    case switches off holds nothing.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A run (``v``, ``p`` or ``pressure`` [, ``c``] on ``(time, z)``).
+    case : granpde.Case, optional
+        The run's case (default: its ``case_json`` attribute).
+    times : slice or index array, optional
+        The stored times to use (default: all).
+
+    Returns
+    -------
+    dict
+        ``air`` = P_z, ``wall`` = tau_w-like support (both Pa/m, + up, i.e. against the fall), and
+        ``weight`` = rho_s c g, on (time, z); ``c``: the compactness (c_0 for the frozen-c model).
+        The support of a term is -rho_s c times its contribution to v_t.
+    """
+    from .. import closures as C
+    from .. import stencils
+
+    case = _run_case(ds) if case is None else case
+    times = slice(None) if times is None else times
+    ph = case.physics
+    fam = C.family(case)
+    prm = C.constants(case)
+    v = np.asarray(ds["v"].values, dtype=float)[times]
+    if "p" in ds:
+        p = np.asarray(ds["p"].values, dtype=float)[times]
+    else:
+        p = np.asarray(ds["pressure"].values, dtype=float)[times] / ph.p_atm - 1.0
+    rows = [p, v]
+    if "c" in fam.fields:
+        rows.append(np.asarray(ds["c"].values, dtype=float)[times])
+    u = np.stack(rows)
+    c = u[C.I_C] if "c" in fam.fields else np.full(v.shape, ph.compactness)
+    dz = case.dz
+    periodic = case.domain.boundary == "periodic"
+    d1 = np.zeros_like(u)
+    mult = np.exp(-ph.plug_length_a * stencils.grid_wavenumbers(v.shape[-1], dz))  # the model's multiplier
+    density = ph.grain_density * c
+    out = {"air": np.zeros_like(v), "wall": np.zeros_like(v), "weight": density * ph.gravity, "c": c}
+    for term in fam.terms:
+        part = {"pressure_gradient": "air", "wall_stress": "wall"}.get(term.name)
+        if part is None:
+            continue
+        for kind, row in term.needs:
+            if kind != "d1":
+                raise NotImplementedError(f"weight_support: term {term.name} reads {kind}")
+            d1[row] = _d1(u[row], dz, case.numerics.scheme, periodic)
+        f = term.kernel.py_func(u, d1, d1, d1, prm)
+        if term.filtered:  # E[.] as the Fourier multiplier exp(-a|k|), profile by profile
+            f = np.array([stencils.apply_multiplier.py_func(np.ascontiguousarray(r), mult) for r in f])
+        if term.weight is not None:
+            f = term.weight.py_func(u, prm) * f
+        out[part] = out[part] - density * f
+    return out
+
+
+def weight_shares(ds, case=None, times=None, cells=None) -> dict:
+    """The shares of the grains' weight carried by the air-pressure gradient and by the wall stress.
+
+    From :func:`weight_support` (the closure's own kernels): over the selected times and cells,
+    sum(P_z)/sum(rho_s c g) and sum(tau_w)/sum(rho_s c g), overall, in the plugs (c > c_0) and in the
+    bubbles (c < c_0).  On the uniform state of a case whose air carries phi of the weight
+    (``Case.air_weight_share``) they are phi and (1 - phi) E, E the constant plug-length factor on the wall
+    stress (1 unless ``physics.plug_length_a`` > 0).
+
+    Parameters
+    ----------
+    ds, case, times
+        As :func:`weight_support`.
+    cells : bool array or index array over z, optional
+        The cells to count (default: all).
+
+    Returns
+    -------
+    dict
+        ``{"all" | "plugs" | "bubbles": {"air": float, "wall": float, "cells": int}}``, ``cells`` the
+        number of (time, z) samples in the part; a part with no samples has NaN shares.
+    """
+    case = _run_case(ds) if case is None else case
+    s = weight_support(ds, case, times)
+    air, wall, weight, c = s["air"], s["wall"], s["weight"], s["c"]
+    if cells is not None:
+        air, wall, weight, c = (x[:, cells] for x in (air, wall, weight, c))
+    c0 = case.physics.compactness
+    out = {}
+    for name, m in (("all", np.ones(c.shape, bool)), ("plugs", c > c0), ("bubbles", c < c0)):
+        n = int(m.sum())
+        w = weight[m].sum()
+        out[name] = {"air": float(air[m].sum() / w) if n else math.nan,
+                     "wall": float(wall[m].sum() / w) if n else math.nan, "cells": n}
+    return out
 
 
 def _theory(ds, k):
