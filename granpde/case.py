@@ -317,17 +317,26 @@ class Case:
             return ph.grain_diffusivity_number * ph.grain_diameter * self.v0
         return ph.grain_diffusivity
 
+    def permeability(self, c=None):
+        """Permeability of the grains to the air, K(c) = (1 - c)^3 d^2/(180 c^2), m^2 (Carman-Kozeny).
+
+        ``c``: compactness, a number or an array (default: the basic c_0).  The plug-train kernels
+        (``closures.flux_air_darcy``) evaluate the same law as K(c)/mu_a = K_0 (1 - c)^3/c^2 with the
+        constant K_0 = d^2/(180 mu_a) (``closures.constants``), and B_1 (:attr:`B1`) is
+        gamma P_0 K(c_0)/((1 - c_0) mu_a); ``tests/test_case.py`` checks that the three agree.
+        """
+        c = self.physics.compactness if c is None else c
+        return (1.0 - c) ** 3 * self.physics.grain_diameter**2 / (180.0 * c**2)
+
     @property
     def darcy_drag(self) -> float:
         """Darcy drag rate of the air on the grains at the basic state, 1/s.
 
-        Lambda = mu_a/(rho_s c_0 K(c_0)), K(c) = (1 - c)^3 d^2/(180 c^2) (Carman-Kozeny): a grain
+        Lambda = mu_a/(rho_s c_0 K(c_0)), K the Carman-Kozeny permeability (:meth:`permeability`): a grain
         speed v~ relative to the air costs the grains a force Lambda v~ per unit mass.
         """
         ph = self.physics
-        c0 = ph.compactness
-        perm = (1.0 - c0) ** 3 * ph.grain_diameter**2 / (180.0 * c0**2)
-        return ph.air_viscosity / (ph.grain_density * c0 * perm)
+        return ph.air_viscosity / (ph.grain_density * ph.compactness * self.permeability())
 
     @property
     def air_weight_share(self) -> float:

@@ -101,3 +101,22 @@ def test_cases_are_immutable():
     case = Case({})
     with pytest.raises(AttributeError):
         case.physics.gravity = 3.0
+
+
+@pytest.mark.parametrize("name", ["default.toml", "plug_train.toml", "table1/run04.toml"])
+def test_one_permeability_for_the_drag_the_kernels_and_B1(name):
+    """Case.permeability is the Carman-Kozeny K(c) = (1-c)^3 d^2/(180 c^2) that the Darcy drag uses (the same
+    bits as the drag's former own copy), that the kernels' K_0 (1-c)^3/c^2 evaluates and B_1 restates."""
+    import numpy as np
+
+    from granpde import closures
+
+    case = load_case(CASES / name)
+    ph, c0 = case.physics, case.physics.compactness
+    K = ph.grain_diameter**2 / 180 * ((1 - c0) / c0) ** 2 * (1 - c0)
+    assert case.permeability() == pytest.approx(K, rel=1e-15)
+    assert case.darcy_drag == ph.air_viscosity / (ph.grain_density * c0 * ((1.0 - c0) ** 3 * ph.grain_diameter**2 / (180.0 * c0**2)))
+    c = np.array([0.3, c0, 0.62])
+    prm = closures.constants(case)
+    assert case.permeability(c) / ph.air_viscosity == pytest.approx(prm[closures.K_K0] * (1 - c) ** 3 / c**2, rel=1e-14)
+    assert case.B1 == pytest.approx(ph.gamma * ph.p_atm * case.permeability() / ((1 - c0) * ph.air_viscosity), rel=1e-14)
