@@ -190,7 +190,8 @@ def test_explicit_step_limit_sees_the_grain_diffusion_and_the_refusal_names_it()
 
 def test_info_reports_the_grain_diffusion_limit(granpde_inproc):
     """``granpde info`` names the textbook limit dz^2/(2 D_c) beside the air's dz^2/(2 B_1), as the dt refusal
-    does: with D_c = 10 m^2/s on 64 cells of 0.5 m, (0.5/64)^2/20 = 3.0517578125e-06 s; none without D_c."""
+    does: with D_c = 10 m^2/s on 64 cells of 0.5 m, (0.5/64)^2/20 = 3.0517578125e-06 s; without D_c null in
+    ``--json`` (the key there, as every infinite limit) and no line in the text."""
     import json
 
     args = ("info", CASES / "plug_train.toml", "--set", "domain.points=64", "--set", "physics.grain_diffusivity=10")
@@ -203,8 +204,11 @@ def test_info_reports_the_grain_diffusion_limit(granpde_inproc):
     assert r.returncode == 0, r.stderr
     line = [ln for ln in r.stdout.splitlines() if "dz^2/(2 D_c)" in ln]
     assert line and line[0].split()[-2:] == ["3.05176e-06", "s"]
-    r = granpde_inproc("info", CASES / "default.toml", "--json")
-    assert "dt_limit_grain_diffusion" not in json.loads(r.stdout)
+    for name in ("default.toml", "plug_train.toml"):  # no D_c: null, as the other infinite limits, and not in the text
+        r = granpde_inproc("info", CASES / name, "--json")
+        d = json.loads(r.stdout, parse_constant=lambda token: pytest.fail(f"not strict JSON: {token}"))
+        assert "dt_limit_grain_diffusion" in d and d["dt_limit_grain_diffusion"] is None
+        assert "dz^2/(2 D_c)" not in granpde_inproc("info", CASES / name).stdout
 
 
 @pytest.mark.slow

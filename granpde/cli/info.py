@@ -14,9 +14,9 @@ from .common import add_case_arguments, add_json_argument, load_from_args, print
 def info_dict(case) -> dict:
     """Derived quantities, step limits and the basic-state force balance.
 
-    The step limits are ``solvers.simple_limits``'s textbook ones (``dt_limit_diffusion``, ``dt_limit_acoustic`` and,
-    with a compactness diffusivity D_c > 0, ``dt_limit_grain_diffusion`` = dz^2/(2 D_c)) and the eigenvalue limits
-    of explicit Euler and RK4 at the basic state."""
+    The step limits are ``solvers.simple_limits``'s textbook ones (``dt_limit_diffusion``, ``dt_limit_acoustic``,
+    ``dt_limit_grain_diffusion`` = dz^2/(2 D_c), infinite without a compactness diffusivity D_c > 0) and the
+    eigenvalue limits of explicit Euler and RK4 at the basic state; an infinite limit is null in ``--json``."""
     model = GranularFlowPDE(case)
     rho_c = case.physics.grain_density * case.physics.compactness
     prm = model.prm
@@ -41,8 +41,8 @@ def info_dict(case) -> dict:
         "body_force": rho_c * prm[closures.K_FORCE] if case.forcing.mode == "balanced" else (rho_c * case.physics.gravity if case.forcing.mode == "gravity" else None),
         "dt_limit_diffusion": limits["diffusion"],
         "dt_limit_acoustic": limits["acoustic"],
-        # only with a compactness diffusivity D_c > 0: without one the limit is infinite and says nothing
-        **({"dt_limit_grain_diffusion": limits["grain_diffusion"]} if math.isfinite(limits["grain_diffusion"]) else {}),
+        # infinite without a compactness diffusivity D_c > 0: null in --json, as every infinite limit
+        "dt_limit_grain_diffusion": limits["grain_diffusion"],
         "dt_limit_euler": explicit_dt_limit(model, EULER),
         "dt_limit_rk4": explicit_dt_limit(model, RK4),
         "terms": list(dict.fromkeys([t.name for t in model.family.terms] + [t.name for t in model.family.flux_terms])),
@@ -79,6 +79,8 @@ def cmd_info(args) -> int:
         "dt_limit_rk4": "RK4 stable step (eigenvalues)", "dt_limit_grain_diffusion": "explicit limit dz^2/(2 D_c)",
     }
     for key, value in d.items():
+        if key == "dt_limit_grain_diffusion" and not math.isfinite(value):
+            continue  # no compactness diffusivity: the limit says nothing (the text names it only with one)
         label = labels.get(key, key)
         if isinstance(value, float):
             print(f"{label:38s} {value:.6g} {units.get(key, '')}")
