@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from granpde.jsonio import write_json
+
 ROOT = Path(__file__).resolve().parents[1]
 CALIB = ROOT / "cases" / "calibration" / "table1_airlag.toml"
 # (grain diameter m, (lowest, highest) flow rate kg/s of Table 1 at that size)
@@ -89,7 +91,7 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     rows = scan(json.loads(Path(args.fit).read_text()), args.steps) if args.cmd == "scan" else bounds(args.max)
     if args.o:
-        Path(args.o).write_text(json.dumps(rows, indent=1))
+        write_json(args.o, rows)
 
 
 if __name__ == "__main__":

@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from granpde.jsonio import read_json, write_json
+
 ROOT = Path(__file__).resolve().parents[1]
 W_125 = (0.5e-3, 1.0e-3, 1.5e-3, 2.5e-3, 3.5e-3, 5.0e-3)
 
@@ -93,7 +95,7 @@ def run_job(calib, params: dict, name: str, spec, out: Path, length: float, poin
         case = calib.base.with_overrides(over)
     except NoBasicState as err:
         res = {"job": name, "grain_diameter": d, "mass_flow_rate": W, "table1_runs": runs, "status": f"refused: {err}"}
-        (out / f"{name}.json").write_text(json.dumps(res, indent=1))
+        write_json(out / f"{name}.json", res)
         print(json.dumps(res), flush=True)
         return res
     nc = out / f"{name}.nc"
@@ -134,7 +136,7 @@ def record(case, ds, status: str, name: str, spec, out: Path, wall_s: float, cpu
         res["same_celerity_sign"] = bool(np.sign(s["celerity_over_v0"]) == np.sign(lin["celerity_over_v0"]))
         res["wall_share"] = wall_share(ds, case) if status == "complete" else None
         res["air_share"] = case.air_weight_share
-    (out / f"{name}.json").write_text(json.dumps(res, indent=1, default=float))
+    write_json(out / f"{name}.json", res, default=float)
     print(json.dumps({k: res.get(k) for k in ("job", "status", "linear_lambda_over_D", "wavelength_over_D",
                                               "linear_celerity_over_v0", "celerity_over_v0", "saturated", "cpu_s")}), flush=True)
     return res
@@ -152,7 +154,7 @@ def from_sweep(all_jobs: dict, sweep_dir: Path, out: Path) -> None:
 
     by_cond = {(round(d * 1e9), round(W * 1e9)): (name, spec) for name, spec in all_jobs.items() for d, W in [spec[:2]]}
     for rec_path in sorted((sweep_dir / "runs").glob("*.json")):
-        rec = json.loads(rec_path.read_text())
+        rec = read_json(rec_path)
         nc = rec_path.with_suffix(".nc")
         if not nc.exists():
             print(f"{rec_path.name}: no run file ({rec.get('status')})")
@@ -175,7 +177,7 @@ def table(out: Path) -> str:
             "plug_length_over_D", "bubble_length_over_D", "indicator_min", "indicator_max", "wall_share", "cpu_s", "wall_s")
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for f in sorted(out.glob("*.json")):
-        r = json.loads(f.read_text())
+        r = read_json(f)
         cells = []
         for c in cols:
             v = r.get(c, "")

@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from granpde.jsonio import dumps_json
+
 
 def stratified_splits(runs_by_group: list[list[int]], count: int, seed: int = 15) -> list[list[int]]:
     """The issue's split first, then ``count - 1`` distinct random two-per-group splits."""
@@ -120,7 +122,7 @@ def main(argv=None) -> None:
         return
     search = {k: getattr(args, k) for k in ("grid_points", "starts", "max_evaluations") if getattr(args, k) is not None}
     res = run(args.calibration, args.splits, args.objective, args.predictor, search)
-    text = json.dumps(res, indent=1, default=lambda x: None)
+    text = dumps_json(res, indent=1, default=lambda x: None)
     if args.output:
         Path(args.output).write_text(text + "\n")
     else:

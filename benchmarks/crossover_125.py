@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import math
 import time
 from pathlib import Path
 
 import numpy as np
+
+from granpde.jsonio import dumps_json, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 CONDITIONS = [(256e-6, 0.39e-3), (256e-6, 0.52e-3), (256e-6, 0.55e-3), (256e-6, 0.67e-3),
@@ -62,8 +63,8 @@ def main(argv=None):
         "cpu_s": time.process_time() - t0,
     }
     if args.output:
-        Path(args.output).write_text(json.dumps({"summary": summary, "grid": GRID, "rows": rows}, indent=1))
-    print(json.dumps(summary, indent=1))
+        write_json(args.output, {"summary": summary, "grid": GRID, "rows": rows})
+    print(dumps_json(summary, indent=1))
 
 
 if __name__ == "__main__":

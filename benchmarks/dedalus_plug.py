@@ -68,6 +68,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
 from granpde import closures as C
+from granpde.jsonio import dumps_json
 from granpde.model import GranularFlowPDE
 
 SCRIPT = HERE / "dedalus_plug_train.py"
@@ -381,7 +382,7 @@ def main(argv=None):
         result = {"probe": rows}
     else:
         result = dedalus_plug_runs(case, u, python, args.quick)
-    text = json.dumps(result, indent=1, default=float)
+    text = dumps_json(result, indent=1, default=float)
     if args.out:
         args.out.write_text(text)
     else:

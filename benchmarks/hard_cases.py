@@ -35,6 +35,8 @@ import sys
 import time
 from pathlib import Path
 
+from granpde.jsonio import write_json
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -169,8 +171,7 @@ def main(argv=None) -> int:
             results.append(rec)
             print(f"# {solver} {name}: {rec['outcome']} ({rec.get('wall', 0):.1f} s)", file=sys.stderr, flush=True)
             if args.json:  # after every run, so that a long table survives an interruption
-                Path(args.json).write_text(json.dumps({"load_before": load, "load_after": os.getloadavg(),
-                                                       "results": results}, indent=1))
+                write_json(args.json, {"load_before": load, "load_after": os.getloadavg(), "results": results})
     print(f"load average (1, 5, 15 min) before: {load[0]:.1f} {load[1]:.1f} {load[2]:.1f}, "
           f"after: {' '.join(f'{x:.1f}' for x in os.getloadavg())}; {os.cpu_count()} cores\n")
     print(summary(results))

@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from granpde.jsonio import write_json
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -145,7 +147,7 @@ def cmd_run(a) -> None:
            "v_at_peak": float(u[1, k]), "cpu_s": (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime),
            "wall_s": time.perf_counter() - t0,
            "balance_at_peak_last": {n: float(x[k]) for n, x in terms(case, u, dz).items()}}
-    Path(a.out).write_text(json.dumps(res, indent=1))
+    write_json(a.out, res)
     print(json.dumps({k: res[k] for k in ("cond", "points", "rtol", "solver", "set", "status", "t_final", "gap_last",
                                           "v_at_peak", "cpu_s")}))
 

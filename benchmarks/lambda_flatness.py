@@ -27,12 +27,13 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import math
 import time
 from pathlib import Path
 
 import numpy as np
+
+from granpde.jsonio import dumps_json, read_json, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the distinct Table 1 conditions (d mid-range m, W kg/s) and their measured mean lambda/D
@@ -196,20 +197,20 @@ def main(argv=None):
     ap.add_argument("--optimise", action="store_true", help="part 3 only")
     args = ap.parse_args(argv)
     if args.table:
-        print(table(json.loads(Path(args.table).read_text())))
+        print(table(read_json(args.table)))
         return
     t0 = time.process_time()
     if args.optimise:
         res = {"optimised": {cap: optimise(cap) for cap in ("gamma_over_D", "weber", "weber_bond")}, "measured": MEASURED}
         res["cpu_s"] = time.process_time() - t0
         if args.output:
-            Path(args.output).write_text(json.dumps(res, indent=1))
+            write_json(args.output, res)
         print(optimised_table(res))
         print(f"cpu {res['cpu_s']:.1f} s")
         return
     res = {"conditions": conditions(), "laws": [law_scan(c, v) for c, v in LAWS], "grid": GRID, "measured": MEASURED}
     res["cpu_s"] = time.process_time() - t0
-    text = json.dumps(res, indent=1)
+    text = dumps_json(res, indent=1)
     if args.output:
         Path(args.output).write_text(text)
     print(table(res))

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import math
 import sys
 import time
@@ -43,6 +42,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from lambda_flatness import CONDITIONS as _BY_D  # the one list of Table 1's conditions
+
+from granpde.jsonio import read_json, write_json
 
 #: the seven distinct Table 1 conditions (d m, W kg/s, measured mean lambda/D), ordered by W
 CONDITIONS = sorted(_BY_D, key=lambda c: c[1])
@@ -192,10 +193,10 @@ def main(argv=None):
     ap.add_argument("--stats", metavar="RESULTS.json")
     args = ap.parse_args(argv)
     if args.stats:
-        print(stats(json.loads(Path(args.stats).read_text())))
+        print(stats(read_json(args.stats)))
         return 0
     if args.table:
-        res = json.loads(Path(args.table).read_text())
+        res = read_json(args.table)
         res["summary"] = summary(res)
         print(table(res))
         return 0
@@ -205,7 +206,7 @@ def main(argv=None):
     res["summary"] = summary(res)
     res["cpu_s"] = time.process_time() - t0
     if args.output:
-        Path(args.output).write_text(json.dumps(res, indent=1, default=lambda x: x.item() if hasattr(x, "item") else str(x)))
+        write_json(args.output, res, default=lambda x: x.item() if hasattr(x, "item") else str(x))
     print(table(res))
     print(f"CPU {res['cpu_s']:.0f} s")
     return 0

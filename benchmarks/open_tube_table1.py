@@ -52,6 +52,8 @@ from pathlib import Path
 
 import numpy as np
 
+from granpde.jsonio import dumps_json, read_json, write_json
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -141,7 +143,7 @@ def cmd_linear(a) -> None:
               f"{r['group_velocity_over_v0']:.3f} | {r['temporal_lambda_over_D']:.3f}, {r['temporal_omega']:.2f}, "
               f"{r['temporal_growth']:.3f}, {r['temporal_celerity_over_v0']:.3f}")
     if a.output:
-        Path(a.output).write_text(json.dumps(rows, indent=1))
+        write_json(a.output, rows)
 
 
 # --------------------------------------------------------------------------- measure
@@ -414,9 +416,9 @@ def cmd_measure(a) -> None:
                   f"({s['n_fronts_rise']}), falls {s['front_width_fall_cells']:.1f} cells = {s['front_width_fall'] * 1e3:.2f} mm "
                   f"({s['n_fronts_fall']}); bubbles' min c {s['bubble_min_c']:.4f}, plugs' max c {s['plug_max_c']:.4f} (medians)")
     if a.output:
-        old = json.loads(Path(a.output).read_text()) if Path(a.output).exists() and a.append else {}
+        old = read_json(a.output) if Path(a.output).exists() and a.append else {}
         old.update(res)
-        Path(a.output).write_text(json.dumps(old, indent=1))
+        write_json(a.output, old)
 
 
 # --------------------------------------------------------------------------- table
@@ -426,8 +428,7 @@ def periodic_rows(directory=PERIODIC) -> dict:
     for name in CONDITIONS:
         f = Path(directory) / f"t1_{name}.json"
         if f.exists():
-            r = json.loads(f.read_text())
-            out[name] = r
+            out[name] = read_json(f)
     return out
 
 
@@ -474,8 +475,8 @@ def _f(x, digits=2) -> str:
 
 
 def cmd_table(a) -> None:
-    res = json.loads(Path(a.results).read_text())
-    lin = json.loads(Path(a.linear).read_text()) if a.linear else linear_rows()
+    res = read_json(a.results)
+    lin = read_json(a.linear) if a.linear else linear_rows()
     rows = comparison(res, lin, periodic_rows(a.periodic), a.points)
     print("condition | z (m) | lambda/D spacing (std) | lambda_t/D | celerity/v0 | omega (rad/s) | plug / bubble (D) | wall, air "
           "| open-tube lambda/D, omega | temporal lambda/D, omega | periodic (s5): spacing (spectrum), celerity/v0 | Table 1 lambda/D +- sigma (within) "
@@ -508,7 +509,7 @@ def cmd_table(a) -> None:
 def cmd_resolution(a) -> None:
     res = {}
     for f in a.results:  # several files: the grids of one condition may be in different ones
-        res.update({f"{f}:{k}": v for k, v in json.loads(Path(f).read_text()).items()})
+        res.update({f"{f}:{k}": v for k, v in read_json(f).items()})
     by = {}
     for r in res.values():
         by.setdefault(f"{r['condition']}, {r['length']:g} m", []).append(r)
@@ -653,11 +654,11 @@ def _r(corr: float) -> str:
 
 
 def cmd_heldout(a) -> None:
-    res = json.loads(Path(a.results).read_text())
+    res = read_json(a.results)
     train = tuple(int(x) for x in a.train.split(","))
     out = heldout(res, table1(), train, a.points, a.length, a.t_to)
     if a.json:
-        print(json.dumps(out))
+        print(dumps_json(out))
         return
     print(f"train {','.join(map(str, out['train']))}; held out {','.join(map(str, out['heldout']))}; "
           f"{out['length']:g} m tube; grids: "
@@ -768,7 +769,7 @@ def _plateau_if_not_default(r: dict) -> list[float] | None:
 def cmd_grids(a) -> None:
     res = {}
     for f in a.results:
-        res.update({f"{f}:{k}": v for k, v in json.loads(Path(f).read_text()).items()})
+        res.update({f"{f}:{k}": v for k, v in read_json(f).items()})
     for name, rows in grids(res, a.label).items():
         print(f"{name} ({a.label}): " + " | ".join(
             f"D/{q['per_D']} {q['length']:g} m, t {q['t_from']:g}-{q['t_to']:g} s"

@@ -38,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import work_precision as wp
 
 from granpde import load_case
+from granpde.jsonio import write_json
 from granpde.model import GranularFlowPDE
 from granpde.solvers import sparsity
 from granpde.solvers.rodas4 import RosenbrockSolver
@@ -107,7 +108,7 @@ def main(argv=None):
         wp.log("  " + " ".join(f"{t:g}:{e:.1e}" for t, e in zip(times, errs)))
         out.append(rec)
     if args.out:
-        args.out.write_text(json.dumps(out, indent=1, default=float))
+        write_json(args.out, out, default=float)
     print(json.dumps(out, default=float))
     return 0
 

@@ -27,6 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import work_precision as wp
 
+from granpde.jsonio import write_json
+
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -55,7 +57,7 @@ def main(argv=None):
     rec["load_end"] = os.getloadavg()[0]
     rec["wall_s"] = time.perf_counter() - t0
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(rec, indent=1, default=float))
+    write_json(args.out, rec, default=float)
     print(json.dumps({"speedups": sat["speedups"] if sat else None, "time_at_target": sat["time_at_target"] if sat else None,
                       "plug_train_run_s": rec["plug_train_run_s"], "plug_train_run_error": rec["plug_train_run"].get("error"),
                       "default_run_s": rec["default_run_s"], "rodas4_cost_per_step_over_floor": rec["rodas4_cost_per_step_over_floor"],

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from granpde.jsonio import read_json, write_json
+
 ROOT = Path(__file__).resolve().parents[1]
 BASE = ROOT / "cases" / "plug_train.toml"
 # ETDRK4 at twice its default step on 256 points (the linear part is exact; at 4x
@@ -114,7 +116,7 @@ def run_job(name: str, out: Path) -> dict:
     result.update(fastest_linear(case))
     if ds is not None and ds.sizes["time"] >= 3:
         result.update(diagnostics.summary(ds))
-    (out / f"{name}.json").write_text(json.dumps(result, indent=1))
+    write_json(out / f"{name}.json", result)
     return result
 
 
@@ -126,7 +128,7 @@ def table(out: Path) -> str:
         f = out / f"{name}.json"
         if not f.exists():
             continue
-        r = json.loads(f.read_text())
+        r = read_json(f)
         cells = []
         for k in keys:
             v = r.get(k)

@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import work_precision as wp
 
 from granpde import load_case
+from granpde.jsonio import write_json
 
 
 def main(argv=None):
@@ -68,7 +69,7 @@ def main(argv=None):
     out = {"t_end": args.t_end, "runs": [{k: v for k, v in r.items() if k != "u"} for r in runs]}
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(out, indent=1, default=float))
+        write_json(args.out, out, default=float)
     print(json.dumps(out, default=float))
     return 0
 

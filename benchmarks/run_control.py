@@ -21,7 +21,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import pty
 import random
@@ -32,6 +31,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from granpde.jsonio import write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = ROOT / "cases"
@@ -211,7 +212,7 @@ def main(argv=None) -> int:
     res["load_after"] = os.getloadavg()
     print(f"load average before {res['load_before'][0]:.2f}, after {res['load_after'][0]:.2f}")
     if args.json:
-        Path(args.json).write_text(json.dumps(res, indent=1))
+        write_json(args.json, res)
     return 0
 
 

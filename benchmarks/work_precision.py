@@ -43,6 +43,7 @@ import pde
 
 import granpde
 from granpde import load_case
+from granpde.jsonio import write_json
 from granpde.model import GranularFlowPDE
 from granpde.solvers import SOLVERS, explicit_dt_limit, make_solver
 
@@ -930,8 +931,7 @@ def main(argv=None):
 
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / ("work_precision_quick.json" if quick else "work_precision.json")).write_text(
-            json.dumps(result, indent=1, default=float))
+        write_json(args.out / ("work_precision_quick.json" if quick else "work_precision.json"), result, default=float)
         for key in SCENE_KEYS:
             if result.get(key):
                 plot(result[key], args.out / f"work_precision_{key}{'_quick' if quick else ''}.png")

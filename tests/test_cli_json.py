@@ -37,6 +37,36 @@ def test_finite_json_nulls_every_non_finite_number():
     assert strict_loads(dumps_json({"x": object()}, default=lambda o: math.nan)) == {"x": None}
 
 
+def test_write_json_is_strict_and_read_json_gives_back_nan(tmp_path):
+    """granpde.jsonio: a results file is strict JSON (NaN, infinities, numpy NaN as null), written whole (no
+    ``.part`` left); read back, null is NaN; a file written before with the NaN/Infinity tokens reads as it did."""
+    from granpde.jsonio import read_json, write_json
+
+    path = tmp_path / "r.json"
+    write_json(path, {"a": math.nan, "b": [math.inf, 1.5, np.float64("-inf")], "c": {"d": np.nan, "e": "x"}})
+    assert strict_loads(path.read_text()) == {"a": None, "b": [None, 1.5, None], "c": {"d": None, "e": "x"}}
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
+    back = read_json(path)
+    assert math.isnan(back["a"]) and math.isnan(back["b"][0]) and back["b"][1] == 1.5 and math.isnan(back["c"]["d"])
+    assert read_json(path, null_as_nan=False)["a"] is None
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps({"a": math.nan, "b": math.inf, "c": None}))  # the former writers' tokens
+    back = read_json(old)
+    assert math.isnan(back["a"]) and back["b"] == math.inf and math.isnan(back["c"])
+
+
+def test_benchmarks_write_their_results_through_the_shared_helper():
+    """The guard for the next results file: no script in benchmarks/ writes json.dumps text to a file (they call
+    granpde.jsonio.write_json, strict); the one exception is the subprocess spec of the Dedalus and memory runs."""
+    import re
+
+    for path in sorted((ROOT / "benchmarks").glob("*.py")):
+        text = path.read_text()
+        assert "json.dump(" not in text, path.name
+        for m in re.finditer(r"write_text\(\s*json\.dumps\((\w+)", text):
+            assert m.group(1) == "spec", f"{path.name}: {m.group(0)}"
+
+
 def test_no_command_writes_json_but_through_the_shared_helper():
     """The guard for the next --json: in granpde/cli only common.py calls json.dump(s), and every --json help
     text carries the note."""

@@ -258,6 +258,43 @@ def test_sweep_records_failures_and_resumes(tmp_path, thread_client):
     assert third.dataset.sizes["mass_flow_rate"] == 3 and third.counts["complete"] == 6
 
 
+def test_records_are_strict_json_and_a_directory_of_old_records_resumes(tmp_path):
+    """A run record is strict JSON (a NaN diagnostic is null) and reads back as NaN; a sweep directory whose
+    records an earlier version wrote with the NaN/Infinity tokens still resumes: every complete run skipped
+    (no cluster is started), its records untouched, their numbers in sweep.nc."""
+    from granpde.sweep.engine import _write_json
+
+    def refuse(token):
+        raise ValueError(f"not JSON: {token}")
+
+    rec = {"run_id": "x", "status": "complete", "worker": None, "diagnostics": {"growth_rate": math.nan, "n_plugs": 2.0,
+           "band_kD_low": np.float64("nan"), "linear_growth_rate": -math.inf}, "timing": {"run_s": 1.0, "solve_s": math.nan}}
+    (tmp_path / "new" / "runs").mkdir(parents=True)
+    _write_json(tmp_path / "new" / "runs" / "x.json", rec)
+    text = (tmp_path / "new" / "runs" / "x.json").read_text()
+    assert json.loads(text, parse_constant=refuse)["diagnostics"]["growth_rate"] is None
+    back = read_records(tmp_path / "new")["x"]
+    assert math.isnan(back["diagnostics"]["growth_rate"]) and math.isnan(back["diagnostics"]["linear_growth_rate"])
+    assert math.isnan(back["timing"]["solve_s"]) and back["diagnostics"]["n_plugs"] == 2.0 and back["worker"] is None
+    # the old format: json.dumps with its NaN token, as the sweep wrote before
+    spec = spec_of("[axes]\n'physics.mass_flow_rate' = [4e-3, 5e-3]\n")
+    old = tmp_path / "old"
+    (old / "runs").mkdir(parents=True)
+    ids = [p.run_id for p in spec.points()]
+    for i, rid in enumerate(ids):
+        diag = {"wavelength_over_D": 10.0 + i, "linear_growth_rate": math.nan, "band_kD_low": math.inf}
+        (old / "runs" / f"{rid}.json").write_text(json.dumps({"run_id": rid, "status": "complete", "message": "reached t_end",
+                                                              "diagnostics": diag, "timing": {"run_s": math.nan}}, indent=1))
+    assert "NaN" in (old / "runs" / f"{ids[0]}.json").read_text()
+    before = {rid: (old / "runs" / f"{rid}.json").read_text() for rid in ids}
+    res = run_sweep(spec, old, resume=True, progress=False)  # nothing to do: no client, no cluster
+    assert sorted(res.skipped) == sorted(ids) and res.computed == [] and res.counts["complete"] == 2
+    assert {rid: (old / "runs" / f"{rid}.json").read_text() for rid in ids} == before
+    ds = res.dataset
+    assert list(ds["wavelength_over_D"].values) == [10.0, 11.0]
+    assert np.isnan(ds["linear_growth_rate"].values).all() and np.isinf(ds["band_kD_low"].values).all()
+
+
 @pytest.mark.slow  # a kernel variant of its own
 def test_blown_up_point_is_stopped_while_the_other_completes(tmp_path, thread_client):
     # cases/hard/hyperbolic_blowup.toml: without Darcy diffusion the 5 % wave drives P <= 0 near t = 10 ms

@@ -3,7 +3,8 @@
 Layout of a sweep directory ``DIR``::
 
     DIR/sweep.nc           the results Dataset (granpde.sweep.results), rewritten at the end
-    DIR/runs/ID.json       one record per finished run (status, message, diagnostics, timings)
+    DIR/runs/ID.json       one record per finished run (status, message, diagnostics, timings; strict JSON,
+                           a NaN diagnostic written as null and read back as NaN: read_records)
     DIR/runs/ID.nc         the run file itself when ``keep.runs = true``
 
 ``ID`` is :func:`granpde.sweep.spec.run_hash` of the run's validated case:
@@ -33,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..jsonio import nan_for_null, read_json, write_json
 from ..parameters import CaseError
 from .spec import SweepSpec
 
@@ -250,23 +252,34 @@ def _suspicious(client, key: str) -> int | None:
 
 
 # ------------------------------------------------------------------ records
+#: the parts of a record that hold only numbers: a null there (a NaN or infinity, written as null) reads as NaN
+NUMBER_PARTS = ("diagnostics", "timing")
+
+
 def read_records(out_dir: Path) -> dict[str, dict]:
-    """Every run record in ``DIR/runs`` by run id (unreadable ones skipped)."""
+    """Every run record in ``DIR/runs`` by run id (unreadable ones skipped).
+
+    The records are strict JSON (:func:`_write_json`: a NaN diagnostic is null); a null in their
+    :data:`NUMBER_PARTS` reads as NaN.  A record written before (with the tokens ``NaN``, ``Infinity``)
+    reads as it did, so an old sweep directory resumes.
+    """
     out = {}
     for path in sorted((Path(out_dir) / "runs").glob("*.json")):
         try:
-            rec = json.loads(path.read_text())
+            rec = read_json(path, null_as_nan=False)
         except (OSError, ValueError):
             continue
         if isinstance(rec, dict) and "run_id" in rec:
+            for part in NUMBER_PARTS:
+                if isinstance(rec.get(part), dict):
+                    rec[part] = nan_for_null(rec[part])
             out[rec["run_id"]] = rec
     return out
 
 
 def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".json.part")
-    tmp.write_text(json.dumps(data, indent=1, default=float))
-    os.replace(tmp, path)
+    """A record as strict JSON (NaN and infinities as null), atomically (:func:`granpde.jsonio.write_json`)."""
+    write_json(path, data, indent=1, default=float)
 
 
 @dataclass
