@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from granpde.jsonio import dumps_json
+from granpde.jsonio import dumps_json, read_json
 
 
 def stratified_splits(runs_by_group: list[list[int]], count: int, seed: int = 15) -> list[list[int]]:
@@ -80,7 +80,7 @@ def table(path: str) -> str:
     runs (``constant_bounds`` of their measurements: the most within ±σ, the least mean |error|)."""
     from granpde.analysis.calibrate import constant_bounds
 
-    data = json.loads(Path(path).read_text())
+    data = read_json(path)  # strict (null for a missing number) or written before (NaN): NaN either way
     keys = list(data["splits"][0]["params"])
     head = ("| train | " + " | ".join(k.split(".")[1] for k in keys)
             + " | within ±σ (model / constant) | mean abs error, D (model / constant) | celerity ≥ 0 at all runs "

@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from granpde.jsonio import read_json
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 GRAVITY = {"forcing.mode": "gravity"}
@@ -154,7 +156,7 @@ def fit():
 
 
 def splits():
-    res = json.loads((RESULTS / "calibration_splits_table1_open_tube.json").read_text())
+    res = read_json(RESULTS / "calibration_splits_table1_open_tube.json")  # calibration_splits' strict JSON: null -> NaN
     for s in res["splits"]:
         r5 = [p for p in s["predictions"] if p["run"] == 5]
         if r5:
@@ -165,7 +167,7 @@ def splits():
 def weber_bond():
     from granpde.analysis import calibrate
 
-    s = json.loads((RESULTS / "calibration_splits_table1_weber_bond_open_tube.json").read_text())["splits"][0]
+    s = read_json(RESULTS / "calibration_splits_table1_weber_bond_open_tube.json")["splits"][0]
     calib = calibrate.load_calibration(ROOT / "cases" / "calibration" / "table1_weber_bond.toml")
     held = [r for r in calib.runs if r.run not in s["train"]]
     rows = calibrate.predict(calib, s["params"], held)

@@ -134,6 +134,44 @@ def test_calibration_splits_table_of_the_shipped_results_and_the_splits(capsys, 
     assert all(sum(r <= 5 for r in s) == 2 and len(s) == 4 for s in splits)
 
 
+def test_calibration_splits_table_of_a_strict_file_with_a_missing_error(tmp_path, monkeypatch):
+    """A split whose held-out mean |error| is NaN (calibrate.calibrate: a held-out run without a basic state under
+    the air lag, or without a growing mode) is written strictly, as null (granpde.jsonio); its table reads it back
+    as NaN, as it read the NaN token of the files written before: the row says nan, the mean over the splits leaves
+    it out (json.loads gave None, and the row's format raised TypeError)."""
+    import calibration_splits as cs
+
+    stored = json.loads((RESULTS / "calibration_splits_table1.json").read_text())
+    first = dict(stored["splits"][0], mean_abs_error_D=math.nan)
+    first["predictions"] = [dict(first["predictions"][0], lambda_over_D=math.nan, error_D=math.nan), *first["predictions"][1:]]
+    res = {**stored, "splits": [first, *stored["splits"][1:]]}
+    monkeypatch.setattr(cs, "run", lambda *args, **kwargs: res)
+    out = tmp_path / "splits.json"
+    cs.main([str(CASES / "calibration" / "table1.toml"), "-o", str(out)])
+    text = out.read_text()
+    assert "NaN" not in text and '"mean_abs_error_D": null' in text
+    table = cs.table(str(out))
+    assert "| 1,3,6,8 | 2 | 0.114 | 2.01 | 2/6 / 2/6 | nan / 2.02 | yes | 4/6, 2.02 |" in table
+    rest = np.mean([s["mean_abs_error_D"] for s in stored["splits"][1:]])
+    assert f"| 2.50 / 2.25 | {rest:.2f} / 2.31 | | |" in table
+
+
+def test_open_tube_facts_splits_of_a_strict_file_with_a_refused_run(tmp_path, monkeypatch, capsys):
+    """open_tube_facts reads calibration_splits' strict files: run 5 refused (lambda null) prints nan, as the NaN
+    token did (json.loads gave None, which the format refused)."""
+    import open_tube_facts
+
+    stored = json.loads((RESULTS / "calibration_splits_table1_open_tube.json").read_text())
+    for s in stored["splits"]:
+        s["predictions"] = [dict(p, lambda_over_D=math.nan) if p["run"] == 5 else p for p in s["predictions"]]
+    from granpde.jsonio import write_json
+
+    write_json(tmp_path / "calibration_splits_table1_open_tube.json", stored)
+    monkeypatch.setattr(open_tube_facts, "RESULTS", tmp_path)
+    open_tube_facts.main(["splits"])
+    assert "train 1,4,6,8: run 5 predicted nan D" in capsys.readouterr().out
+
+
 @slow
 def test_calibration_splits_runs_one_split_with_a_small_search(tmp_path, capsys):
     import calibration_splits as cs
