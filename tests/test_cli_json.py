@@ -55,16 +55,41 @@ def test_write_json_is_strict_and_read_json_gives_back_nan(tmp_path):
     assert math.isnan(back["a"]) and back["b"] == math.inf and math.isnan(back["c"])
 
 
+def _json_dumps_outside_print(tree) -> list[int]:
+    """Lines of the ``json.dumps`` calls of a module that are not inside a ``print``/``log`` call and do not dump a
+    subprocess's arguments (a name ``spec`` or ``kw``): text that may go to a file, directly or through a name."""
+    import ast
+
+    def is_dumps(node):
+        return (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "dumps"
+                and isinstance(node.func.value, ast.Name) and node.func.value.id == "json")
+
+    def name_of(func):
+        return func.id if isinstance(func, ast.Name) else func.attr if isinstance(func, ast.Attribute) else None
+
+    allowed = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and name_of(node.func) in ("print", "log"):
+            allowed |= {id(n) for n in ast.walk(node) if is_dumps(n)}
+    return [n.lineno for n in ast.walk(tree) if is_dumps(n) and id(n) not in allowed
+            and not (n.args and isinstance(n.args[0], ast.Name) and n.args[0].id in ("spec", "kw"))]
+
+
 def test_benchmarks_write_their_results_through_the_shared_helper():
     """The guard for the next results file: no script in benchmarks/ writes json.dumps text to a file (they call
-    granpde.jsonio.write_json, strict); the one exception is the subprocess spec of the Dedalus and memory runs."""
-    import re
+    granpde.jsonio.write_json or dumps_json, strict): every json.dumps left is printed or logged, or is the
+    subprocess spec of the Dedalus and memory runs; ``text = json.dumps(...)`` then ``write_text(text)`` counts."""
+    import ast
 
     for path in sorted((ROOT / "benchmarks").glob("*.py")):
         text = path.read_text()
         assert "json.dump(" not in text, path.name
-        for m in re.finditer(r"write_text\(\s*json\.dumps\((\w+)", text):
-            assert m.group(1) == "spec", f"{path.name}: {m.group(0)}"
+        assert _json_dumps_outside_print(ast.parse(text)) == [], path.name
+    # the guard sees the three ways a results file was written before (session 13's writers)
+    for src in ("Path(o).write_text(json.dumps(res, indent=1))", "text = json.dumps(res)\nPath(o).write_text(text)",
+                "(out / 'x.json').write_text(json.dumps(res, default=float))"):
+        assert _json_dumps_outside_print(ast.parse(src)) == [1], src
+    assert _json_dumps_outside_print(ast.parse("print(json.dumps(res))\nlog(f'{json.dumps(s)}')\nw(json.dumps(spec))")) == []
 
 
 def test_no_command_writes_json_but_through_the_shared_helper():
