@@ -55,6 +55,28 @@ def test_write_json_is_strict_and_read_json_gives_back_nan(tmp_path):
     assert math.isnan(back["a"]) and back["b"] == math.inf and math.isnan(back["c"])
 
 
+def test_write_json_is_atomic(tmp_path, monkeypatch):
+    """granpde.jsonio.write_json: a write that breaks off (a full disk, a kill) leaves the file as it was, never half
+    a file (the text goes to PATH.part first); a reader (a sweep's --resume) sees the old record or the new one."""
+    import pathlib
+
+    from granpde.jsonio import read_json, write_json
+
+    path = tmp_path / "r.json"
+    write_json(path, {"a": 1.0})
+    original = pathlib.Path.write_text
+
+    def broken(self, text, *args, **kwargs):
+        original(self, text[: len(text) // 2], *args, **kwargs)
+        raise OSError("no space left on device")
+
+    monkeypatch.setattr(pathlib.Path, "write_text", broken)
+    with pytest.raises(OSError, match="no space"):
+        write_json(path, {"a": 2.0, "b": list(range(50))})
+    monkeypatch.setattr(pathlib.Path, "write_text", original)
+    assert read_json(path) == {"a": 1.0}
+
+
 def _json_dumps_outside_print(tree) -> list[int]:
     """Lines of the ``json.dumps`` calls of a module that are not inside a ``print``/``log`` call and do not dump a
     subprocess's arguments (a name ``spec`` or ``kw``): text that may go to a file, directly or through a name."""
