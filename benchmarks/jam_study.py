@@ -88,10 +88,19 @@ def _derivatives(u, dz):
 
 
 def terms(case, u, dz) -> dict:
-    """Each momentum term of v_t (m/s^2) on the grid from the closures' kernels (centred differences)."""
+    """Each momentum term of v_t (m/s^2) on the grid from the closures' kernels (centred differences); the air
+    and the wall as the closure's own terms of this case (:func:`granpde.analysis.plugs.weight_support`, as
+    ``shares``: the periodic scene's mean gradient and the wall's share 1 - phi with ``physics.air_lag`` or
+    ``air_weight_share``, the plug-length factor)."""
+    import xarray as xr
+
     from granpde import closures as C
+    from granpde.analysis.plugs import weight_support
 
     prm = C.constants(case)
+    state = xr.Dataset({name: (("time", "z"), u[i][None, :]) for i, name in enumerate(("p", "v", "c"))})
+    support = weight_support(state, case)
+    rho_c = prm[C.K_RHO] * u[2]
     d1, d2 = _derivatives(u, dz)
     w = C.weight_inverse_c.py_func(u, prm)
     visc = C.grain_viscosity_dense if case.physics.dense_viscosity_exponent > 0 else C.grain_viscosity
@@ -105,10 +114,10 @@ def terms(case, u, dz) -> dict:
         contact = -(face - np.roll(face, 1)) / dz / (prm[C.K_RHO] * c)
     return {
         "inertia -v v_z": C.grain_advection.py_func(u, d1, d1, d2, prm),
-        "air -P_z/(rho_s c)": C.pressure_gradient_variable.py_func(u, d1, d1, d2, prm),
+        "air -P_z/(rho_s c)": -support["air"][0] / rho_c,
         f"contact -Pi(c)_z/(rho_s c) ({form})": contact,
         "grain stress -(b/(kappa c)) v v_z": C.grain_stress_variable.py_func(u, d1, d1, d2, prm) * w,
-        "wall + gravity": C.wall_stress_compaction.py_func(u, d1, d1, d2, prm) * w + case.physics.gravity,
+        "wall + gravity": case.physics.gravity - support["wall"][0] / rho_c,
         "viscous": visc.py_func(u, d1, d1, d2, prm),
     }
 

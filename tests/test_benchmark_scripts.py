@@ -620,6 +620,27 @@ def test_jam_study_shares_counts_the_periodic_scenes_mean_gradient(tmp_path, cap
     assert "plugs c > c_0: no cells" in out  # uniform: no plug, no bubble cell
 
 
+def test_jam_study_balance_takes_the_closures_air_and_wall_terms():
+    """``jam_study balance`` (and ``run``'s balance at the peak): the air and wall terms of v_t are the closure's own
+    (granpde.analysis.plugs.weight_support), as ``shares``: at the uniform state of a scene whose air carries phi
+    (physics.air_lag) the mean gradient gives -phi g and the wall (1 - phi) g, with the constant plug-length factor
+    E the wall (1 - phi) E g (the hand-picked pressure_gradient_variable and wall_stress_compaction gave 0 and g)."""
+    import jam_study
+
+    from granpde import load_case
+
+    a = 2e-2
+    case = load_case(CASES / "table1" / "run01.toml", {"physics.air_lag": 0.5, "physics.plug_length_a": a,
+                                                       "domain.points": 8})
+    phi, g, E = case.air_weight_share, case.physics.gravity, math.exp(-a * 2 * math.pi / case.plug_wavelength)
+    u = np.stack([np.zeros(8), np.full(8, case.v0), np.full(8, case.physics.compactness)])
+    tm = jam_study.terms(case, u, case.dz)
+    assert 0.1 < phi < 0.5 and E < 0.9
+    assert tm["air -P_z/(rho_s c)"] == pytest.approx(np.full(8, -phi * g), rel=1e-12)
+    assert tm["wall + gravity"] == pytest.approx(np.full(8, g - (1 - phi) * E * g), rel=1e-12)
+    assert len(tm) == 6 and tm["inertia -v v_z"] == pytest.approx(np.zeros(8), abs=1e-12)
+
+
 def test_weight_share_scripts_take_the_closures_wall_stress(tmp_path, capsys):
     """``calibration_confirm.wall_share`` and ``jam_study shares`` evaluate the closure's wall stress
     (granpde.analysis.plugs.weight_shares): with the constant plug-length factor E = exp(-a 2 pi/lambda) the
