@@ -226,6 +226,47 @@ def test_lambda_flatness_conditions_table_and_a_one_point_scan(monkeypatch, caps
     assert 0.8 < res["spread_lambda_over_estimate_median"] < 1.5
 
 
+def test_lambda_flatness_ordering_slopes_counts_and_the_viscous_estimate(capsys):
+    import lambda_flatness as lf
+
+    one = {"n": [5.0], "Pi0": [0.1], "eta": [10.0], "c0": [0.6], "Gamma": [0.072]}
+    rmap = {"physics.wall_exponent": [8.0], "physics.granular_pressure": [0.2], "physics.grain_viscosity": [20.0],
+            "terms.grain_stress": [True, False], "physics.compactness": [0.6]}
+    res = lf.ordering(grid=one, regime_map=rmap, fits=[RESULTS / "calibration_fit_1368_airlag.json"], optimised=[])
+    sets = {s["name"]: s for s in res["sets"]}
+    rows = [r for s in res["sets"] for r in s["rows"]]
+    for s in res["sets"]:
+        ok = [r for r in s["rows"] if "S159" in r]
+        assert s["points"] == len(s["rows"]) and s["growing"] == len(ok)
+        assert s["ordered"] == sum(r["S159"] > r["S256"] for r in ok)
+        assert s["data_signs"] == sum(r["S159"] > 0 > r["S256"] for r in ok)
+        if ok:
+            assert s["diff_range"] == [min(r["S159"] - r["S256"] for r in ok), max(r["S159"] - r["S256"] for r in ok)]
+    assert res["total"]["points"] == len(rows) == 6 + 2 + 1
+    for r in (r for r in rows if "S159" in r):
+        lam = r["lambda_over_D"]
+        # the slopes are the reported lambdas' (256: 0.52, 0.67; 159: 0.60, 0.80 g/s)
+        assert r["S159"] == pytest.approx(math.log(lam[3] / lam[2]) / math.log(0.80 / 0.60), rel=1e-12)
+        assert r["S256"] == pytest.approx(math.log(lam[1] / lam[0]) / math.log(0.67 / 0.52), rel=1e-12)
+        # the viscous-length estimate orders the sizes as the derivation says: the wall's share s of R is
+        # smaller at 159 um, so S159 < S256 for the estimate at every point
+        assert r["S159_estimate"] < r["S256_estimate"] and max(r["s"][2:]) < min(r["s"][:2])
+        if "lambda_over_D_table1" in r:
+            assert [r["lambda_over_D_table1"][i] for i in (1, 3, 4, 6)] == lam
+    # nothing grows without the grain-stress term; with it, the paper's b = Gamma/D keeps S159 < S256 ...
+    assert [("S159" in r) for r in sets["regime map"]["rows"]] == [True, False]
+    assert sets["grid gamma_over_D/constant"]["ordered"] == 0 and sets["regime map"]["ordered"] == 0
+    # ... and weber_bond's b(v_0, d) gives Table 1's signs at this point (S159 > 0 > S256)
+    assert sets["grid weber_bond/constant"]["data_signs"] == 1
+    # physics.air_lag enters the estimate: the air carries almost all the weight at 159 um, 0.80 g/s
+    (lag,) = sets["fit calibration_fit_1368_airlag.json"]["rows"]
+    assert lag["s"][3] < 0.01 < 0.3 < lag["s"][0]
+    # the committed file's summary row (docs/plugs.md)
+    lf.main(["--table", str(RESULTS / "lambda_ordering.json")])
+    out = capsys.readouterr().out
+    assert "| all | 2839 | 1996 | -0.95 to +2.46 | 148 | 75 | 17 | -1.80 to +2.80 | -1.59 to +0.64 | -0.14 to -0.08 | 0 |" in out
+
+
 @slow
 def test_lambda_flatness_optimise_from_one_start_lowers_its_objective():
     import lambda_flatness as lf
