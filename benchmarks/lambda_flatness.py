@@ -18,7 +18,7 @@ depend on eta's scale), Nelder-Mead over (log n, log Pi_0, log Gamma, c_0) from 
 
 Part 4 (``--ordering``): the local slopes of the fastest linear lambda against W at the two sizes,
 S159 = ln(lambda(159, 0.80)/lambda(159, 0.60))/ln(0.80/0.60) and S256 = ln(lambda(256, 0.67)/
-lambda(256, 0.52))/ln(0.67/0.52) (Table 1: +2.71 and -3.73), over part 2's grid for each law, the
+lambda(256, 0.52))/ln(0.67/0.52) (Table 1: +2.71 and -3.74), over part 2's grid for each law, the
 regime map's grid (cases/calibration/regime_table1.toml: n, Pi_0, eta, grain stress on/off, c_0),
 the calibrated constants (benchmarks/results/calibration_fit_*.json, each with its calibration
 file's base case and fixed options, physics.air_lag included) and part 3's optimised constants.
@@ -266,6 +266,8 @@ def ordering_summary(rows: list[dict]) -> dict:
             "diff_range": rng(diff), "ordered": len(ordered),
             "ordered_celerity_ok": sum(all(c >= 0 for c in r["celerity_over_v0_table1"]) for r in ordered),
             "data_signs": sum(r["S159"] > 0 > r["S256"] for r in ok),
+            "data_signs_celerity_ok": sum(r["S159"] > 0 > r["S256"] and all(c >= 0 for c in r["celerity_over_v0_table1"])
+                                          for r in ordered),
             "estimate_diff_range": rng(est), "estimate_ordered": sum(x > 0 for x in est),
             "s_range": [rng([r["s"][i] for r in ok]) for i in range(len(ORDER))]}
 
@@ -334,20 +336,28 @@ def ordering(**kwargs) -> dict:
 
 def ordering_table(res: dict) -> str:
     f = "{:+.2f} to {:+.2f}".format
-    lines = ["| constants | points | growing at the four | S159 − S256 (Table 1: +6.44) | S159 > S256 | of which growing, celerity ≥ 0 "
-             "at all 7 | S159 > 0 > S256 | S159 | S256 | estimate: S159 − S256 | estimate: S159 > S256 |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    m = res["measured_slopes"]
+    lines = [f"| constants | points | growing at the four | S159 − S256 (Table 1: {m['S159'] - m['S256']:+.2f}) | S159 > S256 | "
+             f"of which growing, celerity ≥ 0 at all 7 | S159 > 0 > S256 | of which growing, celerity ≥ 0 at all 7 | "
+             f"S159 (Table 1: {m['S159']:+.2f}) | "
+             f"S256 (Table 1: {m['S256']:+.2f}) | estimate: S159 − S256 | estimate: S159 > S256 |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in [*res["sets"], {"name": "all", **res["total"]}]:
         lines.append(f"| {s['name']} | {s['points']} | {s['growing']} | {f(*s['diff_range'])} | {s['ordered']} | "
-                     f"{s['ordered_celerity_ok']} | {s['data_signs']} | "
+                     f"{s['ordered_celerity_ok']} | {s['data_signs']} | {s['data_signs_celerity_ok']} | "
                      f"{f(*s['S159_range'])} | {f(*s['S256_range'])} | {f(*s['estimate_diff_range'])} | {s['estimate_ordered']} |")
-    lines += ["", "| constants | point (S159 > S256) | S159 | S256 | celerity/v_0 ≥ 0 at all 7 | λ/D at the 7 Table 1 conditions "
+    lines += ["", "| constants | point (S159 > S256: the largest S159 − S256, of S159 > 0 > S256, and of those growing "
+              "with celerity ≥ 0 at all 7) | S159 | S256 | celerity/v_0 ≥ 0 at all 7 | λ/D at the 7 Table 1 conditions "
               "(256 µm: 0.39, 0.52, 0.55, 0.67; 159 µm: 0.60, 0.74, 0.80 g/s; measured 8.3, 8.0, 4.5, 3.1, 4.45, 6.5, 9.7) |",
               "|---|---|---|---|---|---|"]
     for s in res["sets"]:
         ordered = sorted((r for r in s["rows"] if "lambda_over_D_table1" in r), key=lambda r: r["S256"] - r["S159"])
         signs = [r for r in ordered if r["S159"] > 0 > r["S256"]]
-        picks = ordered[:1] + [r for r in signs[:1] if r is not ordered[0]]
+        admissible = [r for r in signs if all(c >= 0 for c in r["celerity_over_v0_table1"])]
+        picks = []
+        for r in ordered[:1] + signs[:1] + admissible[:1]:  # the largest S159 - S256; of Table 1's signs; and downwards
+            if all(r is not q for q in picks):
+                picks.append(r)
         for r in picks:
             x = ", ".join(f"{k.split('.')[-1]}={v:.3g}" if isinstance(v, float) else f"{k.split('.')[-1]}={v}"
                           for k, v in zip(s["keys"], r["x"]) if v is not None)

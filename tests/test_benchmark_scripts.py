@@ -240,6 +240,8 @@ def test_lambda_flatness_ordering_slopes_counts_and_the_viscous_estimate(capsys)
         assert s["points"] == len(s["rows"]) and s["growing"] == len(ok)
         assert s["ordered"] == sum(r["S159"] > r["S256"] for r in ok)
         assert s["data_signs"] == sum(r["S159"] > 0 > r["S256"] for r in ok)
+        assert s["data_signs_celerity_ok"] == sum(r["S159"] > 0 > r["S256"] and all(c >= 0 for c in r["celerity_over_v0_table1"])
+                                                  for r in ok)
         if ok:
             assert s["diff_range"] == [min(r["S159"] - r["S256"] for r in ok), max(r["S159"] - r["S256"] for r in ok)]
     assert res["total"]["points"] == len(rows) == 6 + 2 + 1
@@ -264,7 +266,7 @@ def test_lambda_flatness_ordering_slopes_counts_and_the_viscous_estimate(capsys)
     # the committed file's summary row (docs/plugs.md)
     lf.main(["--table", str(RESULTS / "lambda_ordering.json")])
     out = capsys.readouterr().out
-    assert "| all | 2839 | 1996 | -0.95 to +2.46 | 148 | 75 | 17 | -1.80 to +2.80 | -1.59 to +0.64 | -0.14 to -0.08 | 0 |" in out
+    assert "| all | 2839 | 1996 | -0.95 to +2.46 | 148 | 75 | 17 | 6 | -1.80 to +2.80 | -1.59 to +0.64 | -0.14 to -0.08 | 0 |" in out
 
 
 @slow
