@@ -547,8 +547,9 @@ def test_open_tube_selection_measures_and_predicts(tmp_path, granpde_inproc, cap
     import open_tube_selection as ots
 
     nc = tmp_path / "open.nc"
+    # scipy-bdf, not the case's rodas4: the open tube's compiled Rosenbrock try is in no other default test
     r = granpde_inproc("run", CASES / "open_tube.toml", "-o", nc, "-q", "--set", "domain.points=100",
-                       "--set", "output.t_end=0.2", "--set", "output.interval=0.005")
+                       "--set", "output.t_end=0.2", "--set", "output.interval=0.005", "--set", "solver.name=scipy-bdf")
     assert r.returncode == 0, r.stderr
     assert ots.main([str(nc), "--case", str(CASES / "open_tube.toml"), "--window", "0.3:0.7", "--last", "0.5",
                      "--pair", "0.3:0.7", "--json"]) == 0

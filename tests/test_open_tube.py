@@ -234,7 +234,11 @@ def _budget(ds, case):
 
 
 # rk4 needs ~10^5 explicit steps here (~100 s of CPU): slow set
-@pytest.mark.parametrize("solver", ["rodas4", pytest.param("rk4", marks=pytest.mark.slow)])
+# linear invariants hold for every solver: the default set takes scipy-bdf (the open tube's rhs and Jacobian,
+# compiled by the tests above); rodas4's compiled try for the open tube (~35-50 s of a cold suite) is compiled by
+# no other default test, so it runs in the slow set with rk4
+@pytest.mark.parametrize("solver", ["scipy-bdf", pytest.param("rodas4", marks=pytest.mark.slow),
+                                    pytest.param("rk4", marks=pytest.mark.slow)])
 def test_mass_is_conserved_with_the_boundary_fluxes(solver):
     from granpde.run import simulate
 
@@ -247,7 +251,7 @@ def test_mass_is_conserved_with_the_boundary_fluxes(solver):
     assert ds.grain_in[-1] > 0.9 * case.physics.compactness * case.v0 * 0.2  # a real throughput
     assert grain < 1e-13
     # air: a linear invariant of the air mass, which the state holds through p (nonlinear): the time error
-    assert air < (1e-8 if solver == "rodas4" else 1e-10)
+    assert air < {"rodas4": 1e-8, "scipy-bdf": 1e-10, "rk4": 1e-10}[solver]  # 5.7e-12, 1.5e-11 (session 13)
 
 
 # ------------------------------------------------------------ steady state
