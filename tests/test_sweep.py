@@ -325,6 +325,11 @@ def test_dominant_mode_diagnostics_are_exact_on_a_growing_train():
     assert math.isnan(out["dominant_mode_linear_growth_rate"])  # the synthetic file holds no case
 
 
+def rec_value(spec, rid):
+    """The mass flow rate of the sweep point with run id ``rid``."""
+    return next(p.case.physics.mass_flow_rate for p in spec.points() if p.run_id == rid)
+
+
 def test_keep_runs_writes_each_run_file(tmp_path, thread_client):
     from granpde.io import open_run
 
@@ -335,6 +340,11 @@ def test_keep_runs_writes_each_run_file(tmp_path, thread_client):
         rec = json.loads((tmp_path / "runs" / f"{rid}.json").read_text())
         assert run.attrs["status"] == "complete" and rec["status"] == "complete"
         assert float(run["time"][-1]) == pytest.approx(0.004)
+        # the run file's provenance names the overrides it was run with: [set] and the point's axis value
+        # (the workers rebuilt the case from its values, which left the attribute empty)
+        over = dict(item.split("=", 1) for item in run.attrs["overrides"].split("; "))
+        assert over["domain.points"] == "32" and over["output.t_end"] == "0.004"
+        assert float(over["physics.mass_flow_rate"]) == rec_value(spec, rid)
 
 
 @pytest.mark.slow

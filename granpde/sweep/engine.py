@@ -58,7 +58,15 @@ def _now() -> str:
 def _case(payload):
     from ..case import Case
 
-    return Case(payload["values"], text=payload["text"], name=payload["name"])
+    case = Case(payload["values"], text=payload["text"], name=payload["name"])
+    # the overrides it was made with ([set], the point's values): the run file's ``overrides`` attribute
+    case.overrides = dict(payload.get("overrides") or {})
+    return case
+
+
+def _payload(case) -> dict:
+    """What a task needs to rebuild ``case`` in a worker (:func:`_case`)."""
+    return {"values": case.as_dict(), "text": case.text, "name": case.name, "overrides": dict(case.overrides)}
 
 
 def _prime(case) -> None:
@@ -418,7 +426,7 @@ def run_sweep(spec: SweepSpec, out_dir, *, client=None, scheduler: str | None = 
             for case in todo.values():
                 key = _structure(case)
                 if key not in warm:
-                    payload = {"values": case.as_dict(), "text": case.text, "name": case.name}
+                    payload = _payload(case)
                     warm[key] = client.submit(warm_task, payload, key=f"granpde-warm-{len(warm)}-{time.time_ns()}",
                                               pure=False)
             if progress:
@@ -428,8 +436,7 @@ def run_sweep(spec: SweepSpec, out_dir, *, client=None, scheduler: str | None = 
             wait(list(warm.values()))
             # then every worker loads them (in parallel, from the cache) before the
             # runs start, so that no run waits on a cold worker
-            payloads = {key: {"values": c.as_dict(), "text": c.text, "name": c.name}
-                        for key, c in ((_structure(c), c) for c in todo.values())}
+            payloads = {key: _payload(c) for key, c in ((_structure(c), c) for c in todo.values())}
             load = [client.submit(warm_task, payload, key=f"granpde-load-{i}-{j}-{time.time_ns()}", pure=False,
                                   workers=[address], allow_other_workers=False)
                     for i, address in enumerate(client.nthreads()) for j, payload in enumerate(payloads.values())]
@@ -437,7 +444,7 @@ def run_sweep(spec: SweepSpec, out_dir, *, client=None, scheduler: str | None = 
             result.warmup = [f.result() for f in warm.values() if f.status == "finished"]
             result.loads = [f.result() for f in load if f.status == "finished"]
             for rid, case in todo.items():
-                payload = {"values": case.as_dict(), "text": case.text, "name": case.name, "run_id": rid,
+                payload = {**_payload(case), "run_id": rid,
                            "run_file": str((out_dir / "runs" / f"{rid}.nc").resolve()) if spec.keep_runs else None,
                            "last": spec.last, "kD": np.asarray(spec.kD).tolist(), "discrete": spec.discrete,
                            "linear_prediction": spec.linear_prediction}
