@@ -50,6 +50,8 @@ __all__ = [
     "granpde_version",
     "key_coordinate",
     "open_run",
+    "overrides_text",
+    "parse_overrides_text",
     "table_variables",
     "time_units",
     "variable_attrs",
@@ -176,6 +178,21 @@ def versions() -> dict[str, str]:
     }
 
 
+def overrides_text(overrides: dict) -> str:
+    """The ``overrides`` attribute: ``key=JSON value`` per override, joined by ``"; "``."""
+    return "; ".join(f"{k}={json.dumps(v)}" for k, v in overrides.items())
+
+
+def parse_overrides_text(text: str) -> dict[str, str]:
+    """The ``overrides`` attribute back as ``{key: JSON text of the value}``, in order (:func:`overrides_text`)."""
+    out = {}
+    for item in text.split("; ") if text else []:
+        key, sep, value = item.partition("=")
+        if sep:
+            out[key] = value
+    return out
+
+
 def file_attributes(case, kind: str, now: datetime.datetime | None = None, **extra) -> dict:
     """The global attributes every file granpde writes carries.
 
@@ -218,7 +235,7 @@ def file_attributes(case, kind: str, now: datetime.datetime | None = None, **ext
         "case_text": case.text or "",
         # every key as validated (overrides applied): what --resume rebuilds the case from
         "case_json": json.dumps(case.as_dict()),
-        "overrides": "; ".join(f"{k}={json.dumps(v)}" for k, v in overrides.items()),
+        "overrides": overrides_text(overrides),
         "closure_model": case.closure.model,
         "wall_stress_sign": case.closure.wall_stress_sign,
         "coefficients": case.closure.coefficients,

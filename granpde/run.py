@@ -45,9 +45,9 @@ from pde.trackers.base import TrackerBase
 from pde.trackers.interrupts import FixedInterrupts
 
 from ._version import command_line
-from .case import Case
+from .case import Case, text_with_overrides
 from .closures import K_FORCE
-from .io import NetCDFWriter, dataset_from_arrays, global_attributes, utc_stamp
+from .io import NetCDFWriter, dataset_from_arrays, global_attributes, parse_overrides_text, utc_stamp
 from .model import GranularFlowPDE
 from .parameters import CaseError, coerce
 from .solvers import SOLVERS, NonPhysicalState, control, make_solver, next_step, resume_step
@@ -724,11 +724,11 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
         ``RUN.nc`` (finds ``RUN.nc.part``) or ``RUN.nc.part``.
     t_end : float, optional
         A new ``output.t_end`` beyond the stored one: continue a finished or
-        stopped run further (recorded in ``history`` and ``case_json``).
+        stopped run further (recorded in ``history``, ``case_json``, ``case_text`` and ``overrides``).
     stall : dict, optional
         New values of the stall guard, ``{"stall_rate": R, "stall_window": S}``
         (either): a run the guard stopped goes on under another guard or
-        none (``stall_rate`` 0); recorded in ``history`` and ``case_json``.
+        none (``stall_rate`` 0); recorded in ``history``, ``case_json``, ``case_text`` and ``overrides``.
 
     Returns
     -------
@@ -742,6 +742,7 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
             values = json.loads(nc.getncattr("case_json"))
             text = nc.getncattr("case_text")
             name = nc.getncattr("case_name")
+            applied = nc.getncattr("overrides") if "overrides" in nc.ncattrs() else ""
             fields = [f for f in ("p", "v", "c") if f in nc.variables]
             n = len(nc.dimensions["time"])
             if n == 0:
@@ -762,15 +763,18 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
     if not np.all(np.isfinite(u_last)):
         raise CaseError(f"{source}: its last stored state is not finite; nothing to resume from")
     history = f"{utc_stamp()} {command_line()} (resumed at t = {t_last!r} s"
+    changed: dict = {}  # the keys this resume changes, as overrides of the case as run so far
     if t_end is not None:
         if not t_end > t_last:
             raise CaseError(f"output.t_end: must exceed the last stored time {t_last:.6g} s to continue, got {t_end}")
         values = {**values, "output": {**values.get("output", {}), "t_end": float(t_end)}}
         history += f", continued to t_end = {float(t_end)!r} s"
+        changed["output.t_end"] = float(t_end)
     if stall:
         stall = {key: coerce("solver", key, value) for key, value in stall.items()}  # checked and typed, naming the key
         values = {**values, "solver": {**values.get("solver", {}), **stall}}
         history += ", " + ", ".join(f"solver.{k} = {v!r}" for k, v in stall.items())
+        changed.update({f"solver.{k}": v for k, v in stall.items()})
     history += ")"
     if t_end is None and status == "complete":
         raise CaseError(f"{source}: run is already complete (status = complete); "
@@ -782,7 +786,13 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
         case = Case({**values, "solver": {**values.get("solver", {}), "dt": dt_stored}}, text=text, name=name)
     if not fields:
         raise CaseError(f"{source}: holds no state variables (p, v, c) to resume from")
-    attrs = {"case_json": json.dumps(case.as_dict())} if t_end is not None or stall else None
+    attrs = None
+    if changed:
+        # the file's provenance says what the run now is: the case text with the new values written in
+        # (text_with_overrides, as for --set) and the overrides list with them, beside case_json
+        listed = {**parse_overrides_text(applied), **{k: json.dumps(v) for k, v in changed.items()}}
+        attrs = {"case_json": json.dumps(case.as_dict()), "case_text": text_with_overrides(text, changed),
+                 "overrides": "; ".join(f"{k}={v}" for k, v in listed.items())}
     return simulate(case, output=final, progress=progress, initial=u_last, t_start=t_last, force=force,
                     dataset=dataset, _resume={"path": source, "history": history, "attrs": attrs, "step": step,
                                               "t_first": t_first})

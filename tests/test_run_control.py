@@ -1,6 +1,7 @@
 """Run control: signals during compiled loops, resume safety, pre-flight refusals, progress."""
 
 import io
+import json
 import os
 import pty
 import select
@@ -336,6 +337,26 @@ def test_interrupted_run_resumes_to_the_final_name(tmp_path):
     assert out.exists() and not (tmp_path / "run.nc.part").exists()
     with netCDF4.Dataset(out) as nc:
         np.testing.assert_array_equal(nc["p"][:], reference.p.values)
+
+
+def test_a_continued_run_says_so_in_its_case_text_and_overrides(tmp_path):
+    """--resume with a new t_end or stall guard: the file's case_text and overrides are the case now run
+    (they kept the first run's t_end while case_json and the times went further)."""
+    import tomllib
+
+    out = tmp_path / "c.nc"
+    simulate(load_case(CASES / "default.toml", {**SMALL, "output.t_end": 0.01}), output=out)
+    resume(out, t_end=0.014)
+    resume(out, t_end=0.02, stall={"stall_rate": 1e-9})
+    with netCDF4.Dataset(out) as nc:
+        assert float(nc["time"][-1]) == pytest.approx(0.02)
+        text, listed = tomllib.loads(nc.case_text), nc.overrides
+        assert text["output"]["t_end"] == 0.02 and text["solver"]["stall_rate"] == 1e-9
+        assert text["domain"]["points"] == 64  # the first run's own overrides stay
+        items = dict(item.split("=", 1) for item in listed.split("; "))
+        assert items["output.t_end"] == "0.02" and items["solver.stall_rate"] == "1e-09"
+        assert items["domain.points"] == "64" and items["output.interval"] == "0.002"
+        assert json.loads(nc.case_json)["output"]["t_end"] == 0.02
 
 
 @pytest.mark.slow
