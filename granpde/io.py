@@ -44,6 +44,7 @@ __all__ = [
     "FILE_KINDS",
     "VARIABLES",
     "NetCDFWriter",
+    "check_axis_order",
     "command_line",
     "file_attributes",
     "global_attributes",
@@ -298,6 +299,22 @@ def key_coordinate(key: str, values) -> tuple[np.ndarray, dict]:
         arr = arr.astype(object)
     units = (par.unit or "1") if par.kind in ("float", "int") else "1"
     return arr, {"units": units, "long_name": par.description, "granpde_key": key}
+
+
+def check_axis_order(where: str, values, hint: str = "") -> None:
+    """Refuse (:class:`granpde.parameters.CaseError` naming ``where``) the values of an axis that will be
+    a coordinate variable (a sweep's or regime map's axis: :func:`key_coordinate`) unless they are strictly
+    increasing or strictly decreasing, as CF (section 5) asks of a coordinate variable; strings are stored
+    as an index, so any order of them is kept.  ``hint``: appended to the message."""
+    from .parameters import CaseError
+
+    values = list(values)
+    if len(values) < 2 or any(isinstance(v, str) for v in values):
+        return
+    d = np.diff(np.asarray(values, dtype=float))
+    if not ((d > 0).all() or (d < 0).all()):
+        raise CaseError(f"{where}: values must be strictly increasing or decreasing (the axis is a coordinate of "
+                        f"the file, which CF requires to be monotonic), got {values!r}{hint}")
 
 
 def write_dataset(ds, path) -> Path:

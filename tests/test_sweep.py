@@ -63,6 +63,12 @@ def spec_of(extra: str, base: str = SMALL):
         ("![set]\n'physics.compactness' = 2.0\n[axes]\n'physics.gravity' = [9.8]", "set.physics.compactness: must lie in (0, 1)"),
         ("!base = 'no/such/case.toml'\n[axes]\n'physics.gravity' = [9.8]", "base: no case file 'no/such/case.toml'"),
         ("", "axes: no axis and no zip group"),
+        # an axis is the file's coordinate variable, which CF requires to be monotonic (cfchecks: "co-ordinate
+        # variable not monotonic"); a repeated value also makes two points one run
+        ("[axes]\n'physics.gravity' = [9.8, 1.0, 5.0]", "axes.physics.gravity: values must be strictly increasing or decreasing"),
+        ("[axes]\n'physics.gravity' = [9.8, 9.8]", "axes.physics.gravity: values must be strictly increasing"),
+        ("[axes]\n'physics.gravity' = { start = 1.0, stop = 1.0, num = 3 }", "axes.physics.gravity: values must be strictly"),
+        ("[axes]\n'terms.compression' = [true, true]", "axes.terms.compression: values must be strictly"),
     ],
 )
 def test_bad_sweep_file_names_the_key(extra, key):
@@ -72,6 +78,24 @@ def test_bad_sweep_file_names_the_key(extra, key):
     with pytest.raises(CaseError) as err:
         spec_of(text, base=base)
     assert key in str(err.value)
+
+
+def test_axis_orders_that_make_a_coordinate_are_accepted():
+    """Decreasing axes, strings in any order (stored as an index) and zip groups in any order (indexed 0..n-1)."""
+    spec = spec_of("[axes]\n'physics.gravity' = [9.8, 5.0]\n'solver.name' = ['rk4', 'euler']\n"
+                   "[zip.run]\n'physics.mass_flow_rate' = [5e-3, 3e-3, 5e-3]\n")
+    assert spec.shape == (2, 2, 3)
+
+
+def test_regime_map_axes_must_be_monotonic(tmp_path):
+    from granpde.analysis.regime import load_axes
+
+    path = tmp_path / "axes.toml"
+    path.write_text("[axes]\n'physics.mass_flow_rate' = [3e-3, 1e-3, 2e-3]\n")
+    with pytest.raises(CaseError, match=r"axes.physics.mass_flow_rate: values must be strictly increasing"):
+        load_axes(path)
+    path.write_text("[axes]\n'physics.mass_flow_rate' = [3e-3, 2e-3]\n")
+    assert load_axes(path) == {"physics.mass_flow_rate": [3e-3, 2e-3]}
 
 
 def test_bad_sweep_file_on_the_command_line(tmp_path, capsys):

@@ -297,6 +297,7 @@ def load_axes(path) -> dict:
     import tomllib
     from pathlib import Path
 
+    from ..io import check_axis_order
     from ..parameters import CaseError, coerce, split_key
 
     try:
@@ -324,6 +325,7 @@ def load_axes(path) -> dict:
         else:
             raise CaseError(f"axes.{dotted}: expected a non-empty list or {{min, max, points[, scale]}}")
         axes[dotted] = [coerce(section, key, v) for v in values]
+        check_axis_order(f"axes.{dotted}", axes[dotted])
     if not axes:
         raise CaseError(f"axes: {path} names no axis")
     return axes

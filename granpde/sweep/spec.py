@@ -294,8 +294,13 @@ def parse_sweep(text: str, path: Path | None = None, base_dir_path: Path | None 
     raw_axes = data.get("axes", {})
     if not isinstance(raw_axes, dict):
         raise CaseError(f"axes: expected a table [axes], got {raw_axes!r}")
+    from ..io import check_axis_order
+
     for key, value in _flatten("axes", raw_axes, _is_range).items():
-        dims.append(Dimension(_dim_name(key), {key: _values(f"axes.{key}", value)}))
+        values = _values(f"axes.{key}", value)
+        # an axis is its dimension's coordinate; a zip group is indexed 0..n-1, its values in any order
+        check_axis_order(f"axes.{key}", values, hint="; in another order, or repeated, as a zip group [zip.NAME]")
+        dims.append(Dimension(_dim_name(key), {key: values}))
     raw_zip = data.get("zip", {})
     if not isinstance(raw_zip, dict):
         raise CaseError(f"zip: expected tables [zip.NAME], got {raw_zip!r}")
