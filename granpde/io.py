@@ -463,9 +463,20 @@ class NetCDFWriter:
 
     @staticmethod
     def check_target(path, overwrite: bool = False) -> None:
-        """Refuse (:class:`FileExistsError`) to write over a run, finished or not, unless ``overwrite``."""
+        """Refuse (:class:`FileExistsError`) to write over a run, finished or not, unless ``overwrite``;
+        refuse (:class:`granpde.parameters.CaseError`) a name that is a directory, or in a place that is not
+        a writable directory (checked on the nearest existing folder, without creating one)."""
+        from .parameters import CaseError
+
         path = Path(path)
         part = path.with_name(path.name + ".part")
+        if path.is_dir() or part.is_dir():
+            raise CaseError(f"{path if path.is_dir() else part}: is a directory; name the run file (-o DIR/NAME.nc)")
+        folder = path.absolute().parent
+        while not folder.exists() and folder != folder.parent:
+            folder = folder.parent
+        if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+            raise CaseError(f"{path}: cannot write the run file there ({folder} is not a writable directory)")
         if overwrite:
             return
         if path.exists():

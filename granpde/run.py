@@ -613,13 +613,18 @@ def _prepare(case, initial, t_start, force, report, resumed: dict | None = None)
 def _open_writer(run: _Prepared, output, overwrite: bool, resume_from: dict | None):
     """The run's netCDF writer (None without output): new, or the resumed file reopened for append."""
     step = SOLVERS[run.case.solver.name].carries_step
-    if resume_from is not None:
-        return NetCDFWriter.reopen(resume_from["path"], output, history=resume_from.get("history"),
-                                   attrs=resume_from.get("attrs"), step=step)
-    if output is None:
-        return None
-    return NetCDFWriter(output, run.model.z, run.model.fields, run.attrs, run.case.P0, overwrite=overwrite,
-                        boundary=run.model.boundary == "open", step=step)
+    try:
+        if resume_from is not None:
+            return NetCDFWriter.reopen(resume_from["path"], output, history=resume_from.get("history"),
+                                       attrs=resume_from.get("attrs"), step=step)
+        if output is None:
+            return None
+        return NetCDFWriter(output, run.model.z, run.model.fields, run.attrs, run.case.P0, overwrite=overwrite,
+                            boundary=run.model.boundary == "open", step=step)
+    except FileExistsError:
+        raise
+    except OSError as err:  # a place check_target could not see through (a read-only or special file system)
+        raise CaseError(f"{output}: cannot write the run file ({err.strerror or err})") from None
 
 
 def _drive(run: _Prepared, ctl, writer, report, first_output: bool = True, dataset: bool = True,

@@ -359,6 +359,27 @@ def test_a_continued_run_says_so_in_its_case_text_and_overrides(tmp_path):
         assert json.loads(nc.case_json)["output"]["t_end"] == 0.02
 
 
+def test_an_output_that_cannot_be_a_run_file_is_refused_by_name(tmp_path, monkeypatch):
+    """-o naming a directory, or a place under a file: refused before any work (CaseError, exit 2), nothing
+    removed; a write the file system refuses later (a read-only mount) too, instead of a traceback."""
+    case = load_case(CASES / "default.toml", {**SMALL, "output.t_end": 0.004})
+    (tmp_path / "d.nc").mkdir()
+    with pytest.raises(CaseError, match=r"d.nc: is a directory"):
+        simulate(case, output=tmp_path / "d.nc", overwrite=True)  # it was unlinked: IsADirectoryError
+    assert (tmp_path / "d.nc").is_dir()
+    (tmp_path / "plain").write_text("")
+    with pytest.raises(CaseError, match=r"x.nc: cannot write the run file there \(.*plain is not a writable directory"):
+        simulate(case, output=tmp_path / "plain" / "x.nc")
+    import granpde.io
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(granpde.io.netCDF4, "Dataset", refuse)
+    with pytest.raises(CaseError, match=r"y.nc: cannot write the run file \(Permission denied\)"):
+        simulate(case, output=tmp_path / "y.nc")
+
+
 @pytest.mark.slow
 def test_a_new_run_does_not_clobber_an_unfinished_one(tmp_path, granpde_cli):
     out, _ = _interrupted_run(tmp_path, frames=2)
