@@ -240,7 +240,7 @@ PARAMETERS: dict[str, dict[str, Param]] = {
     "solver": {
         "name": Param("rk4", "", "solver, from the registry granpde.solvers.SOLVERS (granpde info --solvers)", _C, SOLVER_NAMES),
         "dt": Param(None, "s", "time step (fixed-step solvers) or initial step (adaptive)", check=_positive),
-        "dt_safety": Param(0.5, "1", "fraction of the explicit stability limit used when dt is not given", check=_positive),
+        "dt_safety": Param(0.5, "1", "fraction of the explicit stability limit used when dt is not given (at most 1 for the explicit fixed-step solvers)", check=_positive),
         "rtol": Param(1e-6, "1", "relative tolerance of adaptive solvers", check=_positive),
         "atol": Param(1e-9, "1", "absolute tolerance of adaptive solvers (state units: p, m/s, 1)", check=_positive),
         "max_steps": Param(1e8, "1", "pre-flight: refuse a fixed-step run needing more steps (granpde run --force runs it)", check=_positive),

@@ -133,6 +133,12 @@ def resolve_dt(model, case, spec, state: np.ndarray | None = None) -> float | No
             f"choose rk4, etdrk4 or an implicit solver"
         )
     if dt is None:
+        if case.solver.dt_safety > 1:
+            # as a solver.dt above the limit, below: the step would be unstable
+            raise SolverError(
+                f"solver.dt_safety: {case.solver.dt_safety:g} times the stability limit {limit:.3g} s of "
+                f"{case.solver.name!r} is an unstable step (at most 1); lower it or choose an implicit or exponential solver"
+            )
         return case.solver.dt_safety * limit
     if dt > limit:
         lim = simple_limits(case)
