@@ -592,6 +592,13 @@ def _prepare(case, initial, t_start, force, report, resumed: dict | None = None)
         report.note("compiling kernels (first run only)")
     model = GranularFlowPDE(case)
     data = model.initial_data() if initial is None else np.asarray(initial, dtype=float)
+    if initial is None:
+        # the case's own initial state: a perturbation too large for it (P <= 0, c outside [0, c_max)) is an
+        # impossible value of [initial], refused before the file, not a run stopped at t = 0 with no state
+        problem = check_state(model, data, t_start)
+        if problem is not None:
+            raise CaseError(f"initial.modes, initial.noise_amplitude: the initial state is not physical: {problem} "
+                            "(amplitudes are relative: p to P_0, v to v_0, c to c_0)")
     if data.shape[1] == model.n_cells < model.n_state:
         # cells only: nothing has crossed the ends yet, the inlet clock starts now
         zero = dict.fromkeys(("air_in", "air_out", "grain_in", "grain_out"), 0.0)

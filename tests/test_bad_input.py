@@ -382,8 +382,11 @@ SUBPROCESS_EXAMPLES = [
     ("[solver]\nname = 'rk4'\ndt = 1.0\n[domain]\npoints = 32\n", "solver.dt: 1 s exceeds the stability limit"),
     ("[output]\nt_end = 0.1\ninterval = 1.0\n", "output.interval: must not exceed"),
     ("[physics\ncompactness = 0.5\n", "not valid TOML"),
-    # a default step beyond the stability limit (it ran, and blew up: exit 1): refused naming the key
+    # a default step beyond the stability limit (it ran, and blew up: exit 1), and an initial perturbation the
+    # state cannot hold (a file with no state, exit 1): impossible values, refused naming the key
     ("[solver]\nname = 'rk4'\ndt_safety = 1.5\n[domain]\npoints = 32\n", "solver.dt_safety: 1.5 times the stability limit"),
+    ("[domain]\npoints = 32\n[initial]\nmodes = [{field = 'p', n = 1, amplitude = 2.0}]\n",
+     "initial.modes, initial.noise_amplitude: the initial state is not physical: pressure P = "),
 ]
 
 
