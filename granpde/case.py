@@ -188,10 +188,25 @@ class Case:
                     f"(the grid's shortest wave), got {mode['n']}"
                 )
         self._check_boundary()
+        self._check_scales()
         if self.output.interval > self.output.t_end:
             raise CaseError(
                 f"output.interval: must not exceed output.t_end = {self.output.t_end}, got {self.output.interval}"
             )
+
+    def _check_scales(self):
+        """The derived scales (:data:`SCALES`) within :data:`SCALE_RANGE`: each key may be valid on its own and
+        their combination still overflow or underflow the kernels' float64 arithmetic (d = 1e-170 m gives
+        B_1 = 0, a ZeroDivisionError; rho_s = 1e-300 an infinite v_0)."""
+        low, high = SCALE_RANGE
+        for attr, (formula, keys) in SCALES.items():
+            try:
+                value = float(getattr(self, attr))
+            except (ZeroDivisionError, OverflowError):
+                value = math.nan
+            if not low <= abs(value) <= high:  # (nan fails too)
+                raise CaseError(f"{', '.join(keys)}: {formula} = {value:.3g} is outside {low:g} to {high:g} (SI units), "
+                                "beyond what the model's float64 arithmetic holds; check these values")
 
     def _check_boundary(self):
         """The open tube's keys: only with domain.boundary = open, and only where they apply."""
@@ -488,6 +503,22 @@ def text_with_overrides(text: str, overrides: dict) -> str:
         lines += ["", "# overrides applied by granpde:"]
         lines += [f"#   {k} = {'(default)' if v is None else _toml_value(v)}" for k, v in overrides.items()]
     return "\n".join(lines) + "\n"
+
+#: derived scales checked by :meth:`Case._check_scales`: attribute -> (formula, the keys it is made of)
+SCALES = {
+    "v0": ("v_0 = 4W/(c rho_s pi D^2)", ("physics.mass_flow_rate", "physics.compactness", "physics.grain_density",
+                                         "physics.tube_diameter")),
+    "B1": ("B_1 = gamma P_0 (1-c)^2 d^2/(180 mu_a c^2)", ("physics.grain_diameter", "physics.compactness", "physics.p_atm",
+                                                        "physics.gamma", "physics.air_viscosity")),
+    "c_s": ("c_s = (gamma P_0/((1-c) rho_s c))^(1/2)", ("physics.p_atm", "physics.gamma", "physics.grain_density",
+                                                       "physics.compactness")),
+    "darcy_drag": ("Lambda = mu_a/(rho_s c K(c))", ("physics.air_viscosity", "physics.grain_density", "physics.compactness",
+                                                    "physics.grain_diameter")),
+    "dz": ("dz = L/N", ("domain.length", "domain.length_over_D", "domain.points")),
+}
+#: the range (absolute values, SI units) of :data:`SCALES`: a few of them multiplied stay inside float64
+#: (1e-308 to 1e308); every physical scene is many decades inside it
+SCALE_RANGE = (1e-100, 1e100)
 
 #: largest grain-to-tube diameter ratio accepted (the shipped cases/table1 reach d/D = 0.085)
 MAX_GRAIN_TO_TUBE = 0.1

@@ -207,6 +207,22 @@ def test_other_ranges(data):
     assert_names(message, f"{section}.{key}", reason)
 
 
+@pytest.mark.parametrize("section, key, value, scale", [
+    ("physics", "grain_diameter", 1e-170, "B_1 = "),      # B_1 = 0: ZeroDivisionError in the step limits
+    ("physics", "compactness", 1e-300, "v_0 = "),         # c^2 = 0: ZeroDivisionError in B_1
+    ("physics", "grain_density", 1e-300, "v_0 = "),       # v_0 = inf: LinAlgError in the eigenvalues
+    ("physics", "mass_flow_rate", 1e300, "v_0 = "),
+    ("physics", "p_atm", 1e-300, "B_1 = "),               # ran, on c_s = 1e-150 m/s
+    ("domain", "length_over_D", 1e-300, "dz = L/N = "),   # ZeroDivisionError in the model
+])
+def test_derived_scales_beyond_float64_name_their_keys(section, key, value, scale):
+    """Each value valid on its own, their combination out of float64's reach: one line naming the keys the
+    scale is made of (it was a traceback, or a run on an underflowed scale)."""
+    message = case_error(to_toml(with_value(section, key, value)))
+    names = message.split(": ", 1)[0].split(", ")
+    assert f"{section}.{key}" in names and scale in message, message
+
+
 IDENT = st.from_regex(r"[a-z][a-z0-9_]{0,15}", fullmatch=True)
 
 
@@ -385,6 +401,7 @@ SUBPROCESS_EXAMPLES = [
     # a default step beyond the stability limit (it ran, and blew up: exit 1), and an initial perturbation the
     # state cannot hold (a file with no state, exit 1): impossible values, refused naming the key
     ("[solver]\nname = 'rk4'\ndt_safety = 1.5\n[domain]\npoints = 32\n", "solver.dt_safety: 1.5 times the stability limit"),
+    ("[physics]\ngrain_diameter = 1e-170\n", "physics.grain_diameter, physics.compactness, "),
     ("[domain]\npoints = 32\n[initial]\nmodes = [{field = 'p', n = 1, amplitude = 2.0}]\n",
      "initial.modes, initial.noise_amplitude: the initial state is not physical: pressure P = "),
 ]
