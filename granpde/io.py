@@ -44,6 +44,7 @@ __all__ = [
     "FILE_KINDS",
     "VARIABLES",
     "NetCDFWriter",
+    "being_written",
     "check_axis_order",
     "command_line",
     "file_attributes",
@@ -336,6 +337,29 @@ def write_dataset(ds, path) -> Path:
     return path
 
 
+def being_written(path) -> bool:
+    """Whether another process holds ``path`` open for writing: HDF5 (netCDF-4) takes an exclusive ``flock``
+    on a file it writes (unless ``HDF5_USE_FILE_LOCKING=FALSE``), so a shared one cannot be had.  False
+    where there is no such file or no ``flock`` (not POSIX)."""
+    try:
+        import fcntl
+    except ImportError:
+        return False
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:  # a file system without flock: not known
+        return False
+    finally:
+        os.close(fd)  # (closing releases the shared lock)
+    return False
+
+
 class NetCDFWriter:
     """Append states to a CF netCDF file, one ``time`` record per call.
 
@@ -477,6 +501,12 @@ class NetCDFWriter:
             folder = folder.parent
         if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
             raise CaseError(f"{path}: cannot write the run file there ({folder} is not a writable directory)")
+        for name in (part, path):
+            if being_written(name):
+                # even with --overwrite: HDF5 truncates the file before it finds the lock, which destroyed the
+                # running run's file and then failed this one
+                raise CaseError(f"{name}: another process is writing it (a run still going?); stop that run "
+                                "first or write elsewhere (-o)")
         if overwrite:
             return
         if path.exists():

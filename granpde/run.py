@@ -47,7 +47,7 @@ from pde.trackers.interrupts import FixedInterrupts
 from ._version import command_line
 from .case import Case, text_with_overrides
 from .closures import K_FORCE
-from .io import NetCDFWriter, dataset_from_arrays, global_attributes, parse_overrides_text, utc_stamp
+from .io import NetCDFWriter, being_written, dataset_from_arrays, global_attributes, parse_overrides_text, utc_stamp
 from .model import GranularFlowPDE
 from .parameters import CaseError, coerce
 from .solvers import SOLVERS, NonPhysicalState, control, make_solver, next_step, resume_step
@@ -748,6 +748,9 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
         The newly computed states (from the resume time on).
     """
     source, final = find_run(path)
+    if being_written(source):
+        raise CaseError(f"{source}: another process is writing it (the run is still going?); let it end or stop it "
+                        "(Ctrl-C, SIGTERM) before resuming")
     try:
         with netCDF4.Dataset(source) as nc:
             status = nc.getncattr("status")

@@ -380,6 +380,31 @@ def test_an_output_that_cannot_be_a_run_file_is_refused_by_name(tmp_path, monkey
         simulate(case, output=tmp_path / "y.nc")
 
 
+def test_a_run_file_another_process_writes_is_left_alone(tmp_path):
+    """A second run with --overwrite on the output of a run still going truncated its file (HDF5 opens with
+    O_TRUNC before it finds the writer's lock), then failed itself: both runs lost.  Now it is refused, and so is
+    --resume of it (which said "not a granpde run file"); the running run's file is untouched."""
+    out, case = _interrupted_run(tmp_path, frames=3)
+    part = tmp_path / "run.nc.part"
+    size = part.stat().st_size
+    holder = subprocess.Popen(  # another process writing it, as a run does (netCDF4 takes HDF5's exclusive lock)
+        [sys.executable, "-c", "import netCDF4, sys; d = netCDF4.Dataset(sys.argv[1], 'a'); print('ready', flush=True); "
+         "sys.stdin.read(); d.close()", str(part)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "ready"
+        with pytest.raises(CaseError, match=r"run.nc.part: another process is writing it"):
+            simulate(case, output=out, overwrite=True)
+        with pytest.raises(CaseError, match=r"run.nc.part: another process is writing it"):
+            resume(out)
+        assert part.stat().st_size >= size and not out.exists()
+    finally:
+        holder.communicate("", timeout=60)
+    with netCDF4.Dataset(part) as nc:
+        assert nc.status == "interrupted" and len(nc["time"]) == 3
+    resume(out)  # once it is free
+    assert out.exists()
+
+
 @pytest.mark.slow
 def test_a_new_run_does_not_clobber_an_unfinished_one(tmp_path, granpde_cli):
     out, _ = _interrupted_run(tmp_path, frames=2)
