@@ -349,6 +349,24 @@ def test_dominant_mode_diagnostics_are_exact_on_a_growing_train():
     assert math.isnan(out["dominant_mode_linear_growth_rate"])  # the synthetic file holds no case
 
 
+def test_a_run_without_a_pattern_has_no_wavelength_or_celerity():
+    """As granpde plugs ("no pattern: no plugs, wavelength or celerity are reported"): a flat run's record held
+    wavelength_over_D = inf and celerity = 0 (numbers of a flat profile); a saturated train keeps them."""
+    from granpde.sweep.engine import run_diagnostics
+
+    from .test_diagnostics import synthetic
+
+    train = synthetic(n_plugs=5, celerity=-0.03)  # amplitude 0.02 of c = 0.55: a pattern
+    out = run_diagnostics(train, last=0.25)
+    assert out["pattern"] and out["wavelength_over_D"] == pytest.approx(8.0) and out["celerity"] == pytest.approx(-0.03, rel=0.05)
+    flat = train.copy(deep=True)
+    flat["c"][:] = 0.55
+    flat["v"][:] = 0.6 * 0.0424 / 0.55
+    out = run_diagnostics(flat, last=0.25)
+    assert out["pattern"] is False and out["n_plugs"] == 0
+    assert all(math.isnan(out[k]) for k in ("wavelength_over_D", "celerity", "celerity_over_v0")), out
+
+
 def rec_value(spec, rid):
     """The mass flow rate of the sweep point with run id ``rid``."""
     return next(p.case.physics.mass_flow_rate for p in spec.points() if p.run_id == rid)

@@ -115,6 +115,11 @@ def run_diagnostics(ds, last: float) -> dict:
     out = {key: s[key] for key in ("wavelength_over_D", "celerity", "amplitude", "n_plugs", "t_final")}
     out["saturated"] = bool(s["saturated"])
     out["celerity_over_v0"] = s.get("celerity_over_v0", float("nan"))
+    out["pattern"] = bool(s["pattern"])
+    if not out["pattern"]:
+        # as granpde plugs: without a pattern no wavelength or celerity (they were inf and 0, of a flat profile)
+        for key in ("wavelength_over_D", "celerity", "celerity_over_v0"):
+            out[key] = float("nan")
     out["growth_rate"] = plugs.growth_rate(ds)
     try:  # the strongest Fourier mode's own exponential fit, in the linear regime
         dominant = plugs.mode_growth(ds, modes=1)["modes"][0]

@@ -31,6 +31,8 @@ DIAGNOSTICS = {
     "celerity_over_v0": ("1", "pattern speed over the basic grain speed v_0"),
     "amplitude": ("1", "mean rms of the plug indicator over the last part"),
     "saturated": ("1", "1 when the amplitude is stationary over the last part, else 0"),
+    "pattern": ("1", "1 when the last part carries a pattern (relative amplitude above 1 %, as granpde plugs), else 0 "
+                     "(then wavelength and celerity are NaN)"),
     "n_plugs": ("1", "mean number of plugs per profile over the last part"),
     "growth_rate": ("s-1", "growth rate of the rms amplitude over the first half of the run"),
     "dominant_mode": ("1", "Fourier mode number m (k = 2 pi m / L) of the strongest mode at the end of the linear regime"),
