@@ -349,6 +349,27 @@ def test_dominant_mode_diagnostics_are_exact_on_a_growing_train():
     assert math.isnan(out["dominant_mode_linear_growth_rate"])  # the synthetic file holds no case
 
 
+def test_an_interrupt_while_the_cluster_closes_keeps_sweep_nc(tmp_path, thread_client, monkeypatch):
+    """A Ctrl-C or SIGTERM while the sweep closes the cluster it started (seconds, after the last run): the
+    records were all in and sweep.nc was not written."""
+    from granpde.sweep import engine, open_sweep
+
+    class Closing:  # the in-process client, as one the sweep opened itself, whose close is interrupted
+        def __getattr__(self, name):
+            return getattr(thread_client, name)
+
+        def close(self):
+            raise KeyboardInterrupt("SIGTERM")
+
+    monkeypatch.setattr(engine, "open_client", lambda *args, **kwargs: (Closing(), None))
+    spec = spec_of("[axes]\n'physics.mass_flow_rate' = [4e-3, 5e-3]\n[run]\nlinear_prediction = false\n")
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, tmp_path, progress=False)
+    assert len(read_records(tmp_path)) == 2
+    ds = open_sweep(tmp_path / "sweep.nc")
+    assert ds["status"].values.tolist() == ["complete", "complete"]
+
+
 def test_a_run_without_a_pattern_has_no_wavelength_or_celerity():
     """As granpde plugs ("no pattern: no plugs, wavelength or celerity are reported"): a flat run's record held
     wavelength_over_D = inf and celerity = 0 (numbers of a flat profile); a saturated train keeps them."""

@@ -495,16 +495,20 @@ def run_sweep(spec: SweepSpec, out_dir, *, client=None, scheduler: str | None = 
     finally:
         if bar is not None:
             bar.close()
-        if own and client is not None:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-        result.wall_s = time.perf_counter() - t_start
-        result.dataset = sweep_dataset(spec, points, records, mode="full", wall_s=result.wall_s,
-                                       interrupted=result.interrupted)
-        write_dataset(result.dataset, result.path)
-        result.counts = {s: int((result.dataset["status"].values == s).sum())
-                         for s in ("complete", "stopped", "failed", "invalid", "pending")}
+        try:
+            if own and client is not None:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+        finally:
+            # also when a Ctrl-C or SIGTERM comes while the cluster closes (seconds): every record is in, and
+            # sweep.nc was lost with them
+            result.wall_s = time.perf_counter() - t_start
+            result.dataset = sweep_dataset(spec, points, records, mode="full", wall_s=result.wall_s,
+                                           interrupted=result.interrupted)
+            write_dataset(result.dataset, result.path)
+            result.counts = {s: int((result.dataset["status"].values == s).sum())
+                             for s in ("complete", "stopped", "failed", "invalid", "pending")}
     return result
 
 
