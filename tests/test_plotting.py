@@ -15,6 +15,8 @@ from granpde.analysis.plugs import mode_growth
 from granpde.cli import main
 from granpde.io import dataset_from_arrays
 
+from .conftest import CASES
+
 D, L, N = 0.01, 0.5, 64
 
 
@@ -252,6 +254,20 @@ def test_plot_command(granpde_files, tmp_path, capsys):
     assert "only for run files" in capsys.readouterr().err
     assert main(["plot", str(granpde_files["run"]), "--field", "c"]) == 2
     assert "no field 'c'" in capsys.readouterr().err
+
+
+def test_unwritable_figures_and_unreadable_files_are_one_line_errors(tmp_path, capsys):
+    """A figure that cannot be written there (under a regular file) is named in one line (a traceback: the
+    save's OSError got past the commands); a file xarray cannot read gave its multi-line message (its IO
+    backends and two links) inside the one-line error."""
+    (tmp_path / "plain").write_text("")
+    assert main(["dispersion", str(CASES / "default.toml"), "--plot", str(tmp_path / "plain" / "d.png")]) == 2
+    err = capsys.readouterr().err
+    assert "plain/d.png: cannot write the figure" in err and err.count("\n") == 1, err
+    for command in ("plot", "plugs", "growth"):
+        assert main([command, str(CASES / "default.toml")]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("granpde: error: ") and "default.toml" in err and err.count("\n") == 1, err
 
 
 def test_growth_and_plugs_commands(granpde_files, capsys):

@@ -101,7 +101,9 @@ def main(argv=None) -> int:
     try:
         return int(args.func(args) or 0)
     except CaseError as err:
-        print(f"granpde: error: {err}", file=sys.stderr)
+        # one line, as every CaseError means to be: a library's message inside one may not be (xarray's list
+        # of IO backends and links for a file it cannot read)
+        print(f"granpde: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("granpde: interrupted", file=sys.stderr)

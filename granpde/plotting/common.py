@@ -105,8 +105,11 @@ def save(fig, path, dpi: int = 150) -> Path:
     fmt = path.suffix.lstrip(".").lower()
     if fmt not in FORMATS:
         raise ValueError(f"{path}: unknown image format {fmt!r} (use {', '.join('.' + f for f in FORMATS)})")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, format=fmt, dpi=dpi)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, format=fmt, dpi=dpi)
+    except OSError as err:  # as the unknown format: the commands report it naming the path, not a traceback
+        raise ValueError(f"{path}: cannot write the figure ({err.strerror or err})") from None
     return path
 
 
