@@ -370,6 +370,22 @@ def test_an_interrupt_while_the_cluster_closes_keeps_sweep_nc(tmp_path, thread_c
     assert ds["status"].values.tolist() == ["complete", "complete"]
 
 
+def test_resume_refuses_records_analysed_with_other_settings(tmp_path, thread_client):
+    """The run id is the case's, so a record was reused by --resume after [run] last (or linear_prediction,
+    [linear]) changed: sweep.nc mixed diagnostics of two windows while its sweep_text named one."""
+    axis = "[axes]\n'physics.mass_flow_rate' = [4e-3, 5e-3]\n"
+    first = run_sweep(spec_of(axis), tmp_path, client=thread_client, progress=False)
+    assert len(first.computed) == 2
+    for extra, key in (("[run]\nlast = 0.5\n", "run.last"), ("[run]\nlinear_prediction = false\n", "run.linear_prediction")):
+        with pytest.raises(CaseError, match=rf"^{key}: the records in .* were analysed with"):
+            run_sweep(spec_of(axis + extra), tmp_path, client=thread_client, progress=False, resume=True)
+    other_kD = SMALL.replace("num = 40", "num = 41")
+    with pytest.raises(CaseError, match=r"^linear.kD: "):
+        run_sweep(spec_of(axis, base=other_kD), tmp_path, client=thread_client, progress=False, resume=True)
+    again = run_sweep(spec_of(axis), tmp_path, client=thread_client, progress=False, resume=True)
+    assert again.computed == [] and len(again.skipped) == 2
+
+
 def test_a_run_without_a_pattern_has_no_wavelength_or_celerity():
     """As granpde plugs ("no pattern: no plugs, wavelength or celerity are reported"): a flat run's record held
     wavelength_over_D = inf and celerity = 0 (numbers of a flat profile); a saturated train keeps them."""

@@ -347,6 +347,24 @@ class Progress:
             self.bar.close()
 
 
+#: what a run's record depends on besides its case (:func:`diagnostics_settings`), and the sweep-file key of each
+SETTING_KEYS = {"last": "run.last", "linear_prediction": "run.linear_prediction", "kD": "linear.kD",
+                "discrete": "linear.discrete"}
+
+
+def diagnostics_settings(spec: SweepSpec) -> dict:
+    """The sweep-file settings a run's diagnostics are computed with (not in its run id, which is the case's):
+    ``[run] last``, ``linear_prediction`` and ``[linear]`` (``kD`` as a digest of its values).  Stored in every
+    record; ``--resume`` refuses records made with others."""
+    import hashlib
+
+    import numpy as np
+
+    kD = np.ascontiguousarray(spec.kD, dtype=float)
+    return {"last": float(spec.last), "linear_prediction": bool(spec.linear_prediction),
+            "kD": hashlib.sha256(kD.tobytes()).hexdigest()[:16], "discrete": bool(spec.discrete)}
+
+
 def _prepare_dir(out_dir: Path, resume: bool, overwrite: bool) -> None:
     runs = out_dir / "runs"
     if out_dir.exists() and not out_dir.is_dir():
@@ -410,6 +428,16 @@ def run_sweep(spec: SweepSpec, out_dir, *, client=None, scheduler: str | None = 
     _prepare_dir(out_dir, resume, overwrite)
     points = spec.points()
     done = {rid: r for rid, r in read_records(out_dir).items() if r.get("status") in DONE} if resume else {}
+    settings = diagnostics_settings(spec)
+    ids = {p.run_id for p in points}
+    for rid, rec in done.items():
+        old = rec.get("settings")  # (records from before session 13 carry none: taken as they are)
+        if rid in ids and old is not None and old != settings:
+            key = next(k for k in settings if old.get(k) != settings[k])
+            raise CaseError(
+                f"{SETTING_KEYS[key]}: the records in {out_dir / 'runs'} were analysed with {old.get(key)!r}, this sweep "
+                f"file gives {settings[key]!r}; --resume would mix the two in sweep.nc (give the same value, or "
+                f"--overwrite to run every point again)")
     todo: dict[str, Any] = {}
     for p in points:
         if p.case is not None and p.run_id not in done and p.run_id not in todo:
@@ -472,6 +500,7 @@ def run_sweep(spec: SweepSpec, out_dir, *, client=None, scheduler: str | None = 
                     rec = _collect(client, fut, rid)
                     if rec["status"] == "interrupted":  # a worker's run stopped by a signal: not a result
                         continue
+                    rec["settings"] = settings
                     _write_json(out_dir / "runs" / f"{rid}.json", rec)
                     records[rid] = rec
                     result.computed.append(rid)
