@@ -603,7 +603,10 @@ def _prepare(case, initial, t_start, force, report, resumed: dict | None = None)
         # cells only: nothing has crossed the ends yet, the inlet clock starts now
         zero = dict.fromkeys(("air_in", "air_out", "grain_in", "grain_out"), 0.0)
         data = model.with_boundary_columns(data, {**zero, "inlet_clock": t_start})
-    solver, dt = make_solver(model, case, data)
+    # a new run's step is checked against the stability limit at its initial state too; a resumed run's step was
+    # checked so when it started, and the uninterrupted run keeps it: not against the state it resumes from (a
+    # steepened one has a lower limit: an extended or interrupted run was refused, naming a solver.dt never set)
+    solver, dt = make_solver(model, case, data if resumed is None else None)
     est = preflight(model, case, dt, t_start, data, force=force)
     if report is not None:
         report.note(est.text(case.solver.name))

@@ -380,6 +380,21 @@ def test_an_output_that_cannot_be_a_run_file_is_refused_by_name(tmp_path, monkey
         simulate(case, output=tmp_path / "y.nc")
 
 
+def test_a_run_whose_state_steepened_resumes_with_its_step(tmp_path):
+    """The hyperbolic scene steepens towards its blow-up: at t = 9 ms the state's own stability limit (1.85e-4 s)
+    is below the step the run chose at t = 0 (2e-4 s, solver.dt unset), which the uninterrupted run keeps.  The
+    resume rechecked the step against that state and refused ("solver.dt: 0.0002 s exceeds the stability limit")."""
+    over = {"output.t_end": 0.009, "output.interval": 1e-3}
+    out = tmp_path / "hb.nc"
+    simulate(load_case(CASES / "hard" / "hyperbolic_blowup.toml", over), output=out)
+    resume(out, t_end=0.0095)
+    reference = simulate(load_case(CASES / "hard" / "hyperbolic_blowup.toml", {**over, "output.t_end": 0.0095}))
+    with netCDF4.Dataset(out) as nc:
+        assert nc.status == "complete"
+        np.testing.assert_array_equal(nc["time"][:], reference.time.values)
+        np.testing.assert_array_equal(nc["p"][:], reference.p.values)
+
+
 def test_a_run_file_another_process_writes_is_left_alone(tmp_path):
     """A second run with --overwrite on the output of a run still going truncated its file (HDF5 opens with
     O_TRUNC before it finds the writer's lock), then failed itself: both runs lost.  Now it is refused, and so is
