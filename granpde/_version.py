@@ -19,6 +19,12 @@ def record_command(argv) -> None:
     _COMMAND["line"] = " ".join(shlex.quote(str(a)) for a in argv)
 
 
+def use_command_line(line: str) -> None:
+    """Take ``line`` as the command that is running (a sweep's task in a dask worker: the ``granpde sweep`` that
+    submitted it, not the worker's own command line)."""
+    _COMMAND["line"] = str(line)
+
+
 def command_line() -> str:
     """The command recorded by :func:`record_command`, else this process's ``sys.argv``."""
     if _COMMAND["line"]:

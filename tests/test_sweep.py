@@ -349,6 +349,23 @@ def test_dominant_mode_diagnostics_are_exact_on_a_growing_train():
     assert math.isnan(out["dominant_mode_linear_growth_rate"])  # the synthetic file holds no case
 
 
+def test_a_kept_run_files_history_is_the_sweeps_command(tmp_path, monkeypatch):
+    """In a worker of an existing cluster the command line is the worker's ("dask worker ..."): a kept run
+    file's history named it instead of the granpde sweep that ran it."""
+    from granpde import _version
+    from granpde.io import open_run
+    from granpde.sweep import engine
+
+    spec = spec_of("[axes]\n'physics.mass_flow_rate' = [4e-3]\n")
+    point = spec.points()[0]
+    monkeypatch.setitem(_version._COMMAND, "line", "granpde sweep s.toml -o D")  # the client, submitting
+    payload = {**engine._payload(point.case), "run_id": point.run_id, "run_file": str(tmp_path / "r.nc"), "last": 1 / 3,
+               "kD": [0.1, 1.0, 2.0], "discrete": False, "linear_prediction": False}
+    monkeypatch.setitem(_version._COMMAND, "line", "dask worker tcp://127.0.0.1:8786")  # the worker, running it
+    assert engine.run_task(payload)["status"] == "complete"
+    assert open_run(tmp_path / "r.nc").attrs["history"].endswith(" granpde sweep s.toml -o D")
+
+
 def test_an_interrupt_while_the_cluster_closes_keeps_sweep_nc(tmp_path, thread_client, monkeypatch):
     """A Ctrl-C or SIGTERM while the sweep closes the cluster it started (seconds, after the last run): the
     records were all in and sweep.nc was not written."""
@@ -533,7 +550,8 @@ def dask_cluster(tmp_path_factory):
 
 @pytest.mark.slow
 def test_sweep_on_a_separate_scheduler_and_workers(tmp_path, dask_cluster):
-    path = _sweep_file(tmp_path, SMALL + "[axes]\n'physics.mass_flow_rate' = [3e-3, 4e-3, 5e-3]\n'physics.compactness' = [0.6, 1.5]\n")
+    path = _sweep_file(tmp_path, SMALL + "[axes]\n'physics.mass_flow_rate' = [3e-3, 4e-3, 5e-3]\n'physics.compactness' = [0.6, 1.5]\n"
+                       "[keep]\nruns = true\n")
     workers = set(dask_cluster["client"].scheduler_info()["workers"])
     for how in (dask_cluster["address"], dask_cluster["file"]):  # tcp://127.0.0.1:PORT, or the scheduler file
         out = tmp_path / f"out{len(str(how))}"
@@ -542,6 +560,12 @@ def test_sweep_on_a_separate_scheduler_and_workers(tmp_path, dask_cluster):
         summary = json.loads(r.stdout)
         assert summary["counts"] == {"complete": 3, "stopped": 0, "failed": 0, "invalid": 3, "pending": 0}
         assert {rec["worker"] for rec in read_records(out).values()} <= workers
+        # the kept run files' history is the sweep's command, not the workers' "dask worker ..."
+        import netCDF4
+
+        for run in (out / "runs").glob("*.nc"):
+            with netCDF4.Dataset(run) as nc:
+                assert " granpde sweep " in nc.history and "dask worker" not in nc.history, nc.history
     assert len(dask_cluster["client"].scheduler_info()["workers"]) == 2  # the cluster is left running
 
 

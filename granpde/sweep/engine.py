@@ -65,8 +65,12 @@ def _case(payload):
 
 
 def _payload(case) -> dict:
-    """What a task needs to rebuild ``case`` in a worker (:func:`_case`)."""
-    return {"values": case.as_dict(), "text": case.text, "name": case.name, "overrides": dict(case.overrides)}
+    """What a task needs to rebuild ``case`` in a worker (:func:`_case`), and the command that runs the sweep
+    (the ``history`` of a kept run file)."""
+    from .._version import command_line
+
+    return {"values": case.as_dict(), "text": case.text, "name": case.name, "overrides": dict(case.overrides),
+            "command": command_line()}
 
 
 def _prime(case) -> None:
@@ -165,8 +169,11 @@ def run_task(payload: dict) -> dict:
     except (ImportError, ValueError):
         rec["worker"] = None
     try:
+        from .._version import use_command_line
         from ..run import RunStopped, simulate
 
+        if payload.get("command"):  # a worker of an existing cluster: its own argv is "dask worker ..."
+            use_command_line(payload["command"])
         case = _case(payload)
         _prime(case)  # compile or load the kernels: timed apart from the run
         t1 = time.perf_counter()
