@@ -517,14 +517,16 @@ class NetCDFWriter:
 
     @classmethod
     def reopen(cls, source, path, history: str | None = None, attrs: dict | None = None,
-               step: bool = False) -> NetCDFWriter:
+               step: bool = False, start: int | None = None) -> NetCDFWriter:
         """Append to the run file ``source`` (``path`` or ``path + ".part"``), as ``path + ".part"``.
 
         Call only after everything that could refuse the run: the file is
         moved and marked ``running`` here.  ``history``: a line added to the
         ``history`` attribute; ``attrs``: global attributes to replace (e.g.
         ``case_json`` of a run continued to a later ``t_end``); ``step``: keep
-        ``solver_step`` (created, NaN at the times before, in a file without it).
+        ``solver_step`` (created, NaN at the times before, in a file without it); ``start``: the index of
+        the first time to write (the file's length by default; the resumed record's successor when later
+        records are incomplete: they are written over).
         """
         self = cls.__new__(cls)
         self.path = Path(path)
@@ -540,6 +542,8 @@ class NetCDFWriter:
         if self.step:
             self._create_step()
         self._start_buffer()
+        if start is not None:
+            self._written = min(int(start), self._written)
         self.ds.status = "running"
         if history:
             self.ds.history = f"{self.ds.history}\n{history}"

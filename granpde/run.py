@@ -626,7 +626,7 @@ def _open_writer(run: _Prepared, output, overwrite: bool, resume_from: dict | No
     try:
         if resume_from is not None:
             return NetCDFWriter.reopen(resume_from["path"], output, history=resume_from.get("history"),
-                                       attrs=resume_from.get("attrs"), step=step)
+                                       attrs=resume_from.get("attrs"), step=step, start=resume_from.get("rows"))
         if output is None:
             return None
         return NetCDFWriter(output, run.model.z, run.model.fields, run.attrs, run.case.P0, overwrite=overwrite,
@@ -712,6 +712,17 @@ def find_run(path) -> tuple[Path, Path]:
     raise CaseError(f"{path}: no such run file (nor {part.name})")
 
 
+def _complete_record(nc, fields, i: int) -> bool:
+    """Whether stored time ``i`` of an open run file has its time and every state row written and finite."""
+    names = ["time", *fields, *(name for name in ("air_in", "air_out", "grain_in", "grain_out", "inlet_clock")
+                                if name in nc.variables)]
+    for name in names:
+        row = nc[name][i]
+        if np.ma.getmaskarray(row).any() or not np.all(np.isfinite(np.ma.getdata(row))):
+            return False
+    return True
+
+
 def resume(path, progress=False, t_end: float | None = None, force: bool = False, dataset: bool = True,
            stall: dict | None = None):
     """Continue a run from the last state stored in its file.
@@ -763,6 +774,10 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
             applied = nc.getncattr("overrides") if "overrides" in nc.ncattrs() else ""
             fields = [f for f in ("p", "v", "c") if f in nc.variables]
             n = len(nc.dimensions["time"])
+            # the last complete record: a write cut off (kill -9 or a full disk inside a flush) can leave times
+            # whose state rows were never written (fill values, which read as finite 9.97e36 in a masked array)
+            while n > 0 and not _complete_record(nc, fields, n - 1):
+                n -= 1
             if n == 0:
                 raise CaseError(f"{source}: holds no stored state to resume from")
             t_first, t_last = float(nc["time"][0]), float(nc["time"][n - 1])
@@ -813,4 +828,4 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
                  "overrides": "; ".join(f"{k}={v}" for k, v in listed.items())}
     return simulate(case, output=final, progress=progress, initial=u_last, t_start=t_last, force=force,
                     dataset=dataset, _resume={"path": source, "history": history, "attrs": attrs, "step": step,
-                                              "t_first": t_first})
+                                              "t_first": t_first, "rows": n})

@@ -395,6 +395,26 @@ def test_a_run_whose_state_steepened_resumes_with_its_step(tmp_path):
         np.testing.assert_array_equal(nc["p"][:], reference.p.values)
 
 
+def test_resume_skips_records_whose_write_was_cut_off(tmp_path):
+    """A write cut off inside a flush (kill -9, a full disk) can leave times whose state rows were never written:
+    resume read their fill values (finite in a masked array) as the state, ran from them and stopped "non-finite
+    v", the times duplicated.  It resumes from the last complete record and writes over the rest."""
+    out, case = _interrupted_run(tmp_path, frames=3)
+    part = tmp_path / "run.nc.part"
+    with netCDF4.Dataset(part, "a") as nc:
+        n = len(nc["time"])
+        nc["time"][n : n + 2] = [0.006, 0.008]  # two times, one with p only, one with nothing
+        nc["p"][n, :] = 0.0
+        nc.status = "running"
+    resume(out)
+    reference = simulate(case)
+    with netCDF4.Dataset(out) as nc:
+        assert nc.status == "complete"
+        np.testing.assert_array_equal(nc["time"][:], reference.time.values)
+        for name in ("p", "v", "pressure"):
+            np.testing.assert_array_equal(np.ma.filled(nc[name][:], np.nan), reference[name].values)
+
+
 def test_a_run_file_another_process_writes_is_left_alone(tmp_path):
     """A second run with --overwrite on the output of a run still going truncated its file (HDF5 opens with
     O_TRUNC before it finds the writer's lock), then failed itself: both runs lost.  Now it is refused, and so is
