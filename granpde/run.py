@@ -73,14 +73,18 @@ class RunStopped(RuntimeError):
         ``"interrupted"`` (a signal) or ``"stopped"`` (non-physical state, solver failure).
     signal : str or None
         ``"SIGINT"`` / ``"SIGTERM"`` for an interrupted run.
+    cause : BaseException or None
+        What the stepping raised, if anything (a non-physical state, a solver failure, or the machine's:
+        ``MemoryError``, ``OSError``).
     """
 
-    def __init__(self, message, dataset=None, path=None, status="stopped", signal=None):
+    def __init__(self, message, dataset=None, path=None, status="stopped", signal=None, cause=None):
         super().__init__(message)
         self.dataset = dataset
         self.path = path
         self.status = status
         self.signal = signal
+        self.cause = cause
 
 
 # ------------------------------------------------------------------ signals
@@ -685,7 +689,7 @@ def _drive(run: _Prepared, ctl, writer, report, first_output: bool = True, datas
                     f"({_duration(_time.perf_counter() - run.wall0)} wall)")
     if status != "complete":
         raise RunStopped(f"run {status}: {reason}", dataset=ds, path=path, status=status,
-                         signal=ctl.stop if status == "interrupted" else None)
+                         signal=ctl.stop if status == "interrupted" else None, cause=error)
     return ds
 
 

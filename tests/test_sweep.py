@@ -366,6 +366,30 @@ def test_a_kept_run_files_history_is_the_sweeps_command(tmp_path, monkeypatch):
     assert open_run(tmp_path / "r.nc").attrs["history"].endswith(" granpde sweep s.toml -o D")
 
 
+def test_a_run_the_machine_stopped_is_failed_not_stopped(tmp_path, monkeypatch):
+    """A MemoryError or OSError inside the stepping ends the run as "stopped" (granpde run's status, with the
+    states reached); in a sweep that record was done, so --resume never ran it again."""
+    from granpde import run as runmod
+    from granpde.sweep import engine
+
+    spec = spec_of("[axes]\n'physics.mass_flow_rate' = [4e-3]\n")
+    point = spec.points()[0]
+    payload = {**engine._payload(point.case), "run_id": point.run_id, "run_file": None, "last": 1 / 3,
+               "kD": [0.1, 1.0, 2.0], "discrete": False, "linear_prediction": False}
+    store = runmod.StateRecorder.store
+    for error in (MemoryError("out of memory"), OSError(28, "No space left on device")):
+
+        def failing(self, t, data, error=error):
+            if len(self.times) == 2:
+                raise error
+            store(self, t, data)
+
+        monkeypatch.setattr(runmod.StateRecorder, "store", failing)
+        rec = engine.run_task(payload)
+        assert rec["status"] == "failed" and type(error).__name__ in rec["message"], rec
+        assert rec["status"] not in engine.DONE
+
+
 def test_an_interrupt_while_the_cluster_closes_keeps_sweep_nc(tmp_path, thread_client, monkeypatch):
     """A Ctrl-C or SIGTERM while the sweep closes the cluster it started (seconds, after the last run): the
     records were all in and sweep.nc was not written."""

@@ -187,6 +187,9 @@ def run_task(payload: dict) -> dict:
         except RunStopped as err:
             ds = err.dataset
             rec["status"] = "interrupted" if err.status == "interrupted" else "stopped"
+            if err.status == "stopped" and isinstance(err.cause, (MemoryError, OSError)):
+                # the machine's outcome (out of memory, a full disk), not the run's: failed, so --resume runs it again
+                rec["status"] = "failed"
             rec["message"] = str(err)
         t2 = time.perf_counter()
         rec["timing"]["run_s"] = t2 - t1
