@@ -513,6 +513,23 @@ def test_progress_in_a_log_file_is_lines_not_carriage_returns(tmp_path):
     assert lines[-1].startswith("granpde: complete: 26 stored states up to t = 0.05 s in ")
 
 
+@pytest.mark.parametrize("value", ["nan", "-1", "inf"])
+def test_progress_intervals_must_be_seconds(value, tmp_path, capsys):
+    """--progress-every nan printed no progress line at all and a negative one a line per update (and the
+    sweep's --progress-interval likewise): refused naming the option, nothing run."""
+    from granpde.cli import main
+
+    out = tmp_path / "x.nc"
+    assert main(["run", str(CASES / "default.toml"), "-o", str(out), "--progress-every", value]) == 2
+    assert f"--progress-every: must be a number of seconds >= 0, got {float(value)}" in capsys.readouterr().err
+    assert not out.exists() and not (tmp_path / "x.nc.part").exists()
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(f"base = '{CASES / 'default.toml'}'\n[axes]\n'physics.gravity' = [9.8]\n")
+    assert main(["sweep", str(sweep), "-o", str(tmp_path / "d"), "--progress-interval", value]) == 2
+    assert "--progress-interval: must be a number of seconds >= 0" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
+
+
 def test_progress_line_format():
     buf = io.StringIO()
     report = Progress(0.0, 20.0, stream=buf, tty=False, every=0.0)

@@ -45,6 +45,8 @@ def _resume_overrides(items) -> tuple[float | None, dict]:
 
 
 def cmd_run(args) -> int:
+    if not 0 <= args.progress_every < float("inf"):  # nan printed no line at all, a negative one a line per update
+        raise CaseError(f"--progress-every: must be a number of seconds >= 0, got {args.progress_every}")
     progress = False if args.quiet else Progress(every=args.progress_every)
     if args.resume:
         if args.case or args.output:

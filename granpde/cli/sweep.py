@@ -57,6 +57,8 @@ def cmd_sweep(args) -> int:
     out = Path(args.output) if args.output else Path(f"{spec.name}_{'linear' if args.linear else 'sweep'}")
     if args.workers is not None and args.workers < 1:
         raise CaseError(f"--workers: must be >= 1, got {args.workers}")
+    if not 0 <= args.progress_interval < math.inf:
+        raise CaseError(f"--progress-interval: must be a number of seconds >= 0, got {args.progress_interval}")
     previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
         if args.linear:
