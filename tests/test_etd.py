@@ -7,7 +7,8 @@ from scipy.linalg import expm
 
 from granpde import Case
 from granpde.model import GranularFlowPDE
-from granpde.run import RunStopped, simulate
+from granpde.parameters import CaseError
+from granpde.run import simulate
 from granpde.solvers import SOLVERS, NonPhysicalState
 from granpde.solvers import etdrk4 as etd
 
@@ -155,5 +156,6 @@ def test_nonphysical_state_stops_with_last_good_state():
         stepper(state, 0.0, 1e-3)
     assert info.value.t_good == 0.0
     np.testing.assert_array_equal(info.value.u_good, model.initial_data())
-    with pytest.raises(RunStopped, match="pressure P"):
+    # a run of it is refused before it starts, naming the keys (an impossible value, not a stop)
+    with pytest.raises(CaseError, match=r"initial\.modes.*not physical: pressure P"):
         simulate(case)
