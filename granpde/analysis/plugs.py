@@ -126,7 +126,8 @@ def spectrum_wavelength(ds, field: str | None = None, last: float = 1 / 3) -> di
     L, D = _length(ds), _D(ds)
     modes = np.arange(power.size)
     sel = power >= 0.5 * power[m]
-    mc = float((modes[sel] * power[sel]).sum() / power[sel].sum())
+    total = power[sel].sum()  # 0 for a profile without variation (no mode at all)
+    mc = float((modes[sel] * power[sel]).sum() / total) if total > 0 else 0.0
     return {
         "mode": m,
         "wavelength": L / m if m > 0 else math.inf,
@@ -502,6 +503,8 @@ def celerity_phase(ds, field: str | None = None, last: float = 1 / 3, mode: int 
         mode = spectrum_wavelength(ds, field, last)["mode"]
     idx = _last(ds, last)
     t = np.asarray(ds["time"].values, dtype=float)[idx]
+    if mode == 0:  # a profile without variation has no phase to follow
+        return math.nan
     phase = np.unwrap(np.angle(np.fft.rfft(x[idx], axis=1)[:, mode]))
     k = 2.0 * np.pi * mode / _length(ds)
     slope = np.polyfit(t, phase, 1)[0]

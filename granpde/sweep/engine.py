@@ -113,6 +113,8 @@ def _linear_prediction(case, kD, discrete) -> dict:
 
 def run_diagnostics(ds, last: float) -> dict:
     """The per-run diagnostics of a run Dataset (plug statistics and growth)."""
+    import numpy as np
+
     from ..analysis import plugs
 
     s = plugs.summary(ds, last=last)
@@ -126,7 +128,9 @@ def run_diagnostics(ds, last: float) -> dict:
             out[key] = float("nan")
     out["growth_rate"] = plugs.growth_rate(ds)
     try:  # the strongest Fourier mode's own exponential fit, in the linear regime
-        dominant = plugs.mode_growth(ds, modes=1)["modes"][0]
+        # (an exactly uniform run has a zero amplitude: its log is -inf and the fit NaN, recorded as such)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dominant = plugs.mode_growth(ds, modes=1)["modes"][0]
     except ValueError:  # fewer than 4 stored times
         return out
     out["dominant_mode"] = dominant["m"]
