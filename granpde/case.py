@@ -113,7 +113,8 @@ class Case:
 
     def _check_consistency(self):
         if self.domain.length is not None and "length_over_D" in self._explicit_keys():
-            raise CaseError("domain.length: give either length or length_over_D, not both")
+            raise CaseError("domain.length: give either length or length_over_D, not both (to change the length "
+                            "of a case that sets length_over_D, set domain.length_over_D)")
         cmax = self.physics.max_compactness
         if not self.physics.compactness < cmax:
             # in every closure family: no packing of the grains is denser than c_max

@@ -296,7 +296,7 @@ def preflight(model, case, dt, t_start: float, u: np.ndarray, force: bool = Fals
         not when ``force``.
     """
     span = case.output.t_end - t_start
-    frames = int(math.floor(span / case.output.interval * (1 + 1e-12))) + 2
+    frames = stored_count(t_start, case.output.t_end, case.output.interval)
     spec = SOLVERS[case.solver.name]
     steps = math.ceil(span / dt * (1 - 1e-12)) if spec.fixed_step and dt else None
     memory = _memory(model, case, frames)
@@ -387,6 +387,15 @@ class StateRecorder(TrackerBase):
 def _solver_info(case, dt) -> dict:
     s = case.solver
     return {"name": s.name, "dt": dt if dt is not None else "adaptive", "rtol": s.rtol, "atol": s.atol}
+
+
+def stored_count(t_start: float, t_end: float, interval: float) -> int:
+    """The number of :func:`output_times` (start included), counted without making them (an absurd
+    interval must be refused by the memory it would take, not take it)."""
+    n = math.floor((t_end - t_start) / interval * (1 + 1e-12))
+    if n < 0:
+        return 1
+    return n + 1 + (1 if t_start + interval * n < t_end - 1e-12 * t_end else 0)
 
 
 def output_times(t_start: float, t_end: float, interval: float, include_start: bool = True,

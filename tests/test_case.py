@@ -72,6 +72,10 @@ def test_length_and_length_over_D_conflict(tmp_path):
     f.write_text("[domain]\nlength = 0.5\nlength_over_D = 10\n")
     with pytest.raises(CaseError, match="domain.length"):
         load_case(f)
+    # a --set of the length on a case that sets length_over_D: the message says which key to set instead
+    f.write_text("[domain]\nlength_over_D = 10\n")
+    with pytest.raises(CaseError, match=r"not both \(to change the length .* set domain\.length_over_D\)"):
+        load_case(f, {"domain.length": 0.3})
 
 
 def test_overrides_are_typed_from_the_table(tmp_path):

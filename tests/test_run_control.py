@@ -643,3 +643,16 @@ def test_simulate_without_the_dataset_writes_the_same_file(tmp_path):
         assert len(nc["time"]) == ds.sizes["time"]
         np.testing.assert_array_equal(nc["v"][:], ds.v.values)
         np.testing.assert_array_equal(nc["pressure"][:], ds.pressure.values)
+
+
+@pytest.mark.parametrize("t_start, t_end, interval", [(0.0, 0.02, 2e-3), (0.0, 0.021, 2e-3), (0.0, 0.05, 2e-3),
+                                                      (0.0133, 0.05, 2e-3), (0.0, 0.35, 0.05), (0.0, 1e-3, 2e-3),
+                                                      (0.0, 60.0, 0.1)])
+def test_preflight_counts_the_states_the_run_stores(t_start, t_end, interval):
+    """The pre-flight line's (and memory estimate's) count of stored states is the run's own output times: it
+    counted one more than stored when t_end lies on the lattice ("12 stored states", then "11 stored states")."""
+    from granpde.run import output_times, stored_count
+
+    assert stored_count(t_start, t_end, interval) == len(output_times(t_start, t_end, interval))
+    if (t_start, t_end, interval) == (0.0, 0.02, 2e-3):
+        assert stored_count(t_start, t_end, interval) == 11

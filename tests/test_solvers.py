@@ -187,7 +187,7 @@ def test_euler_is_refused_when_no_step_is_stable():
     """Centred differences without diffusion: eigenvalues on the imaginary axis, forward Euler never stable."""
     case = case_for("euler").with_overrides({"terms.pressure_diffusion": False, "numerics.scheme": "centred",
                                              "terms.wall_stress": False, "terms.grain_stress": False})
-    with pytest.raises(SolverError, match="no stable step"):
+    with pytest.raises(SolverError, match=r"no stable step.*choose rk4, etdrk4 or an implicit solver"):
         simulate(case)
     # RK4's stability region contains part of the imaginary axis: it runs
     simulate(case.with_overrides({"solver.name": "rk4"}))
@@ -217,3 +217,11 @@ def test_explicit_limit_accounts_for_a_far_from_uniform_initial_state():
         make_solver(model, case.with_overrides({"solver.dt": dt}), u)
     # and the default step is set by the state
     assert make_solver(model, case, u)[1] <= case.solver.dt_safety * at_state
+
+
+def test_the_refusal_without_a_stable_step_does_not_suggest_the_solver_refused():
+    """'choose rk4, ...' was printed when rk4 itself had no stable step."""
+    from granpde.solvers.limits import _others
+
+    assert _others("rk4").startswith("etdrk4 or an implicit solver") and "rk4," not in _others("rk4")
+    assert _others("euler").startswith("rk4, etdrk4 or an implicit solver")

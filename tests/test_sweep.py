@@ -758,3 +758,14 @@ def test_dask_jobqueue_slurm_job_script():
                  "export GRANPDE_CACHE_DIR=$HOME/.cache/granpde"):
         assert line in script, script
     assert "distributed.cli.dask_worker tcp://127.0.0.1:" in script and "--nworkers 4" in script
+
+
+def test_resume_and_overwrite_together_are_refused(tmp_path, capsys):
+    """--resume keeps what a sweep directory holds, --overwrite discards it: both at once meant --resume silently."""
+    from granpde.cli import main
+
+    f = tmp_path / "s.toml"
+    f.write_text(SMALL + "[axes]\n'physics.gravity' = [9.8]\n")
+    assert main(["sweep", str(f), "-o", str(tmp_path / "d"), "--resume", "--overwrite"]) == 2
+    assert "not allowed with argument" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()

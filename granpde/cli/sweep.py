@@ -119,8 +119,10 @@ def add_parser(sub):
     p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the machine's cores)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="an existing dask scheduler: tcp://host:port or its scheduler file")
-    p.add_argument("--resume", action="store_true", help="skip the runs already done in DIR, run the rest")
-    p.add_argument("--overwrite", action="store_true", help="discard an earlier sweep in DIR")
+    # the two contradict each other (keep what is done / discard it): argparse refuses them together
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true", help="skip the runs already done in DIR, run the rest")
+    again.add_argument("--overwrite", action="store_true", help="discard an earlier sweep in DIR")
     p.add_argument("--linear", action="store_true", help="linear theory only (unstable band, fastest mode)")
     add_json_argument(p, "print a JSON summary")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")

@@ -130,7 +130,7 @@ def resolve_dt(model, case, spec, state: np.ndarray | None = None) -> float | No
         raise SolverError(
             f"solver.name: {case.solver.name!r} has no stable step on this scene (undamped oscillatory modes: "
             f"eigenvalue limit {limit:.3g} s against the textbook limit {textbook:.3g} s); "
-            f"choose rk4, etdrk4 or an implicit solver"
+            f"choose {_others(case.solver.name)}"
         )
     if dt is None:
         if case.solver.dt_safety > 1:
@@ -157,3 +157,7 @@ def fit_dt_to_interval(dt: float, interval: float) -> float:
     return interval / math.ceil(interval / dt * (1 - 1e-12))
 
 
+def _others(name: str) -> str:
+    """The solvers to suggest instead of ``name`` when it has no stable step (not itself)."""
+    named = [s for s in ("rk4", "etdrk4") if s != name]
+    return ", ".join(named) + " or an implicit solver (rodas4, rodas5p, scipy-bdf)"
