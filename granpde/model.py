@@ -164,8 +164,7 @@ class GranularFlowPDE(PDEBase):
             self.grid = pde.CartesianGrid([(0.0, case.length)], [n], periodic=True)
         #: cell centres, m
         self.z = self.grid.axes_coords[0][:n]
-        k = stencils.grid_wavenumbers(n, self.dz)
-        self.mult = np.exp(-case.physics.plug_length_a * k)
+        self.mult = stencils.decay_multiplier(case.physics.plug_length_a, n, self.dz)
         self.kernels = kernel_module(self.family, self.scheme, self.boundary)
         self.rhs_kernel = self.kernels.rhs
         self.prm = closures.constants(case)

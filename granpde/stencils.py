@@ -96,6 +96,12 @@ def grid_wavenumbers(n: int, dz: float) -> np.ndarray:
     return 2.0 * np.pi * np.arange(n // 2 + 1) / (n * dz)
 
 
+def decay_multiplier(a: float, n: int, dz: float) -> np.ndarray:
+    """exp(-a k) on :func:`grid_wavenumbers`: the spectral plug-length factor E[.] of the closure (a, m),
+    as the model passes it to its kernels (``mult``) and :func:`apply_multiplier` applies it."""
+    return np.exp(-a * grid_wavenumbers(n, dz))
+
+
 def symbol(op: str, scheme: str, k, dz: float | None, upwind_sign: float = 1.0):
     """Fourier symbol of a derivative, or the exact one for ``dz=None``.
 

@@ -890,12 +890,13 @@ def _d1(x: np.ndarray, dz: float, scheme: str, periodic: bool) -> np.ndarray:
 
     if not periodic:
         return np.gradient(x, dz, axis=-1)
+    n = x.shape[-1]
+    rows = np.ascontiguousarray(x.reshape(-1, n))
     if scheme == "spectral":
-        n = x.shape[-1]
-        rows = x.reshape(-1, n)
-        out = np.array([stencils.spectral_d1_hat.py_func(np.fft.rfft(r), n, dz) for r in rows])
-        return out.reshape(x.shape)
-    return (np.roll(x, -1, -1) - np.roll(x, 1, -1)) * (0.5 / dz)  # stencils.d1_centred
+        out = [stencils.spectral_d1_hat.py_func(np.fft.rfft(r), n, dz) for r in rows]
+    else:
+        out = [stencils.d1_centred.py_func(r, dz) for r in rows]
+    return np.array(out).reshape(x.shape)
 
 
 def weight_support(ds, case=None, times=None) -> dict:
@@ -945,7 +946,7 @@ def weight_support(ds, case=None, times=None) -> dict:
     dz = case.dz
     periodic = case.domain.boundary == "periodic"
     d1 = np.zeros_like(u)
-    mult = np.exp(-ph.plug_length_a * stencils.grid_wavenumbers(v.shape[-1], dz))  # the model's multiplier
+    mult = stencils.decay_multiplier(ph.plug_length_a, v.shape[-1], dz)  # the model's multiplier
     density = ph.grain_density * c
     out = {"air": np.zeros_like(v), "wall": np.zeros_like(v), "weight": density * ph.gravity, "c": c}
     for term in fam.terms:
