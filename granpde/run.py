@@ -47,7 +47,15 @@ from pde.trackers.interrupts import FixedInterrupts
 from ._version import command_line
 from .case import Case, text_with_overrides
 from .closures import K_FORCE
-from .io import NetCDFWriter, being_written, dataset_from_arrays, global_attributes, parse_overrides_text, utc_stamp
+from .io import (
+    BOUNDARY_VARIABLES,
+    NetCDFWriter,
+    being_written,
+    dataset_from_arrays,
+    global_attributes,
+    parse_overrides_text,
+    utc_stamp,
+)
 from .model import GranularFlowPDE
 from .parameters import CaseError, coerce
 from .solvers import SOLVERS, NonPhysicalState, control, make_solver, next_step, resume_step
@@ -703,6 +711,10 @@ def _drive(run: _Prepared, ctl, writer, report, first_output: bool = True, datas
 
 
 # -------------------------------------------------------------------- resume
+#: the open tube's boundary variables that are the state's extra columns (the first five of BOUNDARY_VARIABLES)
+_STATE_COLUMNS = tuple(BOUNDARY_VARIABLES)[:5]
+
+
 def find_run(path) -> tuple[Path, Path]:
     """``(file to read, final name)`` of a run named ``RUN.nc`` or ``RUN.nc.part``.
 
@@ -727,8 +739,7 @@ def find_run(path) -> tuple[Path, Path]:
 
 def _complete_record(nc, fields, i: int) -> bool:
     """Whether stored time ``i`` of an open run file has its time and every state row written and finite."""
-    names = ["time", *fields, *(name for name in ("air_in", "air_out", "grain_in", "grain_out", "inlet_clock")
-                                if name in nc.variables)]
+    names = ["time", *fields, *(name for name in _STATE_COLUMNS if name in nc.variables)]
     for name in names:
         row = nc[name][i]
         if np.ma.getmaskarray(row).any() or not np.all(np.isfinite(np.ma.getdata(row))):
@@ -800,7 +811,7 @@ def resume(path, progress=False, t_end: float | None = None, force: bool = False
             step = step if math.isfinite(step) and step > 0 else None
             if "grain_in" in nc.variables:
                 # the open tube: the state's extra columns, stored as they were
-                record = {name: float(nc[name][n - 1]) for name in ("air_in", "air_out", "grain_in", "grain_out", "inlet_clock")}
+                record = {name: float(nc[name][n - 1]) for name in _STATE_COLUMNS}
                 u_last = GranularFlowPDE.with_boundary_columns(u_last, record)
             dt_stored = nc.getncattr("solver_dt") if "solver_dt" in nc.ncattrs() else None
             dt_stored = float(dt_stored) if isinstance(dt_stored, (float, np.floating)) else None
