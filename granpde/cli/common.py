@@ -7,8 +7,9 @@ from typing import Any
 
 from ..case import load_case, parse_overrides
 from ..jsonio import dumps_json, finite_json  # the strict JSON of every --json (granpde.jsonio), re-exported
+from ..parameters import CaseError
 
-__all__ = ["JSON_NOTE", "add_case_arguments", "add_json_argument", "dumps_json", "finite_json", "load_from_args", "print_json"]
+__all__ = ["JSON_NOTE", "add_case_arguments", "add_json_argument", "check_seconds", "dumps_json", "finite_json", "load_from_args", "print_json"]
 
 #: what every ``--json`` help text says of the output
 JSON_NOTE = "strict JSON (RFC 8259): NaN and infinite numbers are written as null"
@@ -26,6 +27,13 @@ def add_case_arguments(p, optional: bool = False, help: str = "TOML case file") 
 def load_from_args(args):
     """The validated :class:`granpde.Case` of ``args.case`` with the ``--set`` overrides."""
     return load_case(args.case, parse_overrides(getattr(args, "set", None)))
+
+
+def check_seconds(option: str, value: float) -> None:
+    """Refuse (:class:`granpde.parameters.CaseError` naming ``option``) a time in seconds that is not finite and
+    >= 0 (a progress interval: nan printed no line at all, a negative one a line per update)."""
+    if not 0 <= value < float("inf"):
+        raise CaseError(f"{option}: must be a number of seconds >= 0, got {value}")
 
 
 def add_json_argument(p, help: str) -> None:

@@ -13,7 +13,7 @@ import sys
 from ..parameters import CaseError, parse_override
 from ..run import EXIT_STATUS, Progress, RunStopped, find_run, resume, simulate
 from ..solvers import SolverError
-from .common import add_case_arguments, load_from_args
+from .common import add_case_arguments, check_seconds, load_from_args
 
 #: set once ``granpde run`` has closed its file: :func:`granpde.cli.entry` may
 #: then skip the interpreter's teardown (seconds on a loaded machine)
@@ -45,8 +45,7 @@ def _resume_overrides(items) -> tuple[float | None, dict]:
 
 
 def cmd_run(args) -> int:
-    if not 0 <= args.progress_every < float("inf"):  # nan printed no line at all, a negative one a line per update
-        raise CaseError(f"--progress-every: must be a number of seconds >= 0, got {args.progress_every}")
+    check_seconds("--progress-every", args.progress_every)
     progress = False if args.quiet else Progress(every=args.progress_every)
     if args.resume:
         if args.case or args.output:

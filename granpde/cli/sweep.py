@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from ..parameters import CaseError
-from .common import add_json_argument, print_json
+from .common import add_json_argument, check_seconds, print_json
 
 #: printed as a table up to this many points
 _TABLE_MAX = 60
@@ -57,8 +57,7 @@ def cmd_sweep(args) -> int:
     out = Path(args.output) if args.output else Path(f"{spec.name}_{'linear' if args.linear else 'sweep'}")
     if args.workers is not None and args.workers < 1:
         raise CaseError(f"--workers: must be >= 1, got {args.workers}")
-    if not 0 <= args.progress_interval < math.inf:
-        raise CaseError(f"--progress-interval: must be a number of seconds >= 0, got {args.progress_interval}")
+    check_seconds("--progress-interval", args.progress_interval)
     previous = signal.signal(signal.SIGTERM, _sigterm)
     try:
         if args.linear:
